@@ -1,0 +1,180 @@
+//! What a single source point would be labelled for each array, and the coverage cells a
+//! waypoint planner balances (each array's four bins and slices of its distance band).
+
+use crate::bins::{DirectionBin, bearing_rad};
+use crate::filters::LabelRules;
+use crate::frames::{ArrayPose, Vec3};
+
+/// The labels a source held still at one point gets from one array.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointLabel {
+    /// The array's id.
+    pub array_id: u8,
+    /// The point in the array frame (m).
+    pub local: Vec3,
+    /// Its bearing (rad).
+    pub bearing_rad: f64,
+    /// Its quadrant (`None` exactly on an axis).
+    pub bin: Option<DirectionBin>,
+    /// 3-D distance (m).
+    pub distance_m: f64,
+    /// Whether the bearing passes the boundary filter.
+    pub clear_of_boundary: bool,
+    /// Whether the distance lies in the band.
+    pub in_band: bool,
+}
+
+impl PointLabel {
+    /// Labels `p_in_bed` for `array` under `rules`.
+    pub fn new(array: &ArrayPose, p_in_bed: Vec3, rules: &LabelRules) -> Self {
+        let local = array.local_from_bed(p_in_bed);
+        let bearing = bearing_rad(local);
+        let distance = array.distance_m(p_in_bed);
+        Self {
+            array_id: array.id,
+            local,
+            bearing_rad: bearing,
+            bin: DirectionBin::from_bearing(bearing),
+            distance_m: distance,
+            clear_of_boundary: rules.passes_boundary(bearing),
+            in_band: rules.distance_band.contains(distance),
+        }
+    }
+
+    /// The bin this point counts for in a dataset: `Some` only if it survives both the boundary
+    /// filter and the distance band.
+    pub fn usable_bin(&self) -> Option<DirectionBin> {
+        if self.clear_of_boundary && self.in_band {
+            self.bin
+        } else {
+            None
+        }
+    }
+}
+
+/// Coverage cells over a set of arrays: per array, its four bins and `distance_slices` equal
+/// slices of the distance band. A point fills a cell only if it would survive the filters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Coverage {
+    arrays: Vec<ArrayPose>,
+    rules: LabelRules,
+    distance_slices: usize,
+}
+
+impl Coverage {
+    /// Coverage over `arrays`; `rules.boundary_rad` may be set wider than the dataset's so
+    /// waypoints keep a margin from bin boundaries. At least one distance slice is used.
+    pub fn new(arrays: Vec<ArrayPose>, rules: LabelRules, distance_slices: usize) -> Self {
+        Self {
+            arrays,
+            rules,
+            distance_slices: distance_slices.max(1),
+        }
+    }
+
+    /// The arrays, in the order cells are numbered.
+    pub fn arrays(&self) -> &[ArrayPose] {
+        &self.arrays
+    }
+
+    /// The rules cells are judged by.
+    pub fn rules(&self) -> &LabelRules {
+        &self.rules
+    }
+
+    /// Number of distance slices per array.
+    pub fn distance_slices(&self) -> usize {
+        self.distance_slices
+    }
+
+    fn cells_per_array(&self) -> usize {
+        DirectionBin::ALL.len() + self.distance_slices
+    }
+
+    /// Total number of cells.
+    pub fn cell_count(&self) -> usize {
+        self.arrays.len() * self.cells_per_array()
+    }
+
+    /// Cell index of an array's bin.
+    pub fn bin_cell(&self, array_index: usize, bin: DirectionBin) -> usize {
+        array_index * self.cells_per_array() + usize::from(bin.index())
+    }
+
+    /// Cell index of an array's distance slice.
+    pub fn slice_cell(&self, array_index: usize, slice: usize) -> usize {
+        array_index * self.cells_per_array() + DirectionBin::ALL.len() + slice
+    }
+
+    /// How many of `count` waypoints each cell should get if coverage were perfectly even: a
+    /// quarter for each bin, an equal share for each distance slice.
+    pub fn targets(&self, count: usize) -> Vec<f64> {
+        let n = count as f64;
+        (0..self.cell_count())
+            .map(|c| {
+                if c % self.cells_per_array() < DirectionBin::ALL.len() {
+                    n / DirectionBin::ALL.len() as f64
+                } else {
+                    n / self.distance_slices as f64
+                }
+            })
+            .collect()
+    }
+
+    /// Which distance slice `d` falls in, if it is inside the band.
+    pub fn slice_of(&self, d_m: f64) -> Option<usize> {
+        let band = self.rules.distance_band;
+        if !band.contains(d_m) {
+            return None;
+        }
+        let f = (d_m - band.min_m) / (band.max_m - band.min_m);
+        Some(((f * self.distance_slices as f64) as usize).min(self.distance_slices - 1))
+    }
+
+    /// Labels of `p_in_bed` for every array, in array order.
+    pub fn labels(&self, p_in_bed: Vec3) -> impl Iterator<Item = PointLabel> + '_ {
+        self.arrays
+            .iter()
+            .map(move |a| PointLabel::new(a, p_in_bed, &self.rules))
+    }
+
+    /// Appends to `out` the cells a waypoint at `p_in_bed` fills.
+    pub fn cells(&self, p_in_bed: Vec3, out: &mut Vec<usize>) {
+        for (i, label) in self.labels(p_in_bed).enumerate() {
+            if let Some(bin) = label.usable_bin() {
+                out.push(self.bin_cell(i, bin));
+            }
+            if let Some(s) = self.slice_of(label.distance_m) {
+                out.push(self.slice_cell(i, s));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cells_of_a_point_by_hand() {
+        let arrays = vec![
+            ArrayPose::new(0, Vec3::new(0.0, 0.0, 0.0), 0.0),
+            ArrayPose::new(1, Vec3::new(1.0, 0.0, 0.0), 0.0),
+        ];
+        let cov = Coverage::new(arrays, LabelRules::default(), 5);
+        assert_eq!(cov.cell_count(), 18);
+        // (0.2, 0.2, 0): array 0 sees it front-left at 0.283 m (slice 1 of 5 over 0.1..0.65);
+        // array 1 sees it back-left at 0.825 m, outside the band: no cells.
+        let mut out = Vec::new();
+        cov.cells(Vec3::new(0.2, 0.2, 0.0), &mut out);
+        assert_eq!(
+            out,
+            vec![
+                cov.bin_cell(0, DirectionBin::FrontLeft),
+                cov.slice_cell(0, 1)
+            ]
+        );
+        assert_eq!(cov.slice_of(0.1), None);
+        assert_eq!(cov.slice_of(0.64999), Some(4));
+    }
+}

@@ -1,0 +1,190 @@
+//! Command-line definitions (clap derive). Every command and flag says what it is for; numbers
+//! that must be finite are checked here so NaN never reaches a library.
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+/// Scensory lab suite: plan, collect, build datasets and train for robotic olfaction.
+///
+/// A WidowX 200 carries a fungal culture through waypoints inside a sealed testbed while six
+/// sensor arrays record. Start with `scensory waypoints` to see where the dish can go on the
+/// example rig, and `scensory arm ik` / `arm fk` to ask the arm directly.
+#[derive(Debug, Parser)]
+#[command(
+    name = "scensory",
+    version,
+    about,
+    long_about,
+    propagate_version = true
+)]
+pub struct Cli {
+    /// The command to run.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Top-level commands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Ask the WidowX 200 model: forward and inverse kinematics.
+    #[command(subcommand)]
+    Arm(ArmCommand),
+    /// Generate reachable, collision-free waypoints and show what each array would see.
+    ///
+    /// Every waypoint holds the dish level, within joint limits, clear of the floor, walls,
+    /// ceiling, the arrays' keep-out boxes and the arm's base; every move between them is
+    /// checked along its whole path. Waypoints are ordered to keep joint travel short, starting
+    /// and ending at the rig's park pose.
+    ///
+    /// Examples:
+    ///   scensory waypoints --generator stratified --count 40 --seed 7
+    ///   scensory waypoints --generator grid --spacing 0.1 --heights 0.15,0.3
+    ///   scensory waypoints --generator list --point 0.95,0.55,0.25 --point 0.6,0.4,0.2
+    #[command(verbatim_doc_comment)]
+    Waypoints(WaypointsArgs),
+}
+
+/// Where a rig file comes from.
+#[derive(Debug, Args)]
+pub struct RigArg {
+    /// Rig geometry file (TOML). Without it, the built-in copy of `examples/rig.toml`.
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
+}
+
+/// Arm commands.
+#[derive(Debug, Subcommand)]
+pub enum ArmCommand {
+    /// Forward kinematics: joint angles -> `ee_gripper_link` in the arm base frame and the dish
+    /// centre in the testbed frame `bed`.
+    ///
+    /// Example: scensory arm fk 0 -1.88 1.5 0.8 0   (the sleep pose)
+    #[command(allow_negative_numbers = true)]
+    Fk(FkArgs),
+    /// Inverse kinematics: a dish-centre position -> joint angles holding the dish level, or
+    /// the reason it cannot be reached (out of reach, joint limit, collision; exit code 3).
+    ///
+    /// Example: scensory arm ik 0.95 0.55 0.25
+    #[command(allow_negative_numbers = true)]
+    Ik(IkArgs),
+}
+
+/// `arm fk` arguments.
+#[derive(Debug, Args)]
+pub struct FkArgs {
+    /// Waist angle (rad, or deg with --deg).
+    #[arg(value_parser = finite)]
+    pub waist: f64,
+    /// Shoulder angle.
+    #[arg(value_parser = finite)]
+    pub shoulder: f64,
+    /// Elbow angle.
+    #[arg(value_parser = finite)]
+    pub elbow: f64,
+    /// Wrist angle.
+    #[arg(value_parser = finite)]
+    pub wrist_angle: f64,
+    /// Wrist rotation.
+    #[arg(value_parser = finite)]
+    pub wrist_rotate: f64,
+    /// Read the angles as degrees.
+    #[arg(long)]
+    pub deg: bool,
+    #[command(flatten)]
+    pub rig: RigArg,
+    /// Print JSON (metres, radians) instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Frames a target can be given in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Frame {
+    /// The testbed frame (origin at a floor corner).
+    Bed,
+    /// The arm's base_link frame.
+    Base,
+}
+
+/// `arm ik` arguments.
+#[derive(Debug, Args)]
+pub struct IkArgs {
+    /// Dish centre x (m).
+    #[arg(value_parser = finite)]
+    pub x: f64,
+    /// Dish centre y (m).
+    #[arg(value_parser = finite)]
+    pub y: f64,
+    /// Dish centre z (m).
+    #[arg(value_parser = finite)]
+    pub z: f64,
+    /// Frame of the target.
+    #[arg(long, value_enum, default_value_t = Frame::Bed)]
+    pub frame: Frame,
+    #[command(flatten)]
+    pub rig: RigArg,
+    /// Print JSON (metres, radians) instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Waypoint generators.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Generator {
+    /// Explicit `bed` points (--point X,Y,Z, repeated).
+    List,
+    /// A lattice over the testbed (--spacing, --heights); unreachable points are skipped.
+    Grid,
+    /// Seeded draw that covers every array's four bins and distance band evenly.
+    Stratified,
+}
+
+/// `waypoints` arguments.
+#[derive(Debug, Args)]
+pub struct WaypointsArgs {
+    #[command(flatten)]
+    pub rig: RigArg,
+    /// How waypoints are generated.
+    #[arg(long, value_enum, default_value_t = Generator::Stratified)]
+    pub generator: Generator,
+    /// Number of waypoints (stratified).
+    #[arg(long, default_value_t = 40)]
+    pub count: usize,
+    /// Seed for the stratified draw (same seed, same plan).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// A `bed` point X,Y,Z in metres (list generator; repeat the flag).
+    #[arg(long = "point", value_name = "X,Y,Z", value_parser = point)]
+    pub points: Vec<[f64; 3]>,
+    /// Lattice spacing in x and y (m, grid generator).
+    #[arg(long, default_value_t = 0.1, value_parser = finite)]
+    pub spacing: f64,
+    /// Comma-separated dish heights in `bed` (m, grid generator).
+    #[arg(long, value_delimiter = ',', default_value = "0.15,0.3", value_parser = finite)]
+    pub heights: Vec<f64>,
+    /// Print JSON (metres, radians) instead of tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn finite(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number"))?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("`{s}` is not a finite number"))
+    }
+}
+
+fn point(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let [x, y, z] = parts.as_slice() else {
+        return Err(format!(
+            "`{s}` is not X,Y,Z (three comma-separated numbers)"
+        ));
+    };
+    Ok([finite(x)?, finite(y)?, finite(z)?])
+}

@@ -1,0 +1,37 @@
+//! `scensory`: the lab suite's command line. It parses arguments, calls the libraries and renders
+//! what they return; every decision about exit codes is made here (see the README for the table).
+
+mod cli;
+mod commands;
+mod output;
+
+use clap::Parser;
+use std::process::ExitCode;
+
+/// How a command ended, beyond plain success.
+pub enum Outcome {
+    /// Everything asked for was done.
+    Done,
+    /// The request was valid but cannot be met (an unreachable target, an infeasible plan).
+    Refused,
+}
+
+/// Exit codes (documented in the README).
+mod exit {
+    pub const OK: u8 = 0;
+    pub const ERROR: u8 = 1;
+    // 2 is clap's code for a command-line usage error.
+    pub const REFUSED: u8 = 3;
+}
+
+fn main() -> ExitCode {
+    let cli = cli::Cli::parse();
+    match commands::run(cli) {
+        Ok(Outcome::Done) => ExitCode::from(exit::OK),
+        Ok(Outcome::Refused) => ExitCode::from(exit::REFUSED),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(exit::ERROR)
+        }
+    }
+}
