@@ -32,7 +32,10 @@ fn code(o: &Output) -> i32 {
 
 /// Writes the example rig with one edit applied, returns its path.
 fn rig_with(dir: &Path, from: &str, to: &str) -> String {
-    assert!(EXAMPLE_RIG.contains(from), "fixture edit `{from}` not found");
+    assert!(
+        EXAMPLE_RIG.contains(from),
+        "fixture edit `{from}` not found"
+    );
     let path = dir.join("rig.toml");
     std::fs::write(&path, EXAMPLE_RIG.replacen(from, to, 1)).unwrap();
     path.display().to_string()
@@ -57,10 +60,21 @@ fn fk_home_json() {
 fn fk_sleep_in_degrees_as_text() {
     let deg = |r: f64| format!("{}", r.to_degrees());
     let o = scensory(&[
-        "arm", "fk", "0", &deg(-1.88), &deg(1.5), &deg(0.8), "0", "--deg",
+        "arm",
+        "fk",
+        "0",
+        &deg(-1.88),
+        &deg(1.5),
+        &deg(0.8),
+        "0",
+        "--deg",
     ]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
-    assert!(stdout(&o).contains("(0.125, 0.000, 0.107)"), "{}", stdout(&o));
+    assert!(
+        stdout(&o).contains("(0.125, 0.000, 0.107)"),
+        "{}",
+        stdout(&o)
+    );
     assert!(stderr(&o).is_empty());
 }
 
@@ -85,10 +99,14 @@ fn ik_reachable_json() {
 
 #[test]
 fn ik_base_frame_matches_fk() {
-    let o = scensory(&["arm", "ik", "0.408575", "0", "0.31065", "--frame", "base", "--json"]);
+    let o = scensory(&[
+        "arm", "ik", "0.408575", "0", "0.31065", "--frame", "base", "--json",
+    ]);
     // Home with no tool offset is not the dish position; ask for the dish's home instead.
     assert_eq!(code(&o), 0, "{}", stderr(&o));
-    let o = scensory(&["arm", "ik", "0.468575", "0", "0.31065", "--frame", "base", "--json"]);
+    let o = scensory(&[
+        "arm", "ik", "0.468575", "0", "0.31065", "--frame", "base", "--json",
+    ]);
     let v = json(&o);
     for q in v["joints_rad"].as_array().unwrap() {
         assert!(q.as_f64().unwrap().abs() < 1e-6, "{v}");
@@ -121,15 +139,32 @@ fn ik_into_an_array_is_a_collision() {
 fn ik_rejects_nan_and_non_numbers_naming_the_argument() {
     let o = scensory(&["arm", "ik", "NaN", "0.5", "0.2"]);
     assert_eq!(code(&o), 2);
-    assert!(stderr(&o).contains("<X>") && stderr(&o).contains("finite"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("<X>") && stderr(&o).contains("finite"),
+        "{}",
+        stderr(&o)
+    );
     let o = scensory(&["arm", "ik", "0.9", "abc", "0.2"]);
     assert_eq!(code(&o), 2);
-    assert!(stderr(&o).contains("<Y>") && stderr(&o).contains("not a number"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("<Y>") && stderr(&o).contains("not a number"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
 fn waypoints_stratified_json_covers_every_bin() {
-    let o = scensory(&["waypoints", "--generator", "stratified", "--count", "40", "--seed", "1", "--json"]);
+    let o = scensory(&[
+        "waypoints",
+        "--generator",
+        "stratified",
+        "--count",
+        "40",
+        "--seed",
+        "1",
+        "--json",
+    ]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     let v = json(&o);
     assert_eq!(v["count"], 40);
@@ -164,8 +199,15 @@ fn waypoints_text_has_a_coverage_table() {
 #[test]
 fn waypoints_list_reports_every_bad_point() {
     let o = scensory(&[
-        "waypoints", "--generator", "list", "--point", "0.95,0.55,0.25", "--point", "1.45,0.9,0.2",
-        "--point", "1.15,0.5,0.2",
+        "waypoints",
+        "--generator",
+        "list",
+        "--point",
+        "0.95,0.55,0.25",
+        "--point",
+        "1.45,0.9,0.2",
+        "--point",
+        "1.15,0.5,0.2",
     ]);
     assert_eq!(code(&o), 3);
     let err = stderr(&o);
@@ -178,7 +220,16 @@ fn waypoints_list_reports_every_bad_point() {
 
 #[test]
 fn waypoints_grid_skips_and_counts() {
-    let o = scensory(&["waypoints", "--generator", "grid", "--spacing", "0.2", "--heights", "0.3", "--json"]);
+    let o = scensory(&[
+        "waypoints",
+        "--generator",
+        "grid",
+        "--spacing",
+        "0.2",
+        "--heights",
+        "0.3",
+        "--json",
+    ]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     let v = json(&o);
     assert!(v["count"].as_u64().unwrap() > 0);
@@ -190,16 +241,31 @@ fn bad_rig_files_name_the_file_and_field() {
     let dir = tempfile::tempdir().unwrap();
     let cases = [
         ("[testbed]", "[testbed]\ncolor = \"clear\"", "color"),
-        ("size_m = [1.5, 1.0, 0.6]", "size_m = [1.5, -1.0, 0.6]", "testbed.size_m[1]"),
-        ("position_m = [1.150, 0.500, 0.20]", "position_m = [1.60, 0.500, 0.20]", "arrays[0].position_m"),
-        ("position_m = [0.950, 0.770, 0.20]", "position_m = [1.150, 0.520, 0.20]", "overlaps array 0"),
+        (
+            "size_m = [1.5, 1.0, 0.6]",
+            "size_m = [1.5, -1.0, 0.6]",
+            "testbed.size_m[1]",
+        ),
+        (
+            "position_m = [1.150, 0.500, 0.20]",
+            "position_m = [1.60, 0.500, 0.20]",
+            "arrays[0].position_m",
+        ),
+        (
+            "position_m = [0.950, 0.770, 0.20]",
+            "position_m = [1.150, 0.520, 0.20]",
+            "overlaps array 0",
+        ),
     ];
     for (from, to, needle) in cases {
         let rig = rig_with(dir.path(), from, to);
         let o = scensory(&["arm", "fk", "0", "0", "0", "0", "0", "--rig", &rig]);
         assert_eq!(code(&o), 1, "{needle}");
         let err = stderr(&o);
-        assert!(err.contains(needle) && err.contains("rig.toml"), "{needle}: {err}");
+        assert!(
+            err.contains(needle) && err.contains("rig.toml"),
+            "{needle}: {err}"
+        );
         assert!(stdout(&o).is_empty());
     }
     let o = scensory(&["waypoints", "--rig", "/nonexistent/rig.toml"]);
@@ -212,7 +278,10 @@ fn help_teaches() {
     let o = scensory(&["waypoints", "--help"]);
     assert_eq!(code(&o), 0);
     let out = stdout(&o);
-    assert!(out.contains("Examples:") && out.contains("--generator"), "{out}");
+    assert!(
+        out.contains("Examples:") && out.contains("--generator"),
+        "{out}"
+    );
     let o = scensory(&["arm", "ik", "--help"]);
     assert!(stdout(&o).contains("exit code 3"));
 }

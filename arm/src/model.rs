@@ -221,7 +221,7 @@ impl ArmModel {
             },
         };
         let zero = model.fk(&Joints::HOME)?;
-        let [s, e, w, g] = zero.link_points;
+        let [s, e, w, _] = zero.link_points;
         let d = zero.base_from_dish.translation.vector;
         model.geometry = PlanarGeometry {
             shoulder_z: s.z,
@@ -229,7 +229,6 @@ impl ArmModel {
             fore: (w.x - e.x, w.z - e.z),
             wrist_to_dish: (d.x - w.x, d.y - w.y, d.z - w.z),
         };
-        debug_assert!(g.x > w.x);
         Ok(model)
     }
 

@@ -12,7 +12,11 @@ fn coverage(rig: &Rig) -> Coverage {
         .iter()
         .map(|m| ArrayPose::new(m.id, Vec3::from_array(m.position_m), m.yaw_rad))
         .collect();
-    Coverage::new(arrays, LabelRules::default().with_boundary_deg(12.0).unwrap(), 5)
+    Coverage::new(
+        arrays,
+        LabelRules::default().with_boundary_deg(12.0).unwrap(),
+        5,
+    )
 }
 
 #[test]
@@ -21,12 +25,18 @@ fn forty_stratified_waypoints_cover_every_bin_of_every_array() {
     let cov = coverage(&rig);
     let mut planner = Planner::new(&rig).unwrap();
     let out = planner
-        .stratified(40, 7, &cov.targets(40), |p, c| cov.cells(Vec3::from_array(p), c))
+        .stratified(40, 7, &cov.targets(40), |p, c| {
+            cov.cells(Vec3::from_array(p), c)
+        })
         .unwrap();
     // Every bin of every array can be reached on the example rig.
     for (ai, a) in cov.arrays().iter().enumerate() {
         for bin in DirectionBin::ALL {
-            assert!(out.reachable_cells[cov.bin_cell(ai, bin)], "array {} {bin:?}", a.id);
+            assert!(
+                out.reachable_cells[cov.bin_cell(ai, bin)],
+                "array {} {bin:?}",
+                a.id
+            );
         }
     }
     let plan = planner.sequence(out.waypoints).unwrap();
@@ -43,7 +53,11 @@ fn forty_stratified_waypoints_cover_every_bin_of_every_array() {
             }
         }
         for (b, n) in bins.iter().enumerate() {
-            assert!(*n >= 4, "array {} bin {b}: {n} of 40 usable waypoints", a.id);
+            assert!(
+                *n >= 4,
+                "array {} bin {b}: {n} of 40 usable waypoints",
+                a.id
+            );
         }
     }
 
@@ -75,7 +89,9 @@ fn same_seed_same_plan_other_seed_other_plan() {
     let draw = |seed| {
         let mut planner = Planner::new(&rig).unwrap();
         planner
-            .stratified(12, seed, &cov.targets(12), |p, c| cov.cells(Vec3::from_array(p), c))
+            .stratified(12, seed, &cov.targets(12), |p, c| {
+                cov.cells(Vec3::from_array(p), c)
+            })
             .unwrap()
             .waypoints
     };
@@ -89,7 +105,12 @@ fn list_reports_every_bad_point() {
     let mut planner = Planner::new(&rig).unwrap();
     // 0: fine; 1: beyond reach; 2: inside array 0's keep-out box; 3: fine.
     let bad = planner
-        .list(&[[0.95, 0.55, 0.25], [1.45, 0.9, 0.2], [1.15, 0.5, 0.2], [0.6, 0.45, 0.3]])
+        .list(&[
+            [0.95, 0.55, 0.25],
+            [1.45, 0.9, 0.2],
+            [1.15, 0.5, 0.2],
+            [0.6, 0.45, 0.3],
+        ])
         .unwrap_err();
     let idx: Vec<usize> = bad.iter().map(|(i, _)| *i).collect();
     assert_eq!(idx, vec![1, 2]);
