@@ -1,6 +1,9 @@
 //! End-to-end tests of the `scensory` binary: exit codes, the stdout/stderr split and the JSON
 //! shapes scripts rely on.
 
+// Test helpers may panic: a failed fixture is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use serde_json::Value;
 use std::path::Path;
 use std::process::{Command, Output};

@@ -1,6 +1,9 @@
 //! The example rig's stratified plan: coverage of every array's bins and band, and an
 //! independent re-check that every waypoint and every move is clear.
 
+// Test helpers may panic: a failed fixture is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use scensory_arm::{Planner, Rig, Workcell};
 use scensory_labeling::{ArrayPose, Coverage, DirectionBin, LabelRules, PointLabel, Vec3};
 

@@ -1,6 +1,9 @@
 //! Labels are properties of the array-source pair, not of where the pair stands in the testbed:
 //! moving both by one rigid yaw + translation must leave bearing, bin and distance unchanged.
 
+// Test helpers may panic: a failed fixture is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use proptest::prelude::*;
 use scensory_labeling::{
     ArrayPose, DirectionBin, LabelRules, Vec3, WindowLabel, axis_clearance_rad,
