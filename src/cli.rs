@@ -29,7 +29,7 @@ pub enum Command {
     /// Ask the WidowX 200 model: forward and inverse kinematics.
     #[command(subcommand)]
     Arm(ArmCommand),
-    /// Generate reachable, collision-free waypoints and show what each array would see.
+    /// Generate reachable, collision-free waypoints and show what each array would see
     ///
     /// Every waypoint holds the dish level, within joint limits, clear of the floor, walls,
     /// ceiling, the arrays' keep-out boxes and the arm's base; every move between them is
