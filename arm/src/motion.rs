@@ -202,10 +202,10 @@ mod tests {
     }
 
     #[test]
-    fn trapezoid_by_hand() {
+    fn trapezoid_by_hand() -> Result<()> {
         // Waist travels 2 rad at <= 1 rad/s, <= 2 rad/s^2: d_v = 2, d_a = 1 <= 4, so
         // T = 2 + 1/2 = 2.5 s and ta = 0.5 s (peak 1 rad/s, accel 2 rad/s^2).
-        let m = Move::plan(Joints::HOME, Joints([2.0, 0.0, 0.0, 0.0, 0.0]), &limits()).unwrap();
+        let m = Move::plan(Joints::HOME, Joints([2.0, 0.0, 0.0, 0.0, 0.0]), &limits())?;
         assert_eq!((m.duration_s, m.accel_s), (2.5, 0.5));
         assert!((m.peak_velocity_rad_s()[0] - 1.0).abs() < 1e-12);
         assert!((m.progress(1.25) - 0.5).abs() < 1e-12);
@@ -213,37 +213,40 @@ mod tests {
         assert_eq!(m.progress(2.5), 1.0);
         // At ta: area of the accel ramp = 0.5 * 1 * 0.5 = 0.25 rad of 2 -> 0.125.
         assert!((m.progress(0.5) - 0.125).abs() < 1e-12);
+        Ok(())
     }
 
     #[test]
-    fn slowest_joint_sets_the_pace() {
+    fn slowest_joint_sets_the_pace() -> Result<()> {
         // Shoulder at 0.5 rad/s moving 1 rad dominates the waist moving 1.5 rad at 1 rad/s.
-        let m = Move::plan(Joints::HOME, Joints([1.5, 1.0, 0.0, 0.0, 0.0]), &limits()).unwrap();
+        let m = Move::plan(Joints::HOME, Joints([1.5, 1.0, 0.0, 0.0, 0.0]), &limits())?;
         // d_v = max(1.5, 2) = 2, d_a = max(0.75, 0.5) = 0.75 -> T = 2 + 0.375 = 2.375 s.
         assert_eq!(m.duration_s, 2.375);
         let v = m.peak_velocity_rad_s();
         assert!(v[1] <= 0.5 + 1e-9 && v[0] <= 1.0 + 1e-9);
+        Ok(())
     }
 
     #[test]
-    fn short_moves_are_triangles_and_minimum_applies() {
+    fn short_moves_are_triangles_and_minimum_applies() -> Result<()> {
         // 0.02 rad: d_a = 0.01 > d_v^2 = 0.0004 -> triangle, T = 2 sqrt(0.01) = 0.2 s.
-        let m = Move::plan(Joints::HOME, Joints([0.02, 0.0, 0.0, 0.0, 0.0]), &limits()).unwrap();
+        let m = Move::plan(Joints::HOME, Joints([0.02, 0.0, 0.0, 0.0, 0.0]), &limits())?;
         assert_eq!((m.duration_s, m.accel_s), (0.2, 0.1));
         let mut l = limits();
         l.min_duration_s = 1.5;
-        let m = Move::plan(Joints::HOME, Joints([0.02, 0.0, 0.0, 0.0, 0.0]), &l).unwrap();
+        let m = Move::plan(Joints::HOME, Joints([0.02, 0.0, 0.0, 0.0, 0.0]), &l)?;
         assert_eq!((m.duration_s, m.accel_s), (1.5, 0.75));
-        let still = Move::plan(Joints::HOME, Joints::HOME, &limits()).unwrap();
+        let still = Move::plan(Joints::HOME, Joints::HOME, &limits())?;
         assert_eq!(still.joints_at(0.3), Joints::HOME);
+        Ok(())
     }
 
     #[test]
-    fn limits_hold_after_millisecond_rounding() {
+    fn limits_hold_after_millisecond_rounding() -> Result<()> {
         let l = limits();
         for k in 1..200 {
             let travel = k as f64 * 0.0137;
-            let m = Move::plan(Joints::HOME, Joints([travel, 0.0, 0.0, 0.0, 0.0]), &l).unwrap();
+            let m = Move::plan(Joints::HOME, Joints([travel, 0.0, 0.0, 0.0, 0.0]), &l)?;
             let cruise = m.duration_s - m.accel_s;
             assert!(m.accel_s <= m.duration_s / 2.0 + 1e-12);
             assert!(travel / cruise <= 1.0 + 1e-9, "velocity at {travel}");
@@ -252,17 +255,19 @@ mod tests {
                 "accel at {travel}"
             );
         }
+        Ok(())
     }
 
     #[test]
-    fn path_steps_are_bounded_and_end_exactly() {
+    fn path_steps_are_bounded_and_end_exactly() -> Result<()> {
         let to = Joints([1.0, -0.3, 0.2, 0.1, 0.0]);
-        let m = Move::plan(Joints::HOME, to, &limits()).unwrap();
+        let m = Move::plan(Joints::HOME, to, &limits())?;
         let pts: Vec<_> = m.path(0.02).collect();
         assert_eq!(pts.len(), 51);
-        assert_eq!(*pts.last().unwrap(), to);
+        assert_eq!(pts.last(), Some(&to));
         for w in pts.windows(2) {
             assert!(w[0].max_abs_diff(&w[1]) <= 0.02 + 1e-12);
         }
+        Ok(())
     }
 }

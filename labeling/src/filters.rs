@@ -181,17 +181,18 @@ mod tests {
     }
 
     #[test]
-    fn stable_needs_seven_seconds_of_history() {
+    fn stable_needs_seven_seconds_of_history() -> Result<()> {
         let rule = StablePose::PAPER;
         let (t, p) = series(100, 100_000_000, |_| Vec3::new(0.5, 0.5, 0.2));
         // Sample 69 is at 6.9 s: the history does not reach 7 s back.
-        assert!(!rule.is_stable(&t, &p, 69).unwrap());
+        assert!(!rule.is_stable(&t, &p, 69)?);
         // Sample 70 is at 7.0 s: history starts exactly at t - 7 s.
-        assert!(rule.is_stable(&t, &p, 70).unwrap());
+        assert!(rule.is_stable(&t, &p, 70)?);
+        Ok(())
     }
 
     #[test]
-    fn stable_rejects_movement_of_five_cm_or_more_inside_the_span() {
+    fn stable_rejects_movement_of_five_cm_or_more_inside_the_span() -> Result<()> {
         let rule = StablePose::PAPER;
         // Source jumps 4.9 cm at 2 s: still stable. Jumps 5.0 cm: not.
         let jump = |d: f64| {
@@ -200,11 +201,12 @@ mod tests {
             })
         };
         let (t, p) = jump(0.049);
-        assert!(rule.is_stable(&t, &p, 80).unwrap());
+        assert!(rule.is_stable(&t, &p, 80)?);
         let (t, p) = jump(0.05);
-        assert!(!rule.is_stable(&t, &p, 80).unwrap());
+        assert!(!rule.is_stable(&t, &p, 80)?);
         // At 9.9 s the span starts at 2.9 s, after the jump: the move no longer counts.
-        assert!(rule.is_stable(&t, &p, 99).unwrap());
+        assert!(rule.is_stable(&t, &p, 99)?);
+        Ok(())
     }
 
     #[test]
