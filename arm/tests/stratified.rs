@@ -15,11 +15,7 @@ fn coverage(rig: &Rig) -> Coverage {
         .iter()
         .map(|m| ArrayPose::new(m.id, Vec3::from_array(m.position_m), m.yaw_rad))
         .collect();
-    Coverage::new(
-        arrays,
-        LabelRules::default().with_boundary_deg(12.0).unwrap(),
-        5,
-    )
+    Coverage::for_planning(arrays)
 }
 
 #[test]

@@ -61,7 +61,23 @@ pub struct Coverage {
     distance_slices: usize,
 }
 
+/// Waypoints keep this far from bin boundaries (deg): the dataset's 10 deg plus a margin for
+/// the arm's 5-8 mm accuracy, so a planned bin survives the boundary filter.
+pub const PLANNING_BOUNDARY_DEG: f64 = 12.0;
+/// Equal slices of the distance band a waypoint planner balances.
+pub const PLANNING_DISTANCE_SLICES: usize = 5;
+
 impl Coverage {
+    /// The coverage waypoint planners balance: the paper's band, a boundary margin of
+    /// [`PLANNING_BOUNDARY_DEG`] and [`PLANNING_DISTANCE_SLICES`] slices.
+    pub fn for_planning(arrays: Vec<ArrayPose>) -> Self {
+        let rules = LabelRules {
+            boundary_rad: PLANNING_BOUNDARY_DEG.to_radians(),
+            ..LabelRules::default()
+        };
+        Self::new(arrays, rules, PLANNING_DISTANCE_SLICES)
+    }
+
     /// Coverage over `arrays`; `rules.boundary_rad` may be set wider than the dataset's so
     /// waypoints keep a margin from bin boundaries. At least one distance slice is used.
     pub fn new(arrays: Vec<ArrayPose>, rules: LabelRules, distance_slices: usize) -> Self {

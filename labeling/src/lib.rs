@@ -41,7 +41,7 @@ mod frames;
 mod window;
 
 pub use bins::{BedBins, DirectionBin, axis_clearance_rad, bearing_rad};
-pub use coverage::{Coverage, PointLabel};
+pub use coverage::{Coverage, PLANNING_BOUNDARY_DEG, PLANNING_DISTANCE_SLICES, PointLabel};
 pub use filters::{DistanceBand, LabelRules, StablePose};
 pub use frames::{ArrayPose, Vec3};
 pub use window::WindowLabel;

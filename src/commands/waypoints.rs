@@ -10,12 +10,6 @@ use scensory_arm::Planner;
 use scensory_labeling::{Coverage, DirectionBin, LabelRules, PointLabel, Vec3};
 use serde::Serialize;
 
-/// Waypoints keep this far from bin boundaries (deg): the dataset's 10 deg plus a margin for
-/// the arm's 5-8 mm accuracy.
-const PLANNING_BOUNDARY_DEG: f64 = 12.0;
-/// Slices of the distance band the stratified generator balances.
-const DISTANCE_SLICES: usize = 5;
-
 #[derive(Serialize)]
 struct ArrayView {
     id: u8,
@@ -75,8 +69,7 @@ pub fn run(args: WaypointsArgs) -> Result<Outcome> {
     let rig = load_rig(&args.rig)?;
     let mut planner = Planner::new(&rig)?;
     let dataset_rules = LabelRules::default();
-    let planning_rules = dataset_rules.with_boundary_deg(PLANNING_BOUNDARY_DEG)?;
-    let coverage = Coverage::new(array_poses(&rig), planning_rules, DISTANCE_SLICES);
+    let coverage = Coverage::for_planning(array_poses(&rig));
 
     let mut reachable_cells = None;
     let mut skipped = None;
@@ -157,7 +150,7 @@ pub fn run(args: WaypointsArgs) -> Result<Outcome> {
         .enumerate()
         .map(|(ai, a)| {
             let mut bins = [0; 4];
-            let mut slices = vec![0; DISTANCE_SLICES];
+            let mut slices = vec![0; coverage.distance_slices()];
             let (mut lo, mut hi, mut in_band) = (f64::INFINITY, 0.0f64, 0);
             for w in &views {
                 let v = &w.arrays[ai];
