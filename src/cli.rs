@@ -42,6 +42,64 @@ pub enum Command {
     ///   scensory waypoints --generator list --point 0.95,0.55,0.25 --point 0.6,0.4,0.2
     #[command(verbatim_doc_comment)]
     Waypoints(WaypointsArgs),
+    /// The simulated testbed: probe what the twin's arrays read.
+    #[command(subcommand)]
+    Sim(SimCommand),
+}
+
+/// Simulator commands.
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// Hold a source at a point (or none) and record all arrays' nine channels at 10 Hz
+    ///
+    /// Compare the twin with your own rig: the same placement gives the same readings for the
+    /// same seed. Without --csv it prints, per array, the clean-air baseline (the last 5 s before
+    /// the source is placed, else the first sample), the peak excursion of each gas channel and
+    /// the humidity/temperature range. With --csv every sample goes to stdout, with a header.
+    ///
+    /// Species: x510, p_toxicarium, p513, t508, b_adusta (or `none`).
+    ///
+    /// Examples:
+    ///   scensory sim probe --species p513 --at 0.95,0.55,0.25 --seconds 60 --purge-first
+    ///   scensory sim probe --species none --seconds 600 --csv > clean-air.csv
+    ///   scensory sim probe --script examples/probe.toml --csv > probe.csv
+    #[command(verbatim_doc_comment)]
+    Probe(ProbeArgs),
+}
+
+/// `sim probe` arguments.
+#[derive(Debug, Args)]
+pub struct ProbeArgs {
+    #[command(flatten)]
+    pub rig: RigArg,
+    /// A scripted run (TOML: purge_s, baseline_s, species, [[point]] at + dwell_s, [sim]);
+    /// replaces --species/--at/--seconds/--purge-first.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["species", "at", "seconds", "purge_first"])]
+    pub script: Option<PathBuf>,
+    /// Species id of the source, or `none` for clean air.
+    #[arg(long, value_name = "ID")]
+    pub species: Option<String>,
+    /// Source position X,Y,Z in `bed` (m).
+    #[arg(long, value_name = "X,Y,Z", value_parser = point)]
+    pub at: Option<[f64; 3]>,
+    /// How long to hold the source (s).
+    #[arg(long, default_value_t = 60.0, value_parser = finite)]
+    pub seconds: f64,
+    /// Purge with the fan for 5 min and wait 30 s of clean air before placing the source.
+    #[arg(long)]
+    pub purge_first: bool,
+    /// Master seed (overrides the script's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Simulator config (TOML, a `[sim]` table); a script's own `[sim]` wins over it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Write every sample as CSV (header row first) to stdout.
+    #[arg(long, conflicts_with = "json")]
+    pub csv: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Where a rig file comes from.

@@ -288,3 +288,129 @@ fn help_teaches() {
     let o = scensory(&["arm", "ik", "--help"]);
     assert!(stdout(&o).contains("exit code 3"));
 }
+
+#[test]
+fn sim_probe_csv_has_a_header_and_every_array_at_10_hz() {
+    let o = scensory(&[
+        "sim",
+        "probe",
+        "--species",
+        "p513",
+        "--at",
+        "0.95,0.55,0.25",
+        "--seconds",
+        "3",
+        "--seed",
+        "4",
+        "--csv",
+    ]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let text = stdout(&o);
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "t_s,phase,array,mq3,mq7,mq135,mq136,mq138,tgs2602,hcho,humidity,temperature,\
+         source_x_m,source_y_m,source_z_m"
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 30 * 6, "3 s x 10 Hz x 6 arrays");
+    assert!(rows.iter().all(|r| r.len() == 15 && r[1] == "present"));
+    assert!(rows.iter().all(|r| {
+        r[3..12]
+            .iter()
+            .all(|v| v.parse::<f64>().unwrap().is_finite())
+    }));
+    assert_eq!(rows[0][12..], ["0.9500", "0.5500", "0.2500"]);
+    // Same seed, same bytes.
+    let again = scensory(&[
+        "sim",
+        "probe",
+        "--species",
+        "p513",
+        "--at",
+        "0.95,0.55,0.25",
+        "--seconds",
+        "3",
+        "--seed",
+        "4",
+        "--csv",
+    ]);
+    assert_eq!(o.stdout, again.stdout);
+}
+
+#[test]
+fn sim_probe_summary_json_and_clean_air() {
+    let o = scensory(&[
+        "sim",
+        "probe",
+        "--species",
+        "none",
+        "--seconds",
+        "5",
+        "--json",
+    ]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let v = json(&o);
+    let arrays = v["arrays"].as_array().unwrap();
+    assert_eq!(arrays.len(), 6);
+    for a in arrays {
+        assert_eq!(a["samples"], 50);
+        let h = a["humidity_pct"].as_array().unwrap();
+        assert!(h[0].as_f64().unwrap() >= 10.0 && h[1].as_f64().unwrap() <= 21.0);
+    }
+}
+
+#[test]
+fn sim_probe_script_runs_the_example() {
+    let o = scensory(&["sim", "probe", "--script", "examples/probe.toml"]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(
+        text.contains("p513, seed 7") && text.contains("tgs2602"),
+        "{text}"
+    );
+}
+
+#[test]
+fn sim_probe_bad_input_exits_non_zero_with_a_clear_message() {
+    let o = scensory(&[
+        "sim",
+        "probe",
+        "--species",
+        "p_notatum",
+        "--at",
+        "0.9,0.5,0.3",
+    ]);
+    assert_eq!(code(&o), 1);
+    assert!(stderr(&o).contains("unknown species `p_notatum`") && stderr(&o).contains("b_adusta"));
+    let o = scensory(&["sim", "probe", "--species", "p513", "--at", "1.7,0.5,0.3"]);
+    assert_eq!(code(&o), 1);
+    assert!(stderr(&o).contains("outside the testbed"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("at[0]"), "{}", stderr(&o));
+    let o = scensory(&["sim", "probe", "--species", "p513", "--at", "0.9,north,0.3"]);
+    assert_eq!(code(&o), 2);
+    assert!(
+        stderr(&o).contains("`north` is not a number"),
+        "{}",
+        stderr(&o)
+    );
+    let o = scensory(&["sim", "probe", "--species", "p513"]);
+    assert_eq!(code(&o), 1);
+    assert!(stderr(&o).contains("--at"), "{}", stderr(&o));
+    let o = scensory(&["sim", "probe", "--seconds", "nan"]);
+    assert_eq!(code(&o), 2);
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "species = \"t508\"\n[[point]]\nat = [0.9, 0.5]\ndwell_s = 5\n",
+    )
+    .unwrap();
+    let o = scensory(&["sim", "probe", "--script", bad.to_str().unwrap()]);
+    assert_eq!(code(&o), 1);
+    assert!(stderr(&o).contains("bad.toml"), "{}", stderr(&o));
+    std::fs::write(&bad, "[sim]\ndifficulty = 3\n").unwrap();
+    let o = scensory(&["sim", "probe", "--script", bad.to_str().unwrap()]);
+    assert_eq!(code(&o), 1);
+    assert!(stderr(&o).contains("sim.difficulty"), "{}", stderr(&o));
+}

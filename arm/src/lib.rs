@@ -81,20 +81,21 @@ pub enum ArmError {
         message: String,
     },
     /// A config value that is invalid, in a named file.
-    #[error("{file}: {source}")]
+    // The inner error is part of the message, not a `source`: `{:#}` chains would say it twice.
+    #[error("{file}: {error}")]
     InFile {
         /// The file.
         file: String,
         /// The error.
-        source: Box<ArmError>,
+        error: Box<ArmError>,
     },
     /// A file could not be read.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: String,
         /// The OS error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A plan could not be made.
     #[error("plan: {0}")]
@@ -113,7 +114,7 @@ impl ArmError {
             e @ (ArmError::Io { .. } | ArmError::InFile { .. }) => e,
             e => ArmError::InFile {
                 file,
-                source: Box::new(e),
+                error: Box::new(e),
             },
         }
     }

@@ -295,7 +295,7 @@ impl Rig {
     pub fn load(path: &Path) -> Result<Rig> {
         let text = std::fs::read_to_string(path).map_err(|e| ArmError::Io {
             path: path.display().to_string(),
-            source: e,
+            error: e,
         })?;
         Self::from_toml(&text).map_err(|e| e.in_file(path))
     }

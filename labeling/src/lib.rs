@@ -38,12 +38,14 @@ mod bins;
 mod coverage;
 mod filters;
 mod frames;
+mod time;
 mod window;
 
 pub use bins::{BedBins, DirectionBin, axis_clearance_rad, bearing_rad};
 pub use coverage::{Coverage, PLANNING_BOUNDARY_DEG, PLANNING_DISTANCE_SLICES, PointLabel};
 pub use filters::{DistanceBand, LabelRules, StablePose};
 pub use frames::{ArrayPose, Vec3};
+pub use time::{CHANNELS, GAS_CHANNELS, HUMIDITY, TEMPERATURE, Timestamp};
 pub use window::WindowLabel;
 
 /// Errors from labeling; every variant says which input was wrong.

@@ -1,6 +1,7 @@
 //! One module per command; `run` dispatches.
 
 mod arm;
+mod sim;
 mod waypoints;
 
 use crate::Outcome;
@@ -17,6 +18,7 @@ pub fn run(cli: Cli) -> Result<Outcome> {
     match cli.command {
         Command::Arm(cmd) => arm::run(cmd),
         Command::Waypoints(args) => waypoints::run(args),
+        Command::Sim(cmd) => sim::run(cmd),
     }
 }
 

@@ -1,0 +1,85 @@
+//! Collection for the Scensory testbed: the hardware seams the run engine talks to
+//! ([`rig`]: arm, array links, fan, operator; [`clock`]: real and simulated time) and the
+//! simulated testbed behind them ([`sim`]).
+//!
+//! The run engine knows only the traits in [`rig`] and a [`clock::Clock`]; the simulated backends
+//! implement the same traits on a [`clock::SimClock`], so a campaign runs unchanged on the real
+//! rig, on the twin, and in CI. This crate does not parse the command line or print: the CLI
+//! renders what it returns.
+
+pub mod clock;
+pub mod rig;
+pub mod sim;
+
+use std::path::{Path, PathBuf};
+
+/// What can go wrong in collection.
+#[derive(Debug, thiserror::Error)]
+pub enum CollectorError {
+    /// A config value is out of range or inconsistent; `field` is its path (e.g.
+    /// `sim.emission.kappa`).
+    #[error("{field}: {reason}")]
+    InvalidValue {
+        /// Dotted path of the offending field.
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A TOML file did not parse.
+    #[error("{}: {message}", file.display())]
+    Parse {
+        /// The file.
+        file: PathBuf,
+        /// The parser's message (with line and column).
+        message: String,
+    },
+    /// An error inside a named file. (The inner error is part of the message, not a `source`:
+    /// `{:#}` chains would say it twice.)
+    #[error("{}: {error}", file.display())]
+    InFile {
+        /// The file.
+        file: PathBuf,
+        /// The error.
+        error: Box<CollectorError>,
+    },
+    /// Reading a file failed.
+    #[error("{}: {error}", file.display())]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The OS error.
+        error: std::io::Error,
+    },
+    /// A species id the simulator has no emission profile for.
+    #[error("unknown species `{id}` (known: {known})")]
+    UnknownSpecies {
+        /// The id given.
+        id: String,
+        /// The ids the simulator knows, comma-separated.
+        known: String,
+    },
+    /// The rig refused or failed a command.
+    #[error(transparent)]
+    Rig(#[from] rig::RigError),
+    /// The arm model failed (URDF, kinematics, timing).
+    #[error(transparent)]
+    Arm(#[from] scensory_arm::ArmError),
+}
+
+impl CollectorError {
+    /// Wraps this error as coming from `file` (unless it already names a file).
+    pub fn in_file(self, file: &Path) -> CollectorError {
+        match self {
+            e @ (CollectorError::Parse { .. }
+            | CollectorError::Io { .. }
+            | CollectorError::InFile { .. }) => e,
+            e => CollectorError::InFile {
+                file: file.to_path_buf(),
+                error: Box::new(e),
+            },
+        }
+    }
+}
+
+/// Result with [`CollectorError`].
+pub type Result<T, E = CollectorError> = std::result::Result<T, E>;

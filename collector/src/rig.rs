@@ -1,0 +1,109 @@
+//! The rig's hardware seams (DESIGN section 4): the run engine drives an [`Arm`], reads
+//! [`ArrayLink`]s, switches a [`Fan`] and asks an [`Operator`] to mount and remove the sample,
+//! and knows nothing else of hardware. Each trait has a real backend (servo bus, serial links,
+//! relay, a person at a prompt) and a simulated one ([`crate::sim`]).
+//!
+//! Calls never block for long: a move is started and then watched through [`Arm::state`];
+//! samples arrive in the background and are drained by [`ArrayLink::poll`]. Waiting is the
+//! engine's business, through its clock.
+
+use scensory_arm::Joints;
+use scensory_labeling::Timestamp;
+
+/// One sample of one array: the nine channels in DESIGN section 3's order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Array id.
+    pub array_id: u8,
+    /// The firmware's sequence number (gaps mean lost samples).
+    pub seq: u32,
+    /// When the host received it.
+    pub stamp: Timestamp,
+    /// `mq3, mq7, mq135, mq136, mq138, tgs2602, hcho, humidity, temperature`.
+    pub values: [f64; 9],
+}
+
+/// The arm's measured joint state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmState {
+    /// When it was read.
+    pub stamp: Timestamp,
+    /// Joint positions (rad), in `scensory_arm::JOINT_NAMES` order.
+    pub positions: Joints,
+    /// Joint velocities (rad/s).
+    pub velocities: [f64; 5],
+    /// Whether a move is in progress.
+    pub moving: bool,
+    /// Whether the servos hold torque.
+    pub torque: bool,
+}
+
+/// What the operator is asked to mount.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoadRequest {
+    /// Trial id (for the prompt and the record).
+    pub trial_id: String,
+    /// Species id (DESIGN section 3), e.g. `p513`.
+    pub species: String,
+    /// The physical sample (plate) id.
+    pub sample_id: String,
+    /// Culture age (days), if known.
+    pub culture_age_days: Option<f64>,
+}
+
+/// A rig command that was refused or failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RigError {
+    /// The command would be unsafe in the rig's current state.
+    #[error("refused: {0}")]
+    Unsafe(String),
+    /// The command is invalid (bad target, bad duration, unknown sample).
+    #[error("invalid command: {0}")]
+    Invalid(String),
+    /// The device did not answer or reported a fault.
+    #[error("device fault: {0}")]
+    Fault(String),
+}
+
+/// A WidowX-style arm driven by time-based joint moves.
+pub trait Arm {
+    /// Starts a move to `target` that takes `duration_s`, accelerating for `accel_s` at each end
+    /// (the servos' time-based profile); returns at once.
+    fn move_to(&mut self, target: Joints, duration_s: f64, accel_s: f64) -> Result<(), RigError>;
+
+    /// Reads the joint state.
+    fn state(&mut self) -> Result<ArmState, RigError>;
+
+    /// Holds (`true`) or releases (`false`) torque. Releasing is refused anywhere but the sleep
+    /// pose, where the arm rests on its own.
+    fn set_torque(&mut self, on: bool) -> Result<(), RigError>;
+}
+
+/// One sensor array's stream.
+pub trait ArrayLink {
+    /// The array's id.
+    fn array_id(&self) -> u8;
+
+    /// Every sample received since the last call, oldest first.
+    fn poll(&mut self) -> Result<Vec<Sample>, RigError>;
+}
+
+/// The exhaust fan.
+pub trait Fan {
+    /// Switches the fan on or off.
+    fn set(&mut self, on: bool) -> Result<(), RigError>;
+
+    /// Whether it is on.
+    fn is_on(&self) -> bool;
+}
+
+/// Whoever mounts and removes the sample: a person at a prompt on the real rig, a simulated
+/// operator in the twin. The dish is in the box only between [`Operator::load`] and
+/// [`Operator::unload`].
+pub trait Operator {
+    /// Mounts the requested sample, uncovered, on the arm's dish holder and closes the box.
+    fn load(&mut self, request: &LoadRequest) -> Result<(), RigError>;
+
+    /// Removes (or covers) the sample and closes the box.
+    fn unload(&mut self) -> Result<(), RigError>;
+}

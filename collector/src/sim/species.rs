@@ -1,0 +1,135 @@
+//! The five species' emission profiles (`sim-physics.md` section 3.2): mean secondary-metabolite
+//! mixtures over six compound classes and relative total emission. The numbers are engineering
+//! estimates informed by the literature; they place the two Penicillia and Xylaria close
+//! together and Trichoderma and B. adusta apart, which is the confusion the paper reports.
+
+use crate::{CollectorError, Result};
+
+/// Compound classes, in the order of every 6-vector in the simulator.
+pub const CLASSES: [&str; 6] = ["ALC", "KET", "SUL", "ALD", "ARO", "TER"];
+
+/// Number of compound classes.
+pub const K: usize = 6;
+
+/// Index of alcohols.
+pub const ALC: usize = 0;
+/// Index of ketones/lactones.
+pub const KET: usize = 1;
+/// Index of sulfur volatiles.
+pub const SUL: usize = 2;
+/// Index of aliphatic aldehydes.
+pub const ALD: usize = 3;
+/// Index of aromatics.
+pub const ARO: usize = 4;
+/// Index of terpenes.
+pub const TER: usize = 5;
+
+/// Molar mass (g/mol) of a representative compound per class, to turn kg/m^3 into ppm:
+/// ethanol/isopentanol, 3-octanone/6PP, DMDS, acetaldehyde/hexanal, benzaldehyde/anisyl,
+/// sesquiterpenes/geosmin.
+pub const MOLAR_MASS: [f64; K] = [60.0, 130.0, 94.0, 60.0, 115.0, 190.0];
+
+/// The primary-metabolism part every culture shares (ethanol and acetaldehyde).
+pub const PRIMARY: [f64; K] = [0.7, 0.0, 0.0, 0.3, 0.0, 0.0];
+
+/// A species the simulator can emit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Species {
+    /// Id as in DESIGN section 3.
+    pub id: &'static str,
+    /// Display name.
+    pub name: &'static str,
+    /// Mean secondary mixture (sums to 1), in [`CLASSES`] order.
+    pub mixture: [f64; K],
+    /// Median total emission relative to the Penicillia.
+    pub relative_emission: f64,
+}
+
+/// The paper's five isolates.
+pub const SPECIES: [Species; 5] = [
+    Species {
+        id: "x510",
+        name: "Xylaria cubensis 510",
+        mixture: [0.37, 0.16, 0.05, 0.09, 0.14, 0.19],
+        relative_emission: 0.8,
+    },
+    Species {
+        id: "p_toxicarium",
+        name: "Penicillium toxicarium",
+        mixture: [0.42, 0.15, 0.04, 0.09, 0.08, 0.22],
+        relative_emission: 1.0,
+    },
+    Species {
+        id: "p513",
+        name: "Penicillium sp. 513",
+        mixture: [0.40, 0.16, 0.05, 0.08, 0.10, 0.21],
+        relative_emission: 1.0,
+    },
+    Species {
+        id: "t508",
+        name: "Trichoderma sp. 508",
+        mixture: [0.28, 0.36, 0.03, 0.06, 0.07, 0.20],
+        relative_emission: 1.6,
+    },
+    Species {
+        id: "b_adusta",
+        name: "Bjerkandera adusta",
+        mixture: [0.24, 0.08, 0.07, 0.14, 0.37, 0.10],
+        relative_emission: 0.7,
+    },
+];
+
+impl Species {
+    /// The species with this id.
+    pub fn by_id(id: &str) -> Result<&'static Species> {
+        SPECIES
+            .iter()
+            .find(|s| s.id == id)
+            .ok_or_else(|| CollectorError::UnknownSpecies {
+                id: id.to_string(),
+                known: SPECIES.map(|s| s.id).join(", "),
+            })
+    }
+}
+
+/// L1 distance between two mixtures.
+pub fn l1(a: &[f64; K], b: &[f64; K]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mixtures_are_distributions_with_the_documented_distances() {
+        for s in &SPECIES {
+            assert!(
+                (s.mixture.iter().sum::<f64>() - 1.0).abs() < 1e-9,
+                "{}",
+                s.id
+            );
+        }
+        let m = |id| Species::by_id(id).map(|s| s.mixture);
+        let (pt, p5, x, b) = (
+            m("p_toxicarium").unwrap_or_default(),
+            m("p513").unwrap_or_default(),
+            m("x510").unwrap_or_default(),
+            m("b_adusta").unwrap_or_default(),
+        );
+        assert!((l1(&pt, &p5) - 0.08).abs() < 1e-9);
+        assert!((l1(&p5, &x) - 0.10).abs() < 1e-9);
+        assert!((l1(&pt, &x) - 0.16).abs() < 1e-9);
+        assert!(l1(&pt, &p5) < l1(&pt, &b) && l1(&pt, &p5) < l1(&p5, &b));
+    }
+
+    #[test]
+    fn unknown_species_lists_the_known_ones() {
+        let e = Species::by_id("p_notatum").map(|s| s.id);
+        let msg = e.err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(
+            msg.contains("p_notatum") && msg.contains("b_adusta"),
+            "{msg}"
+        );
+    }
+}
