@@ -228,3 +228,23 @@ fn unsafe_and_invalid_commands_are_refused() {
     assert!(fan.is_on());
     assert!(sim.with_world(|w| w.fan_on()).unwrap());
 }
+
+/// FNV-1a over the bits of every value of the example probe script (`examples/probe.toml`).
+/// It pins the simulator's output across platforms and dependency updates (libm, ChaCha): a
+/// change here is a change to every simulated dataset. If a model change is intended, replace
+/// the constant with the value the failure prints, and say so in the commit.
+const GOLDEN: u64 = 0x36a2_6d06_d958_b7f9;
+
+#[test]
+fn the_example_probe_is_bit_stable() {
+    let script = ProbeScript::from_toml(include_str!("../../examples/probe.toml")).unwrap();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for r in script.collect(&rig()).unwrap() {
+        for v in r.values {
+            for b in v.to_bits().to_le_bytes() {
+                h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01B3);
+            }
+        }
+    }
+    assert_eq!(h, GOLDEN, "simulator output changed: new hash {h:#018x}");
+}

@@ -106,7 +106,6 @@ pub struct World {
     carrier: Carrier,
     culture: Option<Culture>,
     dish_pos: Option<[f64; 3]>,
-    trials: u64,
     day: u64,
     shadow: f64,
 }
@@ -251,7 +250,6 @@ impl World {
             carrier: Carrier::Arm,
             culture: None,
             dish_pos: None,
-            trials: 0,
             day: 0,
         };
         world.start_day(0);
@@ -266,6 +264,11 @@ impl World {
     /// The simulated time.
     pub fn now(&self) -> Timestamp {
         self.start.plus_ns(self.steps * DT_NS)
+    }
+
+    /// The campaign day in force.
+    pub fn day(&self) -> u64 {
+        self.day
     }
 
     /// The config in force.
@@ -348,7 +351,12 @@ impl World {
     /// The operator opens the box, mounts `request`'s culture on the arm's holder, takes the lid
     /// off and closes the box.
     pub fn load(&mut self, request: &LoadRequest) -> std::result::Result<(), RigError> {
-        self.mount(&request.species, &request.sample_id, Carrier::Arm)
+        self.mount(
+            &request.species,
+            &request.sample_id,
+            &request.trial_id,
+            Carrier::Arm,
+        )
     }
 
     /// The operator opens the box and removes the culture.
@@ -361,12 +369,14 @@ impl World {
         Ok(())
     }
 
-    /// Places a culture of `species` on a stand at `at` (the probe's way to hold a source).
+    /// Places a culture of `species` on a stand at `at` (the probe's way to hold a source); its
+    /// trial draws are keyed by `sample_id`.
     pub fn place(&mut self, species: &str, sample_id: &str, at: [f64; 3]) -> Result<()> {
         self.check_inside(at)?;
         let t = self.time_s();
         self.mount(
             species,
+            sample_id,
             sample_id,
             Carrier::Stand {
                 from: at,
@@ -422,6 +432,7 @@ impl World {
         &mut self,
         species: &str,
         sample_id: &str,
+        trial_id: &str,
         carrier: Carrier,
     ) -> std::result::Result<(), RigError> {
         if self.culture.is_some() {
@@ -434,8 +445,9 @@ impl World {
         let mut plate = Stream::new(self.seed, &[stream::PLATE, hash_name(sample_id)]);
         let v_plate = plate.dirichlet(&sp.mixture, e.kappa_plate);
         let age = plate.between(0.6, 1.4);
-        let mut trial = Stream::new(self.seed, &[stream::TRIAL, self.trials]);
-        self.trials += 1;
+        // Keyed by the trial id, not by how many trials ran before: a resumed campaign draws the
+        // same culture for the same trial.
+        let mut trial = Stream::new(self.seed, &[stream::TRIAL, hash_name(trial_id)]);
         let g = trial.lognormal(e.sigma_e);
         let v_trial = trial.dirichlet(&v_plate, self.config.kappa());
         let phi = trial.between(e.phi[0], e.phi[1]);
