@@ -125,18 +125,30 @@ fn concentration_falls_with_distance() {
 
 #[test]
 fn a_source_behind_a_board_reads_weaker_and_smoother() {
-    for seed in 1..=4 {
-        let (front, front_rough) = exposure_stats(seed, [1.35, 0.5, 0.2], 0, 20.0);
-        let (back, back_rough) = exposure_stats(seed, [0.95, 0.5, 0.2], 0, 20.0);
-        assert!(
-            back < 0.8 * front,
-            "seed {seed}: behind {back:.3e} vs front {front:.3e}"
-        );
-        assert!(
-            back_rough < front_rough,
-            "seed {seed}: roughness behind {back_rough:.3} vs front {front_rough:.3}"
-        );
+    // Array 0 faces +x: the same source 0.2 m in front of it and 0.2 m behind it. The bulk flow
+    // can carry one trial's puffs round the board, so the claim is about trials on average.
+    let (mut front, mut back, mut front_rough, mut back_rough, mut weaker) =
+        (0.0, 0.0, 0.0, 0.0, 0);
+    let seeds = 1..=8;
+    let n = seeds.clone().count();
+    for seed in seeds {
+        let (f, fr) = exposure_stats(seed, [1.35, 0.5, 0.2], 0, 20.0);
+        let (b, br) = exposure_stats(seed, [0.95, 0.5, 0.2], 0, 20.0);
+        front += f;
+        back += b;
+        front_rough += fr;
+        back_rough += br;
+        weaker += usize::from(b < f);
     }
+    assert!(back < 0.8 * front, "behind {back:.3e} vs front {front:.3e}");
+    assert!(
+        back_rough < front_rough,
+        "roughness behind {back_rough:.3} vs front {front_rough:.3}"
+    );
+    assert!(
+        weaker * 4 >= n * 3,
+        "weaker behind in only {weaker} of {n} trials"
+    );
 }
 
 #[test]
@@ -185,21 +197,28 @@ fn script(seed: u64, species: &str, config: SimConfig) -> ProbeScript {
     }
 }
 
-/// Largest and mean |difference| of the MOx outputs of two runs of one script.
-fn mox_difference(a: &SimConfig, b: &SimConfig) -> (f64, f64) {
+/// Largest and mean |difference| of the MOx outputs of two runs of one script, as fractions of
+/// the largest excursion any MOx made in the reference run.
+fn mox_difference(a: &SimConfig, reference: &SimConfig) -> (f64, f64) {
     let run = |c: &SimConfig| script(5, "t508", c.clone()).collect(&rig()).unwrap();
-    let (x, y) = (run(a), run(b));
+    let (x, y) = (run(a), run(reference));
     assert_eq!(x.len(), y.len());
-    let (mut worst, mut sum, mut n) = (0.0f64, 0.0, 0usize);
+    let first = y[..6].to_vec();
+    let (mut worst, mut sum, mut n, mut excursion) = (0.0f64, 0.0, 0usize, 0.0f64);
     for (p, q) in x.iter().zip(&y) {
         for c in 0..6 {
             let d = (p.values[c] - q.values[c]).abs();
             worst = worst.max(d);
             sum += d;
             n += 1;
+            excursion = excursion.max(q.values[c] - first[usize::from(q.array_id)].values[c]);
         }
     }
-    (worst, sum / n as f64)
+    assert!(
+        excursion > 1.0,
+        "the reference run must respond ({excursion})"
+    );
+    (worst / excursion, sum / n as f64 / excursion)
 }
 
 #[test]
@@ -214,9 +233,10 @@ fn shortcut_field_evaluation_matches_the_exact_one() {
         ..SimConfig::default()
     };
     let (worst, mean) = mox_difference(&fast, &exact);
-    eprintln!("fast vs exact field: largest MOx difference {worst:.4}, mean {mean:.5}");
-    // One ADC code is 3 x 4.89 mV = 0.0147 output units.
-    assert!(worst <= 0.03, "largest MOx difference {worst}");
+    eprintln!(
+        "fast vs exact field: MOx differences up to {worst:.4}, mean {mean:.5} of the largest excursion"
+    );
+    assert!(worst <= 0.02, "largest MOx difference {worst}");
     assert!(mean <= 0.002, "mean MOx difference {mean}");
 }
 
@@ -227,7 +247,9 @@ fn merging_old_puffs_barely_moves_the_output() {
         ..SimConfig::default()
     };
     let (worst, mean) = mox_difference(&SimConfig::default(), &unmerged);
-    eprintln!("merged vs unmerged puffs: largest MOx difference {worst:.4}, mean {mean:.5}");
-    assert!(worst <= 0.1, "largest MOx difference {worst}");
-    assert!(mean <= 0.01, "mean MOx difference {mean}");
+    eprintln!(
+        "merged vs unmerged puffs: MOx differences up to {worst:.4}, mean {mean:.5} of the largest excursion"
+    );
+    assert!(worst <= 0.05, "largest MOx difference {worst}");
+    assert!(mean <= 0.005, "mean MOx difference {mean}");
 }

@@ -29,7 +29,7 @@ const RETIRE_AGE_S: f64 = 60.0;
 const MEANDER_M_S: f64 = 0.02;
 const MEANDER_TAU_S: f64 = 1.5;
 /// Puffs older than this (s) may merge when closer than `MERGE_SEPARATION` of their spread.
-const MERGE_AGE_S: f64 = 2.0;
+const MERGE_AGE_S: f64 = 3.0;
 const MERGE_SEPARATION: f64 = 0.5;
 /// Bulk meander time constant (s).
 const BULK_TAU_S: f64 = 10.0;
