@@ -54,6 +54,7 @@ fn default_config_stays_inside_the_real_channel_ranges() {
             t = [t[0].min(r.values[8]), t[1].max(r.values[8])];
         }
     }
+    eprintln!("MOx peak {mox_max:.2}, HCHO peak {hcho_max:.1} ppb, RH {rh:?} %, T {t:?} degC");
     // Real data: baseline-corrected MOx up to about 6, HCHO up to about 31 ppb (maxima over
     // some 340 trial-arrays; these are 90).
     assert!((3.0..=6.5).contains(&mox_max), "MOx peak {mox_max}");
@@ -124,6 +125,7 @@ fn total_signal_magnitude_alone_does_not_identify_the_species() {
         })
         .count();
     let accuracy = correct as f64 / test.len() as f64;
+    eprintln!("nearest centroid on log magnitude: {accuracy:.2} on {} held-out trials", test.len());
     assert!(
         accuracy < 0.40,
         "magnitude alone scores {accuracy:.2} (chance 0.20)"
