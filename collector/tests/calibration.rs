@@ -125,7 +125,10 @@ fn total_signal_magnitude_alone_does_not_identify_the_species() {
         })
         .count();
     let accuracy = correct as f64 / test.len() as f64;
-    eprintln!("nearest centroid on log magnitude: {accuracy:.2} on {} held-out trials", test.len());
+    eprintln!(
+        "nearest centroid on log magnitude: {accuracy:.2} on {} held-out trials",
+        test.len()
+    );
     assert!(
         accuracy < 0.40,
         "magnitude alone scores {accuracy:.2} (chance 0.20)"

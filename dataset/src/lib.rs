@@ -1,0 +1,55 @@
+//! Scensory's data: the recording format (`recording`: one MCAP file per trial, ROS 2 profile,
+//! readable by Foxglove and the stock `mcap`/`mcap-ros2-support` readers). The dataset build
+//! (MCAP -> Parquet) and the versioned store arrive with their issue.
+//!
+//! The recording format is a data contract, so it lives here with the data: the collector
+//! writes through [`recording::Recorder`], and the dataset builder reads recordings without the
+//! run engine or any hardware.
+
+pub mod recording;
+
+use std::path::PathBuf;
+
+/// What can go wrong with recordings.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// A file operation failed.
+    #[error("{}: {error}", file.display())]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The OS error.
+        error: std::io::Error,
+    },
+    /// The MCAP library failed (writing, or reading a damaged file).
+    #[error("{}: MCAP: {message}", file.display())]
+    Mcap {
+        /// The file.
+        file: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// A message did not encode or decode.
+    #[error("{}: topic {topic}, message {index}: {message}", file.display())]
+    Message {
+        /// The file.
+        file: PathBuf,
+        /// The topic.
+        topic: String,
+        /// Index of the message in the file.
+        index: usize,
+        /// What went wrong.
+        message: String,
+    },
+    /// The file is valid MCAP but not a Scensory recording.
+    #[error("{}: {message}", file.display())]
+    Format {
+        /// The file.
+        file: PathBuf,
+        /// What is missing or wrong.
+        message: String,
+    },
+}
+
+/// Result with [`DatasetError`].
+pub type Result<T, E = DatasetError> = std::result::Result<T, E>;
