@@ -5,7 +5,7 @@
 //! clean air with the fan cycling (purge and baseline phases), a culture presented without pause
 //! (the costliest phase: every puff is live), and that again with the exact field evaluation the
 //! shortcuts are measured against.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+#![allow(clippy::print_stdout)]
 
 use scensory_arm::Rig;
 use scensory_collector::sim::{SimConfig, World};
@@ -25,21 +25,26 @@ fn drain(w: &mut World) -> usize {
     (0..w.array_ids().len()).map(|i| w.drain(i).len()).sum()
 }
 
-fn run(label: &str, config: SimConfig, present: bool, seconds: f64) {
-    let rig = Rig::from_toml(include_str!("../../examples/rig.toml")).unwrap();
-    let mut w = World::new(&rig, config, 7, Timestamp::from_ns(0)).unwrap();
+fn run(
+    label: &str,
+    config: SimConfig,
+    present: bool,
+    seconds: f64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let rig = Rig::from_toml(include_str!("../../examples/rig.toml"))?;
+    let mut w = World::new(&rig, config, 7, Timestamp::from_ns(0))?;
     let mut samples = 0;
     let mut puffs = 0usize;
     let mut ticks = 0usize;
     let start = Instant::now();
     if present {
-        w.place("t508", "bench", POINTS[0]).unwrap();
+        w.place("t508", "bench", POINTS[0])?;
     }
     let mut i = 0;
     while w.time_s() < seconds {
         if present {
             i = (i + 1) % POINTS.len();
-            let travel = w.move_stand(POINTS[i], 0.15).unwrap();
+            let travel = w.move_stand(POINTS[i], 0.15)?;
             w.advance_s(travel + 15.0);
         } else {
             // Clean air: 5 min purge, 1 min baseline.
@@ -58,25 +63,26 @@ fn run(label: &str, config: SimConfig, present: bool, seconds: f64) {
         samples as f64 / wall,
         puffs / ticks.max(1)
     );
+    Ok(())
 }
 
-fn main() {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("simulated testbed, six arrays at 10 Hz, physics at 20 Hz, one core");
     run(
         "clean air, fan cycling",
         SimConfig::default(),
         false,
         3600.0,
-    );
+    )?;
     run(
         "culture presented, fast field",
         SimConfig::default(),
         true,
         3600.0,
-    );
+    )?;
     let exact = SimConfig {
         exact_field: true,
         ..SimConfig::default()
     };
-    run("culture presented, exact field", exact, true, 600.0);
+    run("culture presented, exact field", exact, true, 600.0)
 }

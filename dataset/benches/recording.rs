@@ -3,7 +3,7 @@
 //! source pose at 10 Hz, a phase event a minute, written to a real file with zstd chunks.
 //!
 //! Run: `cargo bench -p scensory-dataset --bench recording`.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+#![allow(clippy::print_stdout)]
 
 use scensory_dataset::recording::{ArrayInfo, PoseInfo, Recorder, RigInfo, msg, ros_time};
 use scensory_labeling::Timestamp;
@@ -11,7 +11,7 @@ use std::time::Instant;
 
 const JOINTS: [&str; 5] = ["waist", "shoulder", "elbow", "wrist_angle", "wrist_rotate"];
 
-fn main() {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let rig = RigInfo {
         testbed_m: [1.5, 1.0, 0.6],
         arm_base: PoseInfo {
@@ -27,14 +27,13 @@ fn main() {
             })
             .collect(),
     };
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempfile::tempdir()?;
     let path = dir.path().join("bench.mcap");
     let start = Timestamp::from_ns(1_765_000_000_000_000_000);
     let seconds = 3600u64;
     let ticks = seconds * 10;
     let wall = Instant::now();
-    let mut rec =
-        Recorder::create(&path, start, &serde_json::json!({"bench": true}), &rig, &[]).unwrap();
+    let mut rec = Recorder::create(&path, start, &serde_json::json!({"bench": true}), &rig, &[])?;
     for n in 0..ticks {
         let t = start.plus_ns(n * 100_000_000);
         let x = n as f64 * 1e-3;
@@ -50,12 +49,11 @@ fn main() {
                 15.0 + x.cos(),
                 30.0,
             ];
-            rec.array_sample(t, id, n as u32, &v).unwrap();
+            rec.array_sample(t, id, n as u32, &v)?;
         }
         let q = [x.sin(), -1.0, 1.2, 0.3, 0.0];
-        rec.joint_state(t, &JOINTS, &q, &[0.0; 5]).unwrap();
-        rec.source_pose(t, [0.9, 0.5 + 0.1 * x.sin(), 0.25])
-            .unwrap();
+        rec.joint_state(t, &JOINTS, &q, &[0.0; 5])?;
+        rec.source_pose(t, [0.9, 0.5 + 0.1 * x.sin(), 0.25])?;
         if n % 600 == 0 {
             let e = msg::TrialEvent {
                 stamp: ros_time(t),
@@ -65,13 +63,13 @@ fn main() {
                 waypoint: -1,
                 detail: "{}".into(),
             };
-            rec.event(t, &e).unwrap();
+            rec.event(t, &e)?;
         }
     }
     let (messages, bytes) = (rec.messages(), rec.message_bytes());
-    let path = rec.finish().unwrap();
+    let path = rec.finish()?;
     let secs = wall.elapsed().as_secs_f64();
-    let file = std::fs::metadata(&path).unwrap().len();
+    let file = std::fs::metadata(&path)?.len();
     let real_rate = messages as f64 / seconds as f64;
     println!(
         "recorder, one simulated hour of a trial ({messages} messages, {:.1} MB encoded, {:.1} MB on disk)",
@@ -84,4 +82,5 @@ fn main() {
         bytes as f64 / 1e6 / secs,
         messages as f64 / secs / real_rate
     );
+    Ok(())
 }
