@@ -289,21 +289,24 @@ fn help_teaches() {
     assert!(stdout(&o).contains("exit code 3"));
 }
 
+/// A short seeded probe as CSV (run twice to compare bytes).
+const PROBE_CSV: [&str; 11] = [
+    "sim",
+    "probe",
+    "--species",
+    "p513",
+    "--at",
+    "0.95,0.55,0.25",
+    "--seconds",
+    "3",
+    "--seed",
+    "4",
+    "--csv",
+];
+
 #[test]
 fn sim_probe_csv_has_a_header_and_every_array_at_10_hz() {
-    let o = scensory(&[
-        "sim",
-        "probe",
-        "--species",
-        "p513",
-        "--at",
-        "0.95,0.55,0.25",
-        "--seconds",
-        "3",
-        "--seed",
-        "4",
-        "--csv",
-    ]);
+    let o = scensory(&PROBE_CSV);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     let text = stdout(&o);
     let mut lines = text.lines();
@@ -322,19 +325,7 @@ fn sim_probe_csv_has_a_header_and_every_array_at_10_hz() {
     }));
     assert_eq!(rows[0][12..], ["0.9500", "0.5500", "0.2500"]);
     // Same seed, same bytes.
-    let again = scensory(&[
-        "sim",
-        "probe",
-        "--species",
-        "p513",
-        "--at",
-        "0.95,0.55,0.25",
-        "--seconds",
-        "3",
-        "--seed",
-        "4",
-        "--csv",
-    ]);
+    let again = scensory(&PROBE_CSV);
     assert_eq!(o.stdout, again.stdout);
 }
 

@@ -67,12 +67,15 @@ pub enum CollectorError {
 }
 
 impl CollectorError {
-    /// Wraps this error as coming from `file` (unless it already names a file).
+    /// Says this error comes from `file` (a parse error gets the file's name; errors that
+    /// already name a file are kept).
     pub fn in_file(self, file: &Path) -> CollectorError {
         match self {
-            e @ (CollectorError::Parse { .. }
-            | CollectorError::Io { .. }
-            | CollectorError::InFile { .. }) => e,
+            CollectorError::Parse { message, .. } => CollectorError::Parse {
+                file: file.to_path_buf(),
+                message,
+            },
+            e @ (CollectorError::Io { .. } | CollectorError::InFile { .. }) => e,
             e => CollectorError::InFile {
                 file: file.to_path_buf(),
                 error: Box::new(e),
@@ -83,3 +86,12 @@ impl CollectorError {
 
 /// Result with [`CollectorError`].
 pub type Result<T, E = CollectorError> = std::result::Result<T, E>;
+
+/// Reads `path` and parses it with `parse`; every error names the file.
+pub(crate) fn load_file<T>(path: &Path, parse: impl FnOnce(&str) -> Result<T>) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|error| CollectorError::Io {
+        file: path.to_path_buf(),
+        error,
+    })?;
+    parse(&text).map_err(|e| e.in_file(path))
+}

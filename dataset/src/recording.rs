@@ -430,8 +430,23 @@ impl Recorder {
             topic::TF_STATIC,
         )
         .map_err(mcap_err)?;
-        let json = |v: &dyn erased::Json| v.to_json();
-        for (name, value) in [("scensory.trial", json(trial)), ("scensory.rig", json(rig))] {
+        let json = |name: &str, v: serde_json::Result<String>| {
+            v.map_err(|e| DatasetError::Format {
+                file: part.clone(),
+                message: format!("metadata {name}: {e}"),
+            })
+        };
+        let metadata = [
+            (
+                "scensory.trial",
+                json("scensory.trial", serde_json::to_string(trial))?,
+            ),
+            (
+                "scensory.rig",
+                json("scensory.rig", serde_json::to_string(rig))?,
+            ),
+        ];
+        for (name, value) in metadata {
             writer
                 .write_metadata(&mcap::records::Metadata {
                     name: name.into(),
@@ -659,19 +674,6 @@ impl Recorder {
             let _ = d.sync_all();
         }
         Ok(self.path)
-    }
-}
-
-mod erased {
-    /// Serialises anything to a JSON string for a metadata record.
-    pub trait Json {
-        fn to_json(&self) -> String;
-    }
-
-    impl<T: serde::Serialize> Json for T {
-        fn to_json(&self) -> String {
-            serde_json::to_string(self).unwrap_or_else(|_| "{}".into())
-        }
     }
 }
 

@@ -220,17 +220,7 @@ impl SimConfig {
 
     /// Loads a config file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|error| CollectorError::Io {
-            file: path.to_path_buf(),
-            error,
-        })?;
-        Self::from_toml(&text).map_err(|e| match e {
-            CollectorError::Parse { message, .. } => CollectorError::Parse {
-                file: path.to_path_buf(),
-                message,
-            },
-            e => e.in_file(path),
-        })
+        crate::load_file(path, Self::from_toml)
     }
 
     /// Checks every value's range; errors name the field.
@@ -322,12 +312,6 @@ impl SimConfig {
         self.sensors
             .fluctuation_i0
             .unwrap_or_else(|| knob(self.difficulty, 0.5, 2.0))
-    }
-
-    /// A stable 64-bit hash of the resolved config (for provenance).
-    pub fn hash(&self) -> u64 {
-        let text = toml::to_string(self).unwrap_or_default();
-        super::random::hash_name(&text)
     }
 }
 

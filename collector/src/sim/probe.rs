@@ -87,17 +87,7 @@ impl ProbeScript {
 
     /// Loads a script file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|error| CollectorError::Io {
-            file: path.to_path_buf(),
-            error,
-        })?;
-        Self::from_toml(&text).map_err(|e| match e {
-            CollectorError::Parse { message, .. } => CollectorError::Parse {
-                file: path.to_path_buf(),
-                message,
-            },
-            e => e.in_file(path),
-        })
+        crate::load_file(path, Self::from_toml)
     }
 
     /// Checks durations, speed and the config (points are checked against the rig when run).

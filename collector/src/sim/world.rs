@@ -12,8 +12,8 @@ use super::species::{ALC, ALD, K, KET, PRIMARY, Species, TER};
 use super::transport::{Air, BoardGeometry, GAS_SENSORS, PUFF_DT_S};
 use crate::rig::{ArmState, LoadRequest, RigError, Sample};
 use crate::{CollectorError, Result};
-use scensory_arm::nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
-use scensory_arm::{ArmModel, Joints, Move, NamedPose, Rig};
+use scensory_arm::nalgebra::{Isometry3, Point3};
+use scensory_arm::{ArmModel, Joints, Move, NamedPose, Rig, Workcell};
 use scensory_labeling::Timestamp;
 use std::collections::VecDeque;
 
@@ -214,11 +214,7 @@ impl World {
             })
             .collect();
         let model = ArmModel::wx200(rig.tool_offset_m)?;
-        let b = rig.base;
-        let bed_from_base = Isometry3::from_parts(
-            Translation3::new(b.position_m[0], b.position_m[1], b.position_m[2]),
-            UnitQuaternion::from_euler_angles(0.0, 0.0, b.yaw_rad),
-        );
+        let bed_from_base = *Workcell::new(rig).bed_from_base();
         let park = rig.park.joints;
         let n = rig.arrays.len();
         let mut world = Self {
