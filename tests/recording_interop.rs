@@ -8,34 +8,12 @@ use scensory_arm::{JOINT_NAMES, Planner, Rig};
 use scensory_collector::clock::{Clock, SimClock};
 use scensory_collector::rig::{Arm, ArrayLink, Fan, LoadRequest, Operator};
 use scensory_collector::sim::{SimConfig, SimRig};
-use scensory_dataset::recording::{
-    ArrayInfo, AttachmentFile, PoseInfo, Recorder, Recording, RigInfo, msg, topic,
-};
+use scensory_dataset::recording::{AttachmentFile, Recorder, Recording, msg, topic};
 use scensory_labeling::Timestamp;
 use std::path::Path;
 use std::process::Command;
 
 const RIG: &str = include_str!("../examples/rig.toml");
-
-fn rig_info(rig: &Rig) -> RigInfo {
-    RigInfo {
-        testbed_m: rig.testbed_m,
-        arm_base: PoseInfo {
-            position_m: rig.base.position_m,
-            yaw_rad: rig.base.yaw_rad,
-        },
-        tool_offset_m: rig.tool_offset_m,
-        arrays: rig
-            .arrays
-            .iter()
-            .map(|a| ArrayInfo {
-                id: a.id,
-                position_m: a.position_m,
-                yaw_rad: a.yaw_rad,
-            })
-            .collect(),
-    }
-}
 
 /// Purge 20 s, baseline 10 s, load, two waypoints with 5 s dwell, unload: every phase, every
 /// topic, recorded at 10 Hz through the seams.
@@ -60,7 +38,14 @@ fn record_trial(path: &Path) -> f64 {
             data: scensory_arm::model::WX200_URDF.as_bytes().to_vec(),
         },
     ];
-    let mut rec = Recorder::create(path, start, &trial, &rig_info(&rig), &attachments).unwrap();
+    let mut rec = Recorder::create(
+        path,
+        start,
+        &trial,
+        &scensory_collector::session::rig_info(&rig),
+        &attachments,
+    )
+    .unwrap();
     let event = |kind: &str, phase: &str, waypoint: i32, t: Timestamp| msg::TrialEvent {
         stamp: scensory_dataset::recording::ros_time(t),
         trial_id: "d0-t000".into(),

@@ -152,6 +152,13 @@ impl Planner {
         self.base_from_bed * Point3::from(p_in_bed)
     }
 
+    /// The dish centre in `bed` for `q` (forward kinematics only).
+    pub fn dish_at(&mut self, q: &Joints) -> Result<[f64; 3]> {
+        let fk = self.model.fk(q)?;
+        let p = self.cell.bed_from_base() * Point3::from(fk.base_from_dish.translation.vector);
+        Ok([p.x, p.y, p.z])
+    }
+
     /// The dish centre in `bed` for `q`, and whether the pose is clear.
     pub fn dish_in_bed(
         &mut self,

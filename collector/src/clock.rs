@@ -72,6 +72,57 @@ impl Clock for SimClock {
     }
 }
 
+/// Simulated time paced against the wall: `speed` simulated seconds pass per wall second, so a
+/// person can watch a simulated run live (and a test can interrupt one mid-trial). Waiting sleeps
+/// on the wall clock, then moves the simulated time. A jump made directly on the simulated clock
+/// (to the next day's start) is not slept through: pacing restarts from there.
+#[derive(Debug)]
+pub struct PacedClock {
+    sim: SimClock,
+    speed: f64,
+    /// Simulated and wall time pacing counts from.
+    anchor: std::sync::Mutex<(Timestamp, std::time::Instant)>,
+}
+
+impl PacedClock {
+    /// Paces `sim` at `speed` (> 0) from now.
+    pub fn new(sim: SimClock, speed: f64) -> Self {
+        let anchor = std::sync::Mutex::new((sim.now(), std::time::Instant::now()));
+        Self { sim, speed, anchor }
+    }
+}
+
+impl Clock for PacedClock {
+    fn now(&self) -> Timestamp {
+        self.sim.now()
+    }
+
+    fn sleep_until(&self, t: Timestamp) {
+        let now = self.sim.now();
+        let Ok(mut anchor) = self.anchor.lock() else {
+            self.sim.advance_to(t);
+            return;
+        };
+        let wall = std::time::Instant::now();
+        let paced_now = anchor.1
+            + std::time::Duration::from_secs_f64(
+                (now.seconds_since(anchor.0) / self.speed).max(0.0),
+            );
+        if paced_now > wall + std::time::Duration::from_secs(1) {
+            // The simulated clock jumped ahead of the pace: pace from here.
+            *anchor = (now, wall);
+        }
+        let due = t.seconds_since(anchor.0) / self.speed;
+        if due.is_finite() && due > 0.0 {
+            let due = anchor.1 + std::time::Duration::from_secs_f64(due);
+            if due > wall {
+                std::thread::sleep(due - wall);
+            }
+        }
+        self.sim.advance_to(t);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

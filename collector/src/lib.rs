@@ -7,8 +7,12 @@
 //! rig, on the twin, and in CI. This crate does not parse the command line or print: the CLI
 //! renders what it returns.
 
+pub mod campaign;
 pub mod clock;
+pub mod engine;
+pub mod journal;
 pub mod rig;
+pub mod session;
 pub mod sim;
 
 use std::path::{Path, PathBuf};
@@ -58,12 +62,59 @@ pub enum CollectorError {
         /// The ids the simulator knows, comma-separated.
         known: String,
     },
+    /// A campaign with problems; every one found is listed, each naming its field.
+    #[error("{}: {} problem{}:{}", file.display(), problems.len(),
+        if problems.len() == 1 { "" } else { "s" },
+        problems.iter().map(|p| format!("\n  {p}")).collect::<String>())]
+    Campaign {
+        /// The campaign file.
+        file: PathBuf,
+        /// What is wrong, in the order found.
+        problems: Vec<Problem>,
+    },
     /// The rig refused or failed a command.
     #[error(transparent)]
     Rig(#[from] rig::RigError),
+    /// Writing or reading a recording failed.
+    #[error(transparent)]
+    Recording(#[from] scensory_dataset::DatasetError),
+    /// The journal is damaged or belongs to another plan.
+    #[error("{}: {message}", file.display())]
+    Journal {
+        /// The journal file.
+        file: PathBuf,
+        /// What is wrong (with the line number).
+        message: String,
+    },
     /// The arm model failed (URDF, kinematics, timing).
     #[error(transparent)]
     Arm(#[from] scensory_arm::ArmError),
+}
+
+/// One thing wrong with a campaign: the field path (e.g. `trial.dwell_s`, `species[1].samples[0].id`)
+/// and what is wrong with it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Problem {
+    /// Dotted field path, or a short name of the check (e.g. `rig`, `day 2 slot 3 waypoint 4`).
+    pub field: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl Problem {
+    /// A problem at `field`.
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for Problem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.field, self.message)
+    }
 }
 
 impl CollectorError {

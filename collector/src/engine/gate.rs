@@ -1,0 +1,369 @@
+//! The baseline gate (DESIGN section 5): after a purge, a trial may present only once every
+//! array has returned to clean air. For each gas channel of each array, over a sliding window,
+//! the least-squares slope, the standard deviation and the offset of the window mean from the
+//! day's clean-air reference must all be within bounds, on every array at once, continuously for
+//! `hold_s`.
+//!
+//! The day's reference is the window means at the day's first pass (there is nothing to compare
+//! the first one with, so its offset is not checked). The gate is evaluated once per simulated
+//! or real second, from the whole window: exact, and cheap at that rate.
+
+use crate::campaign::{Bounds, GateRules};
+use scensory_labeling::{CHANNELS, GAS_CHANNELS, Timestamp};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// Index of the HCHO cell among the gas channels; the others are MOx.
+const HCHO: usize = 6;
+/// How often the gate is evaluated (ns).
+const EVALUATE_EVERY_NS: u64 = 1_000_000_000;
+
+/// The day's clean-air reference: window means per array (rig order) and gas channel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Reference {
+    /// Array ids, in the order of `means`.
+    pub arrays: Vec<u8>,
+    /// Window means, `[array][gas channel]`.
+    pub means: Vec<[f64; GAS_CHANNELS]>,
+}
+
+/// One gas channel's window statistics.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ChannelStats {
+    /// Least-squares slope (units per minute).
+    pub slope_per_min: f64,
+    /// Standard deviation (units).
+    pub std: f64,
+    /// Window mean minus the reference (units); 0 without a reference.
+    pub offset: f64,
+}
+
+/// Where one array stands.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ArrayStatus {
+    /// Array id.
+    pub id: u8,
+    /// The window is full and every gas channel is within bounds.
+    pub pass: bool,
+    /// The channel furthest outside (or closest to) its bounds, by name.
+    pub worst_channel: &'static str,
+    /// Its largest statistic relative to its bound (`<= 1` passes).
+    pub worst_ratio: f64,
+    /// Seconds of samples in the window.
+    pub window_s: f64,
+}
+
+/// The gate's state after an evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GateStatus {
+    /// Per array.
+    pub arrays: Vec<ArrayStatus>,
+    /// How long all arrays have passed together (s).
+    pub held_s: f64,
+    /// The gate has passed (held for `hold_s`).
+    pub passed: bool,
+}
+
+#[derive(Debug, Clone)]
+struct Window {
+    id: u8,
+    samples: VecDeque<(Timestamp, [f64; GAS_CHANNELS])>,
+}
+
+/// The gate for one baseline phase.
+#[derive(Debug, Clone)]
+pub struct Gate {
+    rules: GateRules,
+    windows: Vec<Window>,
+    reference: Option<Reference>,
+    since: Option<Timestamp>,
+    next_eval: Option<Timestamp>,
+    status: GateStatus,
+}
+
+impl Gate {
+    /// A gate over the arrays `ids` (rig order), checking offsets against `reference` if the
+    /// day has one.
+    pub fn new(rules: GateRules, ids: &[u8], reference: Option<Reference>) -> Self {
+        Self {
+            windows: ids
+                .iter()
+                .map(|&id| Window {
+                    id,
+                    samples: VecDeque::new(),
+                })
+                .collect(),
+            status: GateStatus {
+                arrays: Vec::new(),
+                held_s: 0.0,
+                passed: false,
+            },
+            rules,
+            reference,
+            since: None,
+            next_eval: None,
+        }
+    }
+
+    /// Adds one sample (the nine channels; only the gas channels count).
+    pub fn push(&mut self, array_id: u8, stamp: Timestamp, values: &[f64; 9]) {
+        let window_ns = (self.rules.window_s * 1e9) as u64;
+        if let Some(w) = self.windows.iter_mut().find(|w| w.id == array_id) {
+            let mut gas = [0.0; GAS_CHANNELS];
+            gas.copy_from_slice(&values[..GAS_CHANNELS]);
+            w.samples.push_back((stamp, gas));
+            while w
+                .samples
+                .front()
+                .is_some_and(|(t, _)| t.as_ns() + window_ns < stamp.as_ns())
+            {
+                w.samples.pop_front();
+            }
+        }
+    }
+
+    /// Evaluates the gate at `now` if a second has passed since the last evaluation; returns
+    /// the status when it was evaluated.
+    pub fn evaluate(&mut self, now: Timestamp) -> Option<&GateStatus> {
+        if self.next_eval.is_some_and(|t| now < t) {
+            return None;
+        }
+        self.next_eval = Some(now.plus_ns(EVALUATE_EVERY_NS));
+        let arrays: Vec<ArrayStatus> = self
+            .windows
+            .iter()
+            .map(|w| {
+                let reference = self.reference.as_ref().and_then(|r| {
+                    r.arrays
+                        .iter()
+                        .position(|&id| id == w.id)
+                        .and_then(|k| r.means.get(k))
+                });
+                self.array_status(w, reference)
+            })
+            .collect();
+        let all = !arrays.is_empty() && arrays.iter().all(|a| a.pass);
+        if !all {
+            self.since = None;
+        } else if self.since.is_none() {
+            self.since = Some(now);
+        }
+        let held_s = self.since.map_or(0.0, |s| now.seconds_since(s));
+        self.status = GateStatus {
+            arrays,
+            held_s,
+            passed: all && held_s >= self.rules.hold_s,
+        };
+        Some(&self.status)
+    }
+
+    /// The last evaluation.
+    pub fn status(&self) -> &GateStatus {
+        &self.status
+    }
+
+    /// The window means now: the day's reference when this is its first pass.
+    pub fn means(&self) -> Reference {
+        Reference {
+            arrays: self.windows.iter().map(|w| w.id).collect(),
+            means: self
+                .windows
+                .iter()
+                .map(|w| std::array::from_fn(|c| stats(w, c, None).1))
+                .collect(),
+        }
+    }
+
+    fn array_status(&self, w: &Window, reference: Option<&[f64; GAS_CHANNELS]>) -> ArrayStatus {
+        let span_s = match (w.samples.front(), w.samples.back()) {
+            (Some((a, _)), Some((b, _))) => b.seconds_since(*a),
+            _ => 0.0,
+        };
+        // A window is full once it spans all but one sample interval of `window_s`.
+        let full = span_s + 0.15 >= self.rules.window_s;
+        let mut worst = (0usize, if full { 0.0 } else { f64::INFINITY });
+        for c in 0..GAS_CHANNELS {
+            let (s, _) = stats(w, c, reference.map(|r| r[c]));
+            let b: &Bounds = if c == HCHO {
+                &self.rules.hcho
+            } else {
+                &self.rules.mox
+            };
+            let mut ratio = (s.slope_per_min.abs() / b.slope_per_min)
+                .max(s.std / b.std)
+                .max(s.offset.abs() / b.offset);
+            if !ratio.is_finite() {
+                ratio = f64::INFINITY;
+            }
+            if ratio > worst.1 {
+                worst = (c, ratio);
+            }
+        }
+        ArrayStatus {
+            id: w.id,
+            pass: full && worst.1 <= 1.0,
+            worst_channel: CHANNELS[worst.0],
+            worst_ratio: worst.1,
+            window_s: span_s,
+        }
+    }
+}
+
+/// Slope, std and offset of channel `c` in `w`, and its mean.
+fn stats(w: &Window, c: usize, reference: Option<f64>) -> (ChannelStats, f64) {
+    let n = w.samples.len() as f64;
+    let Some((t0, _)) = w.samples.front() else {
+        return (
+            ChannelStats {
+                slope_per_min: 0.0,
+                std: 0.0,
+                offset: 0.0,
+            },
+            f64::NAN,
+        );
+    };
+    let (mut st, mut sy) = (0.0, 0.0);
+    for (t, v) in &w.samples {
+        st += t.seconds_since(*t0);
+        sy += v[c];
+    }
+    let (mt, my) = (st / n, sy / n);
+    let (mut stt, mut sty, mut syy) = (0.0, 0.0, 0.0);
+    for (t, v) in &w.samples {
+        let dt = t.seconds_since(*t0) - mt;
+        let dy = v[c] - my;
+        stt += dt * dt;
+        sty += dt * dy;
+        syy += dy * dy;
+    }
+    let slope = if stt > 0.0 { sty / stt } else { 0.0 };
+    let std = if n > 1.0 {
+        (syy / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    (
+        ChannelStats {
+            slope_per_min: slope * 60.0,
+            std,
+            offset: reference.map_or(0.0, |r| my - r),
+        },
+        my,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::campaign::OnTimeout;
+
+    fn rules() -> GateRules {
+        GateRules {
+            window_s: 10.0,
+            hold_s: 3.0,
+            timeout_s: 100.0,
+            on_timeout: OnTimeout::Skip,
+            mox: Bounds {
+                slope_per_min: 0.06,
+                std: 0.01,
+                offset: 0.05,
+            },
+            hcho: Bounds {
+                slope_per_min: 2.0,
+                std: 2.0,
+                offset: 5.0,
+            },
+        }
+    }
+
+    fn feed(g: &mut Gate, ids: &[u8], from_s: f64, to_s: f64, f: impl Fn(u8, f64) -> [f64; 9]) {
+        let mut t = from_s;
+        while t < to_s - 1e-9 {
+            let stamp = Timestamp::from_ns((t * 1e9).round() as u64);
+            for &id in ids {
+                g.push(id, stamp, &f(id, t));
+            }
+            g.evaluate(stamp);
+            t += 0.1;
+        }
+    }
+
+    #[test]
+    fn hand_checked_line_has_its_slope_and_std() {
+        // y = 0.5 + 0.003 t over t = 0..9.9 s: slope 0.18 per minute; std of a uniform ramp of
+        // 100 points 0.1 s apart is 0.003 * 0.1 * sqrt(100 * 101 / 12) = 0.008703.
+        let mut g = Gate::new(rules(), &[0], None);
+        feed(&mut g, &[0], 0.0, 10.0, |_, t| [0.5 + 0.003 * t; 9]);
+        let (s, mean) = stats(&g.windows[0], 0, Some(0.5));
+        assert!((s.slope_per_min - 0.18).abs() < 1e-9, "{s:?}");
+        assert!((s.std - 0.003 * 0.1 * (100.0f64 * 101.0 / 12.0).sqrt()).abs() < 1e-9);
+        assert!((mean - (0.5 + 0.003 * 4.95)).abs() < 1e-12);
+        assert!((s.offset - 0.003 * 4.95).abs() < 1e-12);
+    }
+
+    #[test]
+    fn passes_only_after_a_full_window_and_the_hold() {
+        let ids = [0, 1];
+        let mut g = Gate::new(rules(), &ids, None);
+        feed(&mut g, &ids, 0.0, 9.0, |_, _| [1.0; 9]);
+        assert!(!g.status().passed && g.status().arrays.iter().all(|a| !a.pass));
+        feed(&mut g, &ids, 9.0, 11.5, |_, _| [1.0; 9]);
+        assert!(g.status().arrays.iter().all(|a| a.pass));
+        assert!(!g.status().passed, "hold not yet met: {:?}", g.status());
+        feed(&mut g, &ids, 11.5, 14.0, |_, _| [1.0; 9]);
+        assert!(g.status().passed, "{:?}", g.status());
+    }
+
+    #[test]
+    fn one_drifting_array_holds_everyone_back() {
+        let ids = [0, 1, 2];
+        let mut g = Gate::new(rules(), &ids, None);
+        // Array 2's MQ-136 still falls at 0.1 V/min: beyond the 0.06 bound.
+        feed(&mut g, &ids, 0.0, 30.0, |id, t| {
+            let mut v = [1.0; 9];
+            if id == 2 {
+                v[3] = 2.0 - 0.1 * t / 60.0;
+            }
+            v
+        });
+        let s = g.status();
+        assert!(!s.passed);
+        assert!(s.arrays[0].pass && s.arrays[1].pass && !s.arrays[2].pass);
+        assert_eq!(s.arrays[2].worst_channel, "mq136");
+        assert!((s.arrays[2].worst_ratio - 0.1 / 0.06).abs() < 1e-6);
+    }
+
+    #[test]
+    fn offset_from_the_day_reference_is_checked() {
+        let ids = [0];
+        let reference = Reference {
+            arrays: vec![0],
+            means: vec![[1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 10.0]],
+        };
+        let mut g = Gate::new(rules(), &ids, Some(reference.clone()));
+        // Flat, quiet, but HCHO sits 6 ppb above the morning's clean air (bound 5).
+        feed(&mut g, &ids, 0.0, 20.0, |_, _| {
+            let mut v = [1.0; 9];
+            v[6] = 16.0;
+            v
+        });
+        assert!(!g.status().passed);
+        assert_eq!(g.status().arrays[0].worst_channel, "hcho");
+        let mut g = Gate::new(rules(), &ids, Some(reference));
+        feed(&mut g, &ids, 0.0, 20.0, |_, _| {
+            let mut v = [1.0; 9];
+            v[6] = 14.0;
+            v
+        });
+        assert!(g.status().passed);
+        assert!((g.means().means[0][6] - 14.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_silent_array_never_passes() {
+        let mut g = Gate::new(rules(), &[0, 1], None);
+        feed(&mut g, &[0], 0.0, 30.0, |_, _| [1.0; 9]);
+        assert!(!g.status().passed);
+        assert!(!g.status().arrays[1].pass);
+    }
+}

@@ -1,0 +1,724 @@
+//! The run engine: one trial's phases (DESIGN section 5) — `purge`, `baseline`, `load`,
+//! `present`, `unload` — over the rig traits and an injected clock, recorded as it goes.
+//!
+//! The engine ticks at the arrays' 10 Hz: every tick drains the array links, reads the arm,
+//! records samples, joint states and the dish pose from forward kinematics, feeds the baseline
+//! gate and QC, and checks the stop flag. Every phase boundary, waypoint, operator action, gap and
+//! fault is a `TrialEvent` in the recording. A stop (Ctrl-C) or a device fault halts motion, parks
+//! the arm along a clear route and leaves the fan in its safe state. Progress goes to a callback;
+//! the engine never prints. Files and the journal are the session's business
+//! ([`crate::session`]).
+
+pub mod gate;
+pub mod qc;
+
+use crate::campaign::{Campaign, OnTimeout, PlannedTrial};
+use crate::clock::Clock;
+use crate::rig::{Arm, ArmState, ArrayLink, Fan, LoadRequest, Operator, RigError};
+use crate::{CollectorError, Result};
+use gate::{Gate, GateStatus, Reference};
+use qc::Qc;
+use scensory_arm::{JOINT_NAMES, Joints, Move, Planner};
+use scensory_dataset::recording::{Recorder, msg, ros_time};
+use scensory_labeling::Timestamp;
+use serde::Serialize;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// The arrays' sample period, and the engine's tick (ns).
+const TICK_NS: u64 = 100_000_000;
+/// How long past its planned duration a move may take before it is a fault (s).
+const MOVE_GRACE_S: f64 = 5.0;
+/// How far from its target an arrived arm may be (rad).
+const ARRIVAL_TOLERANCE_RAD: f64 = 0.02;
+
+/// The rig's devices, as the engine sees them.
+pub struct Devices {
+    /// The arm.
+    pub arm: Box<dyn Arm>,
+    /// One link per array, in rig order.
+    pub arrays: Vec<Box<dyn ArrayLink>>,
+    /// The exhaust fan.
+    pub fan: Box<dyn Fan>,
+    /// Whoever mounts the samples.
+    pub operator: Box<dyn Operator>,
+}
+
+impl std::fmt::Debug for Devices {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Devices")
+            .field("arrays", &self.arrays.len())
+            .finish_non_exhaustive()
+    }
+}
+
+/// A trial phase.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Fan on, box emptied of the last trial's air.
+    Purge,
+    /// Fan off, waiting for the gate.
+    Baseline,
+    /// The operator mounts the sample.
+    Load,
+    /// The arm carries the dish through the waypoints.
+    Present,
+    /// The arm parks, the operator removes the sample.
+    Unload,
+}
+
+impl Phase {
+    /// The name recorded in events.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Phase::Purge => "purge",
+            Phase::Baseline => "baseline",
+            Phase::Load => "load",
+            Phase::Present => "present",
+            Phase::Unload => "unload",
+        }
+    }
+}
+
+/// What the engine reports while it runs.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Progress {
+    /// A phase began.
+    Phase {
+        /// Trial id.
+        trial: String,
+        /// The phase.
+        phase: Phase,
+    },
+    /// Once per second: where the trial is.
+    Tick {
+        /// Trial id.
+        trial: String,
+        /// The phase.
+        phase: Phase,
+        /// Seconds in the phase.
+        phase_s: f64,
+        /// The time (ns since the epoch).
+        now_ns: u64,
+    },
+    /// The baseline gate was evaluated.
+    Gate {
+        /// Trial id.
+        trial: String,
+        /// Where every array stands.
+        status: GateStatus,
+    },
+    /// The arm reached waypoint `index` of `of`.
+    Waypoint {
+        /// Trial id.
+        trial: String,
+        /// Waypoint index.
+        index: usize,
+        /// Waypoints in the trial.
+        of: usize,
+    },
+    /// The operator is asked to act.
+    Operator {
+        /// Trial id.
+        trial: String,
+        /// What they are asked.
+        prompt: String,
+    },
+    /// Something went wrong that the trial handles (a timeout, a gap) or cannot (a fault).
+    Warning {
+        /// Trial id.
+        trial: String,
+        /// What happened.
+        message: String,
+    },
+}
+
+/// How a trial ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TrialOutcome {
+    /// Every phase ran; the recording is whole.
+    Completed {
+        /// Its QC.
+        qc: Qc,
+        /// The day's clean-air reference, when this trial's gate set it.
+        reference: Option<Reference>,
+    },
+    /// The gate never passed and the policy said skip (or purge extensions ran out).
+    Skipped {
+        /// Why.
+        reason: String,
+        /// QC of what was recorded.
+        qc: Qc,
+    },
+    /// The gate never passed and the policy said abort: the campaign stops.
+    Aborted {
+        /// Why.
+        reason: String,
+    },
+    /// Stopped by the user or by a device fault; the trial must be run again.
+    Stopped {
+        /// Why.
+        reason: String,
+        /// Whether the sample is still on the arm (the operator must remove it).
+        sample_mounted: bool,
+    },
+}
+
+/// Why a phase did not run to its end.
+enum Halt {
+    /// The stop flag was raised.
+    Stop,
+    /// A device failed or refused.
+    Fault(String),
+    /// Recording failed (disk full, ...): nothing more can be kept.
+    Error(CollectorError),
+}
+
+impl From<CollectorError> for Halt {
+    fn from(e: CollectorError) -> Self {
+        Halt::Error(e)
+    }
+}
+
+impl From<RigError> for Halt {
+    fn from(e: RigError) -> Self {
+        Halt::Fault(e.to_string())
+    }
+}
+
+impl From<scensory_dataset::DatasetError> for Halt {
+    fn from(e: scensory_dataset::DatasetError) -> Self {
+        Halt::Error(e.into())
+    }
+}
+
+type Step<T = ()> = std::result::Result<T, Halt>;
+
+/// One running trial's state.
+struct TrialRun<'r> {
+    rec: &'r mut Recorder,
+    id: String,
+    qc: Qc,
+    gate: Option<Gate>,
+    next_tick: Timestamp,
+    next_report: Timestamp,
+    phase: Phase,
+    phase_start: Timestamp,
+    arm: Option<ArmState>,
+    mounted: bool,
+    /// While parking after a stop, the stop flag no longer interrupts.
+    stoppable: bool,
+}
+
+/// The run engine over one rig.
+pub struct Engine<'a> {
+    devices: &'a mut Devices,
+    clock: &'a dyn Clock,
+    planner: Planner,
+    campaign: &'a Campaign,
+    ids: Vec<u8>,
+    stop: &'a AtomicBool,
+    report: &'a mut dyn FnMut(Progress),
+}
+
+impl std::fmt::Debug for Engine<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Engine")
+            .field("campaign", &self.campaign.name)
+            .finish_non_exhaustive()
+    }
+}
+
+fn event(
+    stamp: Timestamp,
+    trial: &str,
+    kind: &str,
+    phase: Phase,
+    waypoint: i32,
+    detail: serde_json::Value,
+) -> msg::TrialEvent {
+    msg::TrialEvent {
+        stamp: ros_time(stamp),
+        trial_id: trial.to_string(),
+        kind: kind.to_string(),
+        phase: phase.as_str().to_string(),
+        waypoint,
+        detail: detail.to_string(),
+    }
+}
+
+impl<'a> Engine<'a> {
+    /// An engine for `campaign`'s rig driving `devices` on `clock`; `stop` is polled every tick
+    /// and `report` hears the progress.
+    pub fn new(
+        campaign: &'a Campaign,
+        devices: &'a mut Devices,
+        clock: &'a dyn Clock,
+        stop: &'a AtomicBool,
+        report: &'a mut dyn FnMut(Progress),
+    ) -> Result<Self> {
+        let planner = Planner::new(&campaign.rig)?;
+        let ids = devices.arrays.iter().map(|a| a.array_id()).collect();
+        Ok(Self {
+            devices,
+            clock,
+            planner,
+            campaign,
+            ids,
+            stop,
+            report,
+        })
+    }
+
+    /// The arrays' ids, in rig order.
+    pub fn array_ids(&self) -> &[u8] {
+        &self.ids
+    }
+
+    /// Runs `trial` into `rec`, gating on `reference` (the day's clean air, if already known).
+    /// Device faults and stops end in [`TrialOutcome::Stopped`] after the arm is parked; only a
+    /// failure to record is an `Err`.
+    pub fn run_trial(
+        &mut self,
+        trial: &PlannedTrial,
+        rec: &mut Recorder,
+        reference: Option<&Reference>,
+    ) -> Result<TrialOutcome> {
+        let now = self.clock.now();
+        let mut run = TrialRun {
+            rec,
+            id: trial.id.clone(),
+            qc: Qc::new(&self.ids),
+            gate: None,
+            next_tick: now.plus_ns(TICK_NS),
+            next_report: now,
+            phase: Phase::Purge,
+            phase_start: now,
+            arm: None,
+            mounted: false,
+            stoppable: true,
+        };
+        let start = now;
+        let result = self.phases(&mut run, trial, reference);
+        let outcome = match result {
+            Ok(outcome) => outcome,
+            Err(Halt::Stop) => {
+                self.safe_stop(&mut run, "stopped by the user")?;
+                TrialOutcome::Stopped {
+                    reason: "stopped by the user".into(),
+                    sample_mounted: run.mounted,
+                }
+            }
+            Err(Halt::Fault(f)) => {
+                let reason = format!("device fault: {f}");
+                self.safe_stop(&mut run, &reason)?;
+                TrialOutcome::Stopped {
+                    reason,
+                    sample_mounted: run.mounted,
+                }
+            }
+            Err(Halt::Error(e)) => {
+                // Recording failed: still make the rig safe, then report the failure.
+                let _ = self.safe_stop(&mut run, &e.to_string());
+                return Err(e);
+            }
+        };
+        run.qc.finish(start, self.clock.now());
+        Ok(match outcome {
+            TrialOutcome::Completed { reference, .. } => TrialOutcome::Completed {
+                qc: run.qc,
+                reference,
+            },
+            TrialOutcome::Skipped { reason, .. } => TrialOutcome::Skipped { reason, qc: run.qc },
+            other => other,
+        })
+    }
+
+    fn phases(
+        &mut self,
+        run: &mut TrialRun<'_>,
+        trial: &PlannedTrial,
+        reference: Option<&Reference>,
+    ) -> Step<TrialOutcome> {
+        let rules = self.campaign.baseline.clone();
+        let purge = self.campaign.purge.clone();
+        let trial_start = self.clock.now();
+        let mut purged_s = 0.0;
+        let mut baseline_s = 0.0;
+        let mut purge_s = purge.min_s;
+        let new_reference = loop {
+            self.begin(run, Phase::Purge, serde_json::json!({ "seconds": purge_s }))?;
+            self.set_fan(run, true)?;
+            self.wait_s(run, purge_s)?;
+            purged_s += purge_s;
+            self.end(run)?;
+
+            self.set_fan(run, false)?;
+            self.begin(run, Phase::Baseline, serde_json::json!({}))?;
+            let b_start = self.clock.now();
+            run.gate = Some(Gate::new(rules.clone(), &self.ids, reference.cloned()));
+            let passed = self.await_gate(run, rules.timeout_s)?;
+            baseline_s += self.clock.now().seconds_since(b_start);
+            let gate = run.gate.take();
+            if passed {
+                let recovery_s = self.clock.now().seconds_since(trial_start);
+                run.qc.recovery_s = Some(recovery_s);
+                run.qc.baseline_s = Some(baseline_s);
+                let means = gate.map(|g| g.means());
+                let set = reference.is_none();
+                self.record(
+                    run,
+                    "baseline_reached",
+                    -1,
+                    serde_json::json!({
+                        "recovery_s": recovery_s,
+                        "baseline_s": baseline_s,
+                        "purge_s": purged_s,
+                        "sets_day_reference": set,
+                        "means": means.as_ref().map(|m| &m.means),
+                    }),
+                )?;
+                self.end(run)?;
+                break if set { means } else { None };
+            }
+            let worst = gate
+                .map(|g| {
+                    g.status()
+                        .arrays
+                        .iter()
+                        .filter(|a| !a.pass)
+                        .map(|a| {
+                            format!("array {} {} x{:.1}", a.id, a.worst_channel, a.worst_ratio)
+                        })
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                })
+                .unwrap_or_default();
+            let extend = rules.on_timeout == OnTimeout::ExtendPurge
+                && purged_s + purge.extend_s <= purge.max_s;
+            let action = match (rules.on_timeout, extend) {
+                (OnTimeout::ExtendPurge, true) => "extend_purge",
+                (OnTimeout::Abort, _) => "abort",
+                _ => "skip",
+            };
+            let why = if worst.is_empty() {
+                format!(
+                    "every array within bounds, but not yet for {:.0} s",
+                    rules.hold_s
+                )
+            } else {
+                worst.clone()
+            };
+            let reason = format!(
+                "baseline not reached in {:.0} s ({why}); {action}",
+                rules.timeout_s
+            );
+            self.record(
+                run,
+                "fault",
+                -1,
+                serde_json::json!({ "reason": "baseline_timeout", "action": action, "arrays": worst }),
+            )?;
+            self.end(run)?;
+            (self.report)(Progress::Warning {
+                trial: run.id.clone(),
+                message: reason.clone(),
+            });
+            match action {
+                "extend_purge" => purge_s = purge.extend_s,
+                "abort" => {
+                    self.set_fan(run, purge.fan_after_abort)?;
+                    return Ok(TrialOutcome::Aborted { reason });
+                }
+                _ => {
+                    return Ok(TrialOutcome::Skipped {
+                        reason,
+                        qc: Qc::default(),
+                    });
+                }
+            }
+        };
+
+        self.begin(
+            run,
+            Phase::Load,
+            serde_json::json!({ "sample": trial.sample }),
+        )?;
+        let prompt = self.campaign.operator.load_text(trial);
+        self.ask(run, "load", &prompt)?;
+        self.devices.operator.load(&LoadRequest {
+            trial_id: trial.id.clone(),
+            species: trial.species.clone(),
+            sample_id: trial.sample.clone(),
+            culture_age_days: trial.culture_age_days,
+        })?;
+        run.mounted = true;
+        self.end(run)?;
+
+        self.begin(
+            run,
+            Phase::Present,
+            serde_json::json!({ "waypoints": trial.plan.waypoints.len() }),
+        )?;
+        let of = trial.plan.waypoints.len();
+        for (i, wp) in trial.plan.waypoints.iter().enumerate() {
+            let legs = trial.plan.legs.get(i).map(Vec::as_slice).unwrap_or(&[]);
+            self.move_along(run, legs)?;
+            let index = i32::try_from(i).unwrap_or(i32::MAX);
+            let dwell = trial.dwell_s.get(i).copied().unwrap_or(0.0);
+            self.record(
+                run,
+                "waypoint_arrive",
+                index,
+                serde_json::json!({ "p_in_bed_m": wp.p_in_bed_m, "dwell_s": dwell }),
+            )?;
+            (self.report)(Progress::Waypoint {
+                trial: run.id.clone(),
+                index: i,
+                of,
+            });
+            self.wait_s(run, dwell)?;
+            self.record(run, "waypoint_leave", index, serde_json::json!({}))?;
+        }
+        self.end(run)?;
+
+        self.begin(run, Phase::Unload, serde_json::json!({}))?;
+        let back = trial.plan.legs.get(of).map(Vec::as_slice).unwrap_or(&[]);
+        self.move_along(run, back)?;
+        let prompt = self.campaign.operator.unload_text(trial);
+        self.ask(run, "unload", &prompt)?;
+        self.devices.operator.unload()?;
+        run.mounted = false;
+        self.end(run)?;
+        Ok(TrialOutcome::Completed {
+            qc: Qc::default(),
+            reference: new_reference,
+        })
+    }
+
+    /// One tick: wait for it, drain every link, read the arm, record, feed the gate and QC.
+    fn tick(&mut self, run: &mut TrialRun<'_>) -> Step {
+        self.clock.sleep_until(run.next_tick);
+        run.next_tick = run.next_tick.plus_ns(TICK_NS);
+        for link in &mut self.devices.arrays {
+            for s in link.poll()? {
+                if let Some(lost) = run.qc.sample(s.array_id, s.seq, &s.values) {
+                    let e = event(
+                        s.stamp,
+                        &run.id,
+                        "gap",
+                        run.phase,
+                        -1,
+                        serde_json::json!({ "array": s.array_id, "lost": lost, "seq": s.seq }),
+                    );
+                    run.rec.event(s.stamp, &e)?;
+                }
+                run.rec
+                    .array_sample(s.stamp, s.array_id, s.seq, &s.values)?;
+                if let Some(g) = run.gate.as_mut() {
+                    g.push(s.array_id, s.stamp, &s.values);
+                }
+            }
+        }
+        let state = self.devices.arm.state()?;
+        run.rec.joint_state(
+            state.stamp,
+            &JOINT_NAMES,
+            &state.positions.0,
+            &state.velocities,
+        )?;
+        let p = self
+            .planner
+            .dish_at(&state.positions)
+            .map_err(CollectorError::from)?;
+        run.rec.source_pose(state.stamp, p)?;
+        run.arm = Some(state);
+        let now = self.clock.now();
+        if let Some(g) = run.gate.as_mut()
+            && let Some(status) = g.evaluate(now)
+        {
+            (self.report)(Progress::Gate {
+                trial: run.id.clone(),
+                status: status.clone(),
+            });
+        }
+        if now >= run.next_report {
+            run.next_report = run.next_report.plus_ns(Timestamp::SECOND_NS);
+            (self.report)(Progress::Tick {
+                trial: run.id.clone(),
+                phase: run.phase,
+                phase_s: now.seconds_since(run.phase_start),
+                now_ns: now.as_ns(),
+            });
+        }
+        if run.stoppable && self.stop.load(Ordering::Relaxed) {
+            return Err(Halt::Stop);
+        }
+        Ok(())
+    }
+
+    fn wait_s(&mut self, run: &mut TrialRun<'_>, seconds: f64) -> Step {
+        let end = self.clock.now().plus_s(seconds);
+        while self.clock.now() < end {
+            self.tick(run)?;
+        }
+        Ok(())
+    }
+
+    /// Ticks until the gate passes (`true`) or `timeout_s` runs out (`false`).
+    fn await_gate(&mut self, run: &mut TrialRun<'_>, timeout_s: f64) -> Step<bool> {
+        let end = self.clock.now().plus_s(timeout_s);
+        while self.clock.now() < end {
+            self.tick(run)?;
+            if run.gate.as_ref().is_some_and(|g| g.status().passed) {
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    }
+
+    /// Runs `moves` one after another, each watched until the arm is at its target.
+    fn move_along(&mut self, run: &mut TrialRun<'_>, moves: &[Move]) -> Step {
+        for mv in moves {
+            self.devices.arm.move_to(mv.to, mv.duration_s, mv.accel_s)?;
+            let start = self.clock.now();
+            let deadline = start.plus_s(mv.duration_s + MOVE_GRACE_S);
+            loop {
+                self.tick(run)?;
+                let now = self.clock.now();
+                let arrived = now.seconds_since(start) >= mv.duration_s
+                    && run.arm.as_ref().is_some_and(|s| {
+                        !s.moving && s.positions.max_abs_diff(&mv.to) <= ARRIVAL_TOLERANCE_RAD
+                    });
+                if arrived {
+                    break;
+                }
+                if now >= deadline {
+                    return Err(Halt::Fault(format!(
+                        "the arm did not reach its target within {:.1} s of the move's {:.1} s",
+                        MOVE_GRACE_S, mv.duration_s
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn set_fan(&mut self, run: &mut TrialRun<'_>, on: bool) -> Step {
+        self.devices.fan.set(on)?;
+        run.rec.fan(self.clock.now(), on)?;
+        Ok(())
+    }
+
+    fn record(
+        &mut self,
+        run: &mut TrialRun<'_>,
+        kind: &str,
+        waypoint: i32,
+        detail: serde_json::Value,
+    ) -> Step {
+        let now = self.clock.now();
+        run.rec
+            .event(now, &event(now, &run.id, kind, run.phase, waypoint, detail))?;
+        Ok(())
+    }
+
+    fn begin(&mut self, run: &mut TrialRun<'_>, phase: Phase, detail: serde_json::Value) -> Step {
+        run.phase = phase;
+        run.phase_start = self.clock.now();
+        self.record(run, "phase_start", -1, detail)?;
+        (self.report)(Progress::Phase {
+            trial: run.id.clone(),
+            phase,
+        });
+        Ok(())
+    }
+
+    fn end(&mut self, run: &mut TrialRun<'_>) -> Step {
+        let seconds = self.clock.now().seconds_since(run.phase_start);
+        self.record(
+            run,
+            "phase_end",
+            -1,
+            serde_json::json!({ "seconds": seconds }),
+        )
+    }
+
+    fn ask(&mut self, run: &mut TrialRun<'_>, action: &str, prompt: &str) -> Step {
+        self.record(
+            run,
+            "operator",
+            -1,
+            serde_json::json!({ "action": action, "prompt": prompt }),
+        )?;
+        (self.report)(Progress::Operator {
+            trial: run.id.clone(),
+            prompt: prompt.to_string(),
+        });
+        Ok(())
+    }
+
+    /// Holds the arm where it is, parks it along a clear route, puts the fan in its safe state
+    /// and records the stop. Problems on the way are recorded and reported, not raised: the
+    /// recording must still be finished.
+    fn safe_stop(&mut self, run: &mut TrialRun<'_>, reason: &str) -> Result<()> {
+        run.stoppable = false;
+        let mut problems = Vec::new();
+        let here = match self.devices.arm.state() {
+            Ok(s) => Some(s.positions),
+            Err(e) => {
+                problems.push(format!("arm state: {e}"));
+                None
+            }
+        };
+        if let Some(here) = here {
+            // A zero-length move to where it is stops the profile at once.
+            if let Err(e) = self.devices.arm.move_to(here, 0.0, 0.0) {
+                problems.push(format!("halt: {e}"));
+            }
+            match self.park_route(here) {
+                Ok(moves) => {
+                    if let Err(h) = self.move_along(run, &moves) {
+                        problems.push(match h {
+                            Halt::Fault(f) => format!("park: {f}"),
+                            Halt::Error(e) => return Err(e),
+                            Halt::Stop => "park interrupted".into(),
+                        });
+                    }
+                }
+                Err(e) => problems.push(format!("no clear route to park; the arm holds: {e}")),
+            }
+        }
+        let fan_on = self.campaign.purge.fan_after_abort;
+        if let Err(e) = self.devices.fan.set(fan_on) {
+            problems.push(format!("fan: {e}"));
+        } else {
+            run.rec.fan(self.clock.now(), fan_on)?;
+        }
+        for p in &problems {
+            (self.report)(Progress::Warning {
+                trial: run.id.clone(),
+                message: p.clone(),
+            });
+        }
+        let now = self.clock.now();
+        let detail = serde_json::json!({
+            "reason": reason,
+            "sample_mounted": run.mounted,
+            "fan_on": fan_on,
+            "problems": problems,
+        });
+        run.rec
+            .event(now, &event(now, &run.id, "stop", run.phase, -1, detail))?;
+        Ok(())
+    }
+
+    fn park_route(&mut self, here: Joints) -> std::result::Result<Vec<Move>, String> {
+        let park = self.planner.park();
+        if here.max_abs_diff(&park) < 1e-6 {
+            return Ok(Vec::new());
+        }
+        self.planner.route(here, park).map_err(|e| e.to_string())
+    }
+}
