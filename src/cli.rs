@@ -45,6 +45,123 @@ pub enum Command {
     /// The simulated testbed: probe what the twin's arrays read.
     #[command(subcommand)]
     Sim(SimCommand),
+    /// Expand a campaign into its seeded schedule and check everything before anything moves
+    ///
+    /// Prints every trial (day, slot, id, species, sample, waypoints, estimated duration), the
+    /// duration per day and in total, and the counterbalancing tables (species x day, species x
+    /// slot). Every waypoint is checked through the arm model: reachable with the dish level,
+    /// within joint limits, clear of the testbed and every array along each routed move. All
+    /// problems are listed at once (exit code 3).
+    ///
+    /// Examples:
+    ///   scensory plan examples/campaign-sim.toml
+    ///   scensory plan examples/campaign.toml --json > plan.json
+    #[command(verbatim_doc_comment)]
+    Plan(PlanArgs),
+    /// Run a campaign: purge, baseline gate, load, present, unload, one MCAP file per trial
+    ///
+    /// Writes DIR/plan.json, DIR/journal.jsonl (every trial state change, fsynced, with each
+    /// recording's blake3 hash) and DIR/recordings/<trial>.mcap. Ctrl-C stops motion, parks the
+    /// arm, leaves the fan in its safe state and finalizes the open recording (moved to
+    /// recordings/aborted/); `--resume` then continues at the exact trial, as it does after a
+    /// crash. Exit code 4 when the run stopped or aborted before the campaign was done.
+    ///
+    /// The real rig's drivers are not built yet: run with --sim (the simulated testbed).
+    ///
+    /// Examples:
+    ///   scensory collect examples/campaign-sim.toml --out runs/demo --sim --unattended
+    ///   scensory collect examples/campaign-sim.toml --out runs/demo --sim --speed 60
+    ///   scensory collect examples/campaign-sim.toml --out runs/demo --sim --resume
+    #[command(verbatim_doc_comment)]
+    Collect(CollectArgs),
+    /// Inspect a campaign directory.
+    #[command(subcommand)]
+    Campaign(CampaignCommand),
+    /// Plan and collect the small simulated campaign (examples/campaign-sim.toml), then say
+    /// where the recordings are
+    ///
+    /// Runs in simulated time, as fast as the machine allows. Run it again on the same --out to
+    /// finish an interrupted demo.
+    ///
+    /// Example: cargo run --release -- demo --out demo-campaign
+    #[command(verbatim_doc_comment)]
+    Demo(DemoArgs),
+}
+
+/// `plan` arguments.
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// The campaign file (TOML); it names its rig file.
+    #[arg(value_name = "CAMPAIGN")]
+    pub campaign: PathBuf,
+    /// Print the whole plan as JSON (the same document `collect` writes to plan.json).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `collect` arguments.
+#[derive(Debug, Args)]
+pub struct CollectArgs {
+    /// The campaign file (TOML).
+    #[arg(value_name = "CAMPAIGN")]
+    pub campaign: PathBuf,
+    /// The campaign directory (created; with --resume, the one to continue).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Run on the simulated testbed.
+    #[arg(long)]
+    pub sim: bool,
+    /// Continue the run in --out at the exact next trial.
+    #[arg(long)]
+    pub resume: bool,
+    /// Run only this day's remaining trials.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    pub day: Option<u32>,
+    /// Nobody at the rig: no prompts (the simulated operator mounts the samples).
+    #[arg(long)]
+    pub unattended: bool,
+    /// Simulated seconds per wall second (--sim only; default: as fast as possible).
+    #[arg(long, value_name = "X", value_parser = positive, requires = "sim")]
+    pub speed: Option<f64>,
+    /// Print the session summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Campaign directory commands.
+#[derive(Debug, Subcommand)]
+pub enum CampaignCommand {
+    /// Done and remaining trials, per-trial QC, and where a resume would start
+    ///
+    /// Example: scensory campaign status runs/demo --json
+    #[command(verbatim_doc_comment)]
+    Status(StatusArgs),
+}
+
+/// `campaign status` arguments.
+#[derive(Debug, Args)]
+pub struct StatusArgs {
+    /// The campaign directory.
+    #[arg(value_name = "DIR")]
+    pub dir: PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `demo` arguments.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Where to write the campaign directory.
+    #[arg(long, value_name = "DIR", default_value = "demo-campaign")]
+    pub out: PathBuf,
+    /// The campaign to run.
+    #[arg(
+        long,
+        value_name = "FILE",
+        default_value = "examples/campaign-sim.toml"
+    )]
+    pub campaign: PathBuf,
 }
 
 /// Simulator commands.
@@ -234,6 +351,15 @@ fn finite(s: &str) -> Result<f64, String> {
         Ok(v)
     } else {
         Err(format!("`{s}` is not a finite number"))
+    }
+}
+
+fn positive(s: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("`{s}` must be greater than 0"))
     }
 }
 

@@ -14,6 +14,8 @@ pub enum Outcome {
     Done,
     /// The request was valid but cannot be met (an unreachable target, an infeasible plan).
     Refused,
+    /// A collection stopped (Ctrl-C, a device fault) or aborted before the campaign was done.
+    Incomplete,
 }
 
 /// Exit codes (documented in the README).
@@ -22,6 +24,7 @@ mod exit {
     pub const ERROR: u8 = 1;
     // 2 is clap's code for a command-line usage error.
     pub const REFUSED: u8 = 3;
+    pub const INCOMPLETE: u8 = 4;
 }
 
 fn main() -> ExitCode {
@@ -29,6 +32,7 @@ fn main() -> ExitCode {
     match commands::run(cli) {
         Ok(Outcome::Done) => ExitCode::from(exit::OK),
         Ok(Outcome::Refused) => ExitCode::from(exit::REFUSED),
+        Ok(Outcome::Incomplete) => ExitCode::from(exit::INCOMPLETE),
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(exit::ERROR)

@@ -1,6 +1,10 @@
 //! One module per command; `run` dispatches.
 
 mod arm;
+mod campaign;
+mod collect;
+mod demo;
+mod plan;
 mod sim;
 mod waypoints;
 
@@ -19,6 +23,10 @@ pub fn run(cli: Cli) -> Result<Outcome> {
         Command::Arm(cmd) => arm::run(cmd),
         Command::Waypoints(args) => waypoints::run(args),
         Command::Sim(cmd) => sim::run(cmd),
+        Command::Plan(args) => plan::run(args),
+        Command::Collect(args) => collect::run(args),
+        Command::Campaign(cmd) => campaign::run(cmd),
+        Command::Demo(args) => demo::run(args),
     }
 }
 

@@ -1,0 +1,265 @@
+//! `scensory collect`: run a campaign on the (simulated) rig with progress bars — campaign,
+//! trial and phase, per-array baseline status — and a Ctrl-C that stops safely.
+
+use super::plan::{duration, load_and_plan};
+use crate::Outcome;
+use crate::cli::CollectArgs;
+use crate::output::json;
+use anyhow::{Result, bail};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use scensory_collector::campaign::{Campaign, CampaignPlan};
+use scensory_collector::engine::Progress;
+use scensory_collector::session::{self, Backend, Ended, Options, SessionEvent, Summary};
+use std::io::{BufRead, IsTerminal};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Raised by Ctrl-C; the engine polls it every tick.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// The terminal view of a session: bars on a terminal, one line per trial otherwise.
+struct View {
+    multi: MultiProgress,
+    campaign: ProgressBar,
+    trial: ProgressBar,
+    gate: ProgressBar,
+    tty: bool,
+    attended: bool,
+    current: String,
+}
+
+impl View {
+    fn new(attended: bool) -> Self {
+        let tty = std::io::stderr().is_terminal();
+        let multi = MultiProgress::with_draw_target(if tty {
+            ProgressDrawTarget::stderr()
+        } else {
+            ProgressDrawTarget::hidden()
+        });
+        let style = |t: &str| {
+            ProgressStyle::with_template(t).unwrap_or_else(|_| ProgressStyle::default_bar())
+        };
+        let campaign = multi.add(ProgressBar::new(0));
+        campaign.set_style(style(
+            "campaign {bar:30.cyan/blue} {pos}/{len} trials  {msg}",
+        ));
+        let trial = multi.add(ProgressBar::new_spinner());
+        trial.set_style(style("{spinner} {msg}"));
+        let gate = multi.add(ProgressBar::new_spinner());
+        gate.set_style(style("  {msg}"));
+        Self {
+            multi,
+            campaign,
+            trial,
+            gate,
+            tty,
+            attended,
+            current: String::new(),
+        }
+    }
+
+    fn line(&self, text: &str) {
+        if self.tty {
+            let _ = self.multi.println(text);
+        } else {
+            eprintln!("{text}");
+        }
+    }
+
+    fn on(&mut self, e: SessionEvent) {
+        match e {
+            SessionEvent::Opened {
+                total,
+                done,
+                to_run,
+            } => {
+                self.campaign.set_length(to_run as u64);
+                self.campaign
+                    .set_message(format!("({done} of {total} done before this run)"));
+                self.line(&format!(
+                    "{to_run} trials to run ({done} of {total} already done)"
+                ));
+            }
+            SessionEvent::Moved { trial, to, why } => {
+                self.line(&format!("{trial}: partial recording moved to {to} ({why})"));
+            }
+            SessionEvent::TrialStart {
+                trial,
+                index,
+                of,
+                species,
+                sample,
+                attempt,
+            } => {
+                self.campaign.set_position(index as u64 - 1);
+                let again = if attempt > 1 {
+                    format!(", attempt {attempt}")
+                } else {
+                    String::new()
+                };
+                self.current = format!("{trial} [{index}/{of}] {species} / {sample}{again}");
+                self.trial.set_message(self.current.clone());
+                self.gate.set_message("");
+            }
+            SessionEvent::Engine(p) => self.on_engine(p),
+            SessionEvent::TrialEnd {
+                trial,
+                state,
+                detail,
+            } => {
+                self.campaign.inc(1);
+                self.line(&format!("{trial} {state}: {detail}"));
+            }
+        }
+    }
+
+    fn on_engine(&mut self, p: Progress) {
+        match p {
+            Progress::Phase { phase, .. } => {
+                self.trial
+                    .set_message(format!("{}  {}", self.current, phase.as_str()));
+                if phase.as_str() != "baseline" {
+                    self.gate.set_message("");
+                }
+            }
+            Progress::Tick { phase, phase_s, .. } => {
+                self.trial.set_message(format!(
+                    "{}  {} {}",
+                    self.current,
+                    phase.as_str(),
+                    duration(phase_s)
+                ));
+                self.trial.tick();
+            }
+            Progress::Gate { status, .. } => {
+                let arrays: Vec<String> = status
+                    .arrays
+                    .iter()
+                    .map(|a| {
+                        if a.pass {
+                            format!("a{} ok", a.id)
+                        } else if a.worst_ratio.is_finite() {
+                            format!("a{} {} {:.1}x", a.id, a.worst_channel, a.worst_ratio)
+                        } else {
+                            format!("a{} filling", a.id)
+                        }
+                    })
+                    .collect();
+                self.gate.set_message(format!(
+                    "baseline gate: {}  held {:.0} s",
+                    arrays.join("  "),
+                    status.held_s
+                ));
+            }
+            Progress::Waypoint { index, of, .. } => {
+                self.trial.set_message(format!(
+                    "{}  present: waypoint {}/{of}",
+                    self.current,
+                    index + 1
+                ));
+            }
+            Progress::Operator { trial, prompt } => {
+                if self.attended {
+                    self.multi.suspend(|| {
+                        eprintln!("{trial}: {prompt}\n  press Enter when done");
+                        let mut line = String::new();
+                        let _ = std::io::stdin().lock().read_line(&mut line);
+                    });
+                }
+            }
+            Progress::Warning { trial, message } => {
+                self.line(&format!("{trial}: warning: {message}"));
+            }
+        }
+    }
+
+    fn finish(&self) {
+        self.trial.finish_and_clear();
+        self.gate.finish_and_clear();
+        self.campaign.finish_and_clear();
+    }
+}
+
+/// Runs `plan` on the simulated testbed into `out`, drawing progress; Ctrl-C stops it safely.
+pub(super) fn run_simulated(
+    campaign: &Campaign,
+    plan: &CampaignPlan,
+    out: &Path,
+    speed: Option<f64>,
+    options: Options,
+    attended: bool,
+) -> Result<Summary> {
+    // A second handler cannot be installed; a failure only means Ctrl-C kills at once.
+    let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
+    let mut view = View::new(attended);
+    let result = session::collect(
+        campaign,
+        plan,
+        out,
+        Backend::Simulated { speed },
+        options,
+        &STOP,
+        &mut |e| view.on(e),
+    );
+    view.finish();
+    Ok(result?)
+}
+
+/// The exit outcome of a session.
+pub(super) fn outcome(summary: &Summary) -> Outcome {
+    match summary.ended {
+        Ended::Finished | Ended::DayDone => Outcome::Done,
+        Ended::Stopped | Ended::Aborted => Outcome::Incomplete,
+    }
+}
+
+pub fn run(args: CollectArgs) -> Result<Outcome> {
+    if !args.sim {
+        bail!(
+            "the real rig's drivers (servo bus, array links, fan relay) are not built yet; \
+             run with --sim to collect on the simulated testbed"
+        );
+    }
+    let Some((campaign, plan)) = load_and_plan(&args.campaign)? else {
+        return Ok(Outcome::Refused);
+    };
+    let summary = run_simulated(
+        &campaign,
+        &plan,
+        &args.out,
+        args.speed,
+        Options {
+            resume: args.resume,
+            day: args.day,
+        },
+        !args.unattended,
+    )?;
+    if args.json {
+        json(&summary)?;
+    } else {
+        print_summary(&summary);
+    }
+    Ok(outcome(&summary))
+}
+
+pub(super) fn print_summary(s: &Summary) {
+    let ended = match s.ended {
+        Ended::Finished => "campaign finished",
+        Ended::DayDone => "day done",
+        Ended::Stopped => "stopped",
+        Ended::Aborted => "aborted",
+    };
+    println!(
+        "{ended}: {} completed, {} skipped this run; {} trials remain",
+        s.completed.len(),
+        s.skipped.len(),
+        s.remaining
+    );
+    if let Some(r) = &s.reason {
+        println!("reason: {r}");
+    }
+    if s.remaining > 0 {
+        println!("continue with: scensory collect CAMPAIGN --out DIR --sim --resume");
+    }
+    println!("recordings: {}", s.recordings.display());
+}

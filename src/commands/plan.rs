@@ -1,0 +1,100 @@
+//! `scensory plan`: expand a campaign into its seeded schedule, check every waypoint, and show
+//! the trials, the estimated durations and the counterbalancing tables.
+
+use crate::Outcome;
+use crate::cli::PlanArgs;
+use crate::output::json;
+use anyhow::Result;
+use scensory_collector::CollectorError;
+use scensory_collector::campaign::{self, Campaign, CampaignPlan};
+
+/// Loads and plans `path`; a campaign with problems is reported on stderr (every problem, one
+/// per line) and gives `Ok(None)`.
+pub(super) fn load_and_plan(path: &std::path::Path) -> Result<Option<(Campaign, CampaignPlan)>> {
+    let planned = Campaign::load(path).and_then(|c| campaign::plan(&c).map(|p| (c, p)));
+    match planned {
+        Ok(cp) => Ok(Some(cp)),
+        Err(e @ CollectorError::Campaign { .. }) => {
+            eprintln!("error: {e}");
+            Ok(None)
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// `1 h 05 min`, `12 min`, `45 s`.
+pub(super) fn duration(s: f64) -> String {
+    let s = s.max(0.0).round() as u64;
+    match s {
+        0..60 => format!("{s} s"),
+        60..3600 => format!("{} min", (s + 30) / 60),
+        _ => format!("{} h {:02} min", s / 3600, (s % 3600 + 30) / 60),
+    }
+}
+
+/// `HH:MM` of a timestamp (UTC).
+fn clock_time(ns: u64) -> String {
+    let s = (ns / 1_000_000_000) % 86_400;
+    format!("{:02}:{:02}", s / 3600, (s % 3600) / 60)
+}
+
+pub fn run(args: PlanArgs) -> Result<Outcome> {
+    let Some((_, plan)) = load_and_plan(&args.campaign)? else {
+        return Ok(Outcome::Refused);
+    };
+    if args.json {
+        json(&plan)?;
+        return Ok(Outcome::Done);
+    }
+    println!(
+        "campaign {} (seed {}): {} trials over {} days, estimated {}",
+        plan.campaign,
+        plan.seed,
+        plan.trials.len(),
+        plan.days.len(),
+        duration(plan.total_s)
+    );
+    for day in &plan.days {
+        println!();
+        println!(
+            "day {}  {} {}  {} trials  estimated {}",
+            day.day,
+            day.date,
+            clock_time(day.start.as_ns()),
+            day.trials,
+            duration(day.estimate_s)
+        );
+        println!(
+            "  {:<4} {:<9} {:<14} {:<12} {:>5} {:>9} {:>8}",
+            "slot", "trial", "species", "sample", "wpts", "present", "total"
+        );
+        for t in plan.trials.iter().filter(|t| t.day == day.day) {
+            println!(
+                "  {:<4} {:<9} {:<14} {:<12} {:>5} {:>9} {:>8}",
+                t.slot,
+                t.id,
+                t.species,
+                t.sample,
+                t.plan.waypoints.len(),
+                duration(t.estimate.present_s),
+                duration(t.estimate.total_s)
+            );
+        }
+    }
+    let b = &plan.balance;
+    let width = b.species.iter().map(String::len).max().unwrap_or(7).max(7);
+    for (title, table, prefix) in [("day", &b.by_day, "d"), ("slot", &b.by_slot, "s")] {
+        println!();
+        println!("species x {title}");
+        let columns = table.first().map_or(0, Vec::len);
+        let head: String = (1..=columns)
+            .map(|c| format!(" {:>4}", format!("{prefix}{c}")))
+            .collect();
+        println!("  {:<width$}{head}", "");
+        for (species, row) in b.species.iter().zip(table) {
+            let cells: String = row.iter().map(|n| format!(" {n:>4}")).collect();
+            println!("  {species:<width$}{cells}");
+        }
+    }
+    Ok(Outcome::Done)
+}

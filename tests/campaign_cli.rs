@@ -1,0 +1,292 @@
+//! End to end through the binary: `plan` lists every problem of a bad campaign; `collect` on
+//! the simulated rig survives a SIGKILL in the middle of a trial and `--resume` completes the
+//! campaign with every trial exactly once; `demo` twice gives byte-identical recordings.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use scensory_collector::journal::{self, Record};
+use scensory_dataset::recording::Recording;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_scensory");
+
+fn scensory(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("run scensory")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn example(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples")
+        .join(name)
+}
+
+fn mcaps(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| {
+            let name = e.unwrap().file_name().to_string_lossy().into_owned();
+            name.ends_with(".mcap").then_some(name)
+        })
+        .collect();
+    names.sort();
+    names
+}
+
+#[test]
+fn plan_lists_every_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(
+        &path,
+        r#"
+[campaign]
+name = "bad"
+rig = "no-such-rig.toml"
+seed = 1
+start_date = "2026-12-14"
+
+[[species]]
+id = "p513"
+name = "Penicillium sp. 513"
+samples = [{ id = "p513-a" }]
+
+[schedule]
+days = 1
+trials_per_day = 2
+start_times = ["09:00"]
+species = ["p513", "nope"]
+
+[[trials]]
+day = 1
+slot = 2
+species = "p513"
+sample = "p513-z"
+
+[trial]
+generator = "list"
+points = [{ p_in_bed_m = [0.75, 0.5, 2.0] }, { p_in_bed_m = [0.95, 0.55, 0.25], dwell_s = 99.0 }]
+dwell_s = [10.0, 20.0]
+"#,
+    )
+    .unwrap();
+    let out = scensory(&["plan", path.to_str().unwrap()]);
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    for needle in [
+        "campaign.rig",
+        "no-such-rig.toml",
+        "schedule.species[1]",
+        "nope",
+        "trials[0].sample",
+        "p513-z",
+        "trial.points[1].dwell_s",
+    ] {
+        assert!(err.contains(needle), "`{needle}` missing from:\n{err}");
+    }
+
+    // With the rig found, the unreachable point is reported too.
+    let fixed = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("no-such-rig.toml", example("rig.toml").to_str().unwrap());
+    std::fs::write(&path, fixed).unwrap();
+    let out = scensory(&["plan", path.to_str().unwrap()]);
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    for needle in [
+        "trial.points[0]",
+        "schedule.species[1]",
+        "trials[0].sample",
+        "trial.points[1].dwell_s",
+    ] {
+        assert!(err.contains(needle), "`{needle}` missing from:\n{err}");
+    }
+}
+
+#[test]
+fn plan_prints_the_schedule_and_its_balance() {
+    let sim = example("campaign-sim.toml");
+    let out = scensory(&["plan", sim.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let trials = v["trials"].as_array().unwrap();
+    assert!(!trials.is_empty());
+    assert!(
+        trials
+            .iter()
+            .all(|t| t["estimate"]["total_s"].as_f64().unwrap() > 0.0)
+    );
+    let out = scensory(&["plan", sim.to_str().unwrap()]);
+    let s = text(&out.stdout);
+    assert!(
+        s.contains("species x day") && s.contains("species x slot"),
+        "{s}"
+    );
+}
+
+#[test]
+fn collect_survives_a_sigkill_mid_trial_and_resume_completes_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let campaign = example("campaign-sim.toml");
+    let (campaign, out_s) = (campaign.to_str().unwrap(), out.to_str().unwrap());
+    let plan: Value =
+        serde_json::from_slice(&scensory(&["plan", campaign, "--json"]).stdout).unwrap();
+    let ids: Vec<String> = plan["trials"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["id"].as_str().unwrap().to_string())
+        .collect();
+    let victim = ids[1].clone();
+
+    // Paced, so the kill lands inside the second trial.
+    let mut child = Command::new(BIN)
+        .args([
+            "collect",
+            campaign,
+            "--out",
+            out_s,
+            "--sim",
+            "--unattended",
+            "--speed",
+            "400",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let part = out.join("recordings").join(format!("{victim}.mcap.part"));
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !part.exists() {
+        assert!(Instant::now() < deadline, "the second trial never started");
+        assert!(child.try_wait().unwrap().is_none(), "collect ended early");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Into the trial: a few simulated minutes, several flushed chunks.
+    std::thread::sleep(Duration::from_millis(400));
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    assert!(part.exists(), "killed mid-trial");
+    assert!(
+        !out.join("recordings")
+            .join(format!("{victim}.mcap"))
+            .exists()
+    );
+
+    let status = scensory(&["campaign", "status", out_s, "--json"]);
+    let s: Value = serde_json::from_slice(&status.stdout).unwrap();
+    assert_eq!(s["resume_at"], victim.as_str());
+
+    let resumed = scensory(&[
+        "collect",
+        campaign,
+        "--out",
+        out_s,
+        "--sim",
+        "--unattended",
+        "--resume",
+    ]);
+    assert!(resumed.status.success(), "{}", text(&resumed.stderr));
+
+    // Every planned trial exactly once, in the journal and in recordings/.
+    let (entries, _) = journal::read(&out.join("journal.jsonl")).unwrap();
+    let mut completed: Vec<String> = entries
+        .iter()
+        .filter_map(|e| match &e.record {
+            Record::Completed { trial, .. } => Some(trial.clone()),
+            _ => None,
+        })
+        .collect();
+    completed.sort();
+    let mut want = ids.clone();
+    want.sort();
+    assert_eq!(completed, want);
+    let files: Vec<String> = want.iter().map(|id| format!("{id}.mcap")).collect();
+    assert_eq!(mcaps(&out.join("recordings")), files);
+    assert!(
+        entries
+            .iter()
+            .any(|e| matches!(&e.record, Record::Interrupted { trial, .. } if *trial == victim))
+    );
+
+    // The killed attempt is aside, readable up to its last chunk.
+    let aside = out
+        .join("recordings/aborted")
+        .join(format!("{victim}.a1.mcap.part"));
+    let salvage = Recording::salvage(&aside).unwrap();
+    assert!(!salvage.complete);
+    let r = &salvage.recording;
+    assert!(r.samples.len() > 6 * 10 * 30, "{} samples", r.samples.len());
+    assert_eq!(r.trial["trial_id"], victim.as_str());
+    assert_eq!(r.events[0].1.kind, "phase_start");
+
+    let status = scensory(&["campaign", "status", out_s, "--json"]);
+    let s: Value = serde_json::from_slice(&status.stdout).unwrap();
+    assert_eq!(
+        (s["remaining"].as_u64(), s["resume_at"].is_null()),
+        (Some(0), true)
+    );
+    let states = journal::trial_states(&entries);
+    assert_eq!(states[&victim].attempts, 2);
+}
+
+#[test]
+fn demo_twice_gives_byte_identical_recordings() {
+    let dir = tempfile::tempdir().unwrap();
+    let campaign = example("campaign-sim.toml");
+    let mut runs = Vec::new();
+    for name in ["a", "b"] {
+        let out = dir.path().join(name);
+        let o = scensory(&[
+            "demo",
+            "--out",
+            out.to_str().unwrap(),
+            "--campaign",
+            campaign.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let s = text(&o.stdout);
+        assert!(
+            s.contains("campaign finished") && s.contains("recordings"),
+            "{s}"
+        );
+        runs.push(out);
+    }
+    let names = mcaps(&runs[0].join("recordings"));
+    assert!(!names.is_empty());
+    assert_eq!(names, mcaps(&runs[1].join("recordings")));
+    for n in &names {
+        let read = |d: &Path| std::fs::read(d.join("recordings").join(n)).unwrap();
+        assert!(read(&runs[0]) == read(&runs[1]), "{n} differs");
+    }
+    // A second demo on the same folder finds it done.
+    let o = scensory(&[
+        "demo",
+        "--out",
+        runs[0].to_str().unwrap(),
+        "--campaign",
+        campaign.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    assert!(text(&o.stdout).contains("0 completed"));
+}
+
+#[test]
+fn collect_without_sim_says_the_drivers_are_missing() {
+    let dir = tempfile::tempdir().unwrap();
+    let campaign = example("campaign-sim.toml");
+    let o = scensory(&[
+        "collect",
+        campaign.to_str().unwrap(),
+        "--out",
+        dir.path().join("x").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o.stderr).contains("--sim"));
+}
