@@ -237,6 +237,79 @@ fn collect_survives_a_sigkill_mid_trial_and_resume_completes_it() {
 }
 
 #[test]
+fn ctrl_c_stops_safely_and_resume_finishes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let campaign = example("campaign-sim.toml");
+    let (campaign, out_s) = (campaign.to_str().unwrap(), out.to_str().unwrap());
+    let mut child = Command::new(BIN)
+        .args([
+            "collect",
+            campaign,
+            "--out",
+            out_s,
+            "--sim",
+            "--unattended",
+            "--speed",
+            "400",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let part = out.join("recordings/d01-s01.mcap.part");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !part.exists() {
+        assert!(Instant::now() < deadline, "the first trial never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let status = child.wait().unwrap();
+    assert_eq!(
+        status.code(),
+        Some(4),
+        "stopped before the campaign was done"
+    );
+
+    // Finalized (a whole MCAP with its summary), aside, ending with the stop.
+    let stopped = Recording::read(&out.join("recordings/aborted/d01-s01.a1.mcap")).unwrap();
+    let (_, last) = stopped.events.last().unwrap();
+    assert_eq!(last.kind, "stop");
+    assert_eq!(
+        stopped.fan.last().map(|f| f.1),
+        Some(true),
+        "fan left purging"
+    );
+    assert!(mcaps(&out.join("recordings")).is_empty());
+    let (entries, _) = journal::read(&out.join("journal.jsonl")).unwrap();
+    assert!(
+        entries
+            .iter()
+            .any(|e| matches!(&e.record, Record::Stopped { trial, .. } if trial == "d01-s01"))
+    );
+
+    let resumed = scensory(&[
+        "collect",
+        campaign,
+        "--out",
+        out_s,
+        "--sim",
+        "--unattended",
+        "--resume",
+        "--json",
+    ]);
+    assert!(resumed.status.success(), "{}", text(&resumed.stderr));
+    let v: Value = serde_json::from_slice(&resumed.stdout).unwrap();
+    assert_eq!(v["ended"], "finished");
+    assert_eq!(v["remaining"], 0);
+}
+
+#[test]
 fn demo_twice_gives_byte_identical_recordings() {
     let dir = tempfile::tempdir().unwrap();
     let campaign = example("campaign-sim.toml");
@@ -265,6 +338,20 @@ fn demo_twice_gives_byte_identical_recordings() {
         let read = |d: &Path| std::fs::read(d.join("recordings").join(n)).unwrap();
         assert!(read(&runs[0]) == read(&runs[1]), "{n} differs");
     }
+    // The engine's recordings decode with the stock Python readers.
+    let first = runs[0].join("recordings").join(&names[0]);
+    let py = Command::new("python3")
+        .arg("tests/interop/check_mcap.py")
+        .arg(&first)
+        .output()
+        .expect("python3 runs");
+    assert!(py.status.success(), "{}", text(&py.stderr));
+    let v: Value = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(
+        (v["profile"].as_str(), v["monotonic"].as_bool()),
+        (Some("ros2"), Some(true))
+    );
+    assert_eq!(v["metadata"]["scensory.trial"]["trial_id"], "d01-s01");
     // A second demo on the same folder finds it done.
     let o = scensory(&[
         "demo",
