@@ -7,8 +7,9 @@ use std::path::PathBuf;
 /// Scensory lab suite: plan, collect, build datasets and train for robotic olfaction.
 ///
 /// A WidowX 200 carries a fungal culture through waypoints inside a sealed testbed while six
-/// sensor arrays record. Start with `scensory waypoints` to see where the dish can go on the
-/// example rig, and `scensory arm ik` / `arm fk` to ask the arm directly.
+/// sensor arrays record. Start with `scensory demo` (a small campaign planned and collected on the
+/// simulated rig), then `scensory plan` / `collect` / `campaign status` on your own campaign;
+/// `scensory waypoints` shows where the dish can go, `arm ik` / `arm fk` ask the arm directly.
 #[derive(Debug, Parser)]
 #[command(
     name = "scensory",
