@@ -352,6 +352,23 @@ fn demo_twice_gives_byte_identical_recordings() {
         (Some("ros2"), Some(true))
     );
     assert_eq!(v["metadata"]["scensory.trial"]["trial_id"], "d01-s01");
+    // And they preprocess: all six arrays, each in one segment with its clean-air baseline.
+    let rec = Recording::read(&first).unwrap();
+    let signal =
+        scensory_dataset::build::trial::preprocess(&rec, &first, &Default::default()).unwrap();
+    assert!(signal.unusable.is_empty(), "{:?}", signal.unusable);
+    assert_eq!(signal.arrays.len(), 6);
+    for a in &signal.arrays {
+        assert_eq!(
+            (a.segments.len(), a.short_segments),
+            (1, 0),
+            "array {}",
+            a.array_id
+        );
+        assert!(a.baseline.iter().all(|b| b.is_finite()));
+        let s = &a.segments[0];
+        assert!(s.phase.contains(&Some(3)) && s.source_m.iter().all(Option::is_some));
+    }
     // A second demo on the same folder finds it done.
     let o = scensory(&[
         "demo",

@@ -1,11 +1,13 @@
 //! Scensory's data: the recording format (`recording`: one MCAP file per trial, ROS 2 profile,
-//! readable by Foxglove and the stock `mcap`/`mcap-ros2-support` readers). The dataset build
-//! (MCAP -> Parquet) and the versioned store arrive with their issue.
+//! readable by Foxglove and the stock `mcap`/`mcap-ros2-support` readers) and the dataset build
+//! (`build`: so far the paper's signal preprocessing; the Parquet tables and the versioned store
+//! arrive with their issue).
 //!
 //! The recording format is a data contract, so it lives here with the data: the collector
 //! writes through [`recording::Recorder`], and the dataset builder reads recordings without the
 //! run engine or any hardware.
 
+pub mod build;
 pub mod recording;
 
 use std::path::PathBuf;
