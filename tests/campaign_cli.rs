@@ -369,6 +369,43 @@ fn demo_twice_gives_byte_identical_recordings() {
         let s = &a.segments[0];
         assert!(s.phase.contains(&Some(3)) && s.source_m.iter().all(Option::is_some));
     }
+    // Its single-array windows keep only what the paper keeps, checked against the recorded
+    // poses themselves: still for 7 s, in the band, clear of the axes.
+    let rig = rec.rig.clone().unwrap();
+    let settings = scensory_dataset::build::windows::WindowSettings::default();
+    let (windows, counts) =
+        scensory_dataset::build::windows::single_windows(&signal, &rig, &settings);
+    assert!(!windows.is_empty(), "{counts:?}");
+    for w in &windows {
+        let span: Vec<[f64; 3]> = rec
+            .poses
+            .iter()
+            .filter(|(t, _)| t.as_ns() <= w.end_ns && t.as_ns() + 7_000_000_000 >= w.end_ns)
+            .map(|p| p.1)
+            .collect();
+        for a in &span {
+            for b in &span {
+                let d =
+                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+                assert!(d < 0.05, "window ending {} moved {d} m", w.end_ns);
+            }
+        }
+        let info = rig.arrays.iter().find(|a| a.id == w.array_id).unwrap();
+        let (dx, dy) = (
+            w.source_bed_m[0] - info.position_m[0],
+            w.source_bed_m[1] - info.position_m[1],
+        );
+        let (c, s) = (info.yaw_rad.cos(), info.yaw_rad.sin());
+        let (lx, ly) = (c * dx + s * dy, -s * dx + c * dy);
+        // The label's bearing is of the mean position; the source is still, so the last is it.
+        let bearing = ly.atan2(lx).to_degrees();
+        let off_axis = [0.0f64, 90.0, 180.0, -90.0, -180.0]
+            .iter()
+            .map(|a| (bearing - a).abs())
+            .fold(f64::INFINITY, f64::min);
+        assert!(off_axis > 10.0 - 0.5, "bearing {bearing}");
+        assert!(w.label.mean_distance_m > 0.1 && w.label.mean_distance_m < 0.65);
+    }
     // A second demo on the same folder finds it done.
     let o = scensory(&[
         "demo",

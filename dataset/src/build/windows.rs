@@ -1,0 +1,264 @@
+//! Single-array windows (DESIGN section 7, steps 3-4): 30 consecutive grid samples of one array
+//! while the sample is presented, labelled in that array's frame by `labeling`, and kept only if
+//! the source was still (less than 5 cm over the 7 s ending at the window's last sample), its mean
+//! distance lies in (0.1, 0.65) m and its bearing is more than 10 deg from the array's axes.
+//! Every drop is counted by reason, per array.
+
+use super::trial::{PHASES, Series, TrialSignal};
+use crate::recording::RigInfo;
+use scensory_labeling::{ArrayPose, DirectionBin, LabelRules, Vec3, WindowLabel};
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Channels per window row: seven preprocessed gas channels, humidity, temperature.
+pub const FEATURES: usize = 9;
+
+/// Window cutting parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowSettings {
+    /// Samples per window (3 s).
+    pub length: usize,
+    /// Samples between window starts.
+    pub stride: usize,
+    /// Boundary, distance band and stable-pose rules.
+    pub rules: LabelRules,
+}
+
+impl Default for WindowSettings {
+    fn default() -> Self {
+        Self {
+            length: 30,
+            stride: 10,
+            rules: LabelRules::default(),
+        }
+    }
+}
+
+/// One kept window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SingleWindow {
+    /// Array id.
+    pub array_id: u8,
+    /// Grid time of the first and the last sample (ns).
+    pub start_ns: u64,
+    /// Grid time of the last sample (ns).
+    pub end_ns: u64,
+    /// `length x 9` values, time-major.
+    pub features: Vec<f32>,
+    /// The labels.
+    pub label: WindowLabel,
+    /// Its bin (the filters guarantee one).
+    pub bin: DirectionBin,
+    /// Source at the last sample, in `bed` (m).
+    pub source_bed_m: [f64; 3],
+}
+
+/// What the filters did to one array's candidate windows.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct FilterCounts {
+    /// Windows cut while presenting.
+    pub candidates: u64,
+    /// Dropped: the source moved 5 cm or more in the 7 s before the window's end.
+    pub unstable: u64,
+    /// Dropped: mean distance outside the band.
+    pub out_of_band: u64,
+    /// Dropped: bearing within the boundary margin of an axis.
+    pub boundary: u64,
+    /// Kept.
+    pub kept: u64,
+}
+
+fn present_index() -> Option<u8> {
+    PHASES.iter().position(|&p| p == "present").map(|i| i as u8)
+}
+
+/// Cuts, labels and filters the single-array windows of `signal`, using the array poses of
+/// `rig`. Arrays the rig does not name are skipped.
+pub fn single_windows(
+    signal: &TrialSignal,
+    rig: &RigInfo,
+    s: &WindowSettings,
+) -> (Vec<SingleWindow>, BTreeMap<u8, FilterCounts>) {
+    let present = present_index();
+    let mut out = Vec::new();
+    let mut counts = BTreeMap::new();
+    for a in &signal.arrays {
+        let Some(info) = rig.arrays.iter().find(|r| r.id == a.array_id) else {
+            continue;
+        };
+        let pose = ArrayPose::new(a.array_id, Vec3::from_array(info.position_m), info.yaw_rad);
+        let c: &mut FilterCounts = counts.entry(a.array_id).or_default();
+        for seg in &a.segments {
+            cut(seg, &pose, present, s, c, &mut out);
+        }
+    }
+    (out, counts)
+}
+
+fn cut(
+    seg: &Series,
+    pose: &ArrayPose,
+    present: Option<u8>,
+    s: &WindowSettings,
+    c: &mut FilterCounts,
+    out: &mut Vec<SingleWindow>,
+) {
+    let n = seg.raw.len();
+    if s.length == 0 || n < s.length {
+        return;
+    }
+    let times: Vec<u64> = (0..n).map(|i| seg.time(i).as_ns()).collect();
+    let positions: Vec<Vec3> = seg
+        .source_m
+        .iter()
+        .map(|p| p.map_or(Vec3::new(f64::NAN, f64::NAN, f64::NAN), Vec3::from_array))
+        .collect();
+    let mut start = 0;
+    while start + s.length <= n {
+        let end = start + s.length - 1;
+        let rows = start..=end;
+        start += s.stride.max(1);
+        if !seg.phase[rows.clone()]
+            .iter()
+            .all(|p| *p == present && p.is_some())
+        {
+            continue;
+        }
+        c.candidates += 1;
+        // Also false where the series does not reach 7 s back or a pose is missing.
+        if !s
+            .rules
+            .stable_pose
+            .is_stable(&times, &positions, end)
+            .unwrap_or(false)
+        {
+            c.unstable += 1;
+            continue;
+        }
+        let Ok(label) = WindowLabel::from_samples(pose, &positions[rows.clone()]) else {
+            c.unstable += 1;
+            continue;
+        };
+        if !s.rules.distance_band.contains(label.mean_distance_m) {
+            c.out_of_band += 1;
+            continue;
+        }
+        let bin = match label.bin {
+            Some(bin) if s.rules.passes_boundary(label.bearing_rad) => bin,
+            _ => {
+                c.boundary += 1;
+                continue;
+            }
+        };
+        let mut features = Vec::with_capacity(s.length * FEATURES);
+        for i in rows {
+            features.extend(seg.gas[i].iter().map(|&v| v as f32));
+            features.push(seg.raw[i][7] as f32);
+            features.push(seg.raw[i][8] as f32);
+        }
+        c.kept += 1;
+        out.push(SingleWindow {
+            array_id: pose.id,
+            start_ns: times[end + 1 - s.length],
+            end_ns: times[end],
+            features,
+            label,
+            bin,
+            source_bed_m: positions[end].to_array(),
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::build::trial::{ArraySignal, TrialSignal};
+    use crate::recording::{ArrayInfo, PoseInfo};
+    use scensory_labeling::Timestamp;
+
+    fn rig() -> RigInfo {
+        RigInfo {
+            testbed_m: [1.5, 1.0, 0.6],
+            arm_base: PoseInfo {
+                position_m: [0.75, 0.5, 0.0],
+                yaw_rad: 0.0,
+            },
+            tool_offset_m: [0.06, 0.0, 0.0],
+            // Array 0 at (1.15, 0.5, 0.2) facing -x (yaw 180 deg): local x = -(bed x - 1.15).
+            arrays: vec![ArrayInfo {
+                id: 0,
+                position_m: [1.15, 0.5, 0.2],
+                yaw_rad: std::f64::consts::PI,
+            }],
+        }
+    }
+
+    /// 30 s presenting: the dish sits at `a` for 15 s, then jumps to `b`.
+    fn signal(a: [f64; 3], b: [f64; 3]) -> TrialSignal {
+        let n = 300;
+        let series = Series {
+            start: Timestamp::from_ns(1_000_000_000_000),
+            raw: (0..n).map(|i| [i as f64; 9]).collect(),
+            gas: (0..n).map(|i| [i as f64 + 0.5; 7]).collect(),
+            interpolated: vec![false; n],
+            source_m: (0..n).map(|i| Some(if i < 150 { a } else { b })).collect(),
+            phase: (0..n).map(|i| Some(if i < 20 { 1 } else { 3 })).collect(),
+        };
+        TrialSignal {
+            arrays: vec![ArraySignal {
+                array_id: 0,
+                segments: vec![series],
+                short_segments: 0,
+                baseline: [0.0; 7],
+            }],
+            unusable: Vec::new(),
+            present: Timestamp::from_ns(1_002_000_000_000),
+        }
+    }
+
+    #[test]
+    fn labels_and_filters_by_hand() {
+        // At (0.85, 0.35, 0.2): local (0.30, 0.15, 0) (yaw 180: x' = -(dx), y' = -(dy)),
+        // bearing atan2(0.15, 0.30) = 26.6 deg, bin 1 (front-left), distance sqrt(0.1125).
+        let sig = signal([0.85, 0.35, 0.2], [0.85, 0.5, 0.2]);
+        let s = WindowSettings::default();
+        let (w, counts) = single_windows(&sig, &rig(), &s);
+        let c = counts[&0];
+        // Windows start every 10 samples; the first presenting one starts at 20.
+        assert_eq!(c.candidates, 26);
+        assert_eq!(
+            c.candidates,
+            c.unstable + c.out_of_band + c.boundary + c.kept
+        );
+        // Stable needs 7 s (70 samples) of stillness behind the last sample: from index 69 on,
+        // and again 70 samples after the jump at 150. On the axis (y' = 0) after the jump: boundary.
+        let first = &w[0];
+        assert_eq!(first.end_ns, 1_000_000_000_000 + 79 * 100_000_000);
+        assert_eq!(first.bin, DirectionBin::FrontLeft);
+        assert!((first.label.bearing_rad - 0.15f64.atan2(0.30)).abs() < 1e-12);
+        assert!((first.label.target_distance_m - 0.1125f64.sqrt()).abs() < 1e-12);
+        assert!(
+            w.iter()
+                .all(|x| x.end_ns < 1_000_000_000_000 + 150 * 100_000_000)
+        );
+        assert!(c.boundary > 0, "{c:?}");
+        // Features: 30 rows x 9, time-major; gas preprocessed, humidity/temperature raw.
+        assert_eq!(first.features.len(), 270);
+        assert_eq!(first.features[0], 50.5);
+        assert_eq!(first.features[7], 50.0);
+        assert_eq!(first.features[9], 51.5);
+        for x in &w {
+            assert!(s.rules.passes_boundary(x.label.bearing_rad));
+            assert!(s.rules.distance_band.contains(x.label.mean_distance_m));
+        }
+    }
+
+    #[test]
+    fn too_far_is_out_of_band() {
+        // 0.7 m from the array.
+        let sig = signal([0.45, 0.45, 0.2], [0.45, 0.45, 0.2]);
+        let (w, counts) = single_windows(&sig, &rig(), &WindowSettings::default());
+        assert!(w.is_empty());
+        assert!(counts[&0].out_of_band > 0);
+    }
+}
