@@ -78,6 +78,9 @@ pub enum Command {
     /// Inspect a campaign directory.
     #[command(subcommand)]
     Campaign(CampaignCommand),
+    /// Datasets: build a new version from recordings.
+    #[command(subcommand)]
+    Dataset(DatasetCommand),
     /// Plan and collect the small simulated campaign (examples/campaign-sim.toml), then say
     /// where the recordings are
     ///
@@ -146,6 +149,65 @@ pub struct StatusArgs {
     #[arg(value_name = "DIR")]
     pub dir: PathBuf,
     /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Dataset commands.
+#[derive(Debug, Subcommand)]
+pub enum DatasetCommand {
+    /// Build the next version of a dataset from trial recordings
+    ///
+    /// Reads every recording (a campaign directory's recordings/, a folder of .mcap files, or
+    /// files), puts each array on a 100 ms grid, smooths (trailing mean 10, Savitzky-Golay 41/2),
+    /// subtracts the clean-air baseline before `present`, cuts 30-sample windows labelled in each
+    /// array's frame and keeps those that pass the stable-pose, distance-band and boundary
+    /// filters. Writes STORE/NAME/vNNNN/ (samples/, windows_single/split=*/, manifest.json),
+    /// published atomically. Files that cannot be used are listed with the reason and skipped.
+    ///
+    /// Examples:
+    ///   scensory dataset build --recordings demo-campaign --store datasets --name demo --test-days 2
+    ///   scensory dataset build --recordings runs/a runs/b --store datasets --name fungi --json
+    #[command(verbatim_doc_comment)]
+    Build(DatasetBuildArgs),
+}
+
+/// `dataset build` arguments.
+#[derive(Debug, Args)]
+pub struct DatasetBuildArgs {
+    /// Campaign directories, folders of .mcap files, or .mcap files.
+    #[arg(long, value_name = "PATH", num_args = 1.., required = true)]
+    pub recordings: Vec<PathBuf>,
+    /// The store root.
+    #[arg(long, value_name = "DIR")]
+    pub store: PathBuf,
+    /// Dataset name (the store folder).
+    #[arg(long, value_name = "NAME")]
+    pub name: String,
+    /// Hold out every trial of these days for test (comma-separated).
+    #[arg(long, value_name = "D,D", value_delimiter = ',', conflicts_with_all = ["test_trials", "test_fraction"])]
+    pub test_days: Vec<u32>,
+    /// Hold out these trials for test (comma-separated ids).
+    #[arg(
+        long,
+        value_name = "ID,ID",
+        value_delimiter = ',',
+        conflicts_with = "test_fraction"
+    )]
+    pub test_trials: Vec<String>,
+    /// Hold out each trial for test with this probability (seeded by its id).
+    #[arg(long, value_name = "F", default_value_t = 0.2, value_parser = fraction)]
+    pub test_fraction: f64,
+    /// Probability that a non-test trial is a validation trial.
+    #[arg(long, value_name = "F", default_value_t = 0.2, value_parser = fraction)]
+    pub validation_fraction: f64,
+    /// Seed of the split draws.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Samples between window starts.
+    #[arg(long, value_name = "N", default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+    pub stride: u32,
+    /// Print the manifest as JSON.
     #[arg(long)]
     pub json: bool,
 }
@@ -361,6 +423,15 @@ fn positive(s: &str) -> Result<f64, String> {
         Ok(v)
     } else {
         Err(format!("`{s}` must be greater than 0"))
+    }
+}
+
+fn fraction(s: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    if (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("`{s}` must be between 0 and 1"))
     }
 }
 

@@ -406,6 +406,57 @@ fn demo_twice_gives_byte_identical_recordings() {
         assert!(off_axis > 10.0 - 0.5, "bearing {bearing}");
         assert!(w.label.mean_distance_m > 0.1 && w.label.mean_distance_m < 0.65);
     }
+    // The dataset: the same bytes from both runs (the manifest apart from its creation stamp),
+    // and the stock readers agree with the manifest.
+    let version = |d: &Path| d.join("datasets/demo/v0001");
+    let manifest = |d: &Path| -> Value {
+        let mut m: Value =
+            serde_json::from_slice(&std::fs::read(version(d).join("manifest.json")).unwrap())
+                .unwrap();
+        m["created"] = Value::Null;
+        m
+    };
+    let (ma, mb) = (manifest(&runs[0]), manifest(&runs[1]));
+    assert_eq!(ma, mb);
+    for f in ma["files"].as_array().unwrap() {
+        let rel = f["path"].as_str().unwrap();
+        let read = |d: &Path| std::fs::read(version(d).join(rel)).unwrap();
+        assert!(read(&runs[0]) == read(&runs[1]), "{rel} differs");
+    }
+    let py = Command::new("python3")
+        .arg("tests/interop/check_dataset.py")
+        .arg(version(&runs[0]))
+        .output()
+        .expect("python3 runs");
+    assert!(
+        py.status.success(),
+        "pyarrow/DuckDB failed (install them with `python3 -m pip install pyarrow duckdb`):\n{}",
+        text(&py.stderr)
+    );
+    let v: Value = serde_json::from_slice(&py.stdout).unwrap();
+    let rows = &ma["rows"]["windows_single"];
+    let total: u64 = ["train", "validation", "test"]
+        .iter()
+        .map(|s| rows[s].as_u64().unwrap_or(0))
+        .sum();
+    for split in ["train", "validation", "test"] {
+        let want = rows[split].as_u64().unwrap_or(0);
+        assert_eq!(v["pyarrow"][split].as_u64().unwrap_or(0), want, "{split}");
+        assert_eq!(v["duckdb"][split].as_u64().unwrap_or(0), want, "{split}");
+    }
+    assert_eq!(v["shape"], serde_json::json!([total, 30, 9]));
+    assert_eq!(v["finite"], true);
+    let samples: u64 = ma["rows"]["samples"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    assert_eq!(v["samples"].as_u64(), Some(samples));
+    // Day 2 is the test split.
+    for src in ma["sources"].as_array().unwrap() {
+        assert_eq!(src["split"] == "test", src["day"] == 2, "{src}");
+    }
     // A second demo on the same folder finds it done.
     let o = scensory(&[
         "demo",
@@ -416,6 +467,49 @@ fn demo_twice_gives_byte_identical_recordings() {
     ]);
     assert!(o.status.success());
     assert!(text(&o.stdout).contains("0 completed"));
+    assert!(
+        runs[0].join("datasets/demo/v0002/manifest.json").exists(),
+        "a new version"
+    );
+
+    // Bad files are reported with their reason and skipped; the good trials still build.
+    let junk = dir.path().join("junk");
+    std::fs::create_dir_all(&junk).unwrap();
+    std::fs::write(junk.join("notes.mcap"), "not an mcap file").unwrap();
+    let whole = std::fs::read(runs[0].join("recordings/d01-s01.mcap")).unwrap();
+    std::fs::write(junk.join("cut.mcap"), &whole[..whole.len() / 2]).unwrap();
+    let store = dir.path().join("store");
+    let o = scensory(&[
+        "dataset",
+        "build",
+        "--recordings",
+        runs[1].to_str().unwrap(),
+        junk.to_str().unwrap(),
+        "--store",
+        store.to_str().unwrap(),
+        "--name",
+        "mixed",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let m: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(m["sources"].as_array().unwrap().len(), 6);
+    let skipped = m["skipped"].as_array().unwrap();
+    assert_eq!(skipped.len(), 2, "{skipped:?}");
+    let reasons: Vec<String> = skipped.iter().map(|s| s.to_string()).collect();
+    assert!(
+        reasons
+            .iter()
+            .any(|r| r.contains("cut.mcap") && r.contains("truncated")),
+        "{reasons:?}"
+    );
+    assert!(
+        reasons
+            .iter()
+            .any(|r| r.contains("notes.mcap") && r.contains("not an MCAP")),
+        "{reasons:?}"
+    );
+    assert!(text(&o.stderr).contains("skipped"));
 }
 
 #[test]

@@ -1,7 +1,6 @@
 //! Scensory's data: the recording format (`recording`: one MCAP file per trial, ROS 2 profile,
 //! readable by Foxglove and the stock `mcap`/`mcap-ros2-support` readers) and the dataset build
-//! (`build`: so far the paper's signal preprocessing; the Parquet tables and the versioned store
-//! arrive with their issue).
+//! (`build`: recordings -> preprocessed, labelled Parquet tables) into the versioned `store`.
 //!
 //! The recording format is a data contract, so it lives here with the data: the collector
 //! writes through [`recording::Recorder`], and the dataset builder reads recordings without the
@@ -9,6 +8,7 @@
 
 pub mod build;
 pub mod recording;
+pub mod store;
 
 use std::path::PathBuf;
 

@@ -51,10 +51,22 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
             t.file.as_deref().unwrap_or("-")
         );
     }
+    // The dataset: day 2 held out for test.
+    let files = super::dataset::recordings_in(&args.out)?;
+    let mut config = scensory_dataset::build::BuildConfig::default();
+    config.split.test = scensory_dataset::build::TestSplit::Days { days: vec![2] };
+    let store = args.out.join("datasets");
+    let (version, manifest) = super::dataset::build_with_progress(&files, &store, "demo", &config)?;
+    println!();
+    super::dataset::print_manifest(&version, &manifest);
     let dir = args.out.display();
     println!();
     println!(
-        "wrote {dir}/plan.json, {dir}/journal.jsonl and one MCAP file per trial in {dir}/recordings/"
+        "wrote {dir}/plan.json, {dir}/journal.jsonl, one MCAP file per trial in {dir}/recordings/"
+    );
+    println!(
+        "  and the dataset {} (Parquet: samples/, windows_single/split=*/, manifest.json)",
+        version.display()
     );
     println!(
         "  open a recording in Foxglove (ROS 2 profile: arrays, arm, dish pose, fan, events, tf)"

@@ -3,6 +3,7 @@
 mod arm;
 mod campaign;
 mod collect;
+mod dataset;
 mod demo;
 mod plan;
 mod sim;
@@ -26,6 +27,7 @@ pub fn run(cli: Cli) -> Result<Outcome> {
         Command::Plan(args) => plan::run(args),
         Command::Collect(args) => collect::run(args),
         Command::Campaign(cmd) => campaign::run(cmd),
+        Command::Dataset(cmd) => dataset::run(cmd),
         Command::Demo(args) => demo::run(args),
     }
 }
