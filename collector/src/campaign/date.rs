@@ -203,7 +203,10 @@ mod tests {
     use super::*;
 
     fn d(text: &str) -> Date {
-        Date::parse(text).unwrap()
+        let Some(date) = Date::parse(text) else {
+            panic!("{text} is a date")
+        };
+        date
     }
 
     #[test]
@@ -238,7 +241,9 @@ mod tests {
     fn round_trip_every_day_of_four_centuries() {
         let start = d("1970-01-01").days_since_epoch();
         for n in start..start + 146_097 * 2 {
-            let date = Date::from_days_since_epoch(n).unwrap();
+            let Some(date) = Date::from_days_since_epoch(n) else {
+                panic!("day {n} is a date")
+            };
             assert_eq!(date.days_since_epoch(), n, "{date}");
             assert_eq!(Date::parse(&date.to_string()), Some(date));
         }

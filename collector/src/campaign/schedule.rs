@@ -205,7 +205,9 @@ mod tests {
                         assert_eq!(day.len(), t);
                         days.push(day);
                         let c = counts(&days, n);
-                        let (lo, hi) = (c.iter().min().unwrap(), c.iter().max().unwrap());
+                        let (Some(lo), Some(hi)) = (c.iter().min(), c.iter().max()) else {
+                            panic!("no species")
+                        };
                         assert!(hi - lo <= 1, "{order:?} n={n} t={t} after day {d}: {c:?}");
                     }
                 }

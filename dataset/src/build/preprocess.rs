@@ -189,13 +189,17 @@ mod tests {
         let x: Vec<f64> = (0..60)
             .map(|i| 0.5 + 0.1 * i as f64 - 0.003 * (i * i) as f64)
             .collect();
-        let y = savgol(&x, 41).unwrap();
+        let Some(y) = savgol(&x, 41) else {
+            panic!("60 samples fill a 41 window")
+        };
         for (a, b) in x.iter().zip(&y) {
             assert!((a - b).abs() < 1e-9, "{a} vs {b}");
         }
         // The 5-point quadratic smoother is (-3, 12, 17, 12, -3) / 35.
         let impulse = [0.0, 0.0, 0.0, 0.0, 35.0, 0.0, 0.0, 0.0, 0.0];
-        let y = savgol(&impulse, 5).unwrap();
+        let Some(y) = savgol(&impulse, 5) else {
+            panic!("9 samples fill a 5 window")
+        };
         for (got, want) in y[2..7].iter().zip([-3.0, 12.0, 17.0, 12.0, -3.0]) {
             assert!((got - want).abs() < 1e-9, "{y:?}");
         }
