@@ -78,7 +78,7 @@ pub enum Command {
     /// Inspect a campaign directory.
     #[command(subcommand)]
     Campaign(CampaignCommand),
-    /// Datasets: build a new version from recordings.
+    /// Datasets: build versions from recordings; list, show, diff and verify them.
     #[command(subcommand)]
     Dataset(DatasetCommand),
     /// Plan and collect the small simulated campaign (examples/campaign-sim.toml), then say
@@ -160,16 +160,47 @@ pub enum DatasetCommand {
     ///
     /// Reads every recording (a campaign directory's recordings/, a folder of .mcap files, or
     /// files), puts each array on a 100 ms grid, smooths (trailing mean 10, Savitzky-Golay 41/2),
-    /// subtracts the clean-air baseline before `present`, cuts 30-sample windows labelled in each
-    /// array's frame and keeps those that pass the stable-pose, distance-band and boundary
-    /// filters. Writes STORE/NAME/vNNNN/ (samples/, windows_single/split=*/, manifest.json),
-    /// published atomically. Files that cannot be used are listed with the reason and skipped.
+    /// subtracts the clean-air baseline before `present`, adds the positive shift fitted on the
+    /// training trials, and cuts 30-sample windows: single-array ones labelled in each array's
+    /// frame (stable-pose, distance-band and boundary filters) and multi-array ones labelled in
+    /// `bed`. Whole trials are held out for test; every trial already in the parent version
+    /// (by default the latest) keeps its split. Writes STORE/NAME/vNNNN/ (samples/,
+    /// windows_single/, windows_multi/, splits.json, manifest.json), published atomically.
+    /// Files that cannot be used are listed with the reason and skipped (with --strict:
+    /// nothing is published). Flags override the --config file; its defaults are the paper's.
     ///
     /// Examples:
     ///   scensory dataset build --recordings demo-campaign --store datasets --name demo --test-days 2
-    ///   scensory dataset build --recordings runs/a runs/b --store datasets --name fungi --json
+    ///   scensory dataset build --recordings runs/a runs/b --store datasets --name fungi --config dataset.toml
+    ///   scensory dataset build --recordings runs/c --store datasets --name fungi --splits edited-splits.json
     #[command(verbatim_doc_comment)]
     Build(DatasetBuildArgs),
+    /// List the datasets in a store and their versions
+    List(StoreArgs),
+    /// Show one version: trials per split, rows, classes, bins, filters, skipped files
+    ///
+    /// Example: scensory dataset show demo@latest --store demo-campaign/datasets
+    #[command(verbatim_doc_comment)]
+    Show(ShowArgs),
+    /// Compare two versions: trials added and removed, split and config changes, row deltas
+    ///
+    /// Example: scensory dataset diff fungi@v1 fungi@v2 --store datasets
+    #[command(verbatim_doc_comment)]
+    Diff(DiffArgs),
+    /// Re-hash every file of a version against its manifest (exit 5 if any differs)
+    ///
+    /// Example: scensory dataset verify fungi@v2 --store datasets
+    #[command(verbatim_doc_comment)]
+    Verify(ShowArgs),
+}
+
+/// How validation is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ValidateBy {
+    /// Whole trials.
+    Trials,
+    /// Windows of the training trials, stratified by species and bin.
+    Windows,
 }
 
 /// `dataset build` arguments.
@@ -184,6 +215,21 @@ pub struct DatasetBuildArgs {
     /// Dataset name (the store folder).
     #[arg(long, value_name = "NAME")]
     pub name: String,
+    /// Build parameters (TOML: [preprocess], [windows], [split]; a manifest's `config` in TOML).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Inherit trial splits from this version (default: the latest of --name).
+    #[arg(long, value_name = "NAME@vN", conflicts_with = "no_parent")]
+    pub parent: Option<scensory_dataset::store::DatasetRef>,
+    /// Inherit nothing: assign every trial by the split rule.
+    #[arg(long)]
+    pub no_parent: bool,
+    /// An edited splits.json: its trials take its splits (over the parent's).
+    #[arg(long, value_name = "FILE")]
+    pub splits: Option<PathBuf>,
+    /// Publish nothing if any file is skipped or any array unusable.
+    #[arg(long)]
+    pub strict: bool,
     /// Hold out every trial of these days for test (comma-separated).
     #[arg(long, value_name = "D,D", value_delimiter = ',', conflicts_with_all = ["test_trials", "test_fraction"])]
     pub test_days: Vec<u32>,
@@ -195,21 +241,58 @@ pub struct DatasetBuildArgs {
         conflicts_with = "test_fraction"
     )]
     pub test_trials: Vec<String>,
-    /// Hold out each trial for test with this probability (seeded by its id).
-    #[arg(long, value_name = "F", default_value_t = 0.2, value_parser = fraction)]
-    pub test_fraction: f64,
-    /// Probability that a non-test trial is a validation trial.
-    #[arg(long, value_name = "F", default_value_t = 0.2, value_parser = fraction)]
-    pub validation_fraction: f64,
-    /// Seed of the split draws.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Samples between window starts.
-    #[arg(long, value_name = "N", default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
-    pub stride: u32,
+    /// Hold out each trial for test with this probability (seeded by its id) [default: 0.2].
+    #[arg(long, value_name = "F", value_parser = fraction)]
+    pub test_fraction: Option<f64>,
+    /// Validation: whole trials, or windows stratified by species and bin [default: trials].
+    #[arg(long, value_name = "BY")]
+    pub validate_by: Option<ValidateBy>,
+    /// Fraction of the non-test trials (or windows) for validation [default: 0.2].
+    #[arg(long, value_name = "F", value_parser = fraction)]
+    pub validation_fraction: Option<f64>,
+    /// Seed of the split draws [default: 0].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Samples between window starts [default: 10].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    pub stride: Option<u32>,
     /// Print the manifest as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// A store.
+#[derive(Debug, Args)]
+pub struct StoreArgs {
+    /// The store root.
+    #[arg(long, value_name = "DIR")]
+    pub store: PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One version of a store.
+#[derive(Debug, Args)]
+pub struct ShowArgs {
+    /// NAME@vN, NAME@latest or NAME.
+    #[arg(value_name = "NAME@vN")]
+    pub dataset: scensory_dataset::store::DatasetRef,
+    #[command(flatten)]
+    pub store: StoreArgs,
+}
+
+/// Two versions of a store.
+#[derive(Debug, Args)]
+pub struct DiffArgs {
+    /// The older version.
+    #[arg(value_name = "NAME@vA")]
+    pub from: scensory_dataset::store::DatasetRef,
+    /// The newer version.
+    #[arg(value_name = "NAME@vB")]
+    pub to: scensory_dataset::store::DatasetRef,
+    #[command(flatten)]
+    pub store: StoreArgs,
 }
 
 /// `demo` arguments.
@@ -443,4 +526,16 @@ fn point(s: &str) -> Result<[f64; 3], String> {
         ));
     };
     Ok([finite(x)?, finite(y)?, finite(z)?])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Cli;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_command_line_is_well_formed() {
+        // Clap checks names, conflicts and defaults of every subcommand only when asked.
+        Cli::command().debug_assert();
+    }
 }

@@ -16,6 +16,8 @@ pub enum Outcome {
     Refused,
     /// A collection stopped (Ctrl-C, a device fault) or aborted before the campaign was done.
     Incomplete,
+    /// A check ran and found a problem (`dataset verify`).
+    Failed,
 }
 
 /// Exit codes (documented in the README).
@@ -25,6 +27,7 @@ mod exit {
     // 2 is clap's code for a command-line usage error.
     pub const REFUSED: u8 = 3;
     pub const INCOMPLETE: u8 = 4;
+    pub const FAILED: u8 = 5;
 }
 
 fn main() -> ExitCode {
@@ -33,6 +36,7 @@ fn main() -> ExitCode {
         Ok(Outcome::Done) => ExitCode::from(exit::OK),
         Ok(Outcome::Refused) => ExitCode::from(exit::REFUSED),
         Ok(Outcome::Incomplete) => ExitCode::from(exit::INCOMPLETE),
+        Ok(Outcome::Failed) => ExitCode::from(exit::FAILED),
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(exit::ERROR)

@@ -434,18 +434,37 @@ fn demo_twice_gives_byte_identical_recordings() {
         text(&py.stderr)
     );
     let v: Value = serde_json::from_slice(&py.stdout).unwrap();
-    let rows = &ma["rows"]["windows_single"];
-    let total: u64 = ["train", "validation", "test"]
-        .iter()
-        .map(|s| rows[s].as_u64().unwrap_or(0))
-        .sum();
-    for split in ["train", "validation", "test"] {
-        let want = rows[split].as_u64().unwrap_or(0);
-        assert_eq!(v["pyarrow"][split].as_u64().unwrap_or(0), want, "{split}");
-        assert_eq!(v["duckdb"][split].as_u64().unwrap_or(0), want, "{split}");
+    for (table, shape) in [
+        ("windows_single", serde_json::json!([30, 9])),
+        ("windows_multi", serde_json::json!([30, 6, 9])),
+    ] {
+        let rows = &ma["rows"][table];
+        let got = &v[table];
+        let total: u64 = ["train", "validation", "test"]
+            .iter()
+            .map(|s| rows[s].as_u64().unwrap_or(0))
+            .sum();
+        assert!(total > 0, "{table}");
+        for split in ["train", "validation", "test"] {
+            let want = rows[split].as_u64().unwrap_or(0);
+            assert_eq!(
+                got["pyarrow"][split].as_u64().unwrap_or(0),
+                want,
+                "{table} {split}"
+            );
+            assert_eq!(
+                got["duckdb"][split].as_u64().unwrap_or(0),
+                want,
+                "{table} {split}"
+            );
+        }
+        let mut want_shape = vec![serde_json::json!(total)];
+        want_shape.extend(shape.as_array().unwrap().iter().cloned());
+        assert_eq!(got["shape"], Value::Array(want_shape), "{table}");
+        assert_eq!(got["finite"], true);
+        // The positive shift fitted on train: presenting windows are non-negative.
+        assert!(got["gas_min"].as_f64().unwrap() >= 0.0, "{table}: {got}");
     }
-    assert_eq!(v["shape"], serde_json::json!([total, 30, 9]));
-    assert_eq!(v["finite"], true);
     let samples: u64 = ma["rows"]["samples"]
         .as_object()
         .unwrap()
@@ -470,6 +489,49 @@ fn demo_twice_gives_byte_identical_recordings() {
     assert!(
         runs[0].join("datasets/demo/v0002/manifest.json").exists(),
         "a new version"
+    );
+
+    // The store commands: list, diff (same recordings: nothing added, splits kept), verify.
+    let store0 = runs[0].join("datasets");
+    let store0 = store0.to_str().unwrap();
+    let o = scensory(&["dataset", "list", "--store", store0]);
+    assert!(o.status.success());
+    let listing = text(&o.stdout);
+    assert!(
+        listing.contains("demo@v1") && listing.contains("demo@v2"),
+        "{listing}"
+    );
+    let o = scensory(&[
+        "dataset",
+        "diff",
+        "demo@v1",
+        "demo@latest",
+        "--store",
+        store0,
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let d: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(d["to"], "demo@v2");
+    assert_eq!(d["added"], serde_json::json!([]));
+    assert_eq!(d["split_changes"], serde_json::json!([]));
+    let o = scensory(&["dataset", "verify", "demo@v2", "--store", store0]);
+    assert!(o.status.success(), "{}", text(&o.stdout));
+    let victim = runs[0].join("datasets/demo/v0002/splits.json");
+    std::fs::write(&victim, "{}").unwrap();
+    let o = scensory(&["dataset", "verify", "demo@v2", "--store", store0]);
+    assert_eq!(o.status.code(), Some(5));
+    assert!(
+        text(&o.stdout).contains("splits.json: altered"),
+        "{}",
+        text(&o.stdout)
+    );
+    let o = scensory(&["dataset", "show", "demo@v9", "--store", store0]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o.stderr).contains("`demo` has v1, v2"),
+        "{}",
+        text(&o.stderr)
     );
 
     // Bad files are reported with their reason and skipped; the good trials still build.
@@ -510,6 +572,26 @@ fn demo_twice_gives_byte_identical_recordings() {
         "{reasons:?}"
     );
     assert!(text(&o.stderr).contains("skipped"));
+    // Strict: the same inputs publish nothing.
+    let o = scensory(&[
+        "dataset",
+        "build",
+        "--recordings",
+        runs[1].to_str().unwrap(),
+        junk.to_str().unwrap(),
+        "--store",
+        store.to_str().unwrap(),
+        "--name",
+        "strict",
+        "--strict",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o.stderr).contains("nothing published"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(!store.join("strict/v0001").exists());
 }
 
 #[test]

@@ -43,6 +43,20 @@ pub enum DatasetError {
         /// What went wrong.
         message: String,
     },
+    /// A configuration file has problems (each named by its field, or line and column).
+    #[error("{}:\n  {}", file.display(), problems.join("\n  "))]
+    Config {
+        /// The file.
+        file: PathBuf,
+        /// Every problem found.
+        problems: Vec<String>,
+    },
+    /// A strict build found inputs it could not use, and published nothing.
+    #[error("strict build stopped, nothing published:\n  {}", problems.join("\n  "))]
+    Strict {
+        /// Each file or array that could not be used, with the reason.
+        problems: Vec<String>,
+    },
     /// The file is valid MCAP but not a Scensory recording.
     #[error("{}: {message}", file.display())]
     Format {

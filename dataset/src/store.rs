@@ -3,6 +3,7 @@
 //! version or none, and an interrupted build leaves no partial version. A lock file keeps two
 //! builders of one dataset apart; nothing rewrites a published version.
 
+use crate::build::Manifest;
 use crate::{DatasetError, Result};
 use std::fs::OpenOptions;
 use std::io::Write;
@@ -31,6 +32,70 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
         file: path.to_path_buf(),
         error,
     }
+}
+
+/// A dataset version as users name it: `NAME@vN`, `NAME@latest` or `NAME` (the latest).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DatasetRef {
+    /// Dataset name.
+    pub name: String,
+    /// Version; `None` for the latest.
+    pub version: Option<u32>,
+}
+
+impl DatasetRef {
+    /// `name` at `version` (`None`: the latest).
+    pub fn new(name: &str, version: Option<u32>) -> Self {
+        Self {
+            name: name.to_string(),
+            version,
+        }
+    }
+}
+
+impl std::str::FromStr for DatasetRef {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (name, version) = s.split_once('@').unwrap_or((s, "latest"));
+        if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
+            return Err(format!(
+                "`{s}`: a dataset name is a folder name (no `/`, not hidden)"
+            ));
+        }
+        let version = match version {
+            "latest" => None,
+            v => Some(
+                v.strip_prefix('v')
+                    .and_then(|n| n.parse::<u32>().ok())
+                    .filter(|&n| n > 0)
+                    .ok_or_else(|| {
+                        format!("`{s}`: expected NAME@vN (N >= 1), NAME@latest or NAME")
+                    })?,
+            ),
+        };
+        Ok(Self::new(name, version))
+    }
+}
+
+impl std::fmt::Display for DatasetRef {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.version {
+            Some(v) => write!(f, "{}@v{v}", self.name),
+            None => write!(f, "{}@latest", self.name),
+        }
+    }
+}
+
+/// What `verify` found.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Verified {
+    /// `NAME@vN`.
+    pub version: String,
+    /// Files checked against the manifest.
+    pub checked: usize,
+    /// Each file that is missing, altered or unlisted, with what is wrong.
+    pub problems: Vec<String>,
 }
 
 /// `v0003` for 3.
@@ -72,6 +137,94 @@ impl Store {
         }
         out.sort_unstable();
         Ok(out)
+    }
+
+    /// The datasets in the store (folders with at least one version), by name.
+    pub fn datasets(&self) -> Result<Vec<String>> {
+        let Ok(entries) = std::fs::read_dir(&self.root) else {
+            return Ok(Vec::new());
+        };
+        let mut out = Vec::new();
+        for e in entries {
+            let e = e.map_err(io(&self.root))?;
+            if let Some(name) = e.file_name().to_str()
+                && !name.starts_with('.')
+                && !self.versions(name)?.is_empty()
+            {
+                out.push(name.to_string());
+            }
+        }
+        out.sort();
+        Ok(out)
+    }
+
+    /// The version `r` names and its folder; an error says which versions exist.
+    pub fn resolve(&self, r: &DatasetRef) -> Result<(u32, PathBuf)> {
+        let versions = self.versions(&r.name)?;
+        let found = match r.version {
+            None => versions.last().copied(),
+            Some(v) => versions.contains(&v).then_some(v),
+        };
+        let Some(v) = found else {
+            let have = if versions.is_empty() {
+                format!("there is no dataset `{}` here", r.name)
+            } else {
+                let list: Vec<String> = versions.iter().map(|v| format!("v{v}")).collect();
+                format!("`{}` has {}", r.name, list.join(", "))
+            };
+            return Err(DatasetError::Format {
+                file: self.root.clone(),
+                message: format!("no version {r}: {have}"),
+            });
+        };
+        Ok((v, self.dataset(&r.name).join(version_dir(v))))
+    }
+
+    /// The manifest of the version `r` names.
+    pub fn manifest(&self, r: &DatasetRef) -> Result<Manifest> {
+        let (_, dir) = self.resolve(r)?;
+        Manifest::load(&dir.join("manifest.json"))
+    }
+
+    /// Re-hashes every file of the version against its manifest.
+    pub fn verify(&self, r: &DatasetRef) -> Result<Verified> {
+        let (_, dir) = self.resolve(r)?;
+        let m = Manifest::load(&dir.join("manifest.json"))?;
+        let mut problems = Vec::new();
+        for f in &m.files {
+            let path = dir.join(&f.path);
+            match std::fs::read(&path) {
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                    problems.push(format!("{}: missing", f.path));
+                }
+                Err(e) => problems.push(format!("{}: {e}", f.path)),
+                Ok(bytes) => {
+                    let hash = blake3::hash(&bytes).to_hex().to_string();
+                    if hash != f.blake3 || bytes.len() as u64 != f.bytes {
+                        problems.push(format!(
+                            "{}: altered ({} bytes, blake3 {}; the manifest says {} bytes, {})",
+                            f.path,
+                            bytes.len(),
+                            &hash[..16],
+                            f.bytes,
+                            &f.blake3[..f.blake3.len().min(16)]
+                        ));
+                    }
+                }
+            }
+        }
+        let mut present = Vec::new();
+        list_files(&dir, &dir, &mut present)?;
+        for p in present {
+            if p != "manifest.json" && !m.files.iter().any(|f| f.path == p) {
+                problems.push(format!("{p}: not in the manifest"));
+            }
+        }
+        Ok(Verified {
+            version: m.id(),
+            checked: m.files.len(),
+            problems,
+        })
     }
 
     /// Takes the build lock of `name`.
@@ -129,6 +282,23 @@ impl Store {
     }
 }
 
+/// Every file under `dir`, relative to `root`, `/`-separated.
+pub(crate) fn list_files(root: &Path, dir: &Path, out: &mut Vec<String>) -> Result<()> {
+    for e in std::fs::read_dir(dir).map_err(io(dir))? {
+        let p = e.map_err(io(dir))?.path();
+        if p.is_dir() {
+            list_files(root, &p, out)?;
+        } else if let Ok(rel) = p.strip_prefix(root) {
+            let parts: Vec<String> = rel
+                .components()
+                .map(|c| c.as_os_str().to_string_lossy().into_owned())
+                .collect();
+            out.push(parts.join("/"));
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -155,6 +325,29 @@ mod tests {
         drop(lock);
         assert!(store.lock("demo").is_ok(), "released on drop");
         assert_eq!(store.versions("demo")?, [1]);
+        assert_eq!(store.datasets()?, ["demo"]);
+        let latest: DatasetRef = "demo".parse().map_err(|m| DatasetError::Format {
+            file: "ref".into(),
+            message: m,
+        })?;
+        assert_eq!(store.resolve(&latest)?.0, 1);
+        let missing = store.resolve(&DatasetRef::new("demo", Some(4))).err();
+        let missing = missing.map(|e| e.to_string()).unwrap_or_default();
+        assert!(
+            missing.contains("no version demo@v4: `demo` has v1"),
+            "{missing}"
+        );
         Ok(())
+    }
+
+    #[test]
+    fn refs_parse_as_users_write_them() {
+        let p = |s: &str| s.parse::<DatasetRef>();
+        assert_eq!(p("fungi@v3"), Ok(DatasetRef::new("fungi", Some(3))));
+        assert_eq!(p("fungi@latest"), Ok(DatasetRef::new("fungi", None)));
+        assert_eq!(p("fungi"), Ok(DatasetRef::new("fungi", None)));
+        for bad in ["fungi@3", "fungi@v0", "a/b@v1", "@v1", "fungi@vx"] {
+            assert!(p(bad).is_err(), "{bad}");
+        }
     }
 }

@@ -1,19 +1,28 @@
-//! `scensory dataset build`: recordings -> the next version of a dataset in the store, with a
-//! progress bar per trial and a summary of rows, splits and skipped files.
+//! `scensory dataset build | list | show | diff | verify`: recordings -> the next version of a
+//! dataset in the store (progress bars per pass, a summary of rows, splits and skipped files),
+//! and the store's versions shown, compared and re-hashed.
 
 use crate::Outcome;
-use crate::cli::{DatasetBuildArgs, DatasetCommand};
+use crate::cli::{DatasetBuildArgs, DatasetCommand, DiffArgs, ShowArgs, StoreArgs, ValidateBy};
 use crate::output::json;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_collector::campaign::Date;
-use scensory_dataset::build::{self, BuildConfig, BuildEvent, Manifest, SplitRule, TestSplit};
+use scensory_dataset::build::{
+    self, BuildConfig, BuildEvent, Manifest, Parent, Request, Split, SplitsFile, TestSplit,
+    Validation,
+};
+use scensory_dataset::recording::Recording;
 use scensory_dataset::store::Store;
 use std::path::{Path, PathBuf};
 
 pub fn run(cmd: DatasetCommand) -> Result<Outcome> {
     match cmd {
         DatasetCommand::Build(args) => build_cmd(args),
+        DatasetCommand::List(args) => list(&args),
+        DatasetCommand::Show(args) => show(&args),
+        DatasetCommand::Diff(args) => diff(&args),
+        DatasetCommand::Verify(args) => verify(&args),
     }
 }
 
@@ -52,63 +61,124 @@ pub(super) fn now_utc() -> String {
     format!("{date}T{:02}:{:02}:{:02}Z", t / 3600, t / 60 % 60, t % 60)
 }
 
-/// Builds with a progress bar; returns the version folder and manifest.
-pub(super) fn build_with_progress(
-    files: &[PathBuf],
-    store: &Path,
-    name: &str,
-    config: &BuildConfig,
-) -> Result<(PathBuf, Manifest)> {
-    let bar = ProgressBar::new(files.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template("dataset {bar:30.cyan/blue} {pos}/{len} trials  {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let out = build::build(
-        files,
-        &Store::new(store),
-        name,
-        config,
-        &now_utc(),
-        &mut |e| match e {
-            BuildEvent::Trial { file, index, .. } => {
-                bar.set_position(index as u64 - 1);
-                bar.set_message(file.display().to_string());
+/// Builds with progress bars (one per pass); returns the version folder and manifest.
+pub(super) fn build_with_progress(req: &Request<'_>, store: &Path) -> Result<(PathBuf, Manifest)> {
+    let style = |what: &str| {
+        ProgressStyle::with_template(&format!(
+            "{what} {{bar:30.cyan/blue}} {{pos}}/{{len}} trials  {{msg}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+    };
+    let read = ProgressBar::new(req.recordings.len() as u64).with_style(style("read "));
+    let write = ProgressBar::hidden().with_style(style("write"));
+    let out = build::build(req, &Store::new(store), &|e| match e {
+        BuildEvent::Read { file } => {
+            read.inc(1);
+            read.set_message(file.display().to_string());
+        }
+        BuildEvent::Skipped { file, reason } => {
+            read.inc(1);
+            read.suspend(|| eprintln!("skipped {}: {reason}", file.display()));
+        }
+        BuildEvent::Note { trial_id, message } => {
+            read.suspend(|| eprintln!("note {trial_id}: {message}"));
+        }
+        BuildEvent::Wrote { trial_id } => {
+            if write.is_hidden() {
+                read.finish_and_clear();
+                write.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                write.set_length(read.position());
             }
-            BuildEvent::Skipped { file, reason } => {
-                bar.suspend(|| eprintln!("skipped {}: {reason}", file.display()));
-            }
-        },
-    );
-    bar.finish_and_clear();
+            write.inc(1);
+            write.set_message(trial_id);
+        }
+    });
+    read.finish_and_clear();
+    write.finish_and_clear();
     Ok(out?)
 }
 
-/// Prints the version's row counts.
+/// Prints the version's trials and rows per split.
 pub(super) fn print_manifest(dir: &Path, m: &Manifest) {
     println!(
-        "{} v{}: {} trials -> {}",
+        "{} v{}: {} trials -> {}{}",
         m.name,
         m.version,
         m.sources.len(),
-        dir.display()
+        dir.display(),
+        m.parent
+            .as_ref()
+            .map_or(String::new(), |p| format!(" (splits kept from {p})"))
     );
-    for split in ["train", "validation", "test"] {
+    println!(
+        "  {:<10} {:>6} {:>9} {:>8} {:>8}  bins (single)",
+        "split", "trials", "samples", "single", "multi"
+    );
+    for split in Split::ALL {
         let trials = m.splits.values().filter(|s| **s == split).count();
-        let windows = m
-            .rows
+        let bins = m
+            .bins
             .get("windows_single")
-            .and_then(|r| r.get(split))
+            .and_then(|b| b.get(&split))
             .copied()
-            .unwrap_or(0);
-        let bins = m.bins.get(split).copied().unwrap_or_default();
+            .unwrap_or_default();
         println!(
-            "  {split:<10} {trials:>3} trials {windows:>6} single-array windows  bins {bins:?}"
+            "  {:<10} {trials:>6} {:>9} {:>8} {:>8}  {bins:?}",
+            split.as_str(),
+            m.rows_of("samples", split),
+            m.rows_of("windows_single", split),
+            m.rows_of("windows_multi", split),
         );
     }
-    for (file, reason) in &m.skipped {
-        println!("  skipped {file}: {reason}");
+    for s in &m.sources {
+        for (id, why) in &s.unusable_arrays {
+            println!("  {}: array {id} left out: {why}", s.trial_id);
+        }
+        if let Some(why) = &s.multi_missing {
+            println!("  {}: no multi-array windows ({why})", s.trial_id);
+        }
     }
+    for s in &m.skipped {
+        println!("  skipped {}: {}", s.file, s.reason);
+    }
+}
+
+/// The configuration: the file's (or the defaults), then the flags given.
+fn config_of(args: &DatasetBuildArgs) -> Result<BuildConfig> {
+    let mut c = match &args.config {
+        Some(path) => BuildConfig::load(path)?,
+        None => BuildConfig::default(),
+    };
+    if !args.test_days.is_empty() {
+        c.split.test = TestSplit::Days {
+            days: args.test_days.clone(),
+        };
+    } else if !args.test_trials.is_empty() {
+        c.split.test = TestSplit::Trials {
+            trials: args.test_trials.clone(),
+        };
+    } else if let Some(fraction) = args.test_fraction {
+        c.split.test = TestSplit::Fraction { fraction };
+    }
+    let (Validation::Trials { fraction } | Validation::Windows { fraction }) = c.split.validation;
+    let fraction = args.validation_fraction.unwrap_or(fraction);
+    c.split.validation = match args.validate_by {
+        Some(ValidateBy::Windows) => Validation::Windows { fraction },
+        Some(ValidateBy::Trials) => Validation::Trials { fraction },
+        None => match c.split.validation {
+            Validation::Windows { .. } => Validation::Windows { fraction },
+            Validation::Trials { .. } => Validation::Trials { fraction },
+        },
+    };
+    if let Some(seed) = args.seed {
+        c.split.seed = seed;
+    }
+    if let Some(stride) = args.stride {
+        c.windows.stride = stride as usize;
+    }
+    let problems = c.check();
+    anyhow::ensure!(problems.is_empty(), "{}", problems.join("\n"));
+    Ok(c)
 }
 
 fn build_cmd(args: DatasetBuildArgs) -> Result<Outcome> {
@@ -119,29 +189,25 @@ fn build_cmd(args: DatasetBuildArgs) -> Result<Outcome> {
     if files.is_empty() {
         anyhow::bail!("no .mcap recordings under the given --recordings");
     }
-    let test = if !args.test_days.is_empty() {
-        TestSplit::Days {
-            days: args.test_days,
-        }
-    } else if !args.test_trials.is_empty() {
-        TestSplit::Trials {
-            trials: args.test_trials,
-        }
-    } else {
-        TestSplit::Fraction {
-            fraction: args.test_fraction,
-        }
+    let config = config_of(&args)?;
+    let splits = args.splits.as_deref().map(SplitsFile::load).transpose()?;
+    let parent = match (&args.parent, args.no_parent) {
+        (Some(r), _) => Parent::Version(r.clone()),
+        (None, true) => Parent::None,
+        (None, false) => Parent::Latest,
     };
-    let mut config = BuildConfig {
-        split: SplitRule {
-            test,
-            validation_fraction: args.validation_fraction,
-            seed: args.seed,
-        },
-        ..BuildConfig::default()
+    let created = now_utc();
+    let req = Request {
+        recordings: &files,
+        name: &args.name,
+        config: &config,
+        parent,
+        splits: splits.as_ref(),
+        strict: args.strict,
+        created: &created,
+        reader: &Recording::read,
     };
-    config.windows.stride = args.stride as usize;
-    let (dir, manifest) = build_with_progress(&files, &args.store, &args.name, &config)?;
+    let (dir, manifest) = build_with_progress(&req, &args.store)?;
     if args.json {
         json(&manifest)?;
     } else {
@@ -151,5 +217,167 @@ fn build_cmd(args: DatasetBuildArgs) -> Result<Outcome> {
         Outcome::Refused
     } else {
         Outcome::Done
+    })
+}
+
+fn list(args: &StoreArgs) -> Result<Outcome> {
+    let store = Store::new(&args.store);
+    let mut rows = Vec::new();
+    for name in store.datasets()? {
+        for v in store.versions(&name)? {
+            let r = scensory_dataset::store::DatasetRef::new(&name, Some(v));
+            rows.push(store.manifest(&r)?);
+        }
+    }
+    if args.json {
+        let out: Vec<serde_json::Value> = rows
+            .iter()
+            .map(|m| {
+                serde_json::json!({
+                    "version": m.id(), "parent": m.parent, "created": m.created,
+                    "trials": m.sources.len(), "rows": m.rows,
+                })
+            })
+            .collect();
+        json(&out)?;
+        return Ok(Outcome::Done);
+    }
+    if rows.is_empty() {
+        println!("no datasets in {}", args.store.display());
+    }
+    println!(
+        "{:<20} {:<20} {:>6} {:>9} {:>9} {:>8}  parent",
+        "version", "created", "trials", "samples", "single", "multi"
+    );
+    for m in &rows {
+        let total = |t: &str| Split::ALL.iter().map(|s| m.rows_of(t, *s)).sum::<u64>();
+        println!(
+            "{:<20} {:<20} {:>6} {:>9} {:>9} {:>8}  {}",
+            m.id(),
+            m.created,
+            m.sources.len(),
+            total("samples"),
+            total("windows_single"),
+            total("windows_multi"),
+            m.parent.as_deref().unwrap_or("-")
+        );
+    }
+    Ok(Outcome::Done)
+}
+
+fn show(args: &ShowArgs) -> Result<Outcome> {
+    let store = Store::new(&args.store.store);
+    let (_, dir) = store.resolve(&args.dataset)?;
+    let m = store.manifest(&args.dataset)?;
+    if args.store.json {
+        json(&m)?;
+        return Ok(Outcome::Done);
+    }
+    print_manifest(&dir, &m);
+    println!("  created {}, {}", m.created, m.tool);
+    println!(
+        "  {:<9} {:<8} {:<10} {:<10} {:>7} {:>7} {:>6}  single kept/candidates per array",
+        "trial", "species", "split", "from", "samples", "single", "multi"
+    );
+    for s in &m.sources {
+        let per_array: Vec<String> = s
+            .filters
+            .iter()
+            .map(|(a, c)| format!("a{a} {}/{}", c.kept, c.candidates))
+            .collect();
+        println!(
+            "  {:<9} {:<8} {:<10} {:<10} {:>7} {:>7} {:>6}  {}",
+            s.trial_id,
+            s.species,
+            s.split.as_str(),
+            format!("{:?}", s.split_from).to_lowercase(),
+            s.samples,
+            s.windows_single,
+            s.windows_multi,
+            per_array.join(", ")
+        );
+    }
+    let shift: Vec<String> = m.shift.iter().map(|v| format!("{v:.4}")).collect();
+    println!("  shift (gas channels): [{}]", shift.join(", "));
+    Ok(Outcome::Done)
+}
+
+fn diff(args: &DiffArgs) -> Result<Outcome> {
+    let store = Store::new(&args.store.store);
+    let (a, b) = (store.manifest(&args.from)?, store.manifest(&args.to)?);
+    let d = a.diff(&b);
+    if args.store.json {
+        json(&d)?;
+        return Ok(Outcome::Done);
+    }
+    println!("{} -> {}", d.from, d.to);
+    let list = |v: &[String]| {
+        if v.is_empty() {
+            "none".to_string()
+        } else {
+            v.join(", ")
+        }
+    };
+    println!("  trials added ({}): {}", d.added.len(), list(&d.added));
+    println!(
+        "  trials removed ({}): {}",
+        d.removed.len(),
+        list(&d.removed)
+    );
+    if d.split_changes.is_empty() {
+        println!("  split changes: none");
+    }
+    for c in &d.split_changes {
+        println!("  split of {}: {} -> {}", c.trial, c.from, c.to);
+    }
+    if d.config_changes.is_empty() {
+        println!("  config changes: none");
+    }
+    for c in &d.config_changes {
+        println!(
+            "  config {}: {} -> {}",
+            c.key,
+            c.from.as_deref().unwrap_or("(unset)"),
+            c.to.as_deref().unwrap_or("(unset)")
+        );
+    }
+    println!(
+        "  {:<15} {:<10} {:>9} {:>9} {:>9}",
+        "table", "split", "from", "to", "delta"
+    );
+    for r in &d.rows {
+        println!(
+            "  {:<15} {:<10} {:>9} {:>9} {:>+9}",
+            r.table,
+            r.split.as_str(),
+            r.from,
+            r.to,
+            r.to as i64 - r.from as i64
+        );
+    }
+    Ok(Outcome::Done)
+}
+
+fn verify(args: &ShowArgs) -> Result<Outcome> {
+    let v = Store::new(&args.store.store).verify(&args.dataset)?;
+    if args.store.json {
+        json(&v)?;
+    } else if v.problems.is_empty() {
+        println!("{}: all {} files match the manifest", v.version, v.checked);
+    } else {
+        println!(
+            "{}: {} of {} files fail verification",
+            v.version,
+            v.problems.len(),
+            v.checked
+        );
+        for p in &v.problems {
+            println!("  {p}");
+        }
+    }
+    Ok(if v.problems.is_empty() {
+        Outcome::Done
+    } else {
+        Outcome::Failed
     })
 }

@@ -55,8 +55,21 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
     let files = super::dataset::recordings_in(&args.out)?;
     let mut config = scensory_dataset::build::BuildConfig::default();
     config.split.test = scensory_dataset::build::TestSplit::Days { days: vec![2] };
+    // Too few trials to hold out whole ones for validation too: a stratified window draw.
+    config.split.validation = scensory_dataset::build::Validation::Windows { fraction: 0.2 };
+    let created = super::dataset::now_utc();
+    let req = scensory_dataset::build::Request {
+        recordings: &files,
+        name: "demo",
+        config: &config,
+        parent: scensory_dataset::build::Parent::Latest,
+        splits: None,
+        strict: false,
+        created: &created,
+        reader: &scensory_dataset::recording::Recording::read,
+    };
     let store = args.out.join("datasets");
-    let (version, manifest) = super::dataset::build_with_progress(&files, &store, "demo", &config)?;
+    let (version, manifest) = super::dataset::build_with_progress(&req, &store)?;
     println!();
     super::dataset::print_manifest(&version, &manifest);
     let dir = args.out.display();
@@ -65,7 +78,7 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
         "wrote {dir}/plan.json, {dir}/journal.jsonl, one MCAP file per trial in {dir}/recordings/"
     );
     println!(
-        "  and the dataset {} (Parquet: samples/, windows_single/split=*/, manifest.json)",
+        "  and the dataset {} (Parquet: samples/, windows_single/, windows_multi/, splits.json, manifest.json)",
         version.display()
     );
     println!(

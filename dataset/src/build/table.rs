@@ -3,6 +3,7 @@
 //! Spark read them as they are. The split is a hive partition (`split=<name>/` in the path),
 //! not a column, as hive-partitioned readers expect.
 
+use super::multi::MultiWindow;
 use super::trial::{PHASES, TrialSignal};
 use super::windows::{FEATURES, SingleWindow};
 use crate::{DatasetError, Result};
@@ -75,6 +76,94 @@ fn arrow_err(file: &Path) -> impl Fn(arrow::error::ArrowError) -> DatasetError +
     }
 }
 
+/// `windows_multi`: one row per kept multi-array window.
+pub fn windows_multi_schema(length: usize, arrays: usize) -> SchemaRef {
+    let f = |n: &str, t: DataType| Field::new(n, t, false);
+    Arc::new(Schema::new(vec![
+        f("window_id", DataType::Utf8),
+        f("trial_id", DataType::Utf8),
+        f("day", DataType::UInt32),
+        f("species", DataType::Utf8),
+        f("sample", DataType::Utf8),
+        f("start_time", time_type()),
+        f("end_time", time_type()),
+        f("features", list("item", length * arrays * FEATURES)),
+        f("bin", DataType::UInt8),
+        f("bearing_rad", DataType::Float64),
+        f("distance_m", DataType::Float64),
+        f("relative_x_m", DataType::Float64),
+        f("relative_y_m", DataType::Float64),
+        f("relative_z_m", DataType::Float64),
+        f("source_x_m", DataType::Float64),
+        f("source_y_m", DataType::Float64),
+        f("source_z_m", DataType::Float64),
+    ]))
+}
+
+fn timestamps(ns: impl Iterator<Item = u64>) -> ArrayRef {
+    Arc::new(
+        TimestampNanosecondArray::from_iter_values(
+            ns.map(|t| i64::try_from(t).unwrap_or(i64::MAX)),
+        )
+        .with_timezone("UTC"),
+    )
+}
+
+fn features(values: Vec<f32>, len: usize, file: &Path) -> Result<ArrayRef> {
+    Ok(Arc::new(
+        FixedSizeListArray::try_new(
+            Arc::new(Field::new("item", DataType::Float32, false)),
+            len as i32,
+            Arc::new(Float32Array::from(values)),
+            None,
+        )
+        .map_err(arrow_err(file))?,
+    ))
+}
+
+/// The rows of `windows` (all from one trial) as a batch of [`windows_multi_schema`].
+pub fn windows_multi_batch(
+    keys: &TrialKeys,
+    windows: &[MultiWindow],
+    length: usize,
+    arrays: usize,
+    file: &Path,
+) -> Result<RecordBatch> {
+    let n = windows.len();
+    let repeat = |s: &str| Arc::new(StringArray::from(vec![s; n])) as ArrayRef;
+    let f64s = |f: &dyn Fn(&MultiWindow) -> f64| {
+        Arc::new(Float64Array::from_iter_values(windows.iter().map(f))) as ArrayRef
+    };
+    let values = windows
+        .iter()
+        .flat_map(|w| w.features.iter().copied())
+        .collect();
+    let columns: Vec<ArrayRef> = vec![
+        Arc::new(StringArray::from_iter_values(
+            (0..n).map(|i| format!("{}/multi/{i:05}", keys.trial_id)),
+        )),
+        repeat(&keys.trial_id),
+        Arc::new(UInt32Array::from(vec![keys.day; n])),
+        repeat(&keys.species),
+        repeat(&keys.sample),
+        timestamps(windows.iter().map(|w| w.start_ns)),
+        timestamps(windows.iter().map(|w| w.end_ns)),
+        features(values, length * arrays * FEATURES, file)?,
+        Arc::new(UInt8Array::from_iter_values(
+            windows.iter().map(|w| w.bin.index()),
+        )),
+        f64s(&|w| w.bearing_rad),
+        f64s(&|w| w.distance_m),
+        f64s(&|w| w.mean_relative_m[0]),
+        f64s(&|w| w.mean_relative_m[1]),
+        f64s(&|w| w.mean_relative_m[2]),
+        f64s(&|w| w.source_bed_m[0]),
+        f64s(&|w| w.source_bed_m[1]),
+        f64s(&|w| w.source_bed_m[2]),
+    ];
+    RecordBatch::try_new(windows_multi_schema(length, arrays), columns).map_err(arrow_err(file))
+}
+
 /// The rows of `windows` (all from one trial) as a batch of [`windows_single_schema`].
 pub fn windows_single_batch(
     keys: &TrialKeys,
@@ -87,27 +176,10 @@ pub fn windows_single_batch(
     let f64s = |f: &dyn Fn(&SingleWindow) -> f64| {
         Arc::new(Float64Array::from_iter_values(windows.iter().map(f))) as ArrayRef
     };
-    let values: Vec<f32> = windows
+    let values = windows
         .iter()
         .flat_map(|w| w.features.iter().copied())
         .collect();
-    let features = FixedSizeListArray::try_new(
-        Arc::new(Field::new("item", DataType::Float32, false)),
-        (length * FEATURES) as i32,
-        Arc::new(Float32Array::from(values)),
-        None,
-    )
-    .map_err(arrow_err(file))?;
-    let times = |f: &dyn Fn(&SingleWindow) -> u64| {
-        Arc::new(
-            TimestampNanosecondArray::from_iter_values(
-                windows
-                    .iter()
-                    .map(|w| i64::try_from(f(w)).unwrap_or(i64::MAX)),
-            )
-            .with_timezone("UTC"),
-        ) as ArrayRef
-    };
     let columns: Vec<ArrayRef> = vec![
         Arc::new(StringArray::from_iter_values(
             windows
@@ -122,9 +194,9 @@ pub fn windows_single_batch(
         )),
         repeat(&keys.species),
         repeat(&keys.sample),
-        times(&|w| w.start_ns),
-        times(&|w| w.end_ns),
-        Arc::new(features),
+        timestamps(windows.iter().map(|w| w.start_ns)),
+        timestamps(windows.iter().map(|w| w.end_ns)),
+        features(values, length * FEATURES, file)?,
         Arc::new(UInt8Array::from_iter_values(
             windows.iter().map(|w| w.bin.index()),
         )),
@@ -183,15 +255,6 @@ pub fn samples_batch(trial_id: &str, signal: &TrialSignal, file: &Path) -> Resul
         }
     }
     let n = array.len();
-    let fixed = |values: Vec<f32>, len: usize| {
-        FixedSizeListArray::try_new(
-            Arc::new(Field::new("item", DataType::Float32, false)),
-            len as i32,
-            Arc::new(Float32Array::from(values)),
-            None,
-        )
-        .map_err(arrow_err(file))
-    };
     let columns: Vec<ArrayRef> = vec![
         Arc::new(StringArray::from(vec![trial_id; n])),
         Arc::new(UInt8Array::from(array)),
@@ -199,8 +262,8 @@ pub fn samples_batch(trial_id: &str, signal: &TrialSignal, file: &Path) -> Resul
         Arc::new(TimestampNanosecondArray::from(time).with_timezone("UTC")),
         Arc::new(StringArray::from(phase)),
         Arc::new(BooleanArray::from(interp)),
-        Arc::new(fixed(raw, 9)?),
-        Arc::new(fixed(gas, 7)?),
+        features(raw, 9, file)?,
+        features(gas, 7, file)?,
         Arc::new(Float64Array::from(xs)),
         Arc::new(Float64Array::from(ys)),
         Arc::new(Float64Array::from(zs)),
@@ -208,8 +271,52 @@ pub fn samples_batch(trial_id: &str, signal: &TrialSignal, file: &Path) -> Resul
     RecordBatch::try_new(samples_schema(), columns).map_err(arrow_err(file))
 }
 
-/// Writes `batch` to `path` as Parquet (zstd level 3, page statistics), creating its folder.
+/// A Parquet writer for `path` (zstd level 3, page statistics), creating its folder.
+pub fn parquet_writer(path: &Path, schema: SchemaRef) -> Result<ArrowWriter<std::fs::File>> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|error| DatasetError::Io {
+            file: dir.to_path_buf(),
+            error,
+        })?;
+    }
+    let file = std::fs::File::create(path).map_err(|error| DatasetError::Io {
+        file: path.to_path_buf(),
+        error,
+    })?;
+    let props = WriterProperties::builder()
+        .set_compression(Compression::ZSTD(
+            ZstdLevel::try_new(3).map_err(parquet_err(path))?,
+        ))
+        .set_statistics_enabled(EnabledStatistics::Page)
+        .build();
+    ArrowWriter::try_new(file, schema, Some(props)).map_err(parquet_err(path))
+}
+
+fn parquet_err(path: &Path) -> impl Fn(parquet::errors::ParquetError) -> DatasetError + '_ {
+    move |e| DatasetError::Format {
+        file: path.to_path_buf(),
+        message: format!("parquet: {e}"),
+    }
+}
+
+/// Finishes a file begun with [`parquet_writer`] and syncs it to disk.
+pub fn close_parquet(path: &Path, w: ArrowWriter<std::fs::File>) -> Result<()> {
+    let file = w.into_inner().map_err(parquet_err(path))?;
+    file.sync_all().map_err(|error| DatasetError::Io {
+        file: path.to_path_buf(),
+        error,
+    })
+}
+
+/// Writes `batch` to `path` as one Parquet file.
 pub fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<()> {
+    let mut w = parquet_writer(path, batch.schema())?;
+    w.write(batch).map_err(parquet_err(path))?;
+    close_parquet(path, w)
+}
+
+/// Writes `batch` to a spill file (Arrow IPC: the build's scratch between its two passes).
+pub fn write_spill(path: &Path, batch: &RecordBatch) -> Result<()> {
     let io = |error| DatasetError::Io {
         file: path.to_path_buf(),
         error,
@@ -218,19 +325,20 @@ pub fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(io)?;
     }
     let file = std::fs::File::create(path).map_err(io)?;
-    let parquet_err = |e: parquet::errors::ParquetError| DatasetError::Format {
+    let mut w =
+        arrow::ipc::writer::FileWriter::try_new(std::io::BufWriter::new(file), &batch.schema())
+            .map_err(arrow_err(path))?;
+    w.write(batch).map_err(arrow_err(path))?;
+    w.finish().map_err(arrow_err(path))
+}
+
+/// Reads a spill file back.
+pub fn read_spill(path: &Path) -> Result<Vec<RecordBatch>> {
+    let file = std::fs::File::open(path).map_err(|error| DatasetError::Io {
         file: path.to_path_buf(),
-        message: format!("parquet: {e}"),
-    };
-    let props = WriterProperties::builder()
-        .set_compression(Compression::ZSTD(
-            ZstdLevel::try_new(3).map_err(parquet_err)?,
-        ))
-        .set_statistics_enabled(EnabledStatistics::Page)
-        .build();
-    let mut w = ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(parquet_err)?;
-    w.write(batch).map_err(parquet_err)?;
-    let file = w.into_inner().map_err(parquet_err)?;
-    file.sync_all().map_err(io)?;
-    Ok(())
+        error,
+    })?;
+    let r = arrow::ipc::reader::FileReader::try_new(std::io::BufReader::new(file), None)
+        .map_err(arrow_err(path))?;
+    r.map(|b| b.map_err(arrow_err(path))).collect()
 }

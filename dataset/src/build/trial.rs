@@ -10,6 +10,7 @@ use super::preprocess::{GRID_NS, Segment, align, savgol, trailing_mean};
 use crate::recording::Recording;
 use crate::{DatasetError, Result};
 use scensory_labeling::{GAS_CHANNELS, Timestamp};
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -17,7 +18,8 @@ use std::path::Path;
 pub const PHASES: [&str; 5] = ["purge", "baseline", "load", "present", "unload"];
 
 /// Preprocessing parameters (DESIGN section 7 defaults).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Settings {
     /// Longest gap filled by interpolation (s); longer gaps split segments.
     pub max_gap_s: f64,

@@ -7,14 +7,18 @@
 use super::trial::{PHASES, Series, TrialSignal};
 use crate::recording::RigInfo;
 use scensory_labeling::{ArrayPose, DirectionBin, LabelRules, Vec3, WindowLabel};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// Channels per window row: seven preprocessed gas channels, humidity, temperature.
 pub const FEATURES: usize = 9;
 
-/// Window cutting parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Window cutting parameters (written as [`super::config::WindowsFile`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(
+    try_from = "super::config::WindowsFile",
+    into = "super::config::WindowsFile"
+)]
 pub struct WindowSettings {
     /// Samples per window (3 s).
     pub length: usize,
@@ -54,7 +58,7 @@ pub struct SingleWindow {
 }
 
 /// What the filters did to one array's candidate windows.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct FilterCounts {
     /// Windows cut while presenting.
     pub candidates: u64,

@@ -1,0 +1,310 @@
+//! `manifest.json`, the record of a dataset version (format [`MANIFEST_FORMAT`]), and the
+//! comparison of two versions.
+//!
+//! Schema (every field is documented on [`Manifest`] and the types it holds):
+//! `format`, `name`, `version`, `parent` (`NAME@vN` or null), `created` (the only field that
+//! differs between two builds of the same inputs), `tool`, `config` (the resolved
+//! [`BuildConfig`], loadable as `--config`), `sources` (one per trial: file name, blake3, ids,
+//! split and where it came from, row counts, every filter's counts per array, arrays left out),
+//! `skipped` (files not used, with the reason), `splits` (trial -> split), `rows`
+//! (table -> split -> rows), `classes` (table -> split -> species -> windows), `bins`
+//! (table -> split -> windows per bin 0..=3), `shift` (the positive shift per gas channel),
+//! `scalers` (table -> [`Scaler`]), `schema` (table -> columns with Arrow types), `files`
+//! (every file with its blake3 and size).
+
+use super::config::BuildConfig;
+use super::finish::Scaler;
+use super::multi::MultiCounts;
+use super::splits::{Origin, Split};
+use super::windows::FilterCounts;
+use crate::{DatasetError, Result};
+use scensory_labeling::GAS_CHANNELS;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Manifest format version.
+pub const MANIFEST_FORMAT: u32 = 1;
+
+/// The tables of a version.
+pub const TABLES: [&str; 3] = ["samples", "windows_single", "windows_multi"];
+
+/// One trial recording that went into the version.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Source {
+    /// The file's name (where it lay is no part of its identity; the hash is).
+    pub file: String,
+    /// blake3 of the file.
+    pub blake3: String,
+    /// Trial id.
+    pub trial_id: String,
+    /// Campaign day.
+    pub day: u32,
+    /// Species id.
+    pub species: String,
+    /// Sample (plate) id.
+    pub sample: String,
+    /// The trial's split.
+    pub split: Split,
+    /// Where the split came from.
+    pub split_from: Origin,
+    /// Rows in `samples`.
+    pub samples: u64,
+    /// Kept single-array windows.
+    pub windows_single: u64,
+    /// Kept multi-array windows.
+    pub windows_multi: u64,
+    /// Single-array filter counts per array.
+    pub filters: BTreeMap<u8, FilterCounts>,
+    /// Multi-array filter counts.
+    pub multi_filters: MultiCounts,
+    /// Why the trial has no multi-array windows at all, if so.
+    pub multi_missing: Option<String>,
+    /// Arrays left out, with the reason.
+    pub unusable_arrays: BTreeMap<u8, String>,
+    /// Segments too short to filter, over all arrays.
+    pub short_segments: u64,
+}
+
+/// A file given to the build that could not be used.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Skipped {
+    /// The path as given.
+    pub file: String,
+    /// Why.
+    pub reason: String,
+}
+
+/// A file of the version.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FileEntry {
+    /// Path inside the version folder.
+    pub path: String,
+    /// blake3.
+    pub blake3: String,
+    /// Size (bytes).
+    pub bytes: u64,
+}
+
+/// `manifest.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// [`MANIFEST_FORMAT`].
+    pub format: u32,
+    /// Dataset name.
+    pub name: String,
+    /// Version number.
+    pub version: u32,
+    /// The version whose splits this one inherited (`NAME@vN`).
+    pub parent: Option<String>,
+    /// When it was built (given by the caller).
+    pub created: String,
+    /// Software and version.
+    pub tool: String,
+    /// The resolved configuration.
+    pub config: BuildConfig,
+    /// Every trial that went in, in file-name order.
+    pub sources: Vec<Source>,
+    /// Files that could not be used.
+    pub skipped: Vec<Skipped>,
+    /// Trial id -> split.
+    pub splits: BTreeMap<String, Split>,
+    /// Rows per table and split.
+    pub rows: BTreeMap<String, BTreeMap<Split, u64>>,
+    /// Windows per table, split and species.
+    pub classes: BTreeMap<String, BTreeMap<Split, BTreeMap<String, u64>>>,
+    /// Windows per table, split and direction bin (0..=3).
+    pub bins: BTreeMap<String, BTreeMap<Split, [u64; 4]>>,
+    /// Added to each gas channel of the window features: `max(0, -min)` over the training
+    /// trials' samples.
+    pub shift: [f64; GAS_CHANNELS],
+    /// Scalers per window table, fitted on its training rows.
+    pub scalers: BTreeMap<String, Scaler>,
+    /// Table schemas (column, Arrow type).
+    pub schema: BTreeMap<String, Vec<(String, String)>>,
+    /// Every file of the version (the manifest aside) with its hash.
+    pub files: Vec<FileEntry>,
+}
+
+impl Manifest {
+    /// Reads `manifest.json` at `path`.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|error| DatasetError::Io {
+            file: path.to_path_buf(),
+            error,
+        })?;
+        let m: Manifest = serde_json::from_str(&text).map_err(|e| DatasetError::Format {
+            file: path.to_path_buf(),
+            message: format!("not a dataset manifest: {e}"),
+        })?;
+        if m.format != MANIFEST_FORMAT {
+            return Err(DatasetError::Format {
+                file: path.to_path_buf(),
+                message: format!(
+                    "manifest format {} (this build reads {MANIFEST_FORMAT})",
+                    m.format
+                ),
+            });
+        }
+        Ok(m)
+    }
+
+    /// `NAME@vN`.
+    pub fn id(&self) -> String {
+        format!("{}@v{}", self.name, self.version)
+    }
+
+    /// Rows of `table` in `split`.
+    pub fn rows_of(&self, table: &str, split: Split) -> u64 {
+        self.rows
+            .get(table)
+            .and_then(|r| r.get(&split))
+            .copied()
+            .unwrap_or(0)
+    }
+
+    /// What changed from `self` to `other`.
+    pub fn diff(&self, other: &Manifest) -> Diff {
+        let added = other
+            .splits
+            .keys()
+            .filter(|t| !self.splits.contains_key(*t))
+            .cloned()
+            .collect();
+        let removed = self
+            .splits
+            .keys()
+            .filter(|t| !other.splits.contains_key(*t))
+            .cloned()
+            .collect();
+        let split_changes = self
+            .splits
+            .iter()
+            .filter_map(|(t, a)| {
+                other
+                    .splits
+                    .get(t)
+                    .filter(|b| *b != a)
+                    .map(|b| SplitChange {
+                        trial: t.clone(),
+                        from: *a,
+                        to: *b,
+                    })
+            })
+            .collect();
+        let (mut ca, mut cb) = (BTreeMap::new(), BTreeMap::new());
+        flatten(
+            "",
+            &serde_json::to_value(&self.config).unwrap_or_default(),
+            &mut ca,
+        );
+        flatten(
+            "",
+            &serde_json::to_value(&other.config).unwrap_or_default(),
+            &mut cb,
+        );
+        let keys: std::collections::BTreeSet<&String> = ca.keys().chain(cb.keys()).collect();
+        let config_changes = keys
+            .into_iter()
+            .filter(|k| ca.get(*k) != cb.get(*k))
+            .map(|k| ConfigChange {
+                key: k.clone(),
+                from: ca.get(k).cloned(),
+                to: cb.get(k).cloned(),
+            })
+            .collect();
+        let rows = TABLES
+            .iter()
+            .flat_map(|table| {
+                Split::ALL.into_iter().map(move |split| RowDelta {
+                    table: (*table).to_string(),
+                    split,
+                    from: self.rows_of(table, split),
+                    to: other.rows_of(table, split),
+                })
+            })
+            .collect();
+        Diff {
+            from: self.id(),
+            to: other.id(),
+            added,
+            removed,
+            split_changes,
+            config_changes,
+            rows,
+        }
+    }
+}
+
+/// `a.b.c = value` for every leaf of `v`.
+fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, String>) {
+    match v {
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten(&key, x, out);
+            }
+        }
+        leaf => {
+            out.insert(prefix.to_string(), leaf.to_string());
+        }
+    }
+}
+
+/// A trial whose split differs between two versions.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SplitChange {
+    /// Trial id.
+    pub trial: String,
+    /// Split in the first version.
+    pub from: Split,
+    /// Split in the second.
+    pub to: Split,
+}
+
+/// A configuration value that differs.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ConfigChange {
+    /// Dotted key, e.g. `windows.stride`.
+    pub key: String,
+    /// Value in the first version (JSON), if set.
+    pub from: Option<String>,
+    /// Value in the second.
+    pub to: Option<String>,
+}
+
+/// Rows of one table and split in two versions.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RowDelta {
+    /// Table.
+    pub table: String,
+    /// Split.
+    pub split: Split,
+    /// Rows in the first version.
+    pub from: u64,
+    /// Rows in the second.
+    pub to: u64,
+}
+
+/// What changed between two versions.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Diff {
+    /// `NAME@vA`.
+    pub from: String,
+    /// `NAME@vB`.
+    pub to: String,
+    /// Trials only in the second.
+    pub added: Vec<String>,
+    /// Trials only in the first.
+    pub removed: Vec<String>,
+    /// Trials in both whose split changed.
+    pub split_changes: Vec<SplitChange>,
+    /// Configuration keys that differ.
+    pub config_changes: Vec<ConfigChange>,
+    /// Rows per table and split, in both.
+    pub rows: Vec<RowDelta>,
+}

@@ -1,0 +1,351 @@
+//! Held-out splits (DESIGN section 7, step 5): whole trials for test, by list, day or seeded
+//! fraction; validation inside the other trials, by trial or by a window draw stratified by
+//! class. A trial's split is sticky: one inherited from a parent version or an edited
+//! `splits.json` wins over the rule, so only new trials are assigned.
+
+use crate::{DatasetError, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::Path;
+
+/// A split.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Split {
+    /// Fitting data.
+    Train,
+    /// Model selection.
+    Validation,
+    /// Held out; read once, for the final evaluation.
+    Test,
+}
+
+impl Split {
+    /// All three, in order.
+    pub const ALL: [Split; 3] = [Split::Train, Split::Validation, Split::Test];
+
+    /// `train`, `validation` or `test`: the hive partition value.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Validation => "validation",
+            Split::Test => "test",
+        }
+    }
+}
+
+impl fmt::Display for Split {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// How test trials are chosen.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "by", rename_all = "snake_case", deny_unknown_fields)]
+pub enum TestSplit {
+    /// Each trial independently, with this probability (seeded by the trial id).
+    Fraction {
+        /// Probability of `test`.
+        fraction: f64,
+    },
+    /// Every trial of these campaign days.
+    Days {
+        /// Days (1-based).
+        days: Vec<u32>,
+    },
+    /// These trials.
+    Trials {
+        /// Trial ids.
+        trials: Vec<String>,
+    },
+}
+
+/// How validation is drawn from the non-test trials.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "by", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Validation {
+    /// Whole trials, each with this probability: no window of a validation trial is trained on.
+    Trials {
+        /// Probability of `validation`.
+        fraction: f64,
+    },
+    /// This fraction of each class's windows (species x direction bin) of the training trials,
+    /// drawn by a seeded hash of the window id: the paper's protocol, without its leak into test.
+    Windows {
+        /// Fraction per class.
+        fraction: f64,
+    },
+}
+
+/// The split rule of a build.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SplitRule {
+    /// Test trials.
+    pub test: TestSplit,
+    /// Validation.
+    pub validation: Validation,
+    /// Seed of every draw.
+    pub seed: u64,
+}
+
+impl Default for SplitRule {
+    fn default() -> Self {
+        Self {
+            test: TestSplit::Fraction { fraction: 0.2 },
+            validation: Validation::Trials { fraction: 0.2 },
+            seed: 0,
+        }
+    }
+}
+
+/// 64 bits from (seed, salt, id): portable and independent of which other ids exist.
+pub fn hash(seed: u64, salt: &str, id: &str) -> u64 {
+    let mut h = blake3::Hasher::new();
+    h.update(&seed.to_le_bytes());
+    h.update(salt.as_bytes());
+    h.update(&[0]);
+    h.update(id.as_bytes());
+    let mut b = [0u8; 8];
+    b.copy_from_slice(&h.finalize().as_bytes()[..8]);
+    u64::from_le_bytes(b)
+}
+
+/// A uniform draw in [0, 1) from (seed, salt, id).
+fn draw(seed: u64, salt: &str, id: &str) -> f64 {
+    (hash(seed, salt, id) >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Where a trial's split came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Origin {
+    /// The split rule (a trial new to this dataset).
+    Rule,
+    /// Inherited from the parent version.
+    Parent,
+    /// Set in the `--splits` file.
+    SplitsFile,
+}
+
+/// Trial splits fixed before the rule: the parent's, then an edited splits file over them.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Inherited {
+    /// From the parent version.
+    pub parent: BTreeMap<String, Split>,
+    /// From a splits file.
+    pub file: BTreeMap<String, Split>,
+}
+
+impl SplitRule {
+    /// The split of trial `id` on `day` by the rule alone (window-level validation keeps the
+    /// trial in `train`; its windows are drawn later).
+    pub fn rule_split(&self, id: &str, day: u32) -> Split {
+        let test = match &self.test {
+            TestSplit::Fraction { fraction } => draw(self.seed, "test", id) < *fraction,
+            TestSplit::Days { days } => days.contains(&day),
+            TestSplit::Trials { trials } => trials.iter().any(|t| t == id),
+        };
+        match self.validation {
+            _ if test => Split::Test,
+            Validation::Trials { fraction } if draw(self.seed, "validation", id) < fraction => {
+                Split::Validation
+            }
+            _ => Split::Train,
+        }
+    }
+
+    /// The split of trial `id`: the splits file's, else the parent's, else the rule's.
+    pub fn assign(&self, id: &str, day: u32, inherited: &Inherited) -> (Split, Origin) {
+        if let Some(s) = inherited.file.get(id) {
+            (*s, Origin::SplitsFile)
+        } else if let Some(s) = inherited.parent.get(id) {
+            (*s, Origin::Parent)
+        } else {
+            (self.rule_split(id, day), Origin::Rule)
+        }
+    }
+
+    /// Problems with the rule, by field path.
+    pub fn check(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let fraction = |path: &str, f: f64, out: &mut Vec<String>| {
+            if !(0.0..=1.0).contains(&f) {
+                out.push(format!("{path}: {f} is not a fraction in [0, 1]"));
+            }
+        };
+        match &self.test {
+            TestSplit::Fraction { fraction: f } => fraction("split.test.fraction", *f, &mut out),
+            TestSplit::Days { days } if days.is_empty() => {
+                out.push("split.test.days: empty; name at least one day".into());
+            }
+            TestSplit::Trials { trials } if trials.is_empty() => {
+                out.push("split.test.trials: empty; name at least one trial".into());
+            }
+            _ => {}
+        }
+        let (Validation::Trials { fraction: f } | Validation::Windows { fraction: f }) =
+            self.validation;
+        fraction("split.validation.fraction", f, &mut out);
+        out
+    }
+}
+
+/// Stratified window-level validation: per class, the windows whose hash is at most the
+/// class's cutoff are validation, which is exactly `round(fraction x n)` of them.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WindowDraw {
+    cutoffs: BTreeMap<String, u64>,
+}
+
+impl WindowDraw {
+    /// The cutoffs for `fraction` of each class, from the hashes of every candidate window
+    /// (those of training trials), by class.
+    pub fn new(fraction: f64, mut classes: BTreeMap<String, Vec<u64>>) -> Self {
+        let mut cutoffs = BTreeMap::new();
+        for (class, hashes) in &mut classes {
+            hashes.sort_unstable();
+            let k = (fraction * hashes.len() as f64).round() as usize;
+            if let Some(&c) = k.checked_sub(1).and_then(|i| hashes.get(i)) {
+                cutoffs.insert(class.clone(), c);
+            }
+        }
+        Self { cutoffs }
+    }
+
+    /// Whether the window with this class and hash is drawn for validation.
+    pub fn is_validation(&self, class: &str, hash: u64) -> bool {
+        self.cutoffs.get(class).is_some_and(|&c| hash <= c)
+    }
+}
+
+/// `splits.json`: the trial -> split map of a version, which a user may edit and pass back with
+/// `--splits`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SplitsFile {
+    /// Format version (1).
+    pub format: u32,
+    /// `NAME@vN` it was written for (informational).
+    #[serde(default)]
+    pub dataset: String,
+    /// The rule new trials were assigned by (informational).
+    #[serde(default)]
+    pub rule: Option<SplitRule>,
+    /// Trial id -> split.
+    pub trials: BTreeMap<String, Split>,
+}
+
+impl SplitsFile {
+    /// Reads a splits file; errors name the file, line and column.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|error| DatasetError::Io {
+            file: path.to_path_buf(),
+            error,
+        })?;
+        let f: SplitsFile = serde_json::from_str(&text).map_err(|e| DatasetError::Format {
+            file: path.to_path_buf(),
+            message: format!("not a splits file: {e}"),
+        })?;
+        if f.format != 1 {
+            return Err(DatasetError::Format {
+                file: path.to_path_buf(),
+                message: format!("splits format {} (this build reads 1)", f.format),
+            });
+        }
+        Ok(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rule_splits_depend_only_on_seed_and_trial() {
+        let r = SplitRule::default();
+        let ids: Vec<String> = (0..2000)
+            .map(|i| format!("d{:02}-s{:02}", i / 20, i % 20))
+            .collect();
+        let test = ids
+            .iter()
+            .filter(|id| r.rule_split(id, 1) == Split::Test)
+            .count();
+        // 20 % of 2000 = 400, binomial sd about 18.
+        assert!((340..460).contains(&test), "{test}");
+        let by_day = SplitRule {
+            test: TestSplit::Days { days: vec![2] },
+            validation: Validation::Trials { fraction: 0.0 },
+            seed: 0,
+        };
+        assert_eq!(
+            (by_day.rule_split("a", 2), by_day.rule_split("b", 1)),
+            (Split::Test, Split::Train)
+        );
+        let by_list = SplitRule {
+            test: TestSplit::Trials {
+                trials: vec!["x".into()],
+            },
+            validation: Validation::Trials { fraction: 1.0 },
+            seed: 0,
+        };
+        assert_eq!(
+            (by_list.rule_split("x", 1), by_list.rule_split("y", 1)),
+            (Split::Test, Split::Validation)
+        );
+        let windows = SplitRule {
+            validation: Validation::Windows { fraction: 1.0 },
+            ..by_list
+        };
+        assert_eq!(windows.rule_split("y", 1), Split::Train);
+    }
+
+    #[test]
+    fn inherited_splits_win_over_the_rule() {
+        let r = SplitRule {
+            test: TestSplit::Days { days: vec![1] },
+            ..SplitRule::default()
+        };
+        let inherited = Inherited {
+            parent: BTreeMap::from([("a".into(), Split::Train), ("b".into(), Split::Train)]),
+            file: BTreeMap::from([("b".into(), Split::Validation)]),
+        };
+        assert_eq!(r.assign("a", 1, &inherited), (Split::Train, Origin::Parent));
+        assert_eq!(
+            r.assign("b", 1, &inherited),
+            (Split::Validation, Origin::SplitsFile)
+        );
+        assert_eq!(r.assign("c", 1, &inherited), (Split::Test, Origin::Rule));
+    }
+
+    #[test]
+    fn window_draw_takes_the_rounded_fraction_of_each_class() {
+        let classes = BTreeMap::from([
+            ("a".to_string(), (0..10u64).map(|i| i * 7 + 1).collect()),
+            ("b".to_string(), vec![5, 3]),
+            ("c".to_string(), vec![9]),
+        ]);
+        let d = WindowDraw::new(0.25, classes);
+        // a: round(2.5) = 3 of 10 (1, 8, 15); b: round(0.5) = 1 of 2 (the smaller, 3); c: none.
+        let a: Vec<u64> = (0..10u64)
+            .map(|i| i * 7 + 1)
+            .filter(|&h| d.is_validation("a", h))
+            .collect();
+        assert_eq!(a, [1, 8, 15]);
+        assert!(d.is_validation("b", 3) && !d.is_validation("b", 5));
+        assert!(!d.is_validation("c", 9) && !d.is_validation("unknown", 0));
+    }
+
+    #[test]
+    fn bad_fractions_are_named() {
+        let r = SplitRule {
+            test: TestSplit::Fraction { fraction: 1.5 },
+            validation: Validation::Windows { fraction: -0.1 },
+            seed: 0,
+        };
+        let p = r.check();
+        assert_eq!(p.len(), 2, "{p:?}");
+        assert!(p[0].starts_with("split.test.fraction") && p[1].starts_with("split.validation"));
+    }
+}

@@ -1,0 +1,394 @@
+//! The dataset build end to end on small synthetic recordings with known poses: versions keep
+//! their trials' splits and never change, `diff` lists exactly the new trials, a missing array
+//! still gives single-array windows but no multi-array ones, strict builds publish nothing,
+//! `verify` names an altered file, window-level validation is stratified, and a build is
+//! byte-for-byte repeatable.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use scensory_dataset::build::{
+    self, BuildConfig, BuildEvent, Manifest, Parent, Request, Split, SplitsFile, TestSplit,
+    Validation, splits::Origin,
+};
+use scensory_dataset::recording::{
+    ArrayInfo, PoseInfo, Recorder, Recording, RigInfo, msg, ros_time,
+};
+use scensory_dataset::store::{DatasetRef, Store};
+use scensory_labeling::Timestamp;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+const T0: u64 = 1_800_000_000_000_000_000;
+const CENTRE: [f64; 2] = [0.75, 0.5];
+
+/// Six arrays on a 0.4 m circle about the testbed centre, each facing it.
+fn rig() -> RigInfo {
+    RigInfo {
+        testbed_m: [1.5, 1.0, 0.6],
+        arm_base: PoseInfo {
+            position_m: [0.75, 0.0, 0.0],
+            yaw_rad: 0.0,
+        },
+        tool_offset_m: [0.06, 0.0, 0.0],
+        arrays: (0..6u8)
+            .map(|id| {
+                let a = f64::from(id) * std::f64::consts::PI / 3.0 + 0.3;
+                ArrayInfo {
+                    id,
+                    position_m: [CENTRE[0] + 0.4 * a.cos(), CENTRE[1] + 0.4 * a.sin(), 0.2],
+                    yaw_rad: a + std::f64::consts::PI,
+                }
+            })
+            .collect(),
+    }
+}
+
+/// A trial: 30 s of baseline, then 120 s presenting at three points held 40 s each; the gas
+/// rises near the dish. `skip` names an array that never reports.
+fn write_trial(dir: &Path, id: &str, day: u32, species: &str, skip: Option<u8>) -> PathBuf {
+    let path = dir.join(format!("{id}.mcap"));
+    let rig = rig();
+    let trial = serde_json::json!({
+        "trial_id": id, "day": day, "species": species, "sample_id": format!("{species}-a"),
+    });
+    let start = Timestamp::from_ns(T0 + u64::from(day) * 86_400_000_000_000);
+    let mut r = Recorder::create(&path, start, &trial, &rig, &[]).unwrap();
+    let at = |s: f64| start.plus_ns((s * 1e9) as u64);
+    let event = |kind: &str, phase: &str, t: Timestamp| msg::TrialEvent {
+        stamp: ros_time(t),
+        kind: kind.into(),
+        phase: phase.into(),
+        waypoint: -1,
+        ..Default::default()
+    };
+    r.event(at(0.0), &event("phase_start", "baseline", at(0.0)))
+        .unwrap();
+    let seed = id.bytes().map(f64::from).sum::<f64>();
+    let points = [
+        [0.55 + seed % 7.0 * 0.01, 0.35, 0.2],
+        [0.95, 0.62 + seed % 5.0 * 0.01, 0.2],
+        [0.62, 0.68, 0.2],
+    ];
+    for k in 0..1500u64 {
+        let s = k as f64 / 10.0;
+        let t = at(s);
+        if k == 300 {
+            r.event(t, &event("phase_end", "baseline", t)).unwrap();
+            r.event(t, &event("phase_start", "present", t)).unwrap();
+        }
+        let dish = (k >= 300).then(|| points[((k - 300) / 400).min(2) as usize]);
+        let p = dish.unwrap_or([0.75, 0.05, 0.3]);
+        r.source_pose(t, p).unwrap();
+        for a in &rig.arrays {
+            if Some(a.id) == skip {
+                continue;
+            }
+            let d = ((p[0] - a.position_m[0]).powi(2) + (p[1] - a.position_m[1]).powi(2)).sqrt();
+            let odour = if dish.is_some() {
+                (-3.0 * d).exp()
+            } else {
+                0.0
+            };
+            let values: [f64; 9] = std::array::from_fn(|c| match c {
+                7 => 21.0,
+                8 => 28.0,
+                _ => {
+                    1.0 + odour * (1.0 + c as f64 * 0.1)
+                        + 0.01 * ((k as f64 + seed) * 0.7 + c as f64).sin()
+                }
+            });
+            r.array_sample(t.plus_ns(3_000_000), a.id, k as u32, &values)
+                .unwrap();
+        }
+    }
+    let end = at(150.0);
+    r.event(end, &event("phase_end", "present", end)).unwrap();
+    r.finish().unwrap()
+}
+
+fn config(test: TestSplit) -> BuildConfig {
+    let mut c = BuildConfig::default();
+    c.split.test = test;
+    c.split.validation = Validation::Trials { fraction: 0.3 };
+    c
+}
+
+fn build_in(
+    store: &Path,
+    files: &[PathBuf],
+    config: &BuildConfig,
+    parent: Parent,
+    splits: Option<&SplitsFile>,
+    strict: bool,
+) -> scensory_dataset::Result<(PathBuf, Manifest)> {
+    let req = Request {
+        recordings: files,
+        name: "fungi",
+        config,
+        parent,
+        splits,
+        strict,
+        created: "2026-12-13T00:00:00Z",
+        reader: &Recording::read,
+    };
+    build::build(&req, &Store::new(store), &|_: BuildEvent| {})
+}
+
+/// Every file under `dir` with its bytes.
+fn files_of(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).unwrap().display().to_string();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn versions_keep_splits_never_change_and_diff_lists_the_new_trials() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    std::fs::create_dir_all(&rec).unwrap();
+    let species = ["black", "green", "red"];
+    let first: Vec<PathBuf> = (0..5)
+        .map(|i| {
+            write_trial(
+                &rec,
+                &format!("d{}-t{i}", 1 + i / 3),
+                1 + i / 3,
+                species[i as usize % 3],
+                None,
+            )
+        })
+        .collect();
+    let store = dir.path().join("store");
+    let c1 = config(TestSplit::Fraction { fraction: 0.4 });
+    let (v1, m1) = build_in(&store, &first, &c1, Parent::Latest, None, false).unwrap();
+    assert_eq!(m1.parent, None);
+    assert!(m1.sources.iter().all(|s| s.split_from == Origin::Rule));
+    assert!(
+        m1.rows_of("windows_single", Split::Train) > 0,
+        "{:?}",
+        m1.rows
+    );
+    assert!(
+        m1.rows_of("windows_multi", Split::Train) > 0,
+        "{:?}",
+        m1.rows
+    );
+    let before = files_of(&v1);
+
+    // Two new trials on day 3; the rule now holds out day 1, which must not move old trials.
+    let mut all = first.clone();
+    all.push(write_trial(&rec, "d3-t5", 3, "green", None));
+    all.push(write_trial(&rec, "d3-t6", 3, "red", None));
+    let c2 = config(TestSplit::Days { days: vec![1, 3] });
+    let (v2, m2) = build_in(&store, &all, &c2, Parent::Latest, None, false).unwrap();
+    assert_eq!(m2.version, 2);
+    assert_eq!(m2.parent.as_deref(), Some("fungi@v1"));
+    for (id, split) in &m1.splits {
+        assert_eq!(m2.splits.get(id), Some(split), "{id} kept its split");
+    }
+    for s in &m2.sources {
+        let new = s.trial_id.starts_with("d3");
+        assert_eq!(
+            s.split_from,
+            if new { Origin::Rule } else { Origin::Parent }
+        );
+        if new {
+            assert_eq!(s.split, Split::Test, "day 3 is test for new trials");
+        }
+    }
+    assert_eq!(files_of(&v1), before, "v1 unchanged byte for byte");
+    let d = m1.diff(&m2);
+    assert_eq!(d.added, ["d3-t5", "d3-t6"]);
+    assert!(d.removed.is_empty() && d.split_changes.is_empty());
+    assert_eq!(
+        d.config_changes
+            .iter()
+            .map(|c| c.key.as_str())
+            .collect::<Vec<_>>(),
+        ["split.test.by", "split.test.days", "split.test.fraction"]
+    );
+    // No trial in two splits: each trial's windows lie under one split= folder.
+    let mut seen: BTreeMap<String, String> = BTreeMap::new();
+    for rel in files_of(&v2).keys().filter(|p| p.starts_with("windows_")) {
+        let parts: Vec<&str> = rel.split('/').collect();
+        let trial = parts[2]
+            .trim_start_matches("part-")
+            .trim_end_matches(".parquet");
+        let split = parts[1].trim_start_matches("split=").to_string();
+        if let Some(other) = seen.insert(trial.to_string(), split.clone()) {
+            assert_eq!(other, split, "{trial}");
+        }
+        assert_eq!(m2.splits[trial].as_str(), split);
+    }
+    let store = Store::new(&store);
+    for v in [1, 2] {
+        let r = store.verify(&DatasetRef::new("fungi", Some(v))).unwrap();
+        assert!(r.problems.is_empty(), "{r:?}");
+    }
+    // An edited splits file wins over the parent.
+    let mut edited: SplitsFile =
+        serde_json::from_slice(&std::fs::read(v2.join("splits.json")).unwrap()).unwrap();
+    let moved = "d1-t0".to_string();
+    let to = if edited.trials[&moved] == Split::Validation {
+        Split::Train
+    } else {
+        Split::Validation
+    };
+    edited.trials.insert(moved.clone(), to);
+    let (_, m3) = build_in(
+        dir.path().join("store").as_path(),
+        &all,
+        &c2,
+        Parent::Latest,
+        Some(&edited),
+        false,
+    )
+    .unwrap();
+    let s = m3.sources.iter().find(|s| s.trial_id == moved).unwrap();
+    assert_eq!((s.split, s.split_from), (to, Origin::SplitsFile));
+    assert_eq!(m2.diff(&m3).split_changes.len(), 1);
+
+    // Verify names a file that was altered after publishing.
+    let victim = m3
+        .files
+        .iter()
+        .find(|f| f.path.starts_with("windows_multi"))
+        .unwrap();
+    let path = dir.path().join("store/fungi/v0003").join(&victim.path);
+    let mut bytes = std::fs::read(&path).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0xff;
+    std::fs::write(&path, bytes).unwrap();
+    let r = store.verify(&DatasetRef::new("fungi", None)).unwrap();
+    assert_eq!(r.problems.len(), 1, "{r:?}");
+    assert!(r.problems[0].starts_with(&victim.path) && r.problems[0].contains("altered"));
+}
+
+#[test]
+fn a_missing_array_keeps_single_windows_drops_multi_and_strict_publishes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = vec![
+        write_trial(dir.path(), "d1-t0", 1, "black", None),
+        write_trial(dir.path(), "d1-t1", 1, "green", Some(3)),
+    ];
+    let c = config(TestSplit::Trials {
+        trials: vec!["none".into()],
+    });
+    let store = dir.path().join("store");
+    let err = build_in(&store, &files, &c, Parent::Latest, None, true)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(
+        err.contains("d1-t1.mcap: array 3 unusable: no samples"),
+        "{err}"
+    );
+    assert!(Store::new(&store).versions("fungi").unwrap().is_empty());
+    assert!(
+        std::fs::read_dir(store.join("fungi")).unwrap().count() == 0,
+        "no staging folder or lock left"
+    );
+    let (_, m) = build_in(&store, &files, &c, Parent::Latest, None, false).unwrap();
+    let s = &m.sources[1];
+    assert_eq!(s.unusable_arrays.keys().copied().collect::<Vec<_>>(), [3]);
+    assert_eq!(
+        s.filters.keys().copied().collect::<Vec<_>>(),
+        [0, 1, 2, 4, 5]
+    );
+    assert!(s.windows_single > 0 && s.windows_multi == 0);
+    assert_eq!(
+        s.multi_missing.as_deref(),
+        Some("array 3 unusable: no samples in the recording")
+    );
+    assert!(m.sources[0].windows_multi > 0);
+}
+
+#[test]
+fn window_level_validation_is_stratified_and_builds_repeat_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let files: Vec<PathBuf> = (0..4)
+        .map(|i| {
+            write_trial(
+                dir.path(),
+                &format!("d1-t{i}"),
+                1,
+                ["black", "green"][i % 2],
+                None,
+            )
+        })
+        .collect();
+    let mut c = config(TestSplit::Trials {
+        trials: vec!["d1-t3".into()],
+    });
+    c.split.validation = Validation::Windows { fraction: 0.25 };
+    let (va, ma) = build_in(&dir.path().join("a"), &files, &c, Parent::None, None, false).unwrap();
+    // Per class (species x bin) of the training trials' windows: round(n / 4) validation.
+    for table in ["windows_single", "windows_multi"] {
+        let mut per_class: BTreeMap<(String, u8), [u64; 2]> = BTreeMap::new();
+        for rel in files_of(&va.join(table)).keys() {
+            let split = rel
+                .split('/')
+                .next()
+                .unwrap()
+                .trim_start_matches("split=")
+                .to_string();
+            if split == "test" {
+                continue;
+            }
+            let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(
+                std::fs::File::open(va.join(table).join(rel)).unwrap(),
+            )
+            .unwrap()
+            .build()
+            .unwrap();
+            for batch in reader {
+                let batch = batch.unwrap();
+                let col = |n: &str| batch.column_by_name(n).unwrap().clone();
+                let species = col("species");
+                let species = species
+                    .as_any()
+                    .downcast_ref::<arrow::array::StringArray>()
+                    .unwrap();
+                let bins = col("bin");
+                let bins = bins
+                    .as_any()
+                    .downcast_ref::<arrow::array::UInt8Array>()
+                    .unwrap();
+                for i in 0..batch.num_rows() {
+                    let e = per_class
+                        .entry((species.value(i).to_string(), bins.value(i)))
+                        .or_default();
+                    e[usize::from(split == "validation")] += 1;
+                }
+            }
+        }
+        assert!(per_class.len() >= 4, "{table}: {per_class:?}");
+        for (class, [train, val]) in &per_class {
+            let want = ((train + val) as f64 * 0.25).round() as u64;
+            assert_eq!(
+                *val, want,
+                "{table} {class:?}: {train} train, {val} validation"
+            );
+        }
+    }
+    let train = ma.rows_of("windows_single", Split::Train);
+    assert!(ma.sources.iter().all(|s| s.split != Split::Validation));
+    // The same inputs and config in another store: the same bytes (manifest apart from
+    // `created`, which is the same here too).
+    let (vb, _) = build_in(&dir.path().join("b"), &files, &c, Parent::None, None, false).unwrap();
+    assert_eq!(files_of(&va), files_of(&vb));
+    // Scalers are fitted on exactly the training rows.
+    let sc = &ma.scalers["windows_single"];
+    assert_eq!(sc.count, train * 30);
+    assert!(ma.shift.iter().all(|s| *s >= 0.0));
+}
