@@ -4,9 +4,11 @@
 //!
 //! The recording format is a data contract, so it lives here with the data: the collector
 //! writes through [`recording::Recorder`], and the dataset builder reads recordings without the
-//! run engine or any hardware.
+//! run engine or any hardware. Older ROS 2 bags with one topic per channel come in through a
+//! topic map ([`legacy`]), as recordings the build uses unchanged.
 
 pub mod build;
+pub mod legacy;
 pub mod recording;
 pub mod store;
 
@@ -42,6 +44,24 @@ pub enum DatasetError {
         index: usize,
         /// What went wrong.
         message: String,
+    },
+    /// A TOML file did not parse, or a value has the wrong type.
+    #[error("{}: {message}", file.display())]
+    Parse {
+        /// The file.
+        file: PathBuf,
+        /// The parser's message (with line and column).
+        message: String,
+    },
+    /// A topic map with problems; every one found is listed, each naming its field path.
+    #[error("{}: {} problem{}:{}", file.display(), problems.len(),
+        if problems.len() == 1 { "" } else { "s" },
+        problems.iter().map(|p| format!("\n  {p}")).collect::<String>())]
+    TopicMap {
+        /// The topic map file.
+        file: PathBuf,
+        /// What is wrong, in the order found (e.g. `topics[3].channel: unknown channel "gas9"`).
+        problems: Vec<String>,
     },
     /// The file is valid MCAP but not a Scensory recording.
     #[error("{}: {message}", file.display())]

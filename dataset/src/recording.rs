@@ -792,7 +792,8 @@ fn parse_record(opcode: u8, body: &[u8]) -> Result<mcap::records::Record<'_>, St
     mcap::parse_record(opcode, body).map_err(|e| e.to_string())
 }
 
-fn decode<'de, T: Deserialize<'de>>(
+/// Decodes one CDR message; errors name the file, topic, message index and record offset.
+pub(crate) fn decode<'de, T: Deserialize<'de>>(
     data: &'de [u8],
     file: &Path,
     topic: &str,
@@ -805,6 +806,53 @@ fn decode<'de, T: Deserialize<'de>>(
         index,
         message: format!("{e} (in the record at byte {at})"),
     })
+}
+
+/// One message as a scan hands it to its [`Sink`].
+pub(crate) struct ScannedMessage<'a> {
+    /// The file (for errors).
+    pub file: &'a Path,
+    /// The channel it came on.
+    pub channel: &'a mcap::Channel<'static>,
+    /// Its log time (ns).
+    pub log_time: u64,
+    /// Its bytes (CDR for our channels).
+    pub data: &'a [u8],
+    /// Index of the message in the file, counting from 0.
+    pub index: usize,
+    /// Byte offset of the top-level record holding it.
+    pub at: usize,
+}
+
+/// What a [`Scanner`] does with the channels and messages it reads: our own recordings decode
+/// our topics ([`Ours`]); other layouts (the legacy bags of [`crate::legacy`]) bring their own,
+/// so that every MCAP file is read by the one scan that is careful with damaged input.
+pub(crate) trait Sink {
+    /// A channel record from the data section (the summary's repeats are not read; a channel
+    /// may be announced more than once).
+    fn channel(&mut self, _channel: &mcap::Channel<'static>) -> Result<()> {
+        Ok(())
+    }
+
+    /// One message, in file order; it is already counted in `rec.counts`.
+    fn message(&mut self, rec: &mut Recording, m: &ScannedMessage<'_>) -> Result<()>;
+}
+
+/// The sink of our own recordings: decodes our topics into the recording.
+struct Ours;
+
+impl Sink for Ours {
+    fn message(&mut self, rec: &mut Recording, m: &ScannedMessage<'_>) -> Result<()> {
+        store(
+            rec,
+            m.file,
+            &m.channel.topic,
+            m.log_time,
+            m.data,
+            m.index,
+            m.at,
+        )
+    }
 }
 
 /// Decodes one message into its place in `rec` (topics we do not know are only counted).
@@ -845,13 +893,19 @@ struct Scanner<'p> {
     channels: mcap::read::ChannelAccumulator<'static>,
     /// Messages seen so far (the index errors report).
     messages: usize,
+    /// Where channels and messages go.
+    sink: &'p mut dyn Sink,
 }
 
 impl<'p> Scanner<'p> {
     /// Scans `bytes` (the whole of `path`, starting with the MCAP magic) up to the end magic,
     /// then checks the summary is there. `Err` is a hard error; damage comes back beside what
     /// was read before it.
-    fn scan(path: &'p Path, bytes: &[u8]) -> Result<(Recording, Option<Damage>)> {
+    fn scan(
+        path: &'p Path,
+        bytes: &[u8],
+        sink: &'p mut dyn Sink,
+    ) -> Result<(Recording, Option<Damage>)> {
         if !bytes.starts_with(mcap::MAGIC) {
             return Err(DatasetError::Format {
                 file: path.to_path_buf(),
@@ -863,6 +917,7 @@ impl<'p> Scanner<'p> {
             rec: Recording::default(),
             channels: mcap::read::ChannelAccumulator::default(),
             messages: 0,
+            sink,
         };
         let damage = match s.file(bytes) {
             Ok(()) => None,
@@ -971,7 +1026,14 @@ impl<'p> Scanner<'p> {
                 .channels
                 .add_schema(header, Cow::Owned(data.into_owned()))
                 .map_err(|e| broken(at, e)),
-            Record::Channel(c) => self.channels.add_channel(c).map_err(|e| broken(at, e)),
+            Record::Channel(c) => {
+                let id = c.id;
+                self.channels.add_channel(c).map_err(|e| broken(at, e))?;
+                match self.channels.get(id) {
+                    Some(channel) => self.sink.channel(&channel).map_err(Fault::Error),
+                    None => Ok(()),
+                }
+            }
             Record::Message { header, data } => self.message(at, &header, &data),
             Record::Chunk { .. } => Err(broken(at, "a chunk inside a chunk")),
             Record::Metadata(m) => self.metadata(at, &m),
@@ -1028,18 +1090,16 @@ impl<'p> Scanner<'p> {
         })?;
         let index = self.messages;
         self.messages += 1;
-        let topic = channel.topic.as_str();
-        *self.rec.counts.entry(topic.to_string()).or_default() += 1;
-        store(
-            &mut self.rec,
-            self.path,
-            topic,
-            header.log_time,
+        *self.rec.counts.entry(channel.topic.clone()).or_default() += 1;
+        let m = ScannedMessage {
+            file: self.path,
+            channel: &channel,
+            log_time: header.log_time,
             data,
             index,
             at,
-        )
-        .map_err(Fault::Error)
+        };
+        self.sink.message(&mut self.rec, &m).map_err(Fault::Error)
     }
 
     fn metadata(&mut self, at: usize, meta: &mcap::records::Metadata) -> Result<(), Fault> {
@@ -1049,6 +1109,10 @@ impl<'p> Scanner<'p> {
                 message: format!("metadata {} at byte {at}: {message}", meta.name),
             })
         };
+        // Other metadata (e.g. the `rosbag2` record of a ROS 2 bag) is not ours to read.
+        if meta.name != "scensory.trial" && meta.name != "scensory.rig" {
+            return Ok(());
+        }
         let json = meta.metadata.get("json").cloned().unwrap_or_default();
         let value: serde_json::Value =
             serde_json::from_str(&json).map_err(|e| format(e.to_string()))?;
@@ -1067,18 +1131,7 @@ impl<'p> Scanner<'p> {
 impl Recording {
     /// Reads a finished recording; any damage, or a missing summary, is an error.
     pub fn read(path: &Path) -> Result<Recording> {
-        let bytes = read_file(path)?;
-        match Scanner::scan(path, &bytes)? {
-            (rec, None) => Ok(rec),
-            (_, Some(Damage::NoSummary { .. })) => Err(DatasetError::Format {
-                file: path.to_path_buf(),
-                message: "no summary section (an unfinished recording?)".into(),
-            }),
-            (_, Some(d)) => Err(DatasetError::Mcap {
-                file: path.to_path_buf(),
-                message: d.to_string(),
-            }),
-        }
+        read_with(path, &mut Ours)
     }
 
     /// Reads a recording that may be unfinished (a `.part` file left by a crash) or truncated:
@@ -1091,12 +1144,30 @@ impl Recording {
     /// message's CDR, a metadata record's JSON), which truncation cannot cause.
     pub fn salvage(path: &Path) -> Result<Salvage> {
         let bytes = read_file(path)?;
-        let (recording, damage) = Scanner::scan(path, &bytes)?;
+        let (recording, damage) = Scanner::scan(path, &bytes, &mut Ours)?;
         Ok(Salvage {
             recording,
             complete: damage.is_none(),
             damage: damage.map(|d| d.to_string()),
         })
+    }
+}
+
+/// Reads a finished MCAP file, of any layout, through `sink`; any damage, or a missing summary,
+/// is an error (as for [`Recording::read`]). The recording holds the metadata, attachment names
+/// and message counts; what else it holds is up to the sink.
+pub(crate) fn read_with(path: &Path, sink: &mut dyn Sink) -> Result<Recording> {
+    let bytes = read_file(path)?;
+    match Scanner::scan(path, &bytes, sink)? {
+        (rec, None) => Ok(rec),
+        (_, Some(Damage::NoSummary { .. })) => Err(DatasetError::Format {
+            file: path.to_path_buf(),
+            message: "no summary section (an unfinished recording?)".into(),
+        }),
+        (_, Some(d)) => Err(DatasetError::Mcap {
+            file: path.to_path_buf(),
+            message: d.to_string(),
+        }),
     }
 }
 
