@@ -173,8 +173,9 @@ pub enum DatasetCommand {
     ///   scensory dataset build --recordings demo-campaign --store datasets --name demo --test-days 2
     ///   scensory dataset build --recordings runs/a runs/b --store datasets --name fungi --config dataset.toml
     ///   scensory dataset build --recordings runs/c --store datasets --name fungi --splits edited-splits.json
+    ///   scensory dataset build --recordings old-bags --store datasets --name paper --topic-map examples/topic-map-paper.toml
     #[command(verbatim_doc_comment)]
-    Build(DatasetBuildArgs),
+    Build(Box<DatasetBuildArgs>),
     /// List the datasets in a store and their versions
     List(StoreArgs),
     /// Show one version: trials per split, rows, classes, bins, filters, skipped files
@@ -230,6 +231,14 @@ pub struct DatasetBuildArgs {
     /// Publish nothing if any file is skipped or any array unusable.
     #[arg(long)]
     pub strict: bool,
+    /// Import legacy ROS 2 bags (one std_msgs/Float32 topic per channel, e.g. the paper's
+    /// /A0_sensor_data ... /Temp_sensor_data) through this topic map; see
+    /// examples/topic-map-paper.toml.
+    #[arg(long, value_name = "FILE")]
+    pub topic_map: Option<PathBuf>,
+    /// With --topic-map: the rig file giving the array poses (default: examples/rig.toml).
+    #[arg(long, value_name = "FILE", requires = "topic_map")]
+    pub rig: Option<PathBuf>,
     /// Hold out every trial of these days for test (comma-separated).
     #[arg(long, value_name = "D,D", value_delimiter = ',', conflicts_with_all = ["test_trials", "test_fraction"])]
     pub test_days: Vec<u32>,

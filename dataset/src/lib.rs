@@ -4,9 +4,11 @@
 //!
 //! The recording format is a data contract, so it lives here with the data: the collector
 //! writes through [`recording::Recorder`], and the dataset builder reads recordings without the
-//! run engine or any hardware.
+//! run engine or any hardware. Older ROS 2 bags with one topic per channel come in through a
+//! topic map ([`legacy`]), as recordings the build uses unchanged.
 
 pub mod build;
+pub mod legacy;
 pub mod recording;
 pub mod store;
 
@@ -43,12 +45,23 @@ pub enum DatasetError {
         /// What went wrong.
         message: String,
     },
-    /// A configuration file has problems (each named by its field, or line and column).
-    #[error("{}:\n  {}", file.display(), problems.join("\n  "))]
+    /// A TOML file did not parse, or a value has the wrong type.
+    #[error("{}: {message}", file.display())]
+    Parse {
+        /// The file.
+        file: PathBuf,
+        /// The parser's message (with line and column).
+        message: String,
+    },
+    /// A configuration file (`dataset.toml`, a topic map) has problems; every one found is
+    /// listed, each naming its field path.
+    #[error("{}: {} problem{}:{}", file.display(), problems.len(),
+        if problems.len() == 1 { "" } else { "s" },
+        problems.iter().map(|p| format!("\n  {p}")).collect::<String>())]
     Config {
         /// The file.
         file: PathBuf,
-        /// Every problem found.
+        /// What is wrong, in the order found (e.g. `topics[3].channel: unknown channel "gas9"`).
         problems: Vec<String>,
     },
     /// A strict build found inputs it could not use, and published nothing.

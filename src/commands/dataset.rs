@@ -8,17 +8,19 @@ use crate::output::json;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_collector::campaign::Date;
+use scensory_collector::session;
 use scensory_dataset::build::{
     self, BuildConfig, BuildEvent, Manifest, Parent, Request, Split, SplitsFile, TestSplit,
     Validation,
 };
+use scensory_dataset::legacy;
 use scensory_dataset::recording::Recording;
 use scensory_dataset::store::Store;
 use std::path::{Path, PathBuf};
 
 pub fn run(cmd: DatasetCommand) -> Result<Outcome> {
     match cmd {
-        DatasetCommand::Build(args) => build_cmd(args),
+        DatasetCommand::Build(args) => build_cmd(*args),
         DatasetCommand::List(args) => list(&args),
         DatasetCommand::Show(args) => show(&args),
         DatasetCommand::Diff(args) => diff(&args),
@@ -197,6 +199,19 @@ fn build_cmd(args: DatasetBuildArgs) -> Result<Outcome> {
         (None, false) => Parent::Latest,
     };
     let created = now_utc();
+    let legacy = match &args.topic_map {
+        Some(path) => {
+            let rig = super::load_rig(&crate::cli::RigArg {
+                rig: args.rig.clone(),
+            })?;
+            Some((legacy::TopicMap::load(path)?, session::rig_info(&rig)))
+        }
+        None => None,
+    };
+    let import = |p: &Path| match &legacy {
+        Some((map, rig)) => legacy::read(p, map, rig),
+        None => Recording::read(p),
+    };
     let req = Request {
         recordings: &files,
         name: &args.name,
@@ -205,7 +220,7 @@ fn build_cmd(args: DatasetBuildArgs) -> Result<Outcome> {
         splits: splits.as_ref(),
         strict: args.strict,
         created: &created,
-        reader: &Recording::read,
+        reader: &import,
     };
     let (dir, manifest) = build_with_progress(&req, &args.store)?;
     if args.json {

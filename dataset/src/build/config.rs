@@ -105,9 +105,9 @@ impl BuildConfig {
             file: path.to_path_buf(),
             error,
         })?;
-        let config: BuildConfig = toml::from_str(&text).map_err(|e| DatasetError::Config {
+        let config: BuildConfig = toml::from_str(&text).map_err(|e| DatasetError::Parse {
             file: path.to_path_buf(),
-            problems: vec![e.to_string().trim_end().to_string()],
+            message: e.to_string().trim_end().to_string(),
         })?;
         let problems = config.check();
         if problems.is_empty() {

@@ -90,6 +90,13 @@ fn row<'a>(cov: &[(u64, u64, &'a Series)], cell: u64) -> Option<(&'a Series, usi
 /// Cuts, labels and filters the multi-array windows of `signal`, for the arrays of `rig`.
 pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowSettings) -> MultiWindows {
     let mut out = MultiWindows::default();
+    if rig.arrays.len() < 2 {
+        out.missing = Some(format!(
+            "the rig names {} array; multi-array windows need two or more",
+            rig.arrays.len()
+        ));
+        return out;
+    }
     let mut covs = Vec::new();
     for info in &rig.arrays {
         let Some(a) = signal.arrays.iter().find(|a| a.array_id == info.id) else {
@@ -104,7 +111,6 @@ pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowSettings) ->
         covs.push(coverage(&a.segments));
     }
     let Some(first) = covs.first() else {
-        out.missing = Some("the rig names no arrays".into());
         return out;
     };
     let mut common: Vec<(u64, u64)> = first.iter().map(|(a, b, _)| (*a, *b)).collect();
@@ -286,10 +292,16 @@ mod tests {
     fn axis_bearings_and_missing_arrays_give_no_windows() {
         let base = T0 / super::super::preprocess::GRID_NS;
         // On the centre's x axis: boundary.
-        let sig = signal(vec![(0, vec![series(0, base, 60, [1.2, 0.5, 0.2])])]);
-        let m = multi_windows(&sig, &rig(1), &WindowSettings::default());
+        let at = [1.2, 0.5, 0.2];
+        let sig = signal(vec![
+            (0, vec![series(0, base, 60, at)]),
+            (1, vec![series(1, base, 60, at)]),
+        ]);
+        let m = multi_windows(&sig, &rig(2), &WindowSettings::default());
         assert!(m.windows.is_empty());
         assert_eq!((m.counts.candidates, m.counts.boundary), (4, 4));
+        let m = multi_windows(&sig, &rig(1), &WindowSettings::default());
+        assert!(m.missing.is_some_and(|w| w.contains("names 1 array")));
         let mut sig = signal(vec![(0, vec![series(0, base, 60, [1.0, 0.75, 0.2])])]);
         sig.unusable.push((1, "no samples in the recording".into()));
         let m = multi_windows(&sig, &rig(2), &WindowSettings::default());
