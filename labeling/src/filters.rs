@@ -79,16 +79,33 @@ impl StablePose {
         if times_ns.first().is_none_or(|&t0| t0 > t_start) {
             return Ok(false);
         }
-        // First sample inside [t_start, t_end]; the span is short (70 samples at 10 Hz), so the
-        // exact all-pairs test is cheap.
+        // First sample inside [t_start, t_end].
         let begin = times_ns[..=end].partition_point(|&t| t < t_start);
         let span = &positions[begin..=end];
-        for (i, a) in span.iter().enumerate() {
-            if !a.is_finite() {
-                return Ok(false);
+        if span.iter().any(|p| !p.is_finite()) {
+            return Ok(false);
+        }
+        // The bounding box decides almost every window without the all-pairs test: a side as
+        // long as the tolerance holds two points at least that far apart, and a diagonal
+        // shorter than it bounds every pair. The margins keep rounding on the exact test's side.
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for p in span {
+            for (k, v) in [p.x, p.y, p.z].into_iter().enumerate() {
+                lo[k] = lo[k].min(v);
+                hi[k] = hi[k].max(v);
             }
+        }
+        let side: [f64; 3] = std::array::from_fn(|k| (hi[k] - lo[k]).max(0.0));
+        let tol = self.tolerance_m;
+        if side.iter().any(|&d| d >= tol * (1.0 + 1e-9)) {
+            return Ok(false);
+        }
+        if (side[0] * side[0] + side[1] * side[1] + side[2] * side[2]).sqrt() < tol * (1.0 - 1e-9) {
+            return Ok(true);
+        }
+        for (i, a) in span.iter().enumerate() {
             for b in &span[i + 1..] {
-                if a.distance(*b) >= self.tolerance_m {
+                if a.distance(*b) >= tol {
                     return Ok(false);
                 }
             }
@@ -141,6 +158,27 @@ impl LabelRules {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The bounding-box shortcuts agree with the plain all-pairs test, also for spans
+        /// whose diameter sits right at the tolerance.
+        #[test]
+        fn stability_equals_the_all_pairs_test(
+            base in prop::collection::vec((0.0..0.04f64, 0.0..0.04f64, 0.0..0.03f64), 70..90),
+            scale in prop::sample::select(vec![0.5, 1.0, 1.2, 1.25, 1.3, 2.0]),
+        ) {
+            let positions: Vec<Vec3> = base.iter().map(|&(x, y, z)| Vec3::new(x * scale, y * scale, z * scale)).collect();
+            let times: Vec<u64> = (0..positions.len() as u64).map(|i| i * 100_000_000).collect();
+            let end = positions.len() - 1;
+            let rule = StablePose::PAPER;
+            let begin = times.partition_point(|&t| t + rule.window_ns < times[end]);
+            let span = &positions[begin..];
+            let naive = times[0] + rule.window_ns <= times[end]
+                && span.iter().enumerate().all(|(i, a)| span[i + 1..].iter().all(|b| a.distance(*b) < rule.tolerance_m));
+            prop_assert_eq!(rule.is_stable(&times, &positions, end).ok(), Some(naive));
+        }
+    }
 
     #[test]
     fn boundary_filter_on_both_sides_of_10_degrees() {

@@ -16,6 +16,7 @@ use arrow::record_batch::RecordBatch;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
+use parquet::schema::types::ColumnPath;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -271,6 +272,11 @@ pub fn samples_batch(trial_id: &str, signal: &TrialSignal, file: &Path) -> Resul
     RecordBatch::try_new(samples_schema(), columns).map_err(arrow_err(file))
 }
 
+/// Columns whose values repeat within a file.
+const DICTIONARY_COLUMNS: [&str; 8] = [
+    "trial_id", "species", "sample", "phase", "array_id", "day", "segment", "bin",
+];
+
 /// A Parquet writer for `path` (zstd level 3, page statistics), creating its folder.
 pub fn parquet_writer(path: &Path, schema: SchemaRef) -> Result<ArrowWriter<std::fs::File>> {
     if let Some(dir) = path.parent() {
@@ -283,12 +289,18 @@ pub fn parquet_writer(path: &Path, schema: SchemaRef) -> Result<ArrowWriter<std:
         file: path.to_path_buf(),
         error,
     })?;
-    let props = WriterProperties::builder()
+    // Dictionaries only where values repeat (ids, names, phases, bins): on sensor floats they
+    // cost time and buy nothing.
+    let mut props = WriterProperties::builder()
         .set_compression(Compression::ZSTD(
-            ZstdLevel::try_new(3).map_err(parquet_err(path))?,
+            ZstdLevel::try_new(1).map_err(parquet_err(path))?,
         ))
         .set_statistics_enabled(EnabledStatistics::Page)
-        .build();
+        .set_dictionary_enabled(false);
+    for column in DICTIONARY_COLUMNS {
+        props = props.set_column_dictionary_enabled(ColumnPath::from(column), true);
+    }
+    let props = props.build();
     ArrowWriter::try_new(file, schema, Some(props)).map_err(parquet_err(path))
 }
 
