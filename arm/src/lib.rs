@@ -16,8 +16,11 @@
 //! - [`plan`]: waypoint generators (`list`, `grid`, `stratified`), ordering and routing
 //!   ([`Planner`], [`Plan`]).
 //!
-//! It does not talk to servos (that is the drivers' job) and does not compute labels (that is
-//! `scensory-labeling`'s; the stratified generator takes the coverage cells as a function).
+//! - [`servo`]: the servo bus: Protocol 2.0 packets, the X-series control table, a byte-level
+//!   emulated WidowX bus, and the real driver over `dynamixel2` ([`servo::WidowX`]).
+//!
+//! It does not compute labels (that is `scensory-labeling`'s; the stratified generator takes the
+//! coverage cells as a function).
 //!
 //! ```
 //! use scensory_arm::{ArmModel, Joints};
@@ -32,6 +35,7 @@ pub mod model;
 pub mod motion;
 pub mod plan;
 pub mod rig;
+pub mod servo;
 
 pub use clearance::{Collision, Workcell};
 pub use ik::Unreachable;

@@ -1,0 +1,885 @@
+//! The real WidowX 200 driver over the `dynamixel2` crate (Protocol 2.0, 1 Mbps).
+//!
+//! [`WidowX`] owns a `dynamixel2::Bus` and brings the arm up the way the Interbotix driver does
+//! (`ref/widowx200-dynamixel.md`, "Startup sequence"): ping IDs 1-7 and check their models,
+//! torque off, write the EEPROM settings (return delay 0, drive modes with the reversed shadow
+//! and its Secondary ID, position limits from the URDF), calibrate the shadow's homing offset,
+//! set operating modes and time-based profiles (after the mode, which resets them), torque on.
+//! A [`WidowX`] only exists brought up: the constructors do it.
+//!
+//! Traps of `dynamixel2` 0.9.1 that this module works around:
+//! - `sync_read*` (non-callback) silently drops motors that do not answer, and once one motor is
+//!   silent the following replies fail the per-slot ID check and are dropped too.
+//! - Its byte unstuffing (and stuffing) misses `FF FF FD` when a third `FF` comes before it: a
+//!   reply holding `FF FF FF FD` (Present Velocity -1 followed by a Present Position whose low
+//!   byte is `FD`, e.g. 2045) comes back one byte long, stuffing byte included. A single 1-, 2-
+//!   or 4-byte register can never hold that pattern, but the 10-byte state read can.
+//! - A status error (`ReadError::MotorError`) and a CRC error carry no motor ID.
+//!
+//! So [`WidowX::state`] sends its sync read through `dynamixel2` but reads the replies itself
+//! from a clone of the port, with this crate's [`super::protocol`] decoder (correct unstuffing,
+//! the ID of every reply), matches them to the motors asked in bus order, and names every motor
+//! that is missing or answered badly.
+//! - The alert bit is not an error there; this driver checks it on every reply and reads
+//!   Hardware Error Status.
+//! - `sync_write` asserts (panics) when an entry's length differs from the count; every entry
+//!   here is built with the count it is sent with.
+//!
+//! What it is not: motion planning (see [`crate::motion`] for timing a move) or a simulator
+//! (see [`super::emulator`], which this driver is tested against).
+
+use super::control::{
+    self, HardwareErrors, ServoTicks, addr, amps_from_current, drive_mode, operating_mode,
+    position_limit_ticks, rad_s_from_velocity,
+};
+use super::protocol::{PacketError, StatusPacket, status_error, take_frame};
+use super::{Result, ServoError, ServoSpec, WX200_SERVOS, joint_name, servo_spec};
+use crate::model::{ArmModel, JointLimit, Joints};
+use dynamixel2::instructions::{SyncWriteData, instruction_id, packet_id};
+use dynamixel2::{Bus, InvalidMessage, ReadError, TransferError};
+use serial2::SerialPort;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// How the bus is run; the defaults are Interbotix's (modes.yaml, wx200.yaml).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BusSettings {
+    /// Profile Velocity written at bring-up: the default move time (ms).
+    pub profile_velocity_ms: u32,
+    /// Profile Acceleration written at bring-up: the default acceleration time (ms).
+    pub profile_acceleration_ms: u32,
+    /// Ping attempts per motor at bring-up.
+    pub ping_attempts: u32,
+    /// How far (rad, any joint) from the sleep pose torque off is still allowed.
+    pub sleep_tolerance_rad: f64,
+}
+
+impl Default for BusSettings {
+    fn default() -> Self {
+        Self {
+            profile_velocity_ms: 2000,
+            profile_acceleration_ms: 300,
+            ping_attempts: 3,
+            sleep_tolerance_rad: 0.05,
+        }
+    }
+}
+
+/// One servo's present state, in SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoReading {
+    /// Motor ID.
+    pub id: u8,
+    /// Joint name.
+    pub joint: &'static str,
+    /// Present Position as read.
+    pub ticks: ServoTicks,
+    /// Present Position (rad).
+    pub position_rad: f64,
+    /// Present Velocity (rad/s).
+    pub velocity_rad_s: f64,
+    /// Present Current (A); a relative load on the XL430 (see [`amps_from_current`]).
+    pub current_a: f64,
+}
+
+/// The arm's state from one sync read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmState {
+    /// The five joint angles (rad).
+    pub joints: Joints,
+    /// Joint velocities (rad/s), in [`crate::JOINT_NAMES`] order.
+    pub velocity_rad_s: [f64; 5],
+    /// Joint currents (A), in [`crate::JOINT_NAMES`] order.
+    pub current_a: [f64; 5],
+    /// Every servo read (the five joints and the shoulder shadow), in ID order.
+    pub servos: Vec<ServoReading>,
+}
+
+/// The arm servos a move writes: the five joints (the shadow follows ID 2 by Secondary ID).
+fn joint_servos() -> impl Iterator<Item = &'static ServoSpec> {
+    WX200_SERVOS.iter().filter(|s| s.joint.is_some())
+}
+
+/// The servos [`WidowX::state`] reads: the joints and the shadow (not the gripper).
+fn state_ids() -> Vec<u8> {
+    WX200_SERVOS
+        .iter()
+        .filter(|s| s.joint.is_some() || s.follows.is_some())
+        .map(|s| s.id)
+        .collect()
+}
+
+/// Present Current (2) + Present Velocity (4) + Present Position (4), from address 126.
+const STATE_LEN: u16 = 10;
+/// Velocity Limit written to every servo (131 × 0.229 rpm ≈ π rad/s).
+const VELOCITY_LIMIT: u32 = 131;
+
+fn is_timeout(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
+    )
+}
+
+fn read_error(id: u8, during: &str, e: ReadError) -> ServoError {
+    let joint = joint_name(id);
+    let during = during.to_string();
+    match e {
+        ReadError::Io(io) if is_timeout(&io) => ServoError::NoResponse { id, joint, during },
+        ReadError::MotorError(m) => ServoError::Refused {
+            id,
+            joint,
+            during,
+            number: m.error_number(),
+            name: status_error::name(m.error_number()),
+        },
+        ReadError::InvalidMessage(InvalidMessage::InvalidChecksum(c)) => ServoError::BadReply {
+            id,
+            joint,
+            during,
+            reason: format!(
+                "CRC mismatch: reply carries 0x{:04X}, its bytes give 0x{:04X}",
+                c.message, c.computed
+            ),
+        },
+        other => ServoError::BadReply {
+            id,
+            joint,
+            during,
+            reason: other.to_string(),
+        },
+    }
+}
+
+fn transfer_error(id: u8, during: &str, e: TransferError) -> ServoError {
+    match e {
+        TransferError::WriteError(w) => ServoError::Write {
+            during: during.to_string(),
+            error: w.to_string(),
+        },
+        TransferError::ReadError(r) => read_error(id, during, r),
+    }
+}
+
+/// One slot of a sync read: a decoded reply, or one that did not decode.
+#[derive(Debug)]
+enum Slot {
+    Reply(StatusPacket),
+    Failed(PacketError),
+}
+
+/// How long a sync-read reply may take after the previous one: dynamixel2's 34 ms margin (two
+/// USB latency timers and some) plus the transfer time of a reply at 1 Mbps, rounded up.
+const REPLY_TIMEOUT: Duration = Duration::from_millis(35);
+
+/// The WidowX 200 on its servo bus, brought up and ready to move.
+#[derive(Debug)]
+pub struct WidowX {
+    bus: Bus<Vec<u8>, Vec<u8>>,
+    /// A clone of the bus's port, to read sync-read replies past dynamixel2's unstuffing.
+    raw: SerialPort,
+    limits: [JointLimit; 5],
+    /// Register position limits per joint (ticks), from the URDF.
+    tick_limits: [(u32, u32); 5],
+    settings: BusSettings,
+    torque_on: bool,
+}
+
+impl WidowX {
+    /// The bus speed of the WidowX 200.
+    pub const BAUD_RATE: u32 = 1_000_000;
+
+    /// Opens the port at `path` at 1 Mbps and brings the arm up.
+    pub fn open(path: impl AsRef<Path>, settings: BusSettings) -> Result<WidowX> {
+        let path = path.as_ref();
+        let port = SerialPort::open(path, Self::BAUD_RATE).map_err(|error| ServoError::Port {
+            port: path.display().to_string(),
+            error,
+        })?;
+        Self::from_port(port, settings)
+    }
+
+    /// Brings the arm up on an opened port (set to 1 Mbps first; a pseudo-terminal in tests).
+    pub fn from_port(mut port: SerialPort, settings: BusSettings) -> Result<WidowX> {
+        let port_error = |error| ServoError::Port {
+            port: "serial port".into(),
+            error,
+        };
+        let mut config = port.get_configuration().map_err(port_error)?;
+        config.set_baud_rate(Self::BAUD_RATE).map_err(port_error)?;
+        port.set_configuration(&config).map_err(port_error)?;
+        let raw = port.try_clone().map_err(port_error)?;
+        let bus = Bus::new(port).map_err(|e| ServoError::Port {
+            port: "serial port".into(),
+            error: std::io::Error::other(e.to_string()),
+        })?;
+        Self::bring_up(bus, raw, settings)
+    }
+
+    /// Whether torque is on on every servo (as far as this driver switched it).
+    pub fn torque_on(&self) -> bool {
+        self.torque_on
+    }
+
+    /// Hands back the serial port.
+    pub fn into_serial_port(self) -> SerialPort {
+        self.bus.into_serial_port()
+    }
+
+    // --------------------------------------------------------------------------------------
+    // Bring-up
+    // --------------------------------------------------------------------------------------
+
+    fn bring_up(
+        bus: Bus<Vec<u8>, Vec<u8>>,
+        raw: SerialPort,
+        settings: BusSettings,
+    ) -> Result<WidowX> {
+        let model = ArmModel::wx200([0.0; 3])?;
+        let limits = *model.limits();
+        let mut tick_limits = [(0, 4095); 5];
+        for (t, l) in tick_limits.iter_mut().zip(&limits) {
+            *t = position_limit_ticks(l);
+        }
+        let mut arm = WidowX {
+            bus,
+            raw,
+            limits,
+            tick_limits,
+            settings,
+            torque_on: false,
+        };
+        for spec in &WX200_SERVOS {
+            arm.ping_checked(spec)?;
+        }
+        for spec in &WX200_SERVOS {
+            arm.write_u8(spec.id, addr::TORQUE_ENABLE, 0, "torque off for EEPROM")?;
+        }
+        for spec in &WX200_SERVOS {
+            arm.write_eeprom(spec)?;
+        }
+        arm.calibrate_shadow()?;
+        for spec in &WX200_SERVOS {
+            arm.set_mode_and_profiles(spec)?;
+        }
+        arm.set_torque_all(true)?;
+        Ok(arm)
+    }
+
+    fn ping_checked(&mut self, spec: &ServoSpec) -> Result<()> {
+        let mut last = None;
+        for _ in 0..self.settings.ping_attempts.max(1) {
+            match self.bus.ping(spec.id) {
+                Ok(r) => {
+                    if r.data.model != spec.model.number() {
+                        return Err(ServoError::WrongModel {
+                            id: spec.id,
+                            joint: spec.name,
+                            expected: spec.model,
+                            expected_number: spec.model.number(),
+                            found: r.data.model,
+                        });
+                    }
+                    return self.check_alert(spec.id, r.alert);
+                }
+                Err(e) => last = Some(transfer_error(spec.id, "ping at bring-up", e)),
+            }
+        }
+        Err(last.unwrap_or(ServoError::NoResponse {
+            id: spec.id,
+            joint: spec.name,
+            during: "ping at bring-up".into(),
+        }))
+    }
+
+    /// Drive Mode as the Interbotix driver leaves it: reverse bit from the mounting, plus the
+    /// time-based profile bit for the position-controlled arm servos (not the PWM gripper).
+    fn drive_mode_of(spec: &ServoSpec) -> u8 {
+        let reverse = if spec.reverse { drive_mode::REVERSE } else { 0 };
+        let time = if Self::is_gripper(spec) {
+            0
+        } else {
+            drive_mode::TIME_BASED
+        };
+        reverse | time
+    }
+
+    fn is_gripper(spec: &ServoSpec) -> bool {
+        spec.joint.is_none() && spec.follows.is_none()
+    }
+
+    /// Register position limits of a servo: its joint's (the shadow takes its master's); the
+    /// gripper turns freely.
+    fn tick_limits_of(&self, spec: &ServoSpec) -> (u32, u32) {
+        let joint = spec
+            .joint
+            .or_else(|| spec.follows.and_then(servo_spec).and_then(|m| m.joint));
+        joint
+            .and_then(|j| self.tick_limits.get(j))
+            .copied()
+            .unwrap_or((0, 4095))
+    }
+
+    fn write_eeprom(&mut self, spec: &ServoSpec) -> Result<()> {
+        let id = spec.id;
+        let during = "EEPROM settings";
+        self.write_u8(id, addr::RETURN_DELAY_TIME, 0, during)?;
+        self.write_u8(id, addr::DRIVE_MODE, Self::drive_mode_of(spec), during)?;
+        let secondary = spec.follows.unwrap_or(control::SECONDARY_ID_OFF);
+        self.write_u8(id, addr::SECONDARY_ID, secondary, during)?;
+        self.write_u32(id, addr::VELOCITY_LIMIT, VELOCITY_LIMIT, during)?;
+        let (min, max) = self.tick_limits_of(spec);
+        self.write_u32(id, addr::MAX_POSITION_LIMIT, max, during)?;
+        self.write_u32(id, addr::MIN_POSITION_LIMIT, min, during)
+    }
+
+    /// Sets the shadow's Homing Offset so that it reads what its master reads (Interbotix rule:
+    /// master - shadow in normal mode, shadow - master in reverse mode, ros2-devel 6fda4d4).
+    fn calibrate_shadow(&mut self) -> Result<()> {
+        for shadow in WX200_SERVOS.iter().filter(|s| s.follows.is_some()) {
+            let Some(master) = shadow.follows else {
+                continue;
+            };
+            let during = "shadow calibration";
+            let master_pos = self.read_u32(master, addr::PRESENT_POSITION, during)? as i32;
+            self.write_u32(shadow.id, addr::HOMING_OFFSET, 0, during)?;
+            let shadow_pos = self.read_u32(shadow.id, addr::PRESENT_POSITION, during)? as i32;
+            let mode = self.read_u8(shadow.id, addr::DRIVE_MODE, during)?;
+            let offset = if mode & drive_mode::REVERSE != 0 {
+                shadow_pos - master_pos
+            } else {
+                master_pos - shadow_pos
+            };
+            self.write_u32(shadow.id, addr::HOMING_OFFSET, offset as u32, during)?;
+        }
+        Ok(())
+    }
+
+    fn set_mode_and_profiles(&mut self, spec: &ServoSpec) -> Result<()> {
+        let id = spec.id;
+        let during = "operating mode";
+        let mode = if Self::is_gripper(spec) {
+            operating_mode::PWM
+        } else {
+            operating_mode::POSITION
+        };
+        // A mode change resets the profiles, so they are written after it, every time.
+        if self.read_u8(id, addr::OPERATING_MODE, during)? != mode {
+            self.write_u8(id, addr::OPERATING_MODE, mode, during)?;
+        }
+        if mode == operating_mode::POSITION {
+            self.write_profiles(id)?;
+        }
+        Ok(())
+    }
+
+    fn write_profiles(&mut self, id: u8) -> Result<()> {
+        let during = "profiles";
+        let (v, a) = (
+            self.settings.profile_velocity_ms,
+            self.settings.profile_acceleration_ms,
+        );
+        self.write_u32(id, addr::PROFILE_VELOCITY, v, during)?;
+        self.write_u32(id, addr::PROFILE_ACCELERATION, a, during)
+    }
+
+    // --------------------------------------------------------------------------------------
+    // Commands
+    // --------------------------------------------------------------------------------------
+
+    /// Moves the five joints to `joints` (rad) in `duration_s`, with `accel_s` of acceleration
+    /// and of deceleration (time-based profile; whole ms, accel at most half the duration).
+    /// Writes the profiles in one sync write, then the goals in one sync write; returns without
+    /// waiting (poll [`WidowX::state`]).
+    pub fn move_to(&mut self, joints: &Joints, duration_s: f64, accel_s: f64) -> Result<()> {
+        if !self.torque_on {
+            return Err(ServoError::TorqueOff);
+        }
+        let (duration_ms, accel_ms) = profile_ms(duration_s, accel_s)?;
+        let goals = self.goal_ticks(joints)?;
+        let mut profile = Vec::new();
+        let mut goal = Vec::new();
+        for (spec, &ticks) in joint_servos().zip(&goals) {
+            // Profile Acceleration (108) and Profile Velocity (112) are adjacent: one write.
+            let mut data = [0u8; 8];
+            for (d, s) in data.iter_mut().zip(
+                accel_ms
+                    .to_le_bytes()
+                    .into_iter()
+                    .chain(duration_ms.to_le_bytes()),
+            ) {
+                *d = s;
+            }
+            profile.push(SyncWriteData {
+                motor_id: spec.id,
+                data,
+            });
+            goal.push(SyncWriteData {
+                motor_id: spec.id,
+                data: ticks.to_le_bytes(),
+            });
+        }
+        self.bus
+            .sync_write(addr::PROFILE_ACCELERATION, 8, &profile)
+            .map_err(|e| ServoError::Write {
+                during: "sync write of profiles".into(),
+                error: e.to_string(),
+            })?;
+        self.bus
+            .sync_write(addr::GOAL_POSITION, 4, &goal)
+            .map_err(|e| ServoError::Write {
+                during: "sync write of goal positions".into(),
+                error: e.to_string(),
+            })
+    }
+
+    /// Goal ticks of the joints, in [`joint_servos`] order, checked against the URDF limits and
+    /// clamped into the register limits (flooring can put a limit half a tick inside the URDF's).
+    fn goal_ticks(&self, joints: &Joints) -> Result<[u32; 5]> {
+        let mut out = [0u32; 5];
+        for (i, ((&q, limit), &(min, max))) in joints
+            .0
+            .iter()
+            .zip(&self.limits)
+            .zip(&self.tick_limits)
+            .enumerate()
+        {
+            let name = crate::JOINT_NAMES.get(i).copied().unwrap_or("joint");
+            if !(q.is_finite() && limit.contains(q)) {
+                return Err(ServoError::InvalidValue {
+                    field: format!("joints.{name}"),
+                    reason: format!(
+                        "{q} rad is outside [{:.5}, {:.5}]",
+                        limit.lower_rad, limit.upper_rad
+                    ),
+                });
+            }
+            let t = ServoTicks::from_rad(q).0.clamp(min as i32, max as i32);
+            if let Some(o) = out.get_mut(i) {
+                *o = t as u32;
+            }
+        }
+        Ok(out)
+    }
+
+    /// The arm's state from one sync read of Present Current/Velocity/Position of the five joint
+    /// servos and the shadow. Fails naming the motor when one does not answer, answers badly,
+    /// or reports a hardware error (then with the decoded Hardware Error Status).
+    pub fn state(&mut self) -> Result<ArmState> {
+        let ids = state_ids();
+        let replies = self.sync_read_all(&ids, addr::PRESENT_CURRENT, STATE_LEN, "state")?;
+        let mut servos = Vec::with_capacity(ids.len());
+        for (id, alert, data) in replies {
+            self.check_alert(id, alert)?;
+            servos.push(reading(id, &data));
+        }
+        let mut state = ArmState {
+            joints: Joints([0.0; 5]),
+            velocity_rad_s: [0.0; 5],
+            current_a: [0.0; 5],
+            servos,
+        };
+        for r in &state.servos {
+            if let Some(j) = servo_spec(r.id).and_then(|s| s.joint) {
+                if let Some(q) = state.joints.0.get_mut(j) {
+                    *q = r.position_rad;
+                }
+                if let Some(v) = state.velocity_rad_s.get_mut(j) {
+                    *v = r.velocity_rad_s;
+                }
+                if let Some(c) = state.current_a.get_mut(j) {
+                    *c = r.current_a;
+                }
+            }
+        }
+        Ok(state)
+    }
+
+    /// Switches torque on every servo. Off is refused unless the arm is at the sleep pose
+    /// (within [`BusSettings::sleep_tolerance_rad`]): anywhere else it would collapse.
+    pub fn set_torque(&mut self, on: bool) -> Result<()> {
+        if !on {
+            let state = self.state()?;
+            let (worst, deviation) = state
+                .joints
+                .0
+                .iter()
+                .zip(&Joints::SLEEP.0)
+                .map(|(q, s)| (q - s).abs())
+                .enumerate()
+                .fold((0, 0.0), |acc, (i, d)| if d > acc.1 { (i, d) } else { acc });
+            if deviation > self.settings.sleep_tolerance_rad {
+                return Err(ServoError::NotAtSleep {
+                    joint: crate::JOINT_NAMES.get(worst).copied().unwrap_or("joint"),
+                    deviation_rad: deviation,
+                    tolerance_rad: self.settings.sleep_tolerance_rad,
+                });
+            }
+        }
+        self.set_torque_all(on)
+    }
+
+    fn set_torque_all(&mut self, on: bool) -> Result<()> {
+        let during = if on { "torque on" } else { "torque off" };
+        for spec in &WX200_SERVOS {
+            self.write_u8(spec.id, addr::TORQUE_ENABLE, u8::from(on), during)?;
+        }
+        self.torque_on = on;
+        Ok(())
+    }
+
+    /// Reboots servo `id` (clears a hardware error). Its RAM returns to defaults, so the profiles
+    /// are written again; its torque stays off, and [`WidowX::torque_on`] becomes false until
+    /// [`WidowX::set_torque`]`(true)`.
+    pub fn reboot(&mut self, id: u8) -> Result<()> {
+        let spec = servo_spec(id).ok_or_else(|| ServoError::InvalidValue {
+            field: "id".into(),
+            reason: format!("the WidowX 200 has no motor {id} (IDs 1-7)"),
+        })?;
+        self.bus
+            .reboot(id)
+            .map_err(|e| transfer_error(id, "reboot", e))?;
+        self.torque_on = false;
+        // The servo restarts after replying; wait until it answers again.
+        let mut answered = Err(ServoError::NoResponse {
+            id,
+            joint: spec.name,
+            during: "ping after reboot".into(),
+        });
+        for _ in 0..10 {
+            answered = self
+                .bus
+                .ping(id)
+                .map(|_| ())
+                .map_err(|e| transfer_error(id, "ping after reboot", e));
+            if answered.is_ok() {
+                break;
+            }
+        }
+        answered?;
+        if !Self::is_gripper(spec) {
+            self.write_profiles(id)?;
+        }
+        Ok(())
+    }
+
+    /// Hardware Error Status of servo `id`, decoded.
+    pub fn hardware_errors(&mut self, id: u8) -> Result<HardwareErrors> {
+        let raw = self.read_u8(id, addr::HARDWARE_ERROR_STATUS, "hardware error status")?;
+        Ok(HardwareErrors(raw))
+    }
+
+    // --------------------------------------------------------------------------------------
+    // Bus helpers: every reply's alert bit is checked
+    // --------------------------------------------------------------------------------------
+
+    fn check_alert(&mut self, id: u8, alert: bool) -> Result<()> {
+        if !alert {
+            return Ok(());
+        }
+        // Read the register without the alert check (its reply carries the alert bit too).
+        let raw = self
+            .bus
+            .read_u8(id, addr::HARDWARE_ERROR_STATUS)
+            .map_err(|e| transfer_error(id, "hardware error status", e))?;
+        Err(ServoError::Hardware {
+            id,
+            joint: joint_name(id),
+            errors: HardwareErrors(raw.data),
+        })
+    }
+
+    fn write_u8(&mut self, id: u8, address: u16, value: u8, during: &str) -> Result<()> {
+        let r = self
+            .bus
+            .write_u8(id, address, value)
+            .map_err(|e| transfer_error(id, during, e))?;
+        self.check_alert(id, r.alert)
+    }
+
+    fn write_u32(&mut self, id: u8, address: u16, value: u32, during: &str) -> Result<()> {
+        let r = self
+            .bus
+            .write_u32(id, address, value)
+            .map_err(|e| transfer_error(id, during, e))?;
+        self.check_alert(id, r.alert)
+    }
+
+    fn read_u8(&mut self, id: u8, address: u16, during: &str) -> Result<u8> {
+        let r = self
+            .bus
+            .read_u8(id, address)
+            .map_err(|e| transfer_error(id, during, e))?;
+        self.check_alert(id, r.alert)?;
+        Ok(r.data)
+    }
+
+    fn read_u32(&mut self, id: u8, address: u16, during: &str) -> Result<u32> {
+        let r = self
+            .bus
+            .read_u32(id, address)
+            .map_err(|e| transfer_error(id, during, e))?;
+        self.check_alert(id, r.alert)?;
+        Ok(r.data)
+    }
+
+    /// One sync read, with every requested motor accounted for: `(id, alert, data)` in request
+    /// order, or an error naming the first motor that did not answer or answered badly.
+    fn sync_read_all(
+        &mut self,
+        ids: &[u8],
+        address: u16,
+        count: u16,
+        during: &str,
+    ) -> Result<Vec<(u8, bool, Vec<u8>)>> {
+        let mut params = Vec::with_capacity(4 + ids.len());
+        params.extend_from_slice(&address.to_le_bytes());
+        params.extend_from_slice(&count.to_le_bytes());
+        params.extend_from_slice(ids);
+        self.bus
+            .write_instruction(
+                packet_id::BROADCAST,
+                instruction_id::SYNC_READ,
+                params.len(),
+                |buffer| {
+                    for (d, s) in buffer.iter_mut().zip(&params) {
+                        *d = *s;
+                    }
+                },
+            )
+            .map_err(|e| ServoError::Write {
+                during: format!("sync read ({during})"),
+                error: e.to_string(),
+            })?;
+        let slots = self
+            .read_replies(ids.len())
+            .map_err(|error| ServoError::Port {
+                port: "serial port".into(),
+                error,
+            })?;
+        let during = format!("sync read ({during}) of IDs {ids:?}");
+        match_slots(ids, slots, count, &during)
+    }
+}
+
+impl WidowX {
+    /// Reads up to `n` status packets off the port, each within [`REPLY_TIMEOUT`] of the one
+    /// before; stops early at silence (the missing motors are named by [`match_slots`]).
+    fn read_replies(&mut self, n: usize) -> std::io::Result<Vec<Slot>> {
+        let mut slots = Vec::with_capacity(n);
+        let mut buffer = Vec::new();
+        let mut chunk = [0u8; 256];
+        let mut deadline = Instant::now() + REPLY_TIMEOUT;
+        while slots.len() < n {
+            if let Some(frame) = take_frame(&mut buffer) {
+                slots.push(match StatusPacket::decode(&frame) {
+                    Ok((p, _)) => Slot::Reply(p),
+                    Err(e) => Slot::Failed(e),
+                });
+                deadline = Instant::now() + REPLY_TIMEOUT;
+                continue;
+            }
+            let Some(left) = deadline.checked_duration_since(Instant::now()) else {
+                break;
+            };
+            // Poll timeouts are whole ms: round up so a short remainder still waits.
+            self.raw
+                .set_read_timeout(left.max(Duration::from_millis(1)))?;
+            match self.raw.read(&mut chunk) {
+                Ok(k) => buffer.extend_from_slice(chunk.get(..k).unwrap_or_default()),
+                Err(e) if is_timeout(&e) => break,
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(slots)
+    }
+}
+
+/// Attributes sync-read replies to the motors asked, in order: a motor skipped by a later ID's
+/// reply did not answer; a failed reply belongs to the first motor not yet accounted for.
+fn match_slots(
+    ids: &[u8],
+    slots: Vec<Slot>,
+    count: u16,
+    during: &str,
+) -> Result<Vec<(u8, bool, Vec<u8>)>> {
+    let mut next = 0usize;
+    let mut out = Vec::with_capacity(ids.len());
+    let missing = |id: u8| ServoError::NoResponse {
+        id,
+        joint: joint_name(id),
+        during: during.to_string(),
+    };
+    for slot in slots {
+        let pending = ids.get(next..).unwrap_or_default();
+        match slot {
+            Slot::Reply(reply) => {
+                let (id, alert) = (reply.id, reply.alert());
+                let Some(skip) = pending.iter().position(|&p| p == id) else {
+                    let expected = pending.first().copied().unwrap_or(id);
+                    return Err(ServoError::BadReply {
+                        id: expected,
+                        joint: joint_name(expected),
+                        during: during.to_string(),
+                        reason: format!("a reply from ID {id} came in its place"),
+                    });
+                };
+                if let Some(&silent) = pending.get(..skip).and_then(<[u8]>::first) {
+                    return Err(missing(silent));
+                }
+                if reply.error_number() != 0 {
+                    return Err(ServoError::Refused {
+                        id,
+                        joint: joint_name(id),
+                        during: during.to_string(),
+                        number: reply.error_number(),
+                        name: status_error::name(reply.error_number()),
+                    });
+                }
+                let data = reply.params;
+                if data.len() != usize::from(count) {
+                    return Err(ServoError::BadReply {
+                        id,
+                        joint: joint_name(id),
+                        during: during.to_string(),
+                        reason: format!("{} data bytes, expected {count}", data.len()),
+                    });
+                }
+                out.push((id, alert, data));
+                next += skip + 1;
+            }
+            Slot::Failed(e) => {
+                // A reply that does not decode has no trustworthy ID: it is the next one due.
+                let id = pending.first().copied().unwrap_or(0);
+                return Err(ServoError::BadReply {
+                    id,
+                    joint: joint_name(id),
+                    during: during.to_string(),
+                    reason: e.to_string(),
+                });
+            }
+        }
+    }
+    match ids.get(next) {
+        Some(&silent) => Err(missing(silent)),
+        None => Ok(out),
+    }
+}
+
+/// Decodes one state reply (Present Current, Velocity, Position from address 126).
+fn reading(id: u8, data: &[u8]) -> ServoReading {
+    let at = |i: usize| data.get(i).copied().unwrap_or(0);
+    let current = i16::from_le_bytes([at(0), at(1)]);
+    let velocity = i32::from_le_bytes([at(2), at(3), at(4), at(5)]);
+    let position = i32::from_le_bytes([at(6), at(7), at(8), at(9)]);
+    let ticks = ServoTicks(position);
+    ServoReading {
+        id,
+        joint: joint_name(id),
+        ticks,
+        position_rad: ticks.to_rad(),
+        velocity_rad_s: rad_s_from_velocity(velocity),
+        current_a: amps_from_current(current),
+    }
+}
+
+/// Checks and converts a move's timing to the profile registers (ms).
+fn profile_ms(duration_s: f64, accel_s: f64) -> Result<(u32, u32)> {
+    let bad = |field: &str, reason: String| ServoError::InvalidValue {
+        field: field.into(),
+        reason,
+    };
+    let max_s = f64::from(control::MAX_PROFILE_MS) / 1000.0;
+    if !(duration_s.is_finite() && duration_s >= 0.001 && duration_s <= max_s) {
+        return Err(bad(
+            "duration_s",
+            format!("must be in [0.001, {max_s}] s, got {duration_s}"),
+        ));
+    }
+    if !(accel_s.is_finite() && accel_s >= 0.0 && accel_s <= duration_s / 2.0) {
+        return Err(bad(
+            "accel_s",
+            format!(
+                "must be in [0, duration_s / 2 = {}] s, got {accel_s}",
+                duration_s / 2.0
+            ),
+        ));
+    }
+    let duration_ms = (duration_s * 1000.0).round() as u32;
+    let accel_ms = ((accel_s * 1000.0).round() as u32).min(duration_ms / 2);
+    Ok((duration_ms, accel_ms))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reply(id: u8) -> Slot {
+        Slot::Reply(StatusPacket {
+            id,
+            error: 0,
+            params: vec![0; 10],
+        })
+    }
+
+    #[test]
+    fn sync_read_slots_name_the_silent_motor() {
+        let ids = [1, 2, 3, 4];
+        let all = match_slots(&ids, vec![reply(1), reply(2), reply(3), reply(4)], 10, "t");
+        assert_eq!(all.unwrap().len(), 4);
+        let e = match_slots(&ids, vec![reply(1), reply(3), reply(4)], 10, "t").unwrap_err();
+        assert!(
+            matches!(
+                e,
+                ServoError::NoResponse {
+                    id: 2,
+                    joint: "shoulder",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let e = match_slots(&ids, vec![reply(1), reply(2), reply(3)], 10, "t").unwrap_err();
+        assert!(
+            matches!(
+                e,
+                ServoError::NoResponse {
+                    id: 4,
+                    joint: "elbow",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let crc = Slot::Failed(PacketError::CrcMismatch {
+            offset: 19,
+            expected: 2,
+            got: 1,
+        });
+        let e = match_slots(&ids, vec![reply(1), crc], 10, "t").unwrap_err();
+        assert!(e.to_string().contains("motor 2 (shoulder)"), "{e}");
+        assert!(e.to_string().contains("CRC mismatch"), "{e}");
+        let refused = Slot::Reply(StatusPacket {
+            id: 1,
+            error: status_error::ACCESS,
+            params: vec![],
+        });
+        let e = match_slots(&ids, vec![refused], 10, "t").unwrap_err();
+        assert!(e.to_string().contains("motor 1 (waist) refused"), "{e}");
+    }
+
+    #[test]
+    fn profile_timing_is_checked() {
+        assert_eq!(profile_ms(2.0, 0.3).unwrap(), (2000, 300));
+        assert!(profile_ms(0.0, 0.0).is_err());
+        assert!(profile_ms(1.0, 0.6).is_err());
+        assert!(profile_ms(40.0, 0.0).is_err());
+        assert!(profile_ms(f64::NAN, 0.0).is_err());
+    }
+
+    #[test]
+    fn drive_modes_match_the_interbotix_effective_values() {
+        let modes: Vec<u8> = WX200_SERVOS.iter().map(WidowX::drive_mode_of).collect();
+        assert_eq!(modes, vec![4, 4, 5, 5, 5, 4, 0]);
+    }
+}

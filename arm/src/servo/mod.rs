@@ -1,0 +1,191 @@
+//! The WidowX 200 servo bus: seven Dynamixel X-series servos on one Protocol 2.0 line at 1 Mbps.
+//!
+//! - [`protocol`]: packets by hand (CRC, stuffing, instruction and status packets), for the
+//!   emulator and for byte-level tests.
+//! - [`control`]: control table addresses, models, units, Hardware Error Status.
+//! - [`emulator`]: a byte-level emulated WidowX bus that runs on a pseudo-terminal, so the real
+//!   driver can be tested without hardware.
+//! - [`bus`]: the real driver, [`WidowX`], over the `dynamixel2` crate: bring-up, moves, state.
+//!
+//! What it is not: kinematics or planning (see [`crate::model`], [`crate::motion`]), and not the
+//! gripper's finger geometry (the gripper servo is configured, but only the five arm joints move).
+//!
+//! The servo layout, from `ref/widowx200-dynamixel.md` §2, is [`WX200_SERVOS`]: the shoulder is
+//! doubled (ID 2, and its shadow ID 3 mounted mirrored, which follows ID 2 through Secondary ID).
+
+pub mod bus;
+pub mod control;
+pub mod emulator;
+pub mod protocol;
+
+pub use bus::{ArmState, BusSettings, ServoReading, WidowX};
+pub use control::{HardwareErrors, Model, ServoTicks};
+pub use emulator::{Emulator, EmulatorHandle, Faults};
+
+/// One servo of the arm, as the Interbotix motor config sets it up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServoSpec {
+    /// Bus ID.
+    pub id: u8,
+    /// Joint name (the URDF's, or `shoulder_shadow` / `gripper`).
+    pub name: &'static str,
+    /// Model.
+    pub model: Model,
+    /// Drive Mode bit 0: the servo is mounted so that CW is positive.
+    pub reverse: bool,
+    /// The ID it follows through Secondary ID (the shadow), if any.
+    pub follows: Option<u8>,
+    /// Index into [`crate::Joints`] for the five arm joints; `None` for the shadow and gripper.
+    pub joint: Option<usize>,
+}
+
+/// The seven servos of the WidowX 200, in ID order (servos_wx200.csv, wx200.yaml).
+pub const WX200_SERVOS: [ServoSpec; 7] = [
+    spec(1, "waist", Model::Xm430W350, false, None, Some(0)),
+    spec(2, "shoulder", Model::Xm430W350, false, None, Some(1)),
+    spec(3, "shoulder_shadow", Model::Xm430W350, true, Some(2), None),
+    spec(4, "elbow", Model::Xm430W350, true, None, Some(2)),
+    spec(5, "wrist_angle", Model::Xm430W350, true, None, Some(3)),
+    spec(6, "wrist_rotate", Model::Xl430W250, false, None, Some(4)),
+    spec(7, "gripper", Model::Xl430W250, false, None, None),
+];
+
+const fn spec(
+    id: u8,
+    name: &'static str,
+    model: Model,
+    reverse: bool,
+    follows: Option<u8>,
+    joint: Option<usize>,
+) -> ServoSpec {
+    ServoSpec {
+        id,
+        name,
+        model,
+        reverse,
+        follows,
+        joint,
+    }
+}
+
+/// The spec of servo `id`, if it is one of the arm's.
+pub fn servo_spec(id: u8) -> Option<&'static ServoSpec> {
+    WX200_SERVOS.iter().find(|s| s.id == id)
+}
+
+/// The joint name of servo `id`, or `unknown` for an ID the arm does not have.
+pub fn joint_name(id: u8) -> &'static str {
+    servo_spec(id).map_or("unknown", |s| s.name)
+}
+
+/// Errors of the servo bus. Every variant about one motor names its ID and joint.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ServoError {
+    /// The port could not be opened or configured.
+    #[error("serial port {port}: {error}")]
+    Port {
+        /// The port path (or `pty` for a test pair).
+        port: String,
+        /// The OS error.
+        error: std::io::Error,
+    },
+    /// Writing an instruction to the bus failed.
+    #[error("bus write ({during}): {error}")]
+    Write {
+        /// What the driver was doing.
+        during: String,
+        /// The cause.
+        error: String,
+    },
+    /// A motor did not answer (missing, unpowered, or wrong baud rate).
+    #[error("motor {id} ({joint}) did not answer ({during})")]
+    NoResponse {
+        /// Motor ID.
+        id: u8,
+        /// Joint name.
+        joint: &'static str,
+        /// What the driver was doing.
+        during: String,
+    },
+    /// A motor's reply could not be used (bad CRC, wrong length, wrong ID...).
+    #[error("motor {id} ({joint}): bad reply ({during}): {reason}")]
+    BadReply {
+        /// Motor ID.
+        id: u8,
+        /// Joint name.
+        joint: &'static str,
+        /// What the driver was doing.
+        during: String,
+        /// What is wrong with the reply.
+        reason: String,
+    },
+    /// A motor refused an instruction (status ERR byte error number).
+    #[error("motor {id} ({joint}) refused ({during}): {name} (error {number})")]
+    Refused {
+        /// Motor ID.
+        id: u8,
+        /// Joint name.
+        joint: &'static str,
+        /// What the driver was doing.
+        during: String,
+        /// Error number (ERR bits 0-6).
+        number: u8,
+        /// Its e-manual name.
+        name: &'static str,
+    },
+    /// A motor has a different model than the WidowX 200 puts at its ID.
+    #[error("motor {id} ({joint}) is model {found}, expected {expected} ({expected_number})")]
+    WrongModel {
+        /// Motor ID.
+        id: u8,
+        /// Joint name.
+        joint: &'static str,
+        /// Model expected.
+        expected: Model,
+        /// Its model number.
+        expected_number: u16,
+        /// Model number found.
+        found: u16,
+    },
+    /// A motor reports a hardware error (status alert bit, then Hardware Error Status).
+    #[error("motor {id} ({joint}) has a hardware error: {errors} (status 0x{:02X}); reboot it", errors.0)]
+    Hardware {
+        /// Motor ID.
+        id: u8,
+        /// Joint name.
+        joint: &'static str,
+        /// The decoded Hardware Error Status.
+        errors: HardwareErrors,
+    },
+    /// A command argument is out of its domain.
+    #[error("{field}: {reason}")]
+    InvalidValue {
+        /// The argument.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Torque off was asked away from the sleep pose (the arm would collapse).
+    #[error(
+        "torque off refused: joint {joint} is {deviation_rad:.3} rad from the sleep pose \
+         (tolerance {tolerance_rad} rad); move to sleep first"
+    )]
+    NotAtSleep {
+        /// The joint furthest from sleep.
+        joint: &'static str,
+        /// Its distance from sleep (rad).
+        deviation_rad: f64,
+        /// The tolerance (rad).
+        tolerance_rad: f64,
+    },
+    /// A move was asked while torque is off.
+    #[error("torque is off: switch it on before moving")]
+    TorqueOff,
+    /// The arm model (URDF limits) could not be loaded.
+    #[error("arm model: {0}")]
+    Model(#[from] crate::ArmError),
+}
+
+/// Result alias for the servo bus.
+pub type Result<T> = std::result::Result<T, ServoError>;

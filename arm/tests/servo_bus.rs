@@ -1,0 +1,270 @@
+//! The real WidowX driver end to end against the emulated servo bus, over a pseudo-terminal
+//! pair (`serial2::SerialPort::pair()`), with the emulator serving the other end in a thread.
+
+// Test helpers panic on failure by design: a failed setup is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use scensory_arm::Joints;
+use scensory_arm::servo::control::addr;
+use scensory_arm::servo::emulator::SHADOW_MOUNT_OFFSET_TICKS;
+use scensory_arm::servo::{
+    BusSettings, Emulator, EmulatorHandle, Faults, ServoError, WX200_SERVOS, WidowX,
+};
+use serial2::SerialPort;
+use std::time::{Duration, Instant};
+
+/// One tick, in rad: the resolution of the position registers.
+const TICK_RAD: f64 = std::f64::consts::TAU / 4096.0;
+
+fn start(faults: Faults) -> (EmulatorHandle, Result<WidowX, ServoError>) {
+    let (driver_end, servo_end) = SerialPort::pair().expect("a pseudo-terminal pair");
+    let emulator = EmulatorHandle::spawn(Emulator::wx200().with_faults(faults), servo_end);
+    let arm = WidowX::from_port(driver_end, BusSettings::default());
+    (emulator, arm)
+}
+
+fn brought_up() -> (EmulatorHandle, WidowX) {
+    let (emulator, arm) = start(Faults::default());
+    (emulator, arm.expect("bring-up"))
+}
+
+fn register(emu: &EmulatorHandle, id: u8, address: u16, size: usize) -> u32 {
+    emu.with(|e| e.register(id, address, size, Instant::now()))
+        .unwrap_or_else(|| panic!("no servo {id}"))
+}
+
+/// Polls `state()` until the joints are within a tick of `goal`; returns the time it took.
+fn wait_until_at(arm: &mut WidowX, goal: &Joints, since: Instant, limit: Duration) -> Duration {
+    loop {
+        let state = arm.state().expect("state");
+        if state.joints.max_abs_diff(goal) <= TICK_RAD {
+            return since.elapsed();
+        }
+        assert!(
+            since.elapsed() < limit,
+            "not at {goal:?} after {limit:?}: {:?}",
+            state.joints
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn bring_up_leaves_the_eeprom_as_specified() {
+    let (emu, mut arm) = brought_up();
+    let ids: Vec<u8> = WX200_SERVOS.iter().map(|s| s.id).collect();
+    let all = |address, size| -> Vec<u32> {
+        ids.iter()
+            .map(|&id| register(&emu, id, address, size))
+            .collect()
+    };
+    assert_eq!(all(addr::RETURN_DELAY_TIME, 1), vec![0; 7]);
+    assert_eq!(all(addr::DRIVE_MODE, 1), vec![4, 4, 5, 5, 5, 4, 0]);
+    assert_eq!(
+        all(addr::SECONDARY_ID, 1),
+        vec![255, 255, 2, 255, 255, 255, 255]
+    );
+    assert_eq!(all(addr::VELOCITY_LIMIT, 4), vec![131; 7]);
+    assert_eq!(
+        all(addr::MIN_POSITION_LIMIT, 4),
+        vec![0, 819, 819, 819, 910, 0, 0]
+    );
+    assert_eq!(
+        all(addr::MAX_POSITION_LIMIT, 4),
+        vec![4095, 3333, 3333, 3106, 3447, 4095, 4095]
+    );
+    assert_eq!(all(addr::OPERATING_MODE, 1), vec![3, 3, 3, 3, 3, 3, 16]);
+    assert_eq!(
+        all(addr::PROFILE_VELOCITY, 4),
+        vec![2000, 2000, 2000, 2000, 2000, 2000, 0]
+    );
+    assert_eq!(
+        all(addr::PROFILE_ACCELERATION, 4),
+        vec![300, 300, 300, 300, 300, 300, 0]
+    );
+    assert_eq!(all(addr::TORQUE_ENABLE, 1), vec![1; 7]);
+    // Shadow calibration cancels the shadow's mounting error (reverse mode: shadow - master).
+    let homing = register(&emu, 3, addr::HOMING_OFFSET, 4) as i32;
+    assert_eq!(f64::from(homing), -SHADOW_MOUNT_OFFSET_TICKS);
+    assert_eq!(register(&emu, 1, addr::HOMING_OFFSET, 4), 0);
+
+    let state = arm.state().expect("state");
+    assert!(
+        state.joints.max_abs_diff(&Joints::SLEEP) <= TICK_RAD,
+        "{state:?}"
+    );
+    let ticks = |id| state.servos.iter().find(|r| r.id == id).map(|r| r.ticks);
+    assert_eq!(ticks(3), ticks(2), "the shadow reads what its master reads");
+    assert!(arm.torque_on());
+    emu.stop().expect("emulator ran cleanly");
+}
+
+#[test]
+fn a_move_reaches_its_goal_within_the_profile_time() {
+    let (emu, mut arm) = brought_up();
+    let goal = Joints([0.3, -0.5, 0.4, 0.2, -0.6]);
+    let (duration_s, accel_s) = (0.4, 0.1);
+    let t0 = Instant::now();
+    arm.move_to(&goal, duration_s, accel_s).expect("move");
+
+    // Halfway through, the arm is on its way: between start and goal, and moving.
+    std::thread::sleep(Duration::from_millis(200));
+    let mid = arm.state().expect("state mid-move");
+    assert!(mid.joints.max_abs_diff(&goal) > 0.1, "{mid:?}");
+    assert!(mid.joints.max_abs_diff(&Joints::SLEEP) > 0.1, "{mid:?}");
+    assert!(mid.velocity_rad_s.iter().any(|v| v.abs() > 0.5), "{mid:?}");
+    assert_eq!(register(&emu, 2, addr::MOVING, 1), 1);
+
+    let took = wait_until_at(&mut arm, &goal, t0, Duration::from_millis(700));
+    assert!(
+        took.as_secs_f64() <= duration_s + 0.05,
+        "arrived after {took:?}, profile {duration_s} s"
+    );
+    assert!(
+        took.as_secs_f64() >= duration_s - 0.05,
+        "too early: {took:?}"
+    );
+    // Within a tick of the goal the profile may still be in its last millisecond; once the
+    // profile time is over the arm stands still.
+    let over = Duration::from_secs_f64(duration_s + 0.01);
+    std::thread::sleep(over.saturating_sub(t0.elapsed()));
+    let end = arm.state().expect("state at goal");
+    assert!(end.joints.max_abs_diff(&goal) <= TICK_RAD, "{end:?}");
+    assert!(end.velocity_rad_s.iter().all(|v| *v == 0.0), "{end:?}");
+    // The calibrated shadow agrees with its master all the way: no fighting current.
+    let shadow = end.servos.iter().find(|r| r.id == 3).expect("shadow read");
+    assert_eq!(shadow.current_a, 0.0);
+    assert_eq!(
+        Some(shadow.ticks),
+        end.servos.iter().find(|r| r.id == 2).map(|r| r.ticks)
+    );
+    assert_eq!(register(&emu, 2, addr::MOVING, 1), 0);
+}
+
+#[test]
+fn a_missing_motor_at_bring_up_is_named() {
+    let mut faults = Faults::default();
+    faults.missing.insert(4);
+    let (_emu, arm) = start(faults);
+    let e = arm.expect_err("bring-up without the elbow servo");
+    assert!(
+        matches!(
+            e,
+            ServoError::NoResponse {
+                id: 4,
+                joint: "elbow",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(
+        e.to_string().contains("motor 4 (elbow) did not answer"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_motor_lost_after_bring_up_is_named_by_state() {
+    let (emu, mut arm) = brought_up();
+    // dynamixel2's sync_read would drop it (and the motors after it) without a word.
+    emu.with(|e| e.faults_mut().missing.insert(2));
+    let e = arm.state().expect_err("state without the shoulder");
+    assert!(
+        matches!(
+            e,
+            ServoError::NoResponse {
+                id: 2,
+                joint: "shoulder",
+                ..
+            }
+        ),
+        "{e}"
+    );
+}
+
+#[test]
+fn an_overload_names_the_joint_and_clears_by_reboot() {
+    let (emu, mut arm) = brought_up();
+    emu.with(|e| e.faults_mut().overload_on_next_goal.insert(4));
+    arm.move_to(&Joints([0.0, -1.5, 1.2, 0.6, 0.0]), 0.2, 0.05)
+        .expect("move");
+    let e = arm.state().expect_err("state with an overloaded elbow");
+    assert!(
+        matches!(
+            e,
+            ServoError::Hardware {
+                id: 4,
+                joint: "elbow",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("overload"), "{e}");
+    assert_eq!(register(&emu, 4, addr::TORQUE_ENABLE, 1), 0);
+
+    arm.reboot(4).expect("reboot");
+    assert!(!arm.torque_on());
+    assert!(matches!(
+        arm.move_to(&Joints::SLEEP, 0.2, 0.05),
+        Err(ServoError::TorqueOff)
+    ));
+    arm.set_torque(true).expect("torque on");
+    arm.state().expect("state after reboot");
+    assert_eq!(register(&emu, 4, addr::PROFILE_VELOCITY, 4), 2000);
+}
+
+#[test]
+fn a_bad_crc_is_an_error_naming_the_motor() {
+    let (emu, mut arm) = brought_up();
+    emu.with(|e| e.faults_mut().corrupt_crc.insert(5));
+    let e = arm.state().expect_err("state with a garbled reply");
+    assert!(
+        matches!(
+            e,
+            ServoError::BadReply {
+                id: 5,
+                joint: "wrist_angle",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("CRC mismatch"), "{e}");
+
+    let mut faults = Faults::default();
+    faults.corrupt_crc.insert(6);
+    let (_emu, arm) = start(faults);
+    let e = arm.expect_err("bring-up with a garbled wrist_rotate");
+    assert!(e.to_string().contains("motor 6 (wrist_rotate)"), "{e}");
+    assert!(e.to_string().contains("CRC mismatch"), "{e}");
+}
+
+#[test]
+fn torque_off_only_at_the_sleep_pose() {
+    let (_emu, mut arm) = brought_up();
+    let t0 = Instant::now();
+    arm.move_to(&Joints::HOME, 0.2, 0.05).expect("move home");
+    wait_until_at(&mut arm, &Joints::HOME, t0, Duration::from_millis(500));
+    let e = arm.set_torque(false).expect_err("torque off at home");
+    assert!(matches!(e, ServoError::NotAtSleep { .. }), "{e}");
+    assert!(arm.torque_on());
+
+    let t0 = Instant::now();
+    arm.move_to(&Joints::SLEEP, 0.2, 0.05)
+        .expect("move to sleep");
+    wait_until_at(&mut arm, &Joints::SLEEP, t0, Duration::from_millis(500));
+    arm.set_torque(false).expect("torque off at sleep");
+    assert!(!arm.torque_on());
+}
+
+#[test]
+fn moves_outside_the_limits_are_refused() {
+    let (_emu, mut arm) = brought_up();
+    let e = arm
+        .move_to(&Joints([0.0, 2.5, 0.0, 0.0, 0.0]), 1.0, 0.2)
+        .expect_err("shoulder past its limit");
+    assert!(e.to_string().contains("joints.shoulder"), "{e}");
+    assert!(arm.move_to(&Joints::HOME, 1.0, 0.6).is_err());
+}
