@@ -7,8 +7,9 @@
 use scensory_arm::Joints;
 use scensory_arm::servo::control::addr;
 use scensory_arm::servo::emulator::SHADOW_MOUNT_OFFSET_TICKS;
+use scensory_arm::servo::protocol::StatusPacket;
 use scensory_arm::servo::{
-    BusSettings, Emulator, EmulatorHandle, Faults, ServoError, WX200_SERVOS, WidowX,
+    BusSettings, Emulator, EmulatorHandle, Faults, ServoError, ServoTicks, WX200_SERVOS, WidowX,
 };
 use serial2::SerialPort;
 use std::time::{Duration, Instant};
@@ -267,4 +268,73 @@ fn moves_outside_the_limits_are_refused() {
         .expect_err("shoulder past its limit");
     assert!(e.to_string().contains("joints.shoulder"), "{e}");
     assert!(arm.move_to(&Joints::HOME, 1.0, 0.6).is_err());
+}
+
+/// The waist angle of register tick `t`.
+fn waist_at(t: i32) -> Joints {
+    let mut q = Joints::SLEEP;
+    q.0[0] = ServoTicks(t).to_rad();
+    q
+}
+
+#[test]
+fn state_survives_replies_that_need_unusual_unstuffing() {
+    // Moving the waist slowly down through tick 2045 (0x07FD) makes its reply hold Present
+    // Velocity -3 (FD FF FF FF) then Present Position FD 07 00 00: "FF FF FF FD", stuffed as
+    // FF FF FF FD FD. dynamixel2 0.9.1 does not unstuff that (see the next test).
+    let (_emu, mut arm) = brought_up();
+    let t0 = Instant::now();
+    arm.move_to(&waist_at(2055), 0.05, 0.0).expect("move");
+    wait_until_at(&mut arm, &waist_at(2055), t0, Duration::from_millis(300));
+    std::thread::sleep(Duration::from_millis(60));
+    let t0 = Instant::now();
+    arm.move_to(&waist_at(2035), 0.4, 0.0).expect("slow move");
+    let mut hits = 0;
+    while t0.elapsed() < Duration::from_millis(420) {
+        let state = arm.state().expect("every state read decodes");
+        let waist = &state.servos[0];
+        assert!(waist.ticks.0 >= 2035 && waist.ticks.0 <= 2055, "{waist:?}");
+        if waist.ticks.0 == 2045 && waist.velocity_rad_s < 0.0 {
+            hits += 1;
+        }
+    }
+    eprintln!("state reads holding the FF FF FF FD pattern: {hits}");
+    assert!(hits > 0, "the FF FF FF FD pattern was never read");
+}
+
+#[test]
+fn dynamixel2_trap_ff_ff_ff_fd_is_not_unstuffed() {
+    // Documents the trap the driver works around; if a dynamixel2 upgrade fixes it, this fails
+    // and the workaround in `WidowX::state` can go.
+    let (driver_end, servo_end) = SerialPort::pair().unwrap();
+    let data = [0x00, 0x00, 0xFD, 0xFF, 0xFF, 0xFF, 0xFD, 0x07, 0x00, 0x00];
+    let reply = StatusPacket {
+        id: 1,
+        error: 0,
+        params: data.to_vec(),
+    }
+    .encode();
+    assert_eq!(
+        StatusPacket::decode(&reply).unwrap().0.params,
+        data.to_vec()
+    );
+    let servo = std::thread::spawn(move || {
+        let mut servo_end = servo_end;
+        servo_end.set_read_timeout(Duration::from_secs(2)).unwrap();
+        let mut buf = [0u8; 64];
+        let n = servo_end.read(&mut buf).unwrap();
+        assert!(n > 0);
+        servo_end.write_all(&reply).unwrap();
+        // Keep the line open until the driver has read.
+        std::thread::sleep(Duration::from_millis(100));
+    });
+    let mut bus = dynamixel2::Bus::new(driver_end).unwrap();
+    let got = bus.read(1, 126, 10);
+    servo.join().unwrap();
+    // It keeps the stuffing byte, so a valid 10-byte reply reads as 11 bytes and is refused.
+    let e = got.expect_err("dynamixel2 0.9.1 mis-unstuffs FF FF FF FD");
+    assert!(
+        format!("{e:?}").contains("actual: 11, expected: Exact(10)"),
+        "{e:?}"
+    );
 }
