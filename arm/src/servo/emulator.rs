@@ -161,7 +161,11 @@ impl Servo {
     }
 
     fn reset_ram(&mut self) {
-        for b in &mut self.table[usize::from(control::EEPROM_END)..] {
+        for b in self
+            .table
+            .get_mut(usize::from(control::EEPROM_END)..)
+            .unwrap_or_default()
+        {
             *b = 0;
         }
         self.set(addr::STATUS_RETURN_LEVEL, 1, 2);
@@ -911,6 +915,28 @@ mod tests {
         assert_eq!(emu.register(3, addr::PROFILE_VELOCITY, 4, now), Some(7));
         write(&mut emu, now, 2, addr::RETURN_DELAY_TIME, &[0]);
         assert_eq!(emu.register(3, addr::RETURN_DELAY_TIME, 1, now), Some(250));
+    }
+
+    #[test]
+    fn an_uncalibrated_shadow_fights_its_master() {
+        let mut emu = Emulator::wx200();
+        let t0 = Instant::now();
+        for id in [2, 3] {
+            write(&mut emu, t0, id, addr::DRIVE_MODE, &[u8::from(id == 3)]);
+        }
+        write(&mut emu, t0, 3, addr::SECONDARY_ID, &[2]);
+        for id in [2, 3] {
+            write(&mut emu, t0, id, addr::TORQUE_ENABLE, &[1]);
+        }
+        // Homing offset 0: the shadow reads its mounting error off the master's position.
+        let master = emu.register(2, addr::PRESENT_POSITION, 4, t0).unwrap() as i32;
+        let shadow = emu.register(3, addr::PRESENT_POSITION, 4, t0).unwrap() as i32;
+        assert_eq!(f64::from(master - shadow), SHADOW_MOUNT_OFFSET_TICKS);
+        // A goal for ID 2 reaches both; they disagree by the offset and fight over it.
+        write(&mut emu, t0, 2, addr::GOAL_POSITION, &2048u32.to_le_bytes());
+        let current = emu.register(3, addr::PRESENT_CURRENT, 2, t0).unwrap() as u16 as i16;
+        let expected = SHADOW_MOUNT_OFFSET_TICKS * FIGHT_CURRENT_PER_TICK;
+        assert_eq!(f64::from(current).abs(), expected);
     }
 
     #[test]

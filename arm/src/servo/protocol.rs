@@ -909,6 +909,18 @@ mod tests {
         }
 
         #[test]
+        fn proptest_mutated_packets_never_panic(id in proptest::num::u8::ANY,
+                body in proptest::collection::vec(proptest::num::u8::ANY, 1..24),
+                at in proptest::num::usize::ANY, mask in 1u8..=255, cut in proptest::num::usize::ANY) {
+            let mut p = encode_frame(id, &body);
+            let i = at % p.len();
+            p[i] ^= mask;
+            parse_both(&p);
+            p.truncate(cut % (p.len() + 1));
+            parse_both(&p);
+        }
+
+        #[test]
         fn proptest_instruction_round_trip(id in 0u8..=252, address in proptest::num::u16::ANY,
                 data in proptest::collection::vec(proptest::num::u8::ANY, 0..32)) {
             let p = InstructionPacket { id, instruction: Instruction::Write { address, data } };
