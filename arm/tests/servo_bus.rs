@@ -338,3 +338,30 @@ fn dynamixel2_trap_ff_ff_ff_fd_is_not_unstuffed() {
         "{e:?}"
     );
 }
+
+#[test]
+fn a_reply_with_a_short_length_field_is_an_error_not_a_panic() {
+    // dynamixel2 0.9.1's reader panics on this (LEN - 2 overflows); the driver reads replies
+    // with its own decoder.
+    let mut faults = Faults::default();
+    faults.short_length.insert(7);
+    let (_emu, arm) = start(faults);
+    let e = arm.expect_err("bring-up with a garbled gripper reply");
+    assert!(
+        matches!(
+            e,
+            ServoError::BadReply {
+                id: 7,
+                joint: "gripper",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("length mismatch at byte 5"), "{e}");
+
+    let (emu, mut arm) = brought_up();
+    emu.with(|e| e.faults_mut().short_length.insert(1));
+    let e = arm.state().expect_err("state with a garbled waist reply");
+    assert!(e.to_string().contains("motor 1 (waist)"), "{e}");
+}

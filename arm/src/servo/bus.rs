@@ -16,10 +16,15 @@
 //!   or 4-byte register can never hold that pattern, but the 10-byte state read can.
 //! - A status error (`ReadError::MotorError`) and a CRC error carry no motor ID.
 //!
-//! So [`WidowX::state`] sends its sync read through `dynamixel2` but reads the replies itself
-//! from a clone of the port, with this crate's [`super::protocol`] decoder (correct unstuffing,
-//! the ID of every reply), matches them to the motors asked in bus order, and names every motor
-//! that is missing or answered badly.
+//! - Its reader computes `LEN - 2` unchecked: a status reply whose length field is 0 or 1 (line
+//!   noise that keeps the header) panics with "attempt to subtract with overflow" (bus.rs:251)
+//!   wherever overflow checks are on, our test and dev builds included.
+//!
+//! So `dynamixel2` frames, stuffs, checksums and sends every instruction (sync writes
+//! included), but this module reads every status reply itself, from a clone of the port, with
+//! this crate's [`super::protocol`] decoder (correct unstuffing, no panics, the ID of every
+//! reply); sync-read replies are matched to the motors asked in bus order, and every motor that
+//! is missing or answers badly is named.
 //! - The alert bit is not an error there; this driver checks it on every reply and reads
 //!   Hardware Error Status.
 //! - `sync_write` asserts (panics) when an entry's length differs from the count; every entry
@@ -32,11 +37,13 @@ use super::control::{
     self, HardwareErrors, ServoTicks, addr, amps_from_current, drive_mode, operating_mode,
     position_limit_ticks, rad_s_from_velocity,
 };
-use super::protocol::{PacketError, StatusPacket, status_error, take_frame};
+use super::protocol::{
+    BROADCAST_ID, PacketError, StatusPacket, instruction, status_error, take_frame,
+};
 use super::{Result, ServoError, ServoSpec, WX200_SERVOS, joint_name, servo_spec};
 use crate::model::{ArmModel, JointLimit, Joints};
-use dynamixel2::instructions::{SyncWriteData, instruction_id, packet_id};
-use dynamixel2::{Bus, InvalidMessage, ReadError, TransferError};
+use dynamixel2::Bus;
+use dynamixel2::instructions::SyncWriteData;
 use serial2::SerialPort;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -119,46 +126,6 @@ fn is_timeout(e: &std::io::Error) -> bool {
         e.kind(),
         std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
     )
-}
-
-fn read_error(id: u8, during: &str, e: ReadError) -> ServoError {
-    let joint = joint_name(id);
-    let during = during.to_string();
-    match e {
-        ReadError::Io(io) if is_timeout(&io) => ServoError::NoResponse { id, joint, during },
-        ReadError::MotorError(m) => ServoError::Refused {
-            id,
-            joint,
-            during,
-            number: m.error_number(),
-            name: status_error::name(m.error_number()),
-        },
-        ReadError::InvalidMessage(InvalidMessage::InvalidChecksum(c)) => ServoError::BadReply {
-            id,
-            joint,
-            during,
-            reason: format!(
-                "CRC mismatch: reply carries 0x{:04X}, its bytes give 0x{:04X}",
-                c.message, c.computed
-            ),
-        },
-        other => ServoError::BadReply {
-            id,
-            joint,
-            during,
-            reason: other.to_string(),
-        },
-    }
-}
-
-fn transfer_error(id: u8, during: &str, e: TransferError) -> ServoError {
-    match e {
-        TransferError::WriteError(w) => ServoError::Write {
-            during: during.to_string(),
-            error: w.to_string(),
-        },
-        TransferError::ReadError(r) => read_error(id, during, r),
-    }
 }
 
 /// One slot of a sync read: a decoded reply, or one that did not decode.
@@ -269,20 +236,20 @@ impl WidowX {
     fn ping_checked(&mut self, spec: &ServoSpec) -> Result<()> {
         let mut last = None;
         for _ in 0..self.settings.ping_attempts.max(1) {
-            match self.bus.ping(spec.id) {
-                Ok(r) => {
-                    if r.data.model != spec.model.number() {
-                        return Err(ServoError::WrongModel {
-                            id: spec.id,
-                            joint: spec.name,
-                            expected: spec.model,
-                            expected_number: spec.model.number(),
-                            found: r.data.model,
-                        });
-                    }
-                    return self.check_alert(spec.id, r.alert);
+            match self.ping(spec.id, "ping at bring-up") {
+                Ok(model) if model != spec.model.number() => {
+                    return Err(ServoError::WrongModel {
+                        id: spec.id,
+                        joint: spec.name,
+                        expected: spec.model,
+                        expected_number: spec.model.number(),
+                        found: model,
+                    });
                 }
-                Err(e) => last = Some(transfer_error(spec.id, "ping at bring-up", e)),
+                Ok(_) => return Ok(()),
+                // A hardware error is not cured by asking again.
+                Err(e @ ServoError::Hardware { .. }) => return Err(e),
+                Err(e) => last = Some(e),
             }
         }
         Err(last.unwrap_or(ServoError::NoResponse {
@@ -536,9 +503,9 @@ impl WidowX {
             field: "id".into(),
             reason: format!("the WidowX 200 has no motor {id} (IDs 1-7)"),
         })?;
-        self.bus
-            .reboot(id)
-            .map_err(|e| transfer_error(id, "reboot", e))?;
+        // The status reply comes before the restart and may still carry the alert bit: the
+        // error it reports is the one being cleared.
+        self.transact(id, instruction::REBOOT, &[], 0, "reboot")?;
         self.torque_on = false;
         // The servo restarts after replying; wait until it answers again.
         let mut answered = Err(ServoError::NoResponse {
@@ -547,11 +514,7 @@ impl WidowX {
             during: "ping after reboot".into(),
         });
         for _ in 0..10 {
-            answered = self
-                .bus
-                .ping(id)
-                .map(|_| ())
-                .map_err(|e| transfer_error(id, "ping after reboot", e));
+            answered = self.ping(id, "ping after reboot").map(|_| ());
             if answered.is_ok() {
                 break;
             }
@@ -578,49 +541,99 @@ impl WidowX {
             return Ok(());
         }
         // Read the register without the alert check (its reply carries the alert bit too).
-        let raw = self
-            .bus
-            .read_u8(id, addr::HARDWARE_ERROR_STATUS)
-            .map_err(|e| transfer_error(id, "hardware error status", e))?;
+        let params = read_params(addr::HARDWARE_ERROR_STATUS, 1);
+        let (_, data) =
+            self.transact(id, instruction::READ, &params, 1, "hardware error status")?;
         Err(ServoError::Hardware {
             id,
             joint: joint_name(id),
-            errors: HardwareErrors(raw.data),
+            errors: HardwareErrors(data.first().copied().unwrap_or(0)),
         })
     }
 
+    /// Sends one instruction to `id` (framed by dynamixel2) and reads its status reply here:
+    /// `(alert, params)`, the params `expect` bytes long. No alert check.
+    fn transact(
+        &mut self,
+        id: u8,
+        code: u8,
+        params: &[u8],
+        expect: u16,
+        during: &str,
+    ) -> Result<(bool, Vec<u8>)> {
+        self.send(id, code, params, during)?;
+        let slots = self.read_replies(1).map_err(|error| ServoError::Port {
+            port: "serial port".into(),
+            error,
+        })?;
+        let mut replies = match_slots(&[id], slots, expect, during)?;
+        match replies.pop() {
+            Some((_, alert, data)) => Ok((alert, data)),
+            None => Err(ServoError::NoResponse {
+                id,
+                joint: joint_name(id),
+                during: during.to_string(),
+            }),
+        }
+    }
+
+    /// [`WidowX::transact`], then the alert check.
+    fn request(
+        &mut self,
+        id: u8,
+        code: u8,
+        params: &[u8],
+        expect: u16,
+        during: &str,
+    ) -> Result<Vec<u8>> {
+        let (alert, data) = self.transact(id, code, params, expect, during)?;
+        self.check_alert(id, alert)?;
+        Ok(data)
+    }
+
+    fn send(&mut self, id: u8, code: u8, params: &[u8], during: &str) -> Result<()> {
+        self.bus
+            .write_instruction(id, code, params.len(), |buffer| {
+                for (d, s) in buffer.iter_mut().zip(params) {
+                    *d = *s;
+                }
+            })
+            .map_err(|e| ServoError::Write {
+                during: during.to_string(),
+                error: e.to_string(),
+            })
+    }
+
+    /// Pings `id`: its model number.
+    fn ping(&mut self, id: u8, during: &str) -> Result<u16> {
+        let data = self.request(id, instruction::PING, &[], 3, during)?;
+        let at = |i: usize| data.get(i).copied().unwrap_or(0);
+        Ok(u16::from_le_bytes([at(0), at(1)]))
+    }
+
     fn write_u8(&mut self, id: u8, address: u16, value: u8, during: &str) -> Result<()> {
-        let r = self
-            .bus
-            .write_u8(id, address, value)
-            .map_err(|e| transfer_error(id, during, e))?;
-        self.check_alert(id, r.alert)
+        let mut params = address.to_le_bytes().to_vec();
+        params.push(value);
+        self.request(id, instruction::WRITE, &params, 0, during)
+            .map(|_| ())
     }
 
     fn write_u32(&mut self, id: u8, address: u16, value: u32, during: &str) -> Result<()> {
-        let r = self
-            .bus
-            .write_u32(id, address, value)
-            .map_err(|e| transfer_error(id, during, e))?;
-        self.check_alert(id, r.alert)
+        let mut params = address.to_le_bytes().to_vec();
+        params.extend_from_slice(&value.to_le_bytes());
+        self.request(id, instruction::WRITE, &params, 0, during)
+            .map(|_| ())
     }
 
     fn read_u8(&mut self, id: u8, address: u16, during: &str) -> Result<u8> {
-        let r = self
-            .bus
-            .read_u8(id, address)
-            .map_err(|e| transfer_error(id, during, e))?;
-        self.check_alert(id, r.alert)?;
-        Ok(r.data)
+        let data = self.request(id, instruction::READ, &read_params(address, 1), 1, during)?;
+        Ok(data.first().copied().unwrap_or(0))
     }
 
     fn read_u32(&mut self, id: u8, address: u16, during: &str) -> Result<u32> {
-        let r = self
-            .bus
-            .read_u32(id, address)
-            .map_err(|e| transfer_error(id, during, e))?;
-        self.check_alert(id, r.alert)?;
-        Ok(r.data)
+        let data = self.request(id, instruction::READ, &read_params(address, 4), 4, during)?;
+        let at = |i: usize| data.get(i).copied().unwrap_or(0);
+        Ok(u32::from_le_bytes([at(0), at(1), at(2), at(3)]))
     }
 
     /// One sync read, with every requested motor accounted for: `(id, alert, data)` in request
@@ -636,21 +649,12 @@ impl WidowX {
         params.extend_from_slice(&address.to_le_bytes());
         params.extend_from_slice(&count.to_le_bytes());
         params.extend_from_slice(ids);
-        self.bus
-            .write_instruction(
-                packet_id::BROADCAST,
-                instruction_id::SYNC_READ,
-                params.len(),
-                |buffer| {
-                    for (d, s) in buffer.iter_mut().zip(&params) {
-                        *d = *s;
-                    }
-                },
-            )
-            .map_err(|e| ServoError::Write {
-                during: format!("sync read ({during})"),
-                error: e.to_string(),
-            })?;
+        self.send(
+            BROADCAST_ID,
+            instruction::SYNC_READ,
+            &params,
+            &format!("sync read ({during})"),
+        )?;
         let slots = self
             .read_replies(ids.len())
             .map_err(|error| ServoError::Port {
@@ -764,6 +768,13 @@ fn match_slots(
         Some(&silent) => Err(missing(silent)),
         None => Ok(out),
     }
+}
+
+/// Parameters of a read: address and length, little-endian.
+fn read_params(address: u16, length: u16) -> [u8; 4] {
+    let [a0, a1] = address.to_le_bytes();
+    let [l0, l1] = length.to_le_bytes();
+    [a0, a1, l0, l1]
 }
 
 /// Decodes one state reply (Present Current, Velocity, Position from address 126).

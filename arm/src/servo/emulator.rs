@@ -38,8 +38,8 @@
 //! indirect addresses, reg write/action/bulk instructions (answered with Instruction Error).
 //!
 //! **Faults** ([`Faults`]): a missing motor (never answers), an overload at a servo's next goal
-//! write (Hardware Error Status bit 5, alert bit in its status packets, torque drops), and a
-//! corrupted CRC on a servo's replies.
+//! write (Hardware Error Status bit 5, alert bit in its status packets, torque drops), a
+//! corrupted CRC on a servo's replies, and a length field cut to 1 in a servo's replies.
 
 use super::control::{self, Model, addr, drive_mode};
 use super::protocol::{
@@ -73,6 +73,9 @@ pub struct Faults {
     pub overload_on_next_goal: BTreeSet<u8>,
     /// Servos whose replies carry a wrong CRC.
     pub corrupt_crc: BTreeSet<u8>,
+    /// Servos whose replies carry a length field of 1, below any status packet's (line noise
+    /// that spares the header; dynamixel2 0.9.1's reader panics on it).
+    pub short_length: BTreeSet<u8>,
 }
 
 /// A running profile, in raw shaft ticks.
@@ -451,6 +454,11 @@ impl Emulator {
             && let Some(last) = bytes.last_mut()
         {
             *last ^= 0x5A;
+        }
+        if self.faults.short_length.contains(&reply.id)
+            && let Some(len) = bytes.get_mut(5..7)
+        {
+            len.copy_from_slice(&[1, 0]);
         }
         bytes
     }
