@@ -7,28 +7,29 @@
 //! set operating modes and time-based profiles (after the mode, which resets them), torque on.
 //! A [`WidowX`] only exists brought up: the constructors do it.
 //!
-//! Traps of `dynamixel2` 0.9.1 that this module works around:
+//! Traps of `dynamixel2` 0.9.1 that this module works around (each one checked on a PTY; the
+//! tests in `arm/tests/servo_bus.rs` pin them down):
 //! - `sync_read*` (non-callback) silently drops motors that do not answer, and once one motor is
 //!   silent the following replies fail the per-slot ID check and are dropped too.
 //! - Its byte unstuffing (and stuffing) misses `FF FF FD` when a third `FF` comes before it: a
-//!   reply holding `FF FF FF FD` (Present Velocity -1 followed by a Present Position whose low
-//!   byte is `FD`, e.g. 2045) comes back one byte long, stuffing byte included. A single 1-, 2-
-//!   or 4-byte register can never hold that pattern, but the 10-byte state read can.
-//! - A status error (`ReadError::MotorError`) and a CRC error carry no motor ID.
-//!
+//!   reply holding `FF FF FF FD` (a small negative Present Velocity followed by a Present
+//!   Position whose low byte is `FD`, e.g. 2045) comes back one byte long, stuffing byte included,
+//!   and is refused. A single 1-, 2- or 4-byte register cannot hold that pattern; the 10-byte
+//!   state read can.
 //! - Its reader computes `LEN - 2` unchecked: a status reply whose length field is 0 or 1 (line
-//!   noise that keeps the header) panics with "attempt to subtract with overflow" (bus.rs:251)
+//!   noise that spares the header) panics with "attempt to subtract with overflow" (bus.rs:251)
 //!   wherever overflow checks are on, our test and dev builds included.
+//! - A status error (`ReadError::MotorError`) and a CRC error carry no motor ID.
+//! - The alert bit is not an error there.
+//! - `sync_write` asserts (panics) when an entry's length differs from the count.
 //!
-//! So `dynamixel2` frames, stuffs, checksums and sends every instruction (sync writes
-//! included), but this module reads every status reply itself, from a clone of the port, with
-//! this crate's [`super::protocol`] decoder (correct unstuffing, no panics, the ID of every
-//! reply); sync-read replies are matched to the motors asked in bus order, and every motor that
-//! is missing or answers badly is named.
-//! - The alert bit is not an error there; this driver checks it on every reply and reads
-//!   Hardware Error Status.
-//! - `sync_write` asserts (panics) when an entry's length differs from the count; every entry
-//!   here is built with the count it is sent with.
+//! So `dynamixel2` frames, stuffs, checksums and sends every instruction (sync writes included;
+//! every entry is built with the count it is sent with, and no value this driver sends holds
+//! `FF FF FF FD`), but this module reads every status reply itself, from a clone of the port,
+//! with this crate's [`super::protocol`] decoder (correct unstuffing, no panics, the ID of every
+//! reply). Sync-read replies are matched to the motors asked in bus order and every motor that
+//! is missing or answers badly is named; the alert bit of every reply is checked and Hardware
+//! Error Status read.
 //!
 //! What it is not: motion planning (see [`crate::motion`] for timing a move) or a simulator
 //! (see [`super::emulator`], which this driver is tested against).
@@ -135,15 +136,15 @@ enum Slot {
     Failed(PacketError),
 }
 
-/// How long a sync-read reply may take after the previous one: dynamixel2's 34 ms margin (two
-/// USB latency timers and some) plus the transfer time of a reply at 1 Mbps, rounded up.
+/// How long a reply may take after the instruction or the previous reply: dynamixel2's 34 ms
+/// margin (two USB latency timers and some) plus a reply's transfer time at 1 Mbps, rounded up.
 const REPLY_TIMEOUT: Duration = Duration::from_millis(35);
 
 /// The WidowX 200 on its servo bus, brought up and ready to move.
 #[derive(Debug)]
 pub struct WidowX {
     bus: Bus<Vec<u8>, Vec<u8>>,
-    /// A clone of the bus's port, to read sync-read replies past dynamixel2's unstuffing.
+    /// A clone of the bus's port: every status reply is read from it (see the module docs).
     raw: SerialPort,
     limits: [JointLimit; 5],
     /// Register position limits per joint (ticks), from the URDF.
