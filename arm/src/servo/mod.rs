@@ -149,7 +149,10 @@ pub enum ServoError {
         found: u16,
     },
     /// A motor reports a hardware error (status alert bit, then Hardware Error Status).
-    #[error("motor {id} ({joint}) has a hardware error: {errors} (status 0x{:02X}); reboot it", errors.0)]
+    #[error(
+        "motor {id} ({joint}) has a hardware error: {errors} (status 0x{:02X}); reboot it",
+        errors.0
+    )]
     Hardware {
         /// Motor ID.
         id: u8,

@@ -902,16 +902,19 @@ mod tests {
         assert!(accepted > 0, "the mutations never produced a valid packet");
     }
 
+    use proptest::collection::vec as any_vec;
+    use proptest::num::{u8 as any_u8, u16 as any_u16, usize as any_usize};
+
     proptest::proptest! {
         #[test]
-        fn proptest_parsers_never_panic(bytes in proptest::collection::vec(proptest::num::u8::ANY, 0..64)) {
+        fn proptest_parsers_never_panic(bytes in any_vec(any_u8::ANY, 0..64)) {
             parse_both(&bytes);
         }
 
         #[test]
-        fn proptest_mutated_packets_never_panic(id in proptest::num::u8::ANY,
-                body in proptest::collection::vec(proptest::num::u8::ANY, 1..24),
-                at in proptest::num::usize::ANY, mask in 1u8..=255, cut in proptest::num::usize::ANY) {
+        fn proptest_mutated_packets_never_panic(id in any_u8::ANY,
+                body in any_vec(any_u8::ANY, 1..24), at in any_usize::ANY, mask in 1u8..=255,
+                cut in any_usize::ANY) {
             let mut p = encode_frame(id, &body);
             let i = at % p.len();
             p[i] ^= mask;
@@ -921,8 +924,8 @@ mod tests {
         }
 
         #[test]
-        fn proptest_instruction_round_trip(id in 0u8..=252, address in proptest::num::u16::ANY,
-                data in proptest::collection::vec(proptest::num::u8::ANY, 0..32)) {
+        fn proptest_instruction_round_trip(id in 0u8..=252, address in any_u16::ANY,
+                data in any_vec(any_u8::ANY, 0..32)) {
             let p = InstructionPacket { id, instruction: Instruction::Write { address, data } };
             let bytes = p.encode();
             proptest::prop_assert_eq!(InstructionPacket::decode(&bytes), Ok((p, bytes.len())));
