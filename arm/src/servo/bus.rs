@@ -60,6 +60,8 @@ pub struct BusSettings {
     pub ping_attempts: u32,
     /// How far (rad, any joint) from the sleep pose torque off is still allowed.
     pub sleep_tolerance_rad: f64,
+    /// How long a reply may take ([`REPLY_TIMEOUT`]; an emulator on a busy machine needs more).
+    pub reply_timeout: Duration,
 }
 
 impl Default for BusSettings {
@@ -69,6 +71,7 @@ impl Default for BusSettings {
             profile_acceleration_ms: 300,
             ping_attempts: 3,
             sleep_tolerance_rad: 0.05,
+            reply_timeout: REPLY_TIMEOUT,
         }
     }
 }
@@ -136,9 +139,10 @@ enum Slot {
     Failed(PacketError),
 }
 
-/// How long a reply may take after the instruction or the previous reply: dynamixel2's 34 ms
-/// margin (two USB latency timers and some) plus a reply's transfer time at 1 Mbps, rounded up.
-const REPLY_TIMEOUT: Duration = Duration::from_millis(35);
+/// How long a reply may take after the instruction or the previous reply, by default:
+/// dynamixel2's 34 ms margin (two USB latency timers and some) plus a reply's transfer time at
+/// 1 Mbps, rounded up.
+pub const REPLY_TIMEOUT: Duration = Duration::from_millis(35);
 
 /// The WidowX 200 on its servo bus, brought up and ready to move.
 #[derive(Debug)]
@@ -668,20 +672,21 @@ impl WidowX {
 }
 
 impl WidowX {
-    /// Reads up to `n` status packets off the port, each within [`REPLY_TIMEOUT`] of the one
+    /// Reads up to `n` status packets off the port, each within the reply timeout of the one
     /// before; stops early at silence (the missing motors are named by [`match_slots`]).
     fn read_replies(&mut self, n: usize) -> std::io::Result<Vec<Slot>> {
         let mut slots = Vec::with_capacity(n);
         let mut buffer = Vec::new();
         let mut chunk = [0u8; 256];
-        let mut deadline = Instant::now() + REPLY_TIMEOUT;
+        let timeout = self.settings.reply_timeout;
+        let mut deadline = Instant::now() + timeout;
         while slots.len() < n {
             if let Some(frame) = take_frame(&mut buffer) {
                 slots.push(match StatusPacket::decode(&frame) {
                     Ok((p, _)) => Slot::Reply(p),
                     Err(e) => Slot::Failed(e),
                 });
-                deadline = Instant::now() + REPLY_TIMEOUT;
+                deadline = Instant::now() + timeout;
                 continue;
             }
             let Some(left) = deadline.checked_duration_since(Instant::now()) else {
