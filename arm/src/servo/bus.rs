@@ -831,6 +831,8 @@ fn profile_ms(duration_s: f64, accel_s: f64) -> Result<(u32, u32)> {
 mod tests {
     use super::*;
 
+    use super::super::OrPanic;
+
     fn reply(id: u8) -> Slot {
         Slot::Reply(StatusPacket {
             id,
@@ -843,7 +845,7 @@ mod tests {
     fn sync_read_slots_name_the_silent_motor() {
         let ids = [1, 2, 3, 4];
         let all = match_slots(&ids, vec![reply(1), reply(2), reply(3), reply(4)], 10, "t");
-        assert_eq!(all.unwrap().len(), 4);
+        assert_eq!(all.or_panic().len(), 4);
         let e = match_slots(&ids, vec![reply(1), reply(3), reply(4)], 10, "t").unwrap_err();
         assert!(
             matches!(
@@ -887,7 +889,7 @@ mod tests {
 
     #[test]
     fn profile_timing_is_checked() {
-        assert_eq!(profile_ms(2.0, 0.3).unwrap(), (2000, 300));
+        assert_eq!(profile_ms(2.0, 0.3).or_panic(), (2000, 300));
         assert!(profile_ms(0.0, 0.0).is_err());
         assert!(profile_ms(1.0, 0.6).is_err());
         assert!(profile_ms(40.0, 0.0).is_err());

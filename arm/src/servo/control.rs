@@ -288,6 +288,8 @@ impl fmt::Display for HardwareErrors {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    use super::super::OrPanic;
     use crate::ArmModel;
 
     #[test]
@@ -304,7 +306,7 @@ mod tests {
 
     #[test]
     fn urdf_limits_give_the_interbotix_registers_and_round_trip() {
-        let arm = ArmModel::wx200([0.0; 3]).unwrap();
+        let arm = ArmModel::wx200([0.0; 3]).or_panic();
         let got: Vec<(u32, u32)> = arm.limits().iter().map(position_limit_ticks).collect();
         assert_eq!(
             got,

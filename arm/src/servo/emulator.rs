@@ -811,6 +811,8 @@ impl Drop for EmulatorHandle {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    use super::super::OrPanic;
     use crate::servo::protocol::Instruction as I;
 
     fn send(emu: &mut Emulator, now: Instant, id: u8, instruction: I) -> Vec<StatusPacket> {
@@ -818,7 +820,7 @@ mod tests {
         let mut reply = emu.handle(now, &bytes).unwrap_or_default();
         let mut out = Vec::new();
         while !reply.is_empty() {
-            let (p, n) = StatusPacket::decode(&reply).unwrap();
+            let (p, n) = StatusPacket::decode(&reply).or_panic();
             out.push(p);
             reply.drain(..n);
         }
@@ -899,8 +901,8 @@ mod tests {
         let at = |emu: &mut Emulator, ms| {
             let t = t0 + Duration::from_millis(ms);
             (
-                emu.register(1, addr::PRESENT_POSITION, 4, t).unwrap(),
-                emu.register(1, addr::MOVING, 1, t).unwrap(),
+                emu.register(1, addr::PRESENT_POSITION, 4, t).or_panic(),
+                emu.register(1, addr::MOVING, 1, t).or_panic(),
             )
         };
         assert_eq!(at(&mut emu, 0), (2048, 1));
@@ -937,12 +939,12 @@ mod tests {
             write(&mut emu, t0, id, addr::TORQUE_ENABLE, &[1]);
         }
         // Homing offset 0: the shadow reads its mounting error off the master's position.
-        let master = emu.register(2, addr::PRESENT_POSITION, 4, t0).unwrap() as i32;
-        let shadow = emu.register(3, addr::PRESENT_POSITION, 4, t0).unwrap() as i32;
+        let master = emu.register(2, addr::PRESENT_POSITION, 4, t0).or_panic() as i32;
+        let shadow = emu.register(3, addr::PRESENT_POSITION, 4, t0).or_panic() as i32;
         assert_eq!(f64::from(master - shadow), SHADOW_MOUNT_OFFSET_TICKS);
         // A goal for ID 2 reaches both; they disagree by the offset and fight over it.
         write(&mut emu, t0, 2, addr::GOAL_POSITION, &2048u32.to_le_bytes());
-        let current = emu.register(3, addr::PRESENT_CURRENT, 2, t0).unwrap() as u16 as i16;
+        let current = emu.register(3, addr::PRESENT_CURRENT, 2, t0).or_panic() as u16 as i16;
         let expected = SHADOW_MOUNT_OFFSET_TICKS * FIGHT_CURRENT_PER_TICK;
         assert_eq!(f64::from(current).abs(), expected);
     }
@@ -983,7 +985,7 @@ mod tests {
             instruction: I::Ping,
         }
         .encode();
-        let reply = emu.handle(now, &bytes).unwrap();
+        let reply = emu.handle(now, &bytes).or_panic();
         assert!(matches!(
             StatusPacket::decode(&reply),
             Err(PacketError::CrcMismatch { .. })

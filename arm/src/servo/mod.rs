@@ -192,3 +192,25 @@ pub enum ServoError {
 
 /// Result alias for the servo bus.
 pub type Result<T> = std::result::Result<T, ServoError>;
+
+/// `unwrap` for this module's tests, saying what failed.
+#[cfg(test)]
+pub(crate) trait OrPanic<T> {
+    fn or_panic(self) -> T;
+}
+
+#[cfg(test)]
+impl<T, E: std::fmt::Debug> OrPanic<T> for std::result::Result<T, E> {
+    #[track_caller]
+    fn or_panic(self) -> T {
+        self.unwrap_or_else(|e| panic!("{e:?}"))
+    }
+}
+
+#[cfg(test)]
+impl<T> OrPanic<T> for Option<T> {
+    #[track_caller]
+    fn or_panic(self) -> T {
+        self.unwrap_or_else(|| panic!("None"))
+    }
+}

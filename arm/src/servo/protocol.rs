@@ -623,12 +623,14 @@ impl StatusPacket {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    use super::super::OrPanic;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
     fn hex(s: &str) -> Vec<u8> {
         s.split_whitespace()
-            .map(|b| u8::from_str_radix(b, 16).unwrap())
+            .map(|b| u8::from_str_radix(b, 16).or_panic())
             .collect()
     }
 
@@ -675,7 +677,7 @@ mod tests {
         let bytes = hex(wire);
         assert_eq!(packet.encode(), bytes, "{packet:?}");
         assert_eq!(
-            InstructionPacket::decode(&bytes).unwrap(),
+            InstructionPacket::decode(&bytes).or_panic(),
             (packet, bytes.len())
         );
     }
@@ -683,7 +685,10 @@ mod tests {
     fn check_status(packet: StatusPacket, wire: &str) {
         let bytes = hex(wire);
         assert_eq!(packet.encode(), bytes, "{packet:?}");
-        assert_eq!(StatusPacket::decode(&bytes).unwrap(), (packet, bytes.len()));
+        assert_eq!(
+            StatusPacket::decode(&bytes).or_panic(),
+            (packet, bytes.len())
+        );
     }
 
     #[test]
