@@ -327,26 +327,27 @@ pub fn build(
     let mut seen: BTreeMap<String, PathBuf> = BTreeMap::new();
     for (i, (file, r)) in sorted.iter().zip(reads).enumerate() {
         let reason = match r {
-            Ok(read) => match seen.get(&read.source.trial_id) {
-                Some(other) => format!(
-                    "trial {} is already in {}",
-                    read.source.trial_id,
-                    other.display()
-                ),
-                None => {
+            Err(reason) => reason,
+            Ok(read) => {
+                if let Some(other) = seen.get(&read.source.trial_id) {
+                    // Found only now that both are read: reported here, not by the first pass.
+                    let reason = format!(
+                        "trial {} is already in {}",
+                        read.source.trial_id,
+                        other.display()
+                    );
+                    report(BuildEvent::Skipped {
+                        file: file.clone(),
+                        reason: reason.clone(),
+                    });
+                    reason
+                } else {
                     seen.insert(read.source.trial_id.clone(), file.clone());
                     kept.push((i, read));
                     continue;
                 }
-            },
-            Err(reason) => reason,
+            }
         };
-        if reason.starts_with("trial ") {
-            report(BuildEvent::Skipped {
-                file: file.clone(),
-                reason: reason.clone(),
-            });
-        }
         skipped.push(Skipped {
             file: file.display().to_string(),
             reason,
