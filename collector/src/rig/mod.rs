@@ -6,6 +6,21 @@
 //! Calls never block for long: a move is started and then watched through [`Arm::state`];
 //! samples arrive in the background and are drained by [`ArrayLink::poll`]. Waiting is the
 //! engine's business, through its clock.
+//!
+//! The real array and fan backends live in the submodules: [`line`] (the arrays' line protocol),
+//! [`serial_array`] (a link over a serial device), [`fan`] (GPIO and serial-relay fans), and for
+//! rehearsing without hardware [`pty`] (pseudo-terminals) and [`emulate`] (byte-level emulators
+//! of an array and a fan relay that the real backends can be pointed at).
+
+pub mod emulate;
+pub mod fan;
+pub mod line;
+pub mod pty;
+pub mod serial_array;
+
+pub use fan::{GpioFan, Polarity, SerialRelayFan};
+pub use line::{Framing, LineError, Parsed};
+pub use serial_array::{Backoff, SerialArrayLink, SerialArrayOptions};
 
 use scensory_arm::Joints;
 use scensory_labeling::Timestamp;
@@ -79,6 +94,54 @@ pub trait Arm {
     fn set_torque(&mut self, on: bool) -> Result<(), RigError>;
 }
 
+/// Something that happened to a link's connection, for the engine to record as a gap.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LinkEvent {
+    /// The device went away (a read error, end of file, the device path vanishing).
+    Disconnected {
+        /// When the link noticed.
+        at: Timestamp,
+        /// What it saw, naming the port.
+        reason: String,
+    },
+    /// The device is back and samples flow again.
+    Reconnected {
+        /// When the port was open again.
+        at: Timestamp,
+        /// How long it was away (s), from the matching [`LinkEvent::Disconnected`].
+        down_s: f64,
+    },
+}
+
+/// What a link has seen since it was opened. Bad lines are counted here, never fatal.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkCounters {
+    /// Samples accepted and queued.
+    pub received: u64,
+    /// Lines that were not the protocol at all: noise, fragments, wrong field counts, bad
+    /// numbers, over-long lines, a partial line cut by a disconnect.
+    pub garbage: u64,
+    /// Sentences whose checksum did not match.
+    pub bad_checksum: u64,
+    /// Lines with a NaN or infinite channel (dropped).
+    pub non_finite: u64,
+    /// Sentences from another array id (dropped).
+    pub wrong_id: u64,
+    /// Forward jumps in the sequence number.
+    pub seq_gaps: u64,
+    /// Samples missing in those jumps (including any lost while disconnected).
+    pub missing: u64,
+    /// Backward jumps in the sequence number (the firmware restarted).
+    pub seq_resets: u64,
+    /// Samples thrown away because nobody drained the queue (see
+    /// [`SerialArrayOptions::queue_limit`]).
+    pub overflow: u64,
+    /// Times the device went away.
+    pub disconnects: u64,
+    /// Times it came back.
+    pub reconnects: u64,
+}
+
 /// One sensor array's stream.
 pub trait ArrayLink {
     /// The array's id.
@@ -86,6 +149,17 @@ pub trait ArrayLink {
 
     /// Every sample received since the last call, oldest first.
     fn poll(&mut self) -> Result<Vec<Sample>, RigError>;
+
+    /// Connection events since the last call, oldest first. Links that cannot drop (the twin)
+    /// have none.
+    fn take_events(&mut self) -> Vec<LinkEvent> {
+        Vec::new()
+    }
+
+    /// What the link has counted so far (zeros for links that count nothing).
+    fn counters(&self) -> LinkCounters {
+        LinkCounters::default()
+    }
 }
 
 /// The exhaust fan.
