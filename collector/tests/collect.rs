@@ -358,3 +358,126 @@ fn a_stop_parks_the_arm_and_a_resume_runs_the_trial_again() {
     let hash = session::file_hash(&out.join("recordings/d01-s02.mcap")).unwrap();
     assert_eq!(states["d01-s02"].blake3.as_deref(), Some(hash.as_str()));
 }
+
+/// A simulated array link that goes away for 2 s after `after` polls and then comes back,
+/// the way `SerialArrayLink` reports a Bluetooth drop.
+struct Flaky {
+    inner: Box<dyn scensory_collector::rig::ArrayLink>,
+    polls: u32,
+    after: u32,
+    events: Vec<scensory_collector::rig::LinkEvent>,
+    clock: scensory_collector::clock::SimClock,
+}
+
+impl scensory_collector::rig::ArrayLink for Flaky {
+    fn array_id(&self) -> u8 {
+        self.inner.array_id()
+    }
+
+    fn poll(
+        &mut self,
+    ) -> Result<Vec<scensory_collector::rig::Sample>, scensory_collector::rig::RigError> {
+        use scensory_collector::clock::Clock;
+        use scensory_collector::rig::LinkEvent;
+        self.polls += 1;
+        let samples = self.inner.poll()?;
+        let now = self.clock.now();
+        if self.polls == self.after {
+            self.events.push(LinkEvent::Disconnected {
+                at: now,
+                reason: "rfcomm0: read error: Broken pipe".into(),
+            });
+        }
+        if self.polls == self.after + 20 {
+            self.events.push(LinkEvent::Reconnected {
+                at: now,
+                down_s: 2.0,
+            });
+        }
+        // Lost while away.
+        let away = (self.after..self.after + 20).contains(&self.polls);
+        Ok(if away { Vec::new() } else { samples })
+    }
+
+    fn take_events(&mut self) -> Vec<scensory_collector::rig::LinkEvent> {
+        std::mem::take(&mut self.events)
+    }
+}
+
+#[test]
+fn a_dropped_link_is_recorded_with_the_gap_it_left() {
+    use scensory_collector::clock::SimClock;
+    use scensory_collector::engine::Devices;
+    use scensory_collector::rig::ArrayLink;
+    use scensory_collector::sim::SimRig;
+    let dir = tempfile::tempdir().unwrap();
+    let c = campaign(dir.path(), 1, GATE, PURGE);
+    let plan = campaign::plan(&c).unwrap();
+    let clock = SimClock::new(plan.days[0].start);
+    let sim = SimRig::new(&c.rig, c.sim.clone(), c.seed, clock.clone()).unwrap();
+    let mut arrays: Vec<Box<dyn ArrayLink>> = Vec::new();
+    for l in sim.arrays().unwrap() {
+        if l.array_id() == 2 {
+            arrays.push(Box::new(Flaky {
+                inner: Box::new(l),
+                polls: 0,
+                // Well into the purge, before the gate is evaluated.
+                after: 300,
+                events: Vec::new(),
+                clock: clock.clone(),
+            }));
+        } else {
+            arrays.push(Box::new(l));
+        }
+    }
+    let mut devices = Devices {
+        arm: Box::new(sim.arm()),
+        arrays,
+        fan: Box::new(sim.fan()),
+        operator: Box::new(sim.operator()),
+    };
+    devices.arm.set_torque(true).unwrap();
+    let out = dir.path().join("run");
+    let stop = AtomicBool::new(false);
+    let summary = session::collect(
+        &c,
+        &plan,
+        &out,
+        Backend::Devices {
+            devices,
+            clock: &clock,
+        },
+        Options::default(),
+        &stop,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(summary.completed.len(), 1, "{summary:?}");
+    let file = out
+        .join("recordings")
+        .join(format!("{}.mcap", plan.trials[0].id));
+    let rec = Recording::read(&file).unwrap();
+    let kinds: Vec<(&str, String)> = rec
+        .events
+        .iter()
+        .filter(|(_, e)| e.kind.starts_with("link_") || e.kind == "gap")
+        .map(|(_, e)| (e.kind.as_str(), e.detail.clone()))
+        .collect();
+    assert_eq!(kinds.len(), 3, "{kinds:?}");
+    assert_eq!(kinds[0].0, "link_down");
+    assert!(kinds[0].1.contains("\"array\":2") && kinds[0].1.contains("Broken pipe"));
+    // The gap shows in the sequence numbers when samples come again, then the return.
+    assert_eq!(kinds[1].0, "gap");
+    assert!(
+        kinds[1].1.contains("\"array\":2") && kinds[1].1.contains("\"lost\":20"),
+        "{kinds:?}"
+    );
+    assert_eq!(kinds[2].0, "link_up");
+    assert!(kinds[2].1.contains("\"down_s\":2.0"), "{kinds:?}");
+    // And `campaign status` shows it in the trial's QC.
+    let status = session::status(&out).unwrap();
+    let qc = status.trials[0].qc.as_ref().unwrap();
+    let a2 = qc.arrays.iter().find(|a| a.id == 2).unwrap();
+    assert_eq!((a2.gaps, a2.missing), (1, 20), "{a2:?}");
+    assert!(qc.arrays.iter().filter(|a| a.id != 2).all(|a| a.gaps == 0));
+}

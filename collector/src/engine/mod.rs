@@ -3,8 +3,8 @@
 //!
 //! The engine ticks at the arrays' 10 Hz: every tick drains the array links, reads the arm,
 //! records samples, joint states and the dish pose from forward kinematics, feeds the baseline
-//! gate and QC, and checks the stop flag. Every phase boundary, waypoint, operator action, gap and
-//! fault is a `TrialEvent` in the recording. A stop (Ctrl-C) or a device fault halts motion, parks
+//! gate and QC, and checks the stop flag. Every phase boundary, waypoint, operator action, gap,
+//! link drop and return, and fault is a `TrialEvent` in the recording. A stop (Ctrl-C) or a device fault halts motion, parks
 //! the arm along a clear route and leaves the fan in its safe state. Progress goes to a callback;
 //! the engine never prints. Files and the journal are the session's business
 //! ([`crate::session`]).
@@ -14,7 +14,7 @@ pub mod qc;
 
 use crate::campaign::{Campaign, OnTimeout, PlannedTrial};
 use crate::clock::Clock;
-use crate::rig::{Arm, ArmState, ArrayLink, Fan, LoadRequest, Operator, RigError};
+use crate::rig::{Arm, ArmState, ArrayLink, Fan, LinkEvent, LoadRequest, Operator, RigError};
 use crate::{CollectorError, Result};
 use gate::{Gate, GateStatus, Reference};
 use qc::Qc;
@@ -519,6 +519,24 @@ impl<'a> Engine<'a> {
                 if let Some(g) = run.gate.as_mut() {
                     g.push(s.array_id, s.stamp, &s.values);
                 }
+            }
+            // A dropped link (Bluetooth) and its return, as the link saw them.
+            let array = link.array_id();
+            for e in link.take_events() {
+                let (at, kind, detail) = match e {
+                    LinkEvent::Disconnected { at, reason } => (
+                        at,
+                        "link_down",
+                        serde_json::json!({ "array": array, "reason": reason }),
+                    ),
+                    LinkEvent::Reconnected { at, down_s } => (
+                        at,
+                        "link_up",
+                        serde_json::json!({ "array": array, "down_s": down_s }),
+                    ),
+                };
+                run.rec
+                    .event(at, &event(at, &run.id, kind, run.phase, -1, detail))?;
             }
         }
         let state = self.devices.arm.state()?;
