@@ -67,9 +67,15 @@ pub enum Command {
     /// recordings/aborted/); `--resume` then continues at the exact trial, as it does after a
     /// crash. Exit code 4 when the run stopped or aborted before the campaign was done.
     ///
-    /// The real rig's drivers are not built yet: run with --sim (the simulated testbed).
+    /// Without --sim it drives the real rig through the rig file's [hardware] section: the
+    /// WidowX on its servo bus, one serial link per array, the fan relay; the operator is
+    /// prompted to mount and remove each sample (press Enter when done). Rehearse with the
+    /// emulators: `scensory emulate rig --links /tmp/scensory-rig` in another terminal, then
+    /// collect examples/campaign-emulated.toml (its rig, examples/rig-emulated.toml, points
+    /// there). A link that drops is reconnected and the gap recorded.
     ///
     /// Examples:
+    ///   scensory collect examples/campaign-emulated.toml --out runs/rehearsal
     ///   scensory collect examples/campaign-sim.toml --out runs/demo --sim --unattended
     ///   scensory collect examples/campaign-sim.toml --out runs/demo --sim --speed 60
     ///   scensory collect examples/campaign-sim.toml --out runs/demo --sim --resume
@@ -90,6 +96,134 @@ pub enum Command {
     /// Example: cargo run --release -- demo --out demo-campaign
     #[command(verbatim_doc_comment)]
     Demo(DemoArgs),
+    /// Byte-level emulators of the rig's devices on pseudo-terminals, to rehearse without
+    /// hardware
+    ///
+    /// Each prints the device path it created and runs until Ctrl-C. Point a rig file's
+    /// [hardware] section at the paths (examples/rig-emulated.toml points at /tmp/scensory-rig/).
+    ///
+    /// Examples:
+    ///   scensory emulate rig --links /tmp/scensory-rig
+    ///   scensory emulate array --id 3 --link /tmp/rfcomm3 --drop-after 20 --garbage-rate 0.01
+    ///   scensory emulate servos --link /tmp/ttyDXL --overload 4
+    #[command(subcommand, verbatim_doc_comment)]
+    Emulate(EmulateCommand),
+    /// The real rig: bring-up checks.
+    #[command(subcommand)]
+    Rig(RigCommand),
+}
+
+/// Emulators.
+#[derive(Debug, Subcommand)]
+pub enum EmulateCommand {
+    /// A WidowX 200 servo bus (Protocol 2.0): control tables, time-based profiles that move the
+    /// joints over time, and an injectable hardware error.
+    Servos(EmulateServosArgs),
+    /// One sensor array streaming `$SCN` sentences at 10 Hz, in real time, from the simulated
+    /// testbed (clean air).
+    Array(EmulateArrayArgs),
+    /// A whole rig: the servo bus at DIR/ttyDXL, every array at DIR/array0..., a serial fan
+    /// relay at DIR/fan.
+    Rig(EmulateRigArgs),
+}
+
+/// `emulate servos` arguments.
+#[derive(Debug, Args)]
+pub struct EmulateServosArgs {
+    /// A stable name for the device (a symlink to the pseudo-terminal).
+    #[arg(long, value_name = "PATH")]
+    pub link: Option<PathBuf>,
+    /// Servo IDs that overload at their first goal position (Hardware Error Status bit 5).
+    #[arg(long, value_name = "ID", value_delimiter = ',')]
+    pub overload: Vec<u8>,
+    /// Servo IDs that never answer (unplugged).
+    #[arg(long, value_name = "ID", value_delimiter = ',')]
+    pub missing: Vec<u8>,
+}
+
+/// How emulated arrays misbehave.
+#[derive(Debug, Args)]
+pub struct ArrayFaultArgs {
+    /// Drop off (as a Bluetooth link does) after this many seconds connected, and again after
+    /// every return.
+    #[arg(long, value_name = "S", value_parser = positive)]
+    pub drop_after: Option<f64>,
+    /// Seconds away after a drop.
+    #[arg(long, value_name = "S", value_parser = positive, default_value_t = 2.0)]
+    pub away_for: f64,
+    /// Share of lines sent corrupted (half bad checksums, half garbage), 0..=1.
+    #[arg(long, value_name = "P", value_parser = fraction, default_value_t = 0.0)]
+    pub garbage_rate: f64,
+    /// Seeds the simulated readings and the corruption.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// `emulate array` arguments.
+#[derive(Debug, Args)]
+pub struct EmulateArrayArgs {
+    /// Which of the rig's arrays it plays.
+    #[arg(long, value_name = "N")]
+    pub id: u8,
+    /// A stable name for the device (default /tmp/scensory-array<N>).
+    #[arg(long, value_name = "PATH")]
+    pub link: Option<PathBuf>,
+    /// Faults.
+    #[command(flatten)]
+    pub faults: ArrayFaultArgs,
+    /// The rig (array placement).
+    #[command(flatten)]
+    pub rig: RigArg,
+}
+
+/// `emulate rig` arguments.
+#[derive(Debug, Args)]
+pub struct EmulateRigArgs {
+    /// The folder of device names (created): ttyDXL, array0..array5, fan.
+    #[arg(long, value_name = "DIR")]
+    pub links: PathBuf,
+    /// Arrays not to start (to rehearse an absent one).
+    #[arg(long, value_name = "ID", value_delimiter = ',')]
+    pub without: Vec<u8>,
+    /// Faults of every array.
+    #[command(flatten)]
+    pub faults: ArrayFaultArgs,
+    /// The rig (array placement).
+    #[command(flatten)]
+    pub rig: RigArg,
+    /// Print the device paths as JSON (one line) once everything is up.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Real rig commands.
+#[derive(Debug, Subcommand)]
+pub enum RigCommand {
+    /// The technician's bring-up check: ping and identify every servo, bring the arm up and
+    /// read its joints, read every array for 5 s (rate, value ranges, bad lines), switch the fan
+    /// on and off
+    ///
+    /// One line per item with PASS or FAIL; exit code 5 when any item fails.
+    ///
+    /// Examples:
+    ///   scensory rig check examples/rig-emulated.toml
+    ///   scensory rig check /etc/scensory/rig.toml --json
+    #[command(verbatim_doc_comment)]
+    Check(RigCheckArgs),
+}
+
+/// `rig check` arguments.
+#[derive(Debug, Args)]
+pub struct RigCheckArgs {
+    /// The rig file (TOML) with its [hardware] section.
+    #[arg(value_name = "RIG")]
+    pub rig: PathBuf,
+    /// Seconds of array data to read.
+    #[arg(long, value_name = "S", value_parser = positive, default_value_t = 5.0)]
+    pub read_s: f64,
+    /// Print the items as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `plan` arguments.

@@ -595,7 +595,7 @@ fn demo_twice_gives_byte_identical_recordings() {
 }
 
 #[test]
-fn collect_without_sim_says_the_drivers_are_missing() {
+fn collect_without_sim_needs_the_rig_files_hardware_section() {
     let dir = tempfile::tempdir().unwrap();
     let campaign = example("campaign-sim.toml");
     let o = scensory(&[
@@ -605,5 +605,15 @@ fn collect_without_sim_says_the_drivers_are_missing() {
         dir.path().join("x").to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(text(&o.stderr).contains("--sim"));
+    let err = text(&o.stderr);
+    assert!(err.contains("rig.toml: 1 problem"), "{err}");
+    assert!(
+        err.contains("hardware: the rig file has no [hardware] section"),
+        "{err}"
+    );
+    assert!(err.contains("--sim"), "{err}");
+    assert!(
+        !dir.path().join("x").exists(),
+        "nothing is created before the rig opens"
+    );
 }

@@ -22,6 +22,10 @@ struct RawRig {
     board: RawBoard,
     #[serde(default)]
     arrays: Vec<RawArray>,
+    /// The drivers' ports and backends: parsed and checked by `scensory_collector::rig::hardware`,
+    /// which owns the drivers; the geometry has no use for it.
+    #[serde(default, rename = "hardware")]
+    _hardware: Option<toml::Table>,
 }
 
 #[derive(Debug, Deserialize)]

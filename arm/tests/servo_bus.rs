@@ -171,6 +171,40 @@ fn a_missing_motor_at_bring_up_is_named() {
 }
 
 #[test]
+fn identify_pings_every_servo_and_names_the_silent_one_without_writing() {
+    let (driver_end, servo_end) = SerialPort::pair().expect("a pseudo-terminal pair");
+    let mut faults = Faults::default();
+    faults.missing.insert(6);
+    let emu = EmulatorHandle::spawn(Emulator::wx200().with_faults(faults), servo_end);
+    let settings = BusSettings {
+        reply_timeout: Duration::from_millis(400),
+        ping_attempts: 1,
+        ..BusSettings::default()
+    };
+    let found = WidowX::identify_on(driver_end, settings).unwrap();
+    assert_eq!(found.len(), WX200_SERVOS.len());
+    for id in &found {
+        match (id.id, &id.found) {
+            (6, Err(e)) => assert!(
+                e.to_string()
+                    .contains("motor 6 (wrist_rotate) did not answer"),
+                "{e}"
+            ),
+            (6, Ok(m)) => panic!("the silent servo answered with model {m}"),
+            (_, Ok(m)) => assert_eq!(*m, id.expected.number(), "servo {}", id.id),
+            (_, Err(e)) => panic!("servo {}: {e}", id.id),
+        }
+    }
+    // Nothing was written: torque is still off everywhere, return delay still the factory's.
+    for spec in &WX200_SERVOS {
+        if spec.id != 6 {
+            assert_eq!(register(&emu, spec.id, addr::TORQUE_ENABLE, 1), 0);
+            assert_eq!(register(&emu, spec.id, addr::RETURN_DELAY_TIME, 1), 250);
+        }
+    }
+}
+
+#[test]
 fn a_motor_lost_after_bring_up_is_named_by_state() {
     let (emu, mut arm) = brought_up();
     // dynamixel2's sync_read would drop it (and the motors after it) without a word.

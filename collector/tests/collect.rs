@@ -404,15 +404,13 @@ impl scensory_collector::rig::ArrayLink for Flaky {
     }
 }
 
-#[test]
-fn a_dropped_link_is_recorded_with_the_gap_it_left() {
+/// Runs one trial of `c` with array 2's link dropping for 2 s during the purge.
+fn run_with_a_dropped_link(c: &Campaign, out: &Path) -> (CampaignPlan, Summary) {
     use scensory_collector::clock::SimClock;
     use scensory_collector::engine::Devices;
     use scensory_collector::rig::ArrayLink;
     use scensory_collector::sim::SimRig;
-    let dir = tempfile::tempdir().unwrap();
-    let c = campaign(dir.path(), 1, GATE, PURGE);
-    let plan = campaign::plan(&c).unwrap();
+    let plan = campaign::plan(c).unwrap();
     let clock = SimClock::new(plan.days[0].start);
     let sim = SimRig::new(&c.rig, c.sim.clone(), c.seed, clock.clone()).unwrap();
     let mut arrays: Vec<Box<dyn ArrayLink>> = Vec::new();
@@ -437,12 +435,11 @@ fn a_dropped_link_is_recorded_with_the_gap_it_left() {
         operator: Box::new(sim.operator()),
     };
     devices.arm.set_torque(true).unwrap();
-    let out = dir.path().join("run");
     let stop = AtomicBool::new(false);
     let summary = session::collect(
-        &c,
+        c,
         &plan,
-        &out,
+        out,
         Backend::Devices {
             devices,
             clock: &clock,
@@ -452,6 +449,15 @@ fn a_dropped_link_is_recorded_with_the_gap_it_left() {
         &mut |_| {},
     )
     .unwrap();
+    (plan, summary)
+}
+
+#[test]
+fn a_dropped_link_is_recorded_with_the_gap_it_left() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = campaign(dir.path(), 1, GATE, PURGE);
+    let out = dir.path().join("run");
+    let (plan, summary) = run_with_a_dropped_link(&c, &out);
     assert_eq!(summary.completed.len(), 1, "{summary:?}");
     let file = out
         .join("recordings")
@@ -480,4 +486,41 @@ fn a_dropped_link_is_recorded_with_the_gap_it_left() {
     let a2 = qc.arrays.iter().find(|a| a.id == 2).unwrap();
     assert_eq!((a2.gaps, a2.missing), (1, 20), "{a2:?}");
     assert!(qc.arrays.iter().filter(|a| a.id != 2).all(|a| a.gaps == 0));
+}
+
+#[test]
+fn the_gap_policy_stops_a_trial_whose_link_stays_down_too_long() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = campaign(dir.path(), 1, GATE, PURGE);
+    // The link is away 2 s; the policy allows 1.
+    c.trial.max_link_loss_s = Some(1.0);
+    let out = dir.path().join("run");
+    let (plan, summary) = run_with_a_dropped_link(&c, &out);
+    assert_eq!(summary.ended, Ended::Stopped, "{summary:?}");
+    assert!(summary.completed.is_empty());
+    let reason = summary.reason.as_deref().unwrap_or_default();
+    assert!(
+        reason.contains("array 2's link has been down for 1.")
+            && reason.contains("trial.max_link_loss_s (1 s)"),
+        "{reason}"
+    );
+    // The trial is left to run again on resume, its partial recording kept aside.
+    let status = session::status(&out).unwrap();
+    assert_eq!(status.trials[0].id, plan.trials[0].id);
+    assert_ne!(
+        status.trials[0].state, "completed",
+        "{:?}",
+        status.trials[0]
+    );
+
+    // A policy that is not a positive number is named.
+    let text = std::fs::read_to_string(dir.path().join("campaign.toml"))
+        .unwrap()
+        .replace("seed = 3\n", "seed = 3\nmax_link_loss_s = -1.0\n");
+    let e = Campaign::from_toml(&text, &dir.path().join("campaign.toml")).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("trial.max_link_loss_s: must be a positive number, got -1"),
+        "{e}"
+    );
 }

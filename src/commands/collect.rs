@@ -5,13 +5,16 @@ use super::plan::{duration, load_and_plan};
 use crate::Outcome;
 use crate::cli::CollectArgs;
 use crate::output::json;
-use anyhow::{Result, bail};
+use anyhow::{Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use scensory_collector::campaign::{Campaign, CampaignPlan};
+use scensory_collector::clock::SystemClock;
 use scensory_collector::engine::Progress;
+use scensory_collector::rig::{Hardware, PromptedOperator};
 use scensory_collector::session::{self, Backend, Ended, Options, SessionEvent, Summary};
 use std::io::{BufRead, IsTerminal};
 use std::path::Path;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Raised by Ctrl-C; the engine polls it every tick.
@@ -213,27 +216,62 @@ pub(super) fn outcome(summary: &Summary) -> Outcome {
     }
 }
 
+/// Runs `plan` on the real rig (the rig file's `[hardware]`) into `out`, in real time.
+fn run_real(
+    campaign: &Campaign,
+    plan: &CampaignPlan,
+    out: &Path,
+    options: Options,
+    attended: bool,
+) -> Result<Summary> {
+    let hardware = Hardware::from_rig_toml(&campaign.rig_toml, &campaign.rig_file, &campaign.rig)?;
+    let clock = SystemClock;
+    eprintln!(
+        "opening the rig: servo bus {}, {} arrays, fan",
+        hardware.servos.port.display(),
+        hardware.arrays.len()
+    );
+    let devices = hardware
+        .open(Arc::new(SystemClock), Box::new(PromptedOperator))
+        .context("opening the rig's devices")?;
+    let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
+    let mut view = View::new(attended);
+    let result = session::collect(
+        campaign,
+        plan,
+        out,
+        Backend::Devices {
+            devices,
+            clock: &clock,
+        },
+        options,
+        &STOP,
+        &mut |e| view.on(e),
+    );
+    view.finish();
+    Ok(result?)
+}
+
 pub fn run(args: CollectArgs) -> Result<Outcome> {
-    if !args.sim {
-        bail!(
-            "the real rig's drivers (servo bus, array links, fan relay) are not built yet; \
-             run with --sim to collect on the simulated testbed"
-        );
-    }
     let Some((campaign, plan)) = load_and_plan(&args.campaign)? else {
         return Ok(Outcome::Refused);
     };
-    let summary = run_simulated(
-        &campaign,
-        &plan,
-        &args.out,
-        args.speed,
-        Options {
-            resume: args.resume,
-            day: args.day,
-        },
-        !args.unattended,
-    )?;
+    let options = Options {
+        resume: args.resume,
+        day: args.day,
+    };
+    let summary = if args.sim {
+        run_simulated(
+            &campaign,
+            &plan,
+            &args.out,
+            args.speed,
+            options,
+            !args.unattended,
+        )?
+    } else {
+        run_real(&campaign, &plan, &args.out, options, !args.unattended)?
+    };
     if args.json {
         json(&summary)?;
     } else {
@@ -259,7 +297,9 @@ pub(super) fn print_summary(s: &Summary) {
         println!("reason: {r}");
     }
     if s.remaining > 0 {
-        println!("continue with: scensory collect CAMPAIGN --out DIR --sim --resume");
+        println!(
+            "continue with: scensory collect CAMPAIGN --out DIR --resume (and --sim if simulated)"
+        );
     }
     println!("recordings: {}", s.recordings.display());
 }

@@ -5,7 +5,9 @@ mod campaign;
 mod collect;
 mod dataset;
 mod demo;
+mod emulate;
 mod plan;
+mod rig;
 mod sim;
 mod waypoints;
 
@@ -29,6 +31,8 @@ pub fn run(cli: Cli) -> Result<Outcome> {
         Command::Campaign(cmd) => campaign::run(cmd),
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Demo(args) => demo::run(args),
+        Command::Emulate(cmd) => emulate::run(cmd),
+        Command::Rig(cmd) => rig::run(cmd),
     }
 }
 

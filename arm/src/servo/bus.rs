@@ -144,10 +144,26 @@ enum Slot {
 /// 1 Mbps, rounded up.
 pub const REPLY_TIMEOUT: Duration = Duration::from_millis(35);
 
+/// `dynamixel2`'s bus with its read and write buffers.
+type DxlBus = Bus<Vec<u8>, Vec<u8>>;
+
+/// One servo as a ping found it ([`WidowX::identify`]).
+#[derive(Debug)]
+pub struct Identity {
+    /// Motor ID.
+    pub id: u8,
+    /// Joint (or servo) name.
+    pub joint: &'static str,
+    /// The model the WidowX 200 puts at this ID.
+    pub expected: control::Model,
+    /// The model number it answered with, or why it did not (a wrong model is an error too).
+    pub found: Result<u16>,
+}
+
 /// The WidowX 200 on its servo bus, brought up and ready to move.
 #[derive(Debug)]
 pub struct WidowX {
-    bus: Bus<Vec<u8>, Vec<u8>>,
+    bus: DxlBus,
     /// A clone of the bus's port: every status reply is read from it (see the module docs).
     raw: SerialPort,
     limits: [JointLimit; 5],
@@ -172,7 +188,13 @@ impl WidowX {
     }
 
     /// Brings the arm up on an opened port (set to 1 Mbps first; a pseudo-terminal in tests).
-    pub fn from_port(mut port: SerialPort, settings: BusSettings) -> Result<WidowX> {
+    pub fn from_port(port: SerialPort, settings: BusSettings) -> Result<WidowX> {
+        let (bus, raw) = Self::bus_of(port)?;
+        Self::bring_up(bus, raw, settings)
+    }
+
+    /// The bus over `port` at 1 Mbps, and the clone every reply is read from.
+    fn bus_of(mut port: SerialPort) -> Result<(DxlBus, SerialPort)> {
         let port_error = |error| ServoError::Port {
             port: "serial port".into(),
             error,
@@ -185,7 +207,34 @@ impl WidowX {
             port: "serial port".into(),
             error: std::io::Error::other(e.to_string()),
         })?;
-        Self::bring_up(bus, raw, settings)
+        Ok((bus, raw))
+    }
+
+    /// Pings every servo of the WidowX 200 on the port at `path` and checks its model, writing
+    /// nothing: the first step of a technician's bring-up check. Only opening the port can fail;
+    /// each servo's own problem is in its [`Identity::found`].
+    pub fn identify(path: impl AsRef<Path>, settings: BusSettings) -> Result<Vec<Identity>> {
+        let path = path.as_ref();
+        let port = SerialPort::open(path, Self::BAUD_RATE).map_err(|error| ServoError::Port {
+            port: path.display().to_string(),
+            error,
+        })?;
+        Self::identify_on(port, settings)
+    }
+
+    /// [`WidowX::identify`] on an opened port (set to 1 Mbps first).
+    pub fn identify_on(port: SerialPort, settings: BusSettings) -> Result<Vec<Identity>> {
+        let (bus, raw) = Self::bus_of(port)?;
+        let mut arm = Self::unconfigured(bus, raw, settings)?;
+        Ok(WX200_SERVOS
+            .iter()
+            .map(|spec| Identity {
+                id: spec.id,
+                joint: spec.name,
+                expected: spec.model,
+                found: arm.ping_checked(spec).map(|()| spec.model.number()),
+            })
+            .collect())
     }
 
     /// Whether torque is on on every servo (as far as this driver switched it).
@@ -203,24 +252,11 @@ impl WidowX {
     // --------------------------------------------------------------------------------------
 
     fn bring_up(
-        bus: Bus<Vec<u8>, Vec<u8>>,
+        bus: DxlBus,
         raw: SerialPort,
         settings: BusSettings,
     ) -> Result<WidowX> {
-        let model = ArmModel::wx200([0.0; 3])?;
-        let limits = *model.limits();
-        let mut tick_limits = [(0, 4095); 5];
-        for (t, l) in tick_limits.iter_mut().zip(&limits) {
-            *t = position_limit_ticks(l);
-        }
-        let mut arm = WidowX {
-            bus,
-            raw,
-            limits,
-            tick_limits,
-            settings,
-            torque_on: false,
-        };
+        let mut arm = Self::unconfigured(bus, raw, settings)?;
         for spec in &WX200_SERVOS {
             arm.ping_checked(spec)?;
         }
@@ -236,6 +272,28 @@ impl WidowX {
         }
         arm.set_torque_all(true)?;
         Ok(arm)
+    }
+
+    /// The driver on a bus nothing has been written to yet.
+    fn unconfigured(
+        bus: DxlBus,
+        raw: SerialPort,
+        settings: BusSettings,
+    ) -> Result<WidowX> {
+        let model = ArmModel::wx200([0.0; 3])?;
+        let limits = *model.limits();
+        let mut tick_limits = [(0, 4095); 5];
+        for (t, l) in tick_limits.iter_mut().zip(&limits) {
+            *t = position_limit_ticks(l);
+        }
+        Ok(WidowX {
+            bus,
+            raw,
+            limits,
+            tick_limits,
+            settings,
+            torque_on: false,
+        })
     }
 
     fn ping_checked(&mut self, spec: &ServoSpec) -> Result<()> {

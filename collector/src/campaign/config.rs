@@ -143,6 +143,7 @@ struct RawTrial {
     velocity_fraction: Option<f64>,
     accel_rad_s2: Option<f64>,
     min_move_s: Option<f64>,
+    max_link_loss_s: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -350,6 +351,9 @@ pub struct TrialTemplate {
     pub seed: u64,
     /// Move timing in effect (the rig's `[arm]` values with the trial's overrides).
     pub motion: MotionSettings,
+    /// The gap policy: an array link down longer than this (s) stops the trial as a device
+    /// fault (rerun on resume). `None`: the gap is recorded and the trial goes on.
+    pub max_link_loss_s: Option<f64>,
 }
 
 /// Purge rules.
@@ -557,6 +561,10 @@ impl Campaign {
         let before = c.problems.len();
         let (generator, dwell_s) = check_trial(&mut c, &raw.trial, rig.as_ref().map(|r| &r.0));
         let motion = check_motion(&mut c, &raw.trial, rig.as_ref().map(|r| &r.0));
+        let max_link_loss_s = raw
+            .trial
+            .max_link_loss_s
+            .map(|v| c.positive("trial.max_link_loss_s", v));
         if let (Generator::List { points }, Some((rig, _)), true) =
             (&generator, &rig, c.problems.len() == before)
         {
@@ -616,6 +624,7 @@ impl Campaign {
                 dwell_s,
                 seed: trial_seed,
                 motion,
+                max_link_loss_s,
             },
             purge,
             baseline,

@@ -209,6 +209,8 @@ struct TrialRun<'r> {
     mounted: bool,
     /// While parking after a stop, the stop flag no longer interrupts.
     stoppable: bool,
+    /// Arrays whose link is down, since when.
+    links_down: Vec<(u8, Timestamp)>,
 }
 
 /// The run engine over one rig.
@@ -298,6 +300,7 @@ impl<'a> Engine<'a> {
             arm: None,
             mounted: false,
             stoppable: true,
+            links_down: Vec::new(),
         };
         let start = now;
         let result = self.phases(&mut run, trial, reference);
@@ -524,21 +527,29 @@ impl<'a> Engine<'a> {
             let array = link.array_id();
             for e in link.take_events() {
                 let (at, kind, detail) = match e {
-                    LinkEvent::Disconnected { at, reason } => (
-                        at,
-                        "link_down",
-                        serde_json::json!({ "array": array, "reason": reason }),
-                    ),
-                    LinkEvent::Reconnected { at, down_s } => (
-                        at,
-                        "link_up",
-                        serde_json::json!({ "array": array, "down_s": down_s }),
-                    ),
+                    LinkEvent::Disconnected { at, reason } => {
+                        run.links_down.retain(|(id, _)| *id != array);
+                        run.links_down.push((array, at));
+                        (
+                            at,
+                            "link_down",
+                            serde_json::json!({ "array": array, "reason": reason }),
+                        )
+                    }
+                    LinkEvent::Reconnected { at, down_s } => {
+                        run.links_down.retain(|(id, _)| *id != array);
+                        (
+                            at,
+                            "link_up",
+                            serde_json::json!({ "array": array, "down_s": down_s }),
+                        )
+                    }
                 };
                 run.rec
                     .event(at, &event(at, &run.id, kind, run.phase, -1, detail))?;
             }
         }
+        self.apply_gap_policy(run)?;
         let state = self.devices.arm.state()?;
         run.rec.joint_state(
             state.stamp,
@@ -661,6 +672,29 @@ impl<'a> Engine<'a> {
             -1,
             serde_json::json!({ "seconds": seconds }),
         )
+    }
+
+    /// The trial's gap policy (`trial.max_link_loss_s`): a link down too long stops the trial.
+    fn apply_gap_policy(&mut self, run: &TrialRun<'_>) -> Step {
+        let Some(max_s) = self.campaign.trial.max_link_loss_s else {
+            return Ok(());
+        };
+        if !run.stoppable {
+            return Ok(());
+        }
+        let now = self.clock.now();
+        match run
+            .links_down
+            .iter()
+            .find(|(_, since)| now.seconds_since(*since) > max_s)
+        {
+            Some((array, since)) => Err(Halt::Fault(format!(
+                "array {array}'s link has been down for {:.1} s, longer than \
+                 trial.max_link_loss_s ({max_s} s)",
+                now.seconds_since(*since)
+            ))),
+            None => Ok(()),
+        }
     }
 
     fn ask(&mut self, run: &mut TrialRun<'_>, action: &str, prompt: &str) -> Step {

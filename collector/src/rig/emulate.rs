@@ -1,6 +1,8 @@
 //! Byte-level emulators to rehearse with (DESIGN section 4): a fake array streaming `$SCN`
-//! sentences and a fake fan relay, each on a pseudo-terminal ([`super::pty`]), so the real
-//! backends ([`super::SerialArrayLink`], [`super::SerialRelayFan`]) run unchanged against them.
+//! sentences, a fake fan relay and a fake WidowX 200 servo bus, each on a pseudo-terminal
+//! ([`super::pty`]), so the real backends ([`super::SerialArrayLink`], [`super::SerialRelayFan`],
+//! [`scensory_arm::servo::WidowX`]) run unchanged against them; [`RigEmulator`] starts a whole
+//! rig's worth under one folder of stable names.
 //! A lab points its rig config at the emulator's device path and sees what it would see on the
 //! bench, Bluetooth drops and line noise included.
 //!
@@ -9,7 +11,8 @@
 //! paced by the injected clock (a wall clock, for real time). It can drop off the way an HC-06
 //! does ([`ArrayEmulatorConfig::drop_after`]) and corrupt lines
 //! ([`ArrayEmulatorConfig::garbage_rate`]). [`FanRelayEmulator`] answers `FAN 1` / `FAN 0` with
-//! `OK` (or stays silent, to rehearse a dead relay) and remembers the state.
+//! `OK` (or stays silent, to rehearse a dead relay) and remembers the state. [`ServoEmulator`]
+//! serves the arm crate's Protocol 2.0 emulator ([`scensory_arm::servo::Emulator`]) on a pty.
 //!
 //! Each emulator runs in its own thread until stopped (or dropped). These are rehearsal tools,
 //! not models of a particular firmware's timing.
@@ -22,6 +25,7 @@ use crate::{CollectorError, Result};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use scensory_arm::Rig;
+use scensory_arm::servo::{Emulator, EmulatorHandle};
 use scensory_labeling::Timestamp;
 use std::io::{ErrorKind, Read, Write};
 use std::path::{Path, PathBuf};
@@ -554,4 +558,131 @@ fn relay(
         }
     }
     Ok(())
+}
+
+/// A fake WidowX 200 servo bus on a pty: the arm crate's Protocol 2.0 emulator (control tables,
+/// profiles moving the joints over time, injectable faults) served from its own thread.
+#[derive(Debug)]
+pub struct ServoEmulator {
+    /// Declared first: the serving thread stops before the pty closes.
+    handle: EmulatorHandle,
+    pty: Pty,
+}
+
+impl ServoEmulator {
+    /// Opens a pty (published at `link`, if given) and serves `emulator` on it.
+    pub fn start(emulator: Emulator, link: Option<&Path>) -> Result<Self> {
+        let pty = Pty::open(link)?;
+        let io = |error| CollectorError::Io {
+            file: pty.path().to_path_buf(),
+            error,
+        };
+        let master = pty.master().try_clone().map_err(io)?;
+        let port = serial2::SerialPort::from(std::os::fd::OwnedFd::from(master));
+        Ok(Self {
+            handle: EmulatorHandle::spawn(emulator, port),
+            pty,
+        })
+    }
+
+    /// The device path to open.
+    pub fn path(&self) -> &Path {
+        self.pty.path()
+    }
+
+    /// Runs `f` on the emulator (to inspect its tables or inject a fault).
+    pub fn with<R>(&self, f: impl FnOnce(&mut Emulator) -> R) -> R {
+        self.handle.with(f)
+    }
+}
+
+/// How a [`RigEmulator`] behaves.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RigEmulatorConfig {
+    /// The folder of stable names: `ttyDXL`, `array0`..., `fan`.
+    pub links: PathBuf,
+    /// Seeds the arrays (array `i` gets `seed + i`).
+    pub seed: u64,
+    /// The arrays' drops and corruption (the id and link are set per array).
+    pub arrays: ArrayEmulatorConfig,
+    /// Arrays not to start (to rehearse an absent one).
+    pub without: Vec<u8>,
+}
+
+impl RigEmulatorConfig {
+    /// Every device of the rig under `links`, clean air, no faults.
+    pub fn new(links: impl Into<PathBuf>) -> Self {
+        let links = links.into();
+        Self {
+            arrays: ArrayEmulatorConfig::new(0, links.join("array0")),
+            links,
+            seed: 0,
+            without: Vec::new(),
+        }
+    }
+}
+
+/// A whole emulated rig: the servo bus at `LINKS/ttyDXL`, one array per rig array at
+/// `LINKS/arrayN`, and a serial fan relay at `LINKS/fan` (what `examples/rig-emulated.toml`
+/// points at). Dropping it stops everything and removes the names.
+#[derive(Debug)]
+pub struct RigEmulator {
+    /// The servo bus.
+    pub servos: ServoEmulator,
+    /// The arrays, in rig order (absent ones left out).
+    pub arrays: Vec<ArrayEmulator>,
+    /// The fan relay.
+    pub fan: FanRelayEmulator,
+}
+
+impl RigEmulator {
+    /// Creates `config.links` if needed and starts every device. `clock` paces the arrays and
+    /// the relay (a wall clock, for real time).
+    pub fn start(rig: &Rig, config: &RigEmulatorConfig, clock: Arc<dyn Clock>) -> Result<Self> {
+        std::fs::create_dir_all(&config.links).map_err(|error| CollectorError::Io {
+            file: config.links.clone(),
+            error,
+        })?;
+        let servos = ServoEmulator::start(Emulator::wx200(), Some(&config.links.join("ttyDXL")))?;
+        let mut arrays = Vec::new();
+        for (i, a) in rig.arrays.iter().enumerate() {
+            if config.without.contains(&a.id) {
+                continue;
+            }
+            let array = ArrayEmulatorConfig {
+                array_id: a.id,
+                link: config.links.join(format!("array{}", a.id)),
+                seed: config.seed.wrapping_add(i as u64),
+                ..config.arrays.clone()
+            };
+            arrays.push(ArrayEmulator::start(rig, array, Arc::clone(&clock))?);
+        }
+        let fan = FanRelayEmulator::start(
+            FanRelayConfig {
+                link: Some(config.links.join("fan")),
+                silent: false,
+            },
+            clock,
+        )?;
+        Ok(Self {
+            servos,
+            arrays,
+            fan,
+        })
+    }
+
+    /// Every device path, as `(name, path)`.
+    pub fn paths(&self) -> Vec<(String, PathBuf)> {
+        let mut out = vec![("servos".to_string(), self.servos.path().to_path_buf())];
+        for a in &self.arrays {
+            let name = a
+                .path()
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            out.push((name, a.path().to_path_buf()));
+        }
+        out.push(("fan".to_string(), self.fan.path().to_path_buf()));
+        out
+    }
 }

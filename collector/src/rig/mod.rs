@@ -7,20 +7,27 @@
 //! samples arrive in the background and are drained by [`ArrayLink::poll`]. Waiting is the
 //! engine's business, through its clock.
 //!
-//! The real array and fan backends live in the submodules: [`line`] (the arrays' line protocol),
-//! [`serial_array`] (a link over a serial device), [`fan`] (GPIO and serial-relay fans), and for
-//! rehearsing without hardware [`pty`] (pseudo-terminals) and [`emulate`] (byte-level emulators
-//! of an array and a fan relay that the real backends can be pointed at).
+//! The real backends live in the submodules: [`line`] (the arrays' line protocol),
+//! [`serial_array`] (a link over a serial device), [`fan`] (GPIO and serial-relay fans),
+//! [`servo_arm`] (the WidowX on its servo bus), [`hardware`] (the rig file's ports, opened into
+//! the engine's devices) and [`check`] (the technician's bring-up check); for rehearsing without
+//! hardware, [`pty`] (pseudo-terminals) and [`emulate`] (byte-level emulators of an array, a fan
+//! relay, the servo bus and a whole rig, that the real backends can be pointed at).
 
+pub mod check;
 pub mod emulate;
 pub mod fan;
+pub mod hardware;
 pub mod line;
 pub mod pty;
 pub mod serial_array;
+pub mod servo_arm;
 
 pub use fan::{GpioFan, Polarity, SerialRelayFan};
+pub use hardware::Hardware;
 pub use line::{Framing, LineError, Parsed};
 pub use serial_array::{Backoff, SerialArrayLink, SerialArrayOptions};
+pub use servo_arm::ServoArm;
 
 use scensory_arm::Joints;
 use scensory_labeling::Timestamp;
@@ -180,4 +187,21 @@ pub trait Operator {
 
     /// Removes (or covers) the sample and closes the box.
     fn unload(&mut self) -> Result<(), RigError>;
+}
+
+/// The real rig's operator: a person. The engine reports each load and unload prompt through
+/// its progress callback before it calls the operator, and the front end shows the prompt and
+/// waits for the person to confirm (or, unattended, does not wait); by the time these are
+/// called the person has done it.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PromptedOperator;
+
+impl Operator for PromptedOperator {
+    fn load(&mut self, _request: &LoadRequest) -> Result<(), RigError> {
+        Ok(())
+    }
+
+    fn unload(&mut self) -> Result<(), RigError> {
+        Ok(())
+    }
 }

@@ -1,0 +1,61 @@
+//! `scensory rig check`: the technician's bring-up check of the real rig (or its emulators),
+//! as a table of items with PASS / FAIL.
+
+use crate::Outcome;
+use crate::cli::{RigCheckArgs, RigCommand};
+use crate::output::json;
+use anyhow::{Context, Result};
+use scensory_arm::Rig;
+use scensory_collector::clock::SystemClock;
+use scensory_collector::rig::Hardware;
+use scensory_collector::rig::check::{self, CheckSettings};
+use std::sync::Arc;
+
+pub fn run(cmd: RigCommand) -> Result<Outcome> {
+    match cmd {
+        RigCommand::Check(args) => check(args),
+    }
+}
+
+fn check(args: RigCheckArgs) -> Result<Outcome> {
+    let text = std::fs::read_to_string(&args.rig)
+        .with_context(|| format!("reading {}", args.rig.display()))?;
+    let rig = Rig::from_toml(&text).map_err(|e| e.in_file(&args.rig))?;
+    let hardware = Hardware::from_rig_toml(&text, &args.rig, &rig)?;
+    if !args.json {
+        eprintln!(
+            "checking {} servos, {} arrays ({} s each) and the fan",
+            scensory_arm::servo::WX200_SERVOS.len(),
+            hardware.arrays.len(),
+            args.read_s
+        );
+    }
+    let report = check::run(
+        &hardware,
+        CheckSettings {
+            read_s: args.read_s,
+        },
+        Arc::new(SystemClock),
+    );
+    if args.json {
+        json(&serde_json::json!({ "passed": report.passed(), "items": report.items }))?;
+    } else {
+        let width = report.items.iter().map(|i| i.item.len()).max().unwrap_or(4);
+        println!("{:<width$}  {:<6}  detail", "item", "result");
+        for i in &report.items {
+            let result = if i.pass { "PASS" } else { "FAIL" };
+            println!("{:<width$}  {result:<6}  {}", i.item, i.detail);
+        }
+        let failed = report.items.iter().filter(|i| !i.pass).count();
+        if failed == 0 {
+            println!("all {} items passed", report.items.len());
+        } else {
+            println!("{failed} of {} items FAILED", report.items.len());
+        }
+    }
+    Ok(if report.passed() {
+        Outcome::Done
+    } else {
+        Outcome::Failed
+    })
+}

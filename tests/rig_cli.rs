@@ -1,0 +1,303 @@
+//! The real-rig path end to end through the binary, against the shipped emulators on
+//! pseudo-terminals: `emulate rig` brings up a servo bus, six arrays and a fan relay; `rig check`
+//! passes on it and names an absent array; `collect` without `--sim` runs a short campaign on it
+//! and the recording has all six arrays, an array link that drops and returns included.
+//!
+//! These run in real time (a few tens of seconds); no timing is asserted beyond generous limits.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use scensory_dataset::recording::Recording;
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_scensory");
+
+fn scensory(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("run scensory")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn example(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples")
+        .join(name)
+}
+
+/// An emulator process, killed when dropped.
+struct Emulator(Child);
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        self.0.kill().ok();
+        self.0.wait().ok();
+    }
+}
+
+/// Starts `scensory emulate ARGS` and waits for its first line on stdout (the device paths).
+fn emulate(args: &[&str]) -> (Emulator, String) {
+    let mut child = Command::new(BIN)
+        .arg("emulate")
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start the emulator");
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    stdout.read_line(&mut line).unwrap();
+    assert!(!line.is_empty(), "the emulator printed nothing");
+    // Keep reading, so the emulator never writes into a closed pipe.
+    std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
+    (Emulator(child), line)
+}
+
+/// The example rig with its `[hardware]` pointed at `links` instead of /tmp/scensory-rig.
+fn rig_file(dir: &Path, links: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(example("rig-emulated.toml"))
+        .unwrap()
+        .replace("/tmp/scensory-rig", links.to_str().unwrap())
+        // The test machine is busy: give the emulated servos time to answer.
+        .replace("reply_timeout_ms = 200", "reply_timeout_ms = 1000");
+    let path = dir.join("rig.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn the_emulated_rig_has_the_example_rigs_geometry() {
+    let a = scensory_arm::Rig::load(&example("rig.toml")).unwrap();
+    let b = scensory_arm::Rig::load(&example("rig-emulated.toml")).unwrap();
+    assert_eq!(
+        a, b,
+        "examples/rig-emulated.toml drifted from examples/rig.toml"
+    );
+}
+
+#[test]
+fn rig_check_passes_on_the_emulators_and_names_an_absent_array() {
+    let dir = tempfile::tempdir().unwrap();
+    let links = dir.path().join("links");
+    let (_emulator, line) = emulate(&["rig", "--links", links.to_str().unwrap(), "--json"]);
+    let paths: Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(
+        paths["array3"].as_str().unwrap(),
+        links.join("array3").to_str().unwrap()
+    );
+    let rig = rig_file(dir.path(), &links);
+    let o = scensory(&[
+        "rig",
+        "check",
+        rig.to_str().unwrap(),
+        "--read-s",
+        "2",
+        "--json",
+    ]);
+    let report: Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|_| {
+        panic!("{}\n{}", text(&o.stdout), text(&o.stderr));
+    });
+    assert_eq!(o.status.code(), Some(0), "{report:#}");
+    let items = report["items"].as_array().unwrap();
+    // 7 servos, the joints, 6 arrays, the fan.
+    assert_eq!(items.len(), 15, "{report:#}");
+    assert!(items.iter().all(|i| i["pass"] == true), "{report:#}");
+
+    // Without array 3's emulator, exactly that item fails, and the table says so.
+    let other = dir.path().join("other");
+    let (_emulator, _) = emulate(&["rig", "--links", other.to_str().unwrap(), "--without", "3"]);
+    let rig = rig_file(&std::fs::canonicalize(dir.path()).unwrap(), &other);
+    let o = scensory(&["rig", "check", rig.to_str().unwrap(), "--read-s", "1"]);
+    let table = text(&o.stdout);
+    assert_eq!(o.status.code(), Some(5), "{table}\n{}", text(&o.stderr));
+    let failed: Vec<&str> = table.lines().filter(|l| l.contains(" FAIL ")).collect();
+    assert_eq!(failed.len(), 1, "{table}");
+    assert!(failed[0].starts_with("array 3 ("), "{table}");
+    assert!(failed[0].contains("array3"), "{table}");
+    assert!(table.contains("1 of 15 items FAILED"), "{table}");
+}
+
+/// One trial, two waypoints, short purge and dwell; a gate loose enough for a few seconds of
+/// clean air (the example campaign uses the paper's 30 s window).
+fn short_campaign(dir: &Path, rig: &Path) -> PathBuf {
+    let text = format!(
+        r#"
+[campaign]
+name = "real-mode"
+rig = "{}"
+seed = 5
+start_date = "2026-12-14"
+
+[[species]]
+id = "p513"
+name = "Penicillium sp. 513"
+samples = [{{ id = "p513-a" }}]
+
+[schedule]
+days = 1
+trials_per_day = 1
+start_times = ["09:00"]
+
+[trial]
+generator = "list"
+dwell_s = [1.0, 5.0]
+points = [
+    {{ p_in_bed_m = [0.95, 0.5, 0.25], dwell_s = 2.0 }},
+    {{ p_in_bed_m = [0.6, 0.55, 0.25], dwell_s = 2.0 }},
+]
+
+[purge]
+min_s = 1.0
+max_s = 60.0
+extend_s = 5.0
+
+[baseline]
+window_s = 5.0
+hold_s = 1.0
+timeout_s = 60.0
+on_timeout = "extend_purge"
+mox = {{ slope_per_min = 2.0, std = 0.05, offset = 0.5 }}
+hcho = {{ slope_per_min = 200.0, std = 15.0, offset = 30.0 }}
+
+[operator]
+load_s = 1.0
+unload_s = 1.0
+"#,
+        rig.display()
+    );
+    let path = dir.join("campaign.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn a_real_mode_campaign_on_the_emulators_records_six_arrays_and_a_dropped_link() {
+    let dir = tempfile::tempdir().unwrap();
+    let links = dir.path().join("links");
+    let (_rig, _) = emulate(&["rig", "--links", links.to_str().unwrap(), "--without", "5"]);
+    // Array 5 drops off every 6 s connected and comes back 1.5 s later, as Bluetooth does.
+    let (_array, line) = emulate(&[
+        "array",
+        "--id",
+        "5",
+        "--link",
+        links.join("array5").to_str().unwrap(),
+        "--drop-after",
+        "6",
+        "--away-for",
+        "1.5",
+        "--garbage-rate",
+        "0.05",
+    ]);
+    assert!(line.starts_with("array5 "), "{line}");
+    let rig = rig_file(dir.path(), &links);
+    let campaign = short_campaign(dir.path(), &rig);
+    let out = dir.path().join("run");
+
+    let started = Instant::now();
+    let o = scensory(&[
+        "collect",
+        campaign.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--unattended",
+        "--json",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}\n{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    assert!(started.elapsed() < Duration::from_secs(300));
+    let summary: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["ended"], "finished", "{summary:#}");
+
+    // The recording opens in the dataset reader with every array, the arm's joint states and
+    // the fan's changes.
+    let file = out.join("recordings/d01-s01.mcap");
+    let rec = Recording::read(&file).unwrap();
+    let mut ids: Vec<u8> = rec.samples.iter().map(|(_, s)| s.array_id).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    assert_eq!(ids, [0, 1, 2, 3, 4, 5]);
+    assert!(rec.joints.len() > 50, "{} joint states", rec.joints.len());
+    assert!(rec.fan.iter().any(|(_, on)| *on) && rec.fan.iter().any(|(_, on)| !*on));
+    let waypoints = rec
+        .events
+        .iter()
+        .filter(|(_, e)| e.kind == "waypoint_arrive")
+        .count();
+    assert_eq!(waypoints, 2);
+
+    // The drops are in the events, for array 5 only, each down matched by an up.
+    let link = |kind: &str| {
+        rec.events
+            .iter()
+            .filter(|(_, e)| e.kind == kind)
+            .map(|(_, e)| serde_json::from_str::<Value>(&e.detail).unwrap())
+            .collect::<Vec<_>>()
+    };
+    let (down, up) = (link("link_down"), link("link_up"));
+    assert!(!down.is_empty(), "no link_down event");
+    assert!(
+        down.iter().chain(&up).all(|d| d["array"] == 5),
+        "{down:?} {up:?}"
+    );
+    assert!(
+        up.len() + 1 >= down.len() && up.len() <= down.len(),
+        "{down:?} {up:?}"
+    );
+
+    // And `campaign status` shows array 5's gaps in the trial's QC, no one else's.
+    let o = scensory(&["campaign", "status", out.to_str().unwrap(), "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let status: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let arrays = status["trials"][0]["qc"]["arrays"].as_array().unwrap();
+    for a in arrays {
+        if a["id"] == 5 {
+            assert!(a["gaps"].as_u64().unwrap() >= 1, "{a}");
+            assert!(a["missing"].as_u64().unwrap() >= 5, "{a}");
+        } else {
+            assert_eq!(a["gaps"], 0, "{a}");
+        }
+    }
+
+    // The dataset build reads it with every array usable.
+    let store = dir.path().join("store");
+    let o = scensory(&[
+        "dataset",
+        "build",
+        "--recordings",
+        out.join("recordings").to_str().unwrap(),
+        "--store",
+        store.to_str().unwrap(),
+        "--name",
+        "real",
+        "--test-fraction",
+        "0",
+        "--json",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}\n{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    let manifest: Value = serde_json::from_str(
+        &std::fs::read_to_string(store.join("real/v0001/manifest.json")).unwrap(),
+    )
+    .unwrap();
+    let source = &manifest["sources"][0];
+    assert_eq!(
+        source["unusable_arrays"],
+        serde_json::json!({}),
+        "{source:#}"
+    );
+}
