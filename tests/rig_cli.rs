@@ -263,10 +263,18 @@ fn a_real_mode_campaign_on_the_emulators_records_six_arrays_and_a_dropped_link()
         if a["id"] == 5 {
             assert!(a["gaps"].as_u64().unwrap() >= 1, "{a}");
             assert!(a["missing"].as_u64().unwrap() >= 5, "{a}");
+            // 5 % of its lines were corrupted: counted, and the trial went on.
+            assert!(a["bad_lines"].as_u64().unwrap() >= 1, "{a}");
         } else {
-            assert_eq!(a["gaps"], 0, "{a}");
+            assert_eq!((&a["gaps"], &a["bad_lines"]), (&0.into(), &0.into()), "{a}");
         }
     }
+    let o = scensory(&["campaign", "status", out.to_str().unwrap()]);
+    let table = text(&o.stdout);
+    assert!(
+        table.contains("bad = lines the array links threw away"),
+        "{table}"
+    );
 
     // The dataset build reads it with every array usable.
     let store = dir.path().join("store");

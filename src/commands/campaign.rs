@@ -30,7 +30,7 @@ fn status(args: StatusArgs) -> Result<Outcome> {
     }
     println!();
     println!(
-        "{:<9} {:>3} {:>4}  {:<14} {:<12} {:<11} {:>3} {:>9} {:>6} {:>5} {:>6}  file / reason",
+        "{:<9} {:>3} {:>4}  {:<14} {:<12} {:<11} {:>3} {:>9} {:>6} {:>5} {:>6} {:>5}  file / reason",
         "trial",
         "day",
         "slot",
@@ -41,11 +41,13 @@ fn status(args: StatusArgs) -> Result<Outcome> {
         "recovery",
         "worst",
         "gaps",
-        "range"
+        "range",
+        "bad"
     );
     for t in &s.trials {
-        let (recovery, complete, gaps, range) = t.qc.as_ref().map_or(
+        let (recovery, complete, gaps, range, bad) = t.qc.as_ref().map_or(
             (
+                "-".to_string(),
                 "-".to_string(),
                 "-".to_string(),
                 "-".to_string(),
@@ -61,6 +63,11 @@ fn status(args: StatusArgs) -> Result<Outcome> {
                         .map(|a| a.out_of_range + a.saturated)
                         .sum::<u64>()
                         .to_string(),
+                    q.arrays
+                        .iter()
+                        .map(|a| a.bad_lines)
+                        .sum::<u64>()
+                        .to_string(),
                 )
             },
         );
@@ -70,7 +77,7 @@ fn status(args: StatusArgs) -> Result<Outcome> {
             .or_else(|| t.reason.clone())
             .unwrap_or_default();
         println!(
-            "{:<9} {:>3} {:>4}  {:<14} {:<12} {:<11} {:>3} {:>9} {:>6} {:>5} {:>6}  {note}",
+            "{:<9} {:>3} {:>4}  {:<14} {:<12} {:<11} {:>3} {:>9} {:>6} {:>5} {:>6} {:>5}  {note}",
             t.id,
             t.day,
             t.slot,
@@ -81,12 +88,13 @@ fn status(args: StatusArgs) -> Result<Outcome> {
             recovery,
             complete,
             gaps,
-            range
+            range,
+            bad
         );
     }
     println!();
     println!(
-        "worst = the least complete array's samples against 10 Hz; range = out-of-range + saturated values"
+        "worst = the least complete array's samples against 10 Hz; range = out-of-range + saturated values; bad = lines the array links threw away (garbage, bad checksums)"
     );
     Ok(Outcome::Done)
 }

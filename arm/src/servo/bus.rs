@@ -251,11 +251,7 @@ impl WidowX {
     // Bring-up
     // --------------------------------------------------------------------------------------
 
-    fn bring_up(
-        bus: DxlBus,
-        raw: SerialPort,
-        settings: BusSettings,
-    ) -> Result<WidowX> {
+    fn bring_up(bus: DxlBus, raw: SerialPort, settings: BusSettings) -> Result<WidowX> {
         let mut arm = Self::unconfigured(bus, raw, settings)?;
         for spec in &WX200_SERVOS {
             arm.ping_checked(spec)?;
@@ -275,11 +271,7 @@ impl WidowX {
     }
 
     /// The driver on a bus nothing has been written to yet.
-    fn unconfigured(
-        bus: DxlBus,
-        raw: SerialPort,
-        settings: BusSettings,
-    ) -> Result<WidowX> {
+    fn unconfigured(bus: DxlBus, raw: SerialPort, settings: BusSettings) -> Result<WidowX> {
         let model = ArmModel::wx200([0.0; 3])?;
         let limits = *model.limits();
         let mut tick_limits = [(0, 4095); 5];

@@ -14,7 +14,9 @@ pub mod qc;
 
 use crate::campaign::{Campaign, OnTimeout, PlannedTrial};
 use crate::clock::Clock;
-use crate::rig::{Arm, ArmState, ArrayLink, Fan, LinkEvent, LoadRequest, Operator, RigError};
+use crate::rig::{
+    Arm, ArmState, ArrayLink, Fan, LinkCounters, LinkEvent, LoadRequest, Operator, RigError,
+};
 use crate::{CollectorError, Result};
 use gate::{Gate, GateStatus, Reference};
 use qc::Qc;
@@ -303,6 +305,7 @@ impl<'a> Engine<'a> {
             links_down: Vec::new(),
         };
         let start = now;
+        let counted: Vec<LinkCounters> = self.devices.arrays.iter().map(|l| l.counters()).collect();
         let result = self.phases(&mut run, trial, reference);
         let outcome = match result {
             Ok(outcome) => outcome,
@@ -328,6 +331,15 @@ impl<'a> Engine<'a> {
             }
         };
         run.qc.finish(start, self.clock.now());
+        for (link, before) in self.devices.arrays.iter().zip(&counted) {
+            let now = link.counters();
+            run.qc.bad_lines(
+                link.array_id(),
+                (now.garbage + now.bad_checksum + now.non_finite + now.wrong_id).saturating_sub(
+                    before.garbage + before.bad_checksum + before.non_finite + before.wrong_id,
+                ),
+            );
+        }
         Ok(match outcome {
             TrialOutcome::Completed { reference, .. } => TrialOutcome::Completed {
                 qc: run.qc,

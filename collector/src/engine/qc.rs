@@ -30,6 +30,10 @@ pub struct ArrayQc {
     pub out_of_range: u64,
     /// Gas values at a rail (0 or full scale).
     pub saturated: u64,
+    /// Lines the link threw away: garbage, bad checksums, non-finite values, another array's id
+    /// (a real link's counters; the simulated one has none).
+    #[serde(default)]
+    pub bad_lines: u64,
     #[serde(skip)]
     last_seq: Option<u32>,
 }
@@ -91,6 +95,13 @@ impl Qc {
             }
         }
         lost
+    }
+
+    /// Adds `n` bad lines to array `array_id`'s count.
+    pub fn bad_lines(&mut self, array_id: u8, n: u64) {
+        if let Some(a) = self.arrays.iter_mut().find(|a| a.id == array_id) {
+            a.bad_lines += n;
+        }
     }
 
     /// Closes the trial: fills the expected counts for `start..end`.
