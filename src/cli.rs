@@ -185,6 +185,9 @@ pub struct EmulateRigArgs {
     /// Arrays not to start (to rehearse an absent one).
     #[arg(long, value_name = "ID", value_delimiter = ',')]
     pub without: Vec<u8>,
+    /// Servo IDs that overload at their first goal position (Hardware Error Status bit 5).
+    #[arg(long, value_name = "ID", value_delimiter = ',')]
+    pub overload: Vec<u8>,
     /// Faults of every array.
     #[command(flatten)]
     pub faults: ArrayFaultArgs,

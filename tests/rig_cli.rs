@@ -309,3 +309,39 @@ fn a_real_mode_campaign_on_the_emulators_records_six_arrays_and_a_dropped_link()
         "{source:#}"
     );
 }
+
+#[test]
+fn a_servo_overload_mid_campaign_stops_the_run_naming_the_joint() {
+    let dir = tempfile::tempdir().unwrap();
+    let links = dir.path().join("links");
+    // The elbow overloads at its first goal: the first move of the trial.
+    let (_rig, _) = emulate(&["rig", "--links", links.to_str().unwrap(), "--overload", "4"]);
+    let rig = rig_file(dir.path(), &links);
+    let campaign = short_campaign(dir.path(), &rig);
+    let out = dir.path().join("run");
+    let o = scensory(&[
+        "collect",
+        campaign.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--unattended",
+        "--json",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(4),
+        "{}\n{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    let summary: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["ended"], "stopped", "{summary:#}");
+    let reason = summary["reason"].as_str().unwrap();
+    assert!(
+        reason.contains("motor 4 (elbow) has a hardware error") && reason.contains("overload"),
+        "{reason}"
+    );
+    // Nothing is reported complete; the trial is rerun on --resume.
+    assert!(summary["completed"].as_array().unwrap().is_empty());
+    assert!(!out.join("recordings/d01-s01.mcap").exists());
+}

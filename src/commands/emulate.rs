@@ -84,6 +84,10 @@ fn rig(args: EmulateRigArgs) -> Result<Outcome> {
         seed: args.faults.seed,
         arrays: array_config(0, args.links.join("array0"), &args.faults),
         without: args.without.clone(),
+        servo_faults: Faults {
+            overload_on_next_goal: args.overload.iter().copied().collect(),
+            ..Faults::default()
+        },
         ..RigEmulatorConfig::new(&args.links)
     };
     let emulated = RigEmulator::start(&rig, &config, Arc::new(SystemClock))?;

@@ -25,7 +25,7 @@ use crate::{CollectorError, Result};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use scensory_arm::Rig;
-use scensory_arm::servo::{Emulator, EmulatorHandle};
+use scensory_arm::servo::{Emulator, EmulatorHandle, Faults};
 use scensory_labeling::Timestamp;
 use std::io::{ErrorKind, Read, Write};
 use std::path::{Path, PathBuf};
@@ -607,6 +607,8 @@ pub struct RigEmulatorConfig {
     pub arrays: ArrayEmulatorConfig,
     /// Arrays not to start (to rehearse an absent one).
     pub without: Vec<u8>,
+    /// Faults of the servo bus.
+    pub servo_faults: Faults,
 }
 
 impl RigEmulatorConfig {
@@ -618,6 +620,7 @@ impl RigEmulatorConfig {
             links,
             seed: 0,
             without: Vec::new(),
+            servo_faults: Faults::default(),
         }
     }
 }
@@ -643,7 +646,10 @@ impl RigEmulator {
             file: config.links.clone(),
             error,
         })?;
-        let servos = ServoEmulator::start(Emulator::wx200(), Some(&config.links.join("ttyDXL")))?;
+        let servos = ServoEmulator::start(
+            Emulator::wx200().with_faults(config.servo_faults.clone()),
+            Some(&config.links.join("ttyDXL")),
+        )?;
         let mut arrays = Vec::new();
         for (i, a) in rig.arrays.iter().enumerate() {
             if config.without.contains(&a.id) {
