@@ -6,25 +6,13 @@
 use scensory_collector::journal::{self, Record};
 use scensory_dataset::recording::Recording;
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_scensory");
+mod common;
 
-fn scensory(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("run scensory")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
-fn example(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("examples")
-        .join(name)
-}
+use common::{BIN, example, scensory, text};
 
 fn mcaps(dir: &Path) -> Vec<String> {
     let mut names: Vec<String> = std::fs::read_dir(dir)

@@ -10,24 +10,12 @@ use scensory_dataset::recording::Recording;
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_scensory");
+mod common;
 
-fn scensory(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("run scensory")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
-fn example(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("examples")
-        .join(name)
-}
+use common::{BIN, example, scensory, text};
 
 /// An emulator process, killed when dropped.
 struct Emulator(Child);
@@ -174,6 +162,22 @@ unload_s = 1.0
     path
 }
 
+/// `collect CAMPAIGN --out OUT --unattended --json` on the real rig (no `--sim`): its summary,
+/// after checking the exit code.
+fn collect(campaign: &Path, out: &Path, code: i32) -> Value {
+    let o = scensory(&[
+        "collect",
+        campaign.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--unattended",
+        "--json",
+    ]);
+    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+    assert_eq!(o.status.code(), Some(code), "{stdout}\n{stderr}");
+    serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{e}: {stdout}"))
+}
+
 #[test]
 fn a_real_mode_campaign_on_the_emulators_records_six_arrays_and_a_dropped_link() {
     let dir = tempfile::tempdir().unwrap();
@@ -199,23 +203,8 @@ fn a_real_mode_campaign_on_the_emulators_records_six_arrays_and_a_dropped_link()
     let out = dir.path().join("run");
 
     let started = Instant::now();
-    let o = scensory(&[
-        "collect",
-        campaign.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--unattended",
-        "--json",
-    ]);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{}\n{}",
-        text(&o.stdout),
-        text(&o.stderr)
-    );
+    let summary = collect(&campaign, &out, 0);
     assert!(started.elapsed() < Duration::from_secs(300));
-    let summary: Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(summary["ended"], "finished", "{summary:#}");
 
     // The recording opens in the dataset reader with every array, the arm's joint states and
@@ -319,22 +308,7 @@ fn a_servo_overload_mid_campaign_stops_the_run_naming_the_joint() {
     let rig = rig_file(dir.path(), &links);
     let campaign = short_campaign(dir.path(), &rig);
     let out = dir.path().join("run");
-    let o = scensory(&[
-        "collect",
-        campaign.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--unattended",
-        "--json",
-    ]);
-    assert_eq!(
-        o.status.code(),
-        Some(4),
-        "{}\n{}",
-        text(&o.stdout),
-        text(&o.stderr)
-    );
-    let summary: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let summary = collect(&campaign, &out, 4);
     assert_eq!(summary["ended"], "stopped", "{summary:#}");
     let reason = summary["reason"].as_str().unwrap();
     assert!(

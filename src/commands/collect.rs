@@ -192,18 +192,25 @@ pub(super) fn run_simulated(
     options: Options,
     attended: bool,
 ) -> Result<Summary> {
+    let backend = Backend::Simulated { speed };
+    run_session(campaign, plan, out, backend, options, attended)
+}
+
+/// One session on `backend`, with the terminal view and a Ctrl-C that stops it safely.
+fn run_session(
+    campaign: &Campaign,
+    plan: &CampaignPlan,
+    out: &Path,
+    backend: Backend<'_>,
+    options: Options,
+    attended: bool,
+) -> Result<Summary> {
     // A second handler cannot be installed; a failure only means Ctrl-C kills at once.
     let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
     let mut view = View::new(attended);
-    let result = session::collect(
-        campaign,
-        plan,
-        out,
-        Backend::Simulated { speed },
-        options,
-        &STOP,
-        &mut |e| view.on(e),
-    );
+    let result = session::collect(campaign, plan, out, backend, options, &STOP, &mut |e| {
+        view.on(e)
+    });
     view.finish();
     Ok(result?)
 }
@@ -234,22 +241,11 @@ fn run_real(
     let devices = hardware
         .open(Arc::new(SystemClock), Box::new(PromptedOperator))
         .context("opening the rig's devices")?;
-    let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
-    let mut view = View::new(attended);
-    let result = session::collect(
-        campaign,
-        plan,
-        out,
-        Backend::Devices {
-            devices,
-            clock: &clock,
-        },
-        options,
-        &STOP,
-        &mut |e| view.on(e),
-    );
-    view.finish();
-    Ok(result?)
+    let backend = Backend::Devices {
+        devices,
+        clock: &clock,
+    };
+    run_session(campaign, plan, out, backend, options, attended)
 }
 
 pub fn run(args: CollectArgs) -> Result<Outcome> {

@@ -1,0 +1,26 @@
+//! Helpers the binary's end-to-end tests share: run `scensory`, read its output, find the
+//! examples.
+#![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The binary under test.
+pub const BIN: &str = env!("CARGO_BIN_EXE_scensory");
+
+/// Runs `scensory ARGS` to the end.
+pub fn scensory(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("run scensory")
+}
+
+/// Output bytes as text.
+pub fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// `examples/NAME`.
+pub fn example(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples")
+        .join(name)
+}
