@@ -1,0 +1,102 @@
+//! The random-forest baseline: smartcore's `RandomForestClassifier` on the static features
+//! (`features`). The paper gives no forest settings, so these are sklearn's defaults, which the
+//! baseline most likely used: 100 trees, Gini, unlimited depth, `sqrt(features)` candidates per
+//! split, bootstrap samples. The seed fixes the bootstrap and the split candidates.
+
+use crate::{Result, TrainError};
+use smartcore::ensemble::random_forest_classifier::{
+    RandomForestClassifier, RandomForestClassifierParameters,
+};
+use smartcore::linalg::basic::matrix::DenseMatrix;
+
+/// Forest settings.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RfConfig {
+    /// Number of trees.
+    pub trees: u16,
+    /// Depth limit (`None`: grow until pure).
+    pub max_depth: Option<u16>,
+    /// Fewest samples in a leaf.
+    pub min_samples_leaf: usize,
+}
+
+impl Default for RfConfig {
+    fn default() -> Self {
+        Self {
+            trees: 100,
+            max_depth: None,
+            min_samples_leaf: 1,
+        }
+    }
+}
+
+/// A fitted forest.
+#[derive(Debug)]
+pub struct RandomForest {
+    forest: RandomForestClassifier<f32, u32, DenseMatrix<f32>, Vec<u32>>,
+    dim: usize,
+}
+
+fn failed(e: smartcore::error::Failed) -> TrainError {
+    TrainError::Model {
+        model: "random forest".into(),
+        message: e.to_string(),
+    }
+}
+
+fn matrix(x: &[f32], dim: usize) -> Result<DenseMatrix<f32>> {
+    let rows = if dim == 0 { 0 } else { x.len() / dim };
+    DenseMatrix::new(rows, dim, x.to_vec(), false).map_err(failed)
+}
+
+impl RandomForest {
+    /// Fits on `x` (`dim` features per row, row after row) with labels `y`.
+    pub fn fit(x: &[f32], dim: usize, y: &[u8], config: &RfConfig, seed: u64) -> Result<Self> {
+        let mut params = RandomForestClassifierParameters::default()
+            .with_n_trees(config.trees)
+            .with_min_samples_leaf(config.min_samples_leaf)
+            .with_seed(seed);
+        if let Some(d) = config.max_depth {
+            params = params.with_max_depth(d);
+        }
+        let labels: Vec<u32> = y.iter().map(|&v| u32::from(v)).collect();
+        let forest =
+            RandomForestClassifier::fit(&matrix(x, dim)?, &labels, params).map_err(failed)?;
+        Ok(Self { forest, dim })
+    }
+
+    /// The predicted label of every row of `x`.
+    pub fn predict(&self, x: &[f32]) -> Result<Vec<usize>> {
+        if x.is_empty() {
+            return Ok(Vec::new());
+        }
+        let p = self.forest.predict(&matrix(x, self.dim)?).map_err(failed)?;
+        Ok(p.into_iter().map(|v| v as usize).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn separates_two_clusters_and_is_seeded() {
+        // Class 0 near (0, 0), class 1 near (5, 5), 20 points each.
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        for i in 0..40u8 {
+            let c = i % 2;
+            let jitter = f32::from(i) * 0.01;
+            x.extend([f32::from(c) * 5.0 + jitter, f32::from(c) * 5.0 - jitter]);
+            y.push(c);
+        }
+        let config = RfConfig {
+            trees: 5,
+            ..RfConfig::default()
+        };
+        let rf = RandomForest::fit(&x, 2, &y, &config, 860).unwrap();
+        assert_eq!(rf.predict(&[0.1, 0.1, 4.9, 5.2]).unwrap(), vec![0, 1]);
+        let again = RandomForest::fit(&x, 2, &y, &config, 860).unwrap();
+        assert_eq!(again.predict(&x).unwrap(), rf.predict(&x).unwrap());
+    }
+}

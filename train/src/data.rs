@@ -1,0 +1,306 @@
+//! Reading a dataset version for training: the `windows_single` rows of each split, from the
+//! version's hive-partitioned Parquet (`windows_single/split=<s>/*.parquet`), scaled with the
+//! scaler its manifest fitted on the training rows.
+//!
+//! The training and validation splits are read by [`Dataset::open`]; the test split only by an
+//! explicit [`Dataset::test`], which the training loop calls once, after model selection, for
+//! the final evaluation. Labels: species as an index into [`Dataset::classes`] (the species
+//! names of the manifest, sorted), the direction bin (0..=3) and the distance (m). Not here:
+//! the multi-array table (a later phase) and any fitting of scalers (the build does that).
+
+use crate::{Result, TrainError};
+use arrow::array::{
+    Array, FixedSizeListArray, Float32Array, Float64Array, StringArray, UInt8Array,
+};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use scensory_dataset::build::finish::Scaler;
+use scensory_dataset::build::{Manifest, Split};
+use scensory_dataset::store::{DatasetRef, Store};
+use std::path::{Path, PathBuf};
+
+/// The single-array window table.
+pub const WINDOWS_SINGLE: &str = "windows_single";
+
+/// How the features are scaled, with the manifest's per-channel scaler.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scaling {
+    /// `(x - mean) / std` (a channel with std 0 is only centred, as sklearn does).
+    Standard,
+    /// `(x - min) / (max - min)` (a constant channel is only shifted).
+    MinMax,
+    /// As stored.
+    None,
+}
+
+/// Windows of one split, row by row.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Windows {
+    /// `len() * steps * channels` scaled values, time-major per window.
+    pub features: Vec<f32>,
+    /// Time steps per window.
+    pub steps: usize,
+    /// Channels per step.
+    pub channels: usize,
+    /// Species label: an index into [`Dataset::classes`].
+    pub species: Vec<u8>,
+    /// Direction bin, 0..=3.
+    pub bin: Vec<u8>,
+    /// Source distance at the window's end (m).
+    pub distance_m: Vec<f32>,
+    /// The trial each window came from.
+    pub trial_id: Vec<String>,
+}
+
+impl Windows {
+    /// Number of windows.
+    pub fn len(&self) -> usize {
+        self.species.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.species.is_empty()
+    }
+
+    /// Values per window.
+    pub fn window_len(&self) -> usize {
+        self.steps * self.channels
+    }
+
+    /// The features of window `i`.
+    pub fn window(&self, i: usize) -> &[f32] {
+        let n = self.window_len();
+        self.features.get(i * n..(i + 1) * n).unwrap_or(&[])
+    }
+}
+
+/// A dataset version opened for training.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    /// The version's manifest.
+    pub manifest: Manifest,
+    /// The version's folder.
+    pub dir: PathBuf,
+    /// Species names in label order (sorted).
+    pub classes: Vec<String>,
+    /// The scaling applied.
+    pub scaling: Scaling,
+    train: Windows,
+    validation: Windows,
+}
+
+impl Dataset {
+    /// Opens `r` in the store at `root` and reads its training and validation windows.
+    pub fn open(root: &Path, r: &DatasetRef, scaling: Scaling) -> Result<Self> {
+        let store = Store::new(root);
+        let (_, dir) = store.resolve(r)?;
+        let manifest = store.manifest(r)?;
+        let classes: Vec<String> = manifest
+            .classes
+            .get(WINDOWS_SINGLE)
+            .into_iter()
+            .flat_map(|by_split| by_split.values())
+            .flat_map(|by_species| by_species.keys().cloned())
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect();
+        let mut d = Self {
+            manifest,
+            dir,
+            classes,
+            scaling,
+            train: Windows::default(),
+            validation: Windows::default(),
+        };
+        d.train = d.read(Split::Train)?;
+        d.validation = d.read(Split::Validation)?;
+        Ok(d)
+    }
+
+    /// The training windows.
+    pub fn train(&self) -> &Windows {
+        &self.train
+    }
+
+    /// The validation windows.
+    pub fn validation(&self) -> &Windows {
+        &self.validation
+    }
+
+    /// Reads the held-out test windows: call once, for the final evaluation.
+    pub fn test(&self) -> Result<Windows> {
+        self.read(Split::Test)
+    }
+
+    fn missing(&self, split: Split) -> TrainError {
+        TrainError::Missing {
+            dataset: self.manifest.id(),
+            table: WINDOWS_SINGLE.into(),
+            split: split.to_string(),
+        }
+    }
+
+    fn scaler(&self) -> Result<&Scaler> {
+        self.manifest
+            .scalers
+            .get(WINDOWS_SINGLE)
+            .ok_or_else(|| TrainError::Format {
+                file: self.dir.join("manifest.json"),
+                message: format!("no scaler for {WINDOWS_SINGLE}"),
+            })
+    }
+
+    /// Reads and scales every row of `split`.
+    fn read(&self, split: Split) -> Result<Windows> {
+        let part = self
+            .dir
+            .join(WINDOWS_SINGLE)
+            .join(format!("split={}", split.as_str()));
+        let Ok(entries) = std::fs::read_dir(&part) else {
+            return Err(self.missing(split));
+        };
+        let mut files: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "parquet"))
+            .collect();
+        files.sort();
+        let mut out = Windows::default();
+        for file in &files {
+            read_file(file, &self.classes, &mut out)?;
+        }
+        if out.is_empty() {
+            return Err(self.missing(split));
+        }
+        self.scale(&mut out)?;
+        Ok(out)
+    }
+
+    fn scale(&self, w: &mut Windows) -> Result<()> {
+        if self.scaling == Scaling::None {
+            return Ok(());
+        }
+        let s = self.scaler()?;
+        let channels = w.channels;
+        let pick = |v: &[f64], c: usize| v.get(c).copied();
+        let mut coef = Vec::with_capacity(channels);
+        for c in 0..channels {
+            let (offset, span) = match self.scaling {
+                Scaling::Standard => (pick(&s.mean, c), pick(&s.std, c)),
+                Scaling::MinMax => (
+                    pick(&s.min, c),
+                    pick(&s.max, c).zip(pick(&s.min, c)).map(|(hi, lo)| hi - lo),
+                ),
+                Scaling::None => (Some(0.0), Some(1.0)),
+            };
+            let (Some(offset), Some(span)) = (offset, span) else {
+                return Err(TrainError::Format {
+                    file: self.dir.join("manifest.json"),
+                    message: format!(
+                        "scaler of {WINDOWS_SINGLE} has fewer than the {channels} channels of its features"
+                    ),
+                });
+            };
+            let span = if span > 0.0 && span.is_finite() {
+                span
+            } else {
+                1.0
+            };
+            coef.push((offset as f32, (1.0 / span) as f32));
+        }
+        for (i, x) in w.features.iter_mut().enumerate() {
+            if let Some(&(offset, inv)) = coef.get(i % channels) {
+                *x = (*x - offset) * inv;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn bad(file: &Path, message: impl Into<String>) -> TrainError {
+    TrainError::Format {
+        file: file.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+fn column<'a, T: 'static>(
+    batch: &'a arrow::record_batch::RecordBatch,
+    name: &str,
+    file: &Path,
+) -> Result<&'a T> {
+    batch
+        .column_by_name(name)
+        .ok_or_else(|| bad(file, format!("no column `{name}`")))?
+        .as_any()
+        .downcast_ref::<T>()
+        .ok_or_else(|| bad(file, format!("column `{name}` has the wrong type")))
+}
+
+/// Appends the rows of one Parquet file of `windows_single` to `out`.
+fn read_file(file: &Path, classes: &[String], out: &mut Windows) -> Result<()> {
+    let channels = scensory_dataset::build::windows::FEATURES;
+    let f = std::fs::File::open(file).map_err(|error| TrainError::Io {
+        file: file.to_path_buf(),
+        error,
+    })?;
+    let reader = ParquetRecordBatchReaderBuilder::try_new(f)
+        .and_then(|b| b.build())
+        .map_err(|e| bad(file, format!("not a readable Parquet file: {e}")))?;
+    for batch in reader {
+        let batch = batch.map_err(|e| bad(file, format!("Parquet: {e}")))?;
+        let trial = column::<StringArray>(&batch, "trial_id", file)?;
+        let species = column::<StringArray>(&batch, "species", file)?;
+        let bin = column::<UInt8Array>(&batch, "bin", file)?;
+        let distance = column::<Float64Array>(&batch, "distance_m", file)?;
+        let features = column::<FixedSizeListArray>(&batch, "features", file)?;
+        let len = usize::try_from(features.value_length()).unwrap_or(0);
+        if len == 0 || len % channels != 0 {
+            return Err(bad(
+                file,
+                format!("`features` holds {len} values, not a multiple of {channels} channels"),
+            ));
+        }
+        let steps = len / channels;
+        if out.steps == 0 {
+            out.steps = steps;
+            out.channels = channels;
+        } else if out.steps != steps {
+            return Err(bad(
+                file,
+                format!(
+                    "windows of {steps} steps where earlier files have {}",
+                    out.steps
+                ),
+            ));
+        }
+        for row in 0..batch.num_rows() {
+            let name = species.value(row);
+            let label = classes
+                .iter()
+                .position(|c| c == name)
+                .and_then(|p| u8::try_from(p).ok())
+                .ok_or_else(|| {
+                    bad(
+                        file,
+                        format!("row {row}: species `{name}` is not in the manifest's classes"),
+                    )
+                })?;
+            let b = bin.value(row);
+            if b > 3 {
+                return Err(bad(file, format!("row {row}: bin {b} is not 0..=3")));
+            }
+            let values = features.value(row);
+            let values = values
+                .as_any()
+                .downcast_ref::<Float32Array>()
+                .ok_or_else(|| bad(file, "`features` items are not float32"))?;
+            out.features.extend(values.values().iter().copied());
+            out.species.push(label);
+            out.bin.push(b);
+            out.distance_m.push(distance.value(row) as f32);
+            out.trial_id.push(trial.value(row).to_string());
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,76 @@
+//! Scensory training (DESIGN section 8): reads a dataset version from the store and trains the
+//! paper's models and baselines on it, with seeded runs that are deterministic on the CPU
+//! backend, early stopping on validation, the test split read once at the end, and run
+//! directories that trace every model to its data.
+//!
+//! Map: [`data`] opens a version and scales its windows; [`features`] makes the baselines'
+//! static features; [`models`] holds the burn modules; [`baselines`] the random forest;
+//! [`schedule`] the plateau scheduler and early stopping burn lacks; [`fit`] the training loop;
+//! [`metrics`] the scores; [`run`] a whole run (seeds, files, reports). Not here: the CLI (the
+//! `scensory train` command) and the multi-array, direction-sampler and distance recipes of
+//! later phases.
+
+pub mod baselines;
+pub mod data;
+pub mod features;
+pub mod fit;
+pub mod metrics;
+pub mod models;
+pub mod run;
+pub mod schedule;
+pub mod synthetic;
+
+use std::path::PathBuf;
+
+/// What can go wrong while training.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// The store or the dataset version (a version that does not exist names the ones that do).
+    #[error(transparent)]
+    Dataset(#[from] scensory_dataset::DatasetError),
+    /// A file operation failed.
+    #[error("{}: {error}", file.display())]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The OS error.
+        error: std::io::Error,
+    },
+    /// A file's content is not what it should be (Parquet, a manifest field, weights).
+    #[error("{}: {message}", file.display())]
+    Format {
+        /// The file.
+        file: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// The dataset has no rows for what the task needs.
+    #[error("dataset {dataset} has no {table} rows in split {split}")]
+    Missing {
+        /// `NAME@vN`.
+        dataset: String,
+        /// The table.
+        table: String,
+        /// The split.
+        split: String,
+    },
+    /// A setting is out of range or does not fit the task.
+    #[error("{field}: {message}")]
+    Config {
+        /// The setting.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A model library failed (fitting the random forest, a non-finite loss).
+    #[error("{model}: {message}")]
+    Model {
+        /// The model.
+        model: String,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// Result with [`TrainError`].
+pub type Result<T, E = TrainError> = std::result::Result<T, E>;

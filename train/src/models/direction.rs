@@ -1,0 +1,125 @@
+//! The paper's single-array direction model (Supplementary Table "Single-array direction
+//! classification architecture"; the reference `SpatialBinClassifier`): a three-layer
+//! bidirectional LSTM (64 per direction, dropout 0.4 between layers; burn's `BiLstm` is one
+//! layer, so they are stacked), sinusoidal positional encoding and dropout 0.4, 4-head temporal
+//! self-attention (dropout 0.4, no residual), mean pooling over time and a
+//! Linear-GroupNorm-ReLU-Dropout-Linear head (128 -> 64 -> 4).
+//!
+//! Initialisation as in the reference where burn allows it: He-normal weights for the LSTMs, the
+//! attention and the head. (The reference also zeroes every bias; burn's LSTM biases keep their
+//! own initialiser.) Not here yet: the direction recipe's weighted sampler, bin-specific loss and
+//! gradient scaling (a later phase); trained through `fit` it gets the class-weighted loss.
+
+use super::{Classifier, kaiming_relu};
+use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
+use burn::nn::{
+    BiLstm, BiLstmConfig, Dropout, DropoutConfig, GroupNorm, GroupNormConfig, Linear, LinearConfig,
+    PositionalEncoding, PositionalEncodingConfig, Relu,
+};
+use burn::prelude::*;
+
+/// [`DirectionModel`] settings; the defaults are the paper's.
+#[derive(Config, Debug)]
+pub struct DirectionConfig {
+    /// Classes (direction bins).
+    #[config(default = 4)]
+    pub classes: usize,
+    /// Input channels.
+    #[config(default = 9)]
+    pub channels: usize,
+    /// Time steps per window.
+    #[config(default = 30)]
+    pub steps: usize,
+    /// LSTM units per direction.
+    #[config(default = 64)]
+    pub hidden: usize,
+    /// Stacked BiLSTM layers.
+    #[config(default = 3)]
+    pub layers: usize,
+    /// Dropout everywhere (between LSTM layers, after the encoding, in attention, in the head).
+    #[config(default = 0.4)]
+    pub dropout: f64,
+    /// Attention heads.
+    #[config(default = 4)]
+    pub heads: usize,
+}
+
+/// The single-array direction classifier.
+#[derive(Module, Debug)]
+pub struct DirectionModel {
+    lstm: Vec<BiLstm>,
+    encoding: PositionalEncoding,
+    attention: MultiHeadAttention,
+    fc1: Linear,
+    norm: GroupNorm,
+    fc2: Linear,
+    relu: Relu,
+    dropout: Dropout,
+    steps: usize,
+    channels: usize,
+}
+
+impl DirectionConfig {
+    /// The model on `device`, freshly initialised.
+    pub fn init(&self, device: &Device) -> DirectionModel {
+        let width = 2 * self.hidden;
+        let lstm = (0..self.layers.max(1))
+            .map(|i| {
+                let input = if i == 0 { self.channels } else { width };
+                BiLstmConfig::new(input, self.hidden, true)
+                    .with_initializer(kaiming_relu())
+                    .init(device)
+            })
+            .collect();
+        DirectionModel {
+            lstm,
+            encoding: PositionalEncodingConfig::new(width)
+                .with_max_sequence_size(self.steps.max(1))
+                .init(device),
+            attention: MultiHeadAttentionConfig::new(width, self.heads)
+                .with_dropout(self.dropout)
+                .with_initializer(kaiming_relu())
+                .init(device),
+            fc1: LinearConfig::new(width, self.hidden)
+                .with_initializer(kaiming_relu())
+                .init(device),
+            norm: GroupNormConfig::new(1, self.hidden).init(device),
+            fc2: LinearConfig::new(self.hidden, self.classes)
+                .with_initializer(kaiming_relu())
+                .init(device),
+            relu: Relu::new(),
+            dropout: DropoutConfig::new(self.dropout).init(),
+            steps: self.steps,
+            channels: self.channels,
+        }
+    }
+}
+
+impl DirectionModel {
+    /// `[batch, steps, channels]` -> logits `[batch, classes]`.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<2> {
+        let mut x = x;
+        for (i, layer) in self.lstm.iter().enumerate() {
+            if i > 0 {
+                x = self.dropout.forward(x);
+            }
+            x = layer.forward(x, None).0;
+        }
+        let x = self.dropout.forward(self.encoding.forward(x));
+        let x = self.attention.forward(MhaInput::self_attn(x)).context;
+        let x: Tensor<2> = x.mean_dim(1).squeeze_dim(1);
+        let x = self.relu.forward(self.norm.forward(self.fc1.forward(x)));
+        self.fc2.forward(self.dropout.forward(x))
+    }
+}
+
+impl Classifier for DirectionModel {
+    fn input_dim(&self) -> usize {
+        self.steps * self.channels
+    }
+
+    fn logits(&self, x: Tensor<2>) -> Tensor<2> {
+        let [batch, _] = x.dims();
+        self.forward(x.reshape([batch, self.steps, self.channels]))
+    }
+}

@@ -1,0 +1,29 @@
+//! The burn models, each a `#[derive(Module)]` struct with a `#[derive(Config)]` and
+//! `init(&device)`: the single-array species model ([`species`]), the direction model
+//! ([`direction`]) and the static-feature MLP baseline ([`mlp`]). Every classifier takes its
+//! input flattened, `[batch, values per window]`, and returns logits `[batch, classes]`
+//! ([`Classifier`]), so one training loop serves them all. Not here: training (`fit`).
+
+pub mod direction;
+pub mod mlp;
+pub mod species;
+
+use burn::nn::Initializer;
+use burn::prelude::*;
+
+/// A model that maps flattened inputs `[batch, dim]` to class logits `[batch, classes]`.
+pub trait Classifier: Module {
+    /// Values per input row.
+    fn input_dim(&self) -> usize;
+    /// Logits for a batch.
+    fn logits(&self, x: Tensor<2>) -> Tensor<2>;
+}
+
+/// He-normal (`kaiming_normal_` with ReLU gain) initialisation, as the reference code uses for
+/// its convolutions and linear layers.
+pub(crate) fn kaiming_relu() -> Initializer {
+    Initializer::KaimingNormal {
+        gain: std::f64::consts::SQRT_2,
+        fan_out_only: false,
+    }
+}

@@ -1,0 +1,648 @@
+//! A training run: one task, one model, several seeds, written to a run directory that traces
+//! the model to its data:
+//!
+//! ```text
+//! <out>/run.json            dataset name, version, manifest id and hash, task, model, the
+//!                           resolved config, the seeds, the test trials
+//! <out>/seed-<N>/history.csv  epoch, train_loss, val_loss, val_accuracy, lr, samples_per_s
+//! <out>/seed-<N>/model.bpk    the restored best weights (burn record, burnpack)
+//! <out>/metrics.json        test metrics per seed and mean ± std over seeds
+//! <out>/report.md           the paper's Table 1 layout, per-class scores, confusion matrix
+//! ```
+//!
+//! The test split is read once, after the first seed has trained, and every seed is scored on
+//! it once. A run directory is never overwritten. Not here: the training loop (`fit`) or the
+//! command line (`scensory train`).
+
+use crate::baselines::rf::{RandomForest, RfConfig};
+use crate::data::{Dataset, Scaling, Windows};
+use crate::features::static_features_all;
+use crate::fit::{self, Epoch, FitConfig, Samples};
+use crate::metrics::{ClassMetrics, Confusion, MeanStd};
+use crate::models::Classifier;
+use crate::models::direction::DirectionConfig;
+use crate::models::mlp::MlpConfig;
+use crate::models::species::SpeciesConfig;
+use crate::{Result, TrainError};
+use burn::prelude::*;
+use scensory_dataset::store::DatasetRef;
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The paper's five seeds.
+pub const PAPER_SEEDS: [u64; 5] = [860, 6265, 15795, 54886, 76820];
+
+/// What is predicted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Task {
+    /// The species (classes: the dataset's species names).
+    Species,
+    /// The direction bin (classes: bins 0..=3).
+    Direction,
+}
+
+/// Which model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    /// The paper's model for the task (TCN + attention for species, BiLSTM + attention for
+    /// direction).
+    Scensory,
+    /// The static-feature MLP baseline.
+    Mlp,
+    /// The static-feature random forest baseline.
+    Rf,
+}
+
+impl ModelKind {
+    /// The name in reports.
+    pub fn label(self) -> &'static str {
+        match self {
+            ModelKind::Scensory => "Scensory",
+            ModelKind::Mlp => "Static MLP",
+            ModelKind::Rf => "Random Forest",
+        }
+    }
+}
+
+/// Model widths (the defaults are the paper's; tests shrink them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sizes {
+    /// Hidden width (TCN/attention for species, LSTM units for direction, MLP units).
+    pub hidden: usize,
+    /// Attention heads.
+    pub heads: usize,
+    /// Stacked BiLSTM layers (direction).
+    pub lstm_layers: usize,
+}
+
+impl Default for Sizes {
+    fn default() -> Self {
+        Self {
+            hidden: 64,
+            heads: 4,
+            lstm_layers: 3,
+        }
+    }
+}
+
+/// Everything a run is parameterised by (recorded in `run.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    /// What is predicted.
+    pub task: Task,
+    /// Which model.
+    pub model: ModelKind,
+    /// One training per seed.
+    pub seeds: Vec<u64>,
+    /// The loop (burn models).
+    pub fit: FitConfig,
+    /// The forest (random forest).
+    pub rf: RfConfig,
+    /// Model widths.
+    pub sizes: Sizes,
+}
+
+impl RunConfig {
+    /// The paper's recipe for `task` and `model`: batch 32 for species, 64 for direction;
+    /// lr 1e-4 for the paper's models, 1e-3 for the MLP baseline (the paper gives none).
+    pub fn paper(task: Task, model: ModelKind) -> Self {
+        let mut fit = FitConfig {
+            batch: match task {
+                Task::Species => 32,
+                Task::Direction => 64,
+            },
+            ..FitConfig::default()
+        };
+        if model == ModelKind::Mlp {
+            fit.lr = 1e-3;
+        }
+        Self {
+            task,
+            model,
+            seeds: PAPER_SEEDS.to_vec(),
+            fit,
+            rf: RfConfig::default(),
+            sizes: Sizes::default(),
+        }
+    }
+}
+
+/// `run.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// The software.
+    pub tool: String,
+    /// Dataset name.
+    pub dataset: String,
+    /// Dataset version.
+    pub version: u32,
+    /// `NAME@vN`.
+    pub manifest_id: String,
+    /// BLAKE3 of the version's `manifest.json`.
+    pub manifest_blake3: String,
+    /// Class names in label order.
+    pub classes: Vec<String>,
+    /// The resolved configuration.
+    pub config: RunConfig,
+    /// Windows per split (train, validation, test).
+    pub windows: [usize; 3],
+    /// The test trials, sorted: two runs compare only on the same ones.
+    pub test_trials: Vec<String>,
+}
+
+/// One seed's outcome.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SeedResult {
+    /// The seed.
+    pub seed: u64,
+    /// Epochs run (0 for the random forest).
+    pub epochs: usize,
+    /// The restored epoch (0-based).
+    pub best_epoch: usize,
+    /// Mean training samples per second over the epochs.
+    pub samples_per_s: f64,
+    /// Test scores.
+    pub test: ClassMetrics,
+}
+
+/// Mean ± std over seeds of the headline numbers and the per-class ones.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Accuracy.
+    pub accuracy: MeanStd,
+    /// Macro precision.
+    pub macro_precision: MeanStd,
+    /// Macro recall.
+    pub macro_recall: MeanStd,
+    /// Macro F1.
+    pub macro_f1: MeanStd,
+    /// Per-class precision, label order.
+    pub precision: Vec<MeanStd>,
+    /// Per-class recall, label order.
+    pub recall: Vec<MeanStd>,
+    /// Per-class F1, label order.
+    pub f1: Vec<MeanStd>,
+    /// Confusion counts summed over seeds.
+    pub confusion: Confusion,
+}
+
+/// `metrics.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunMetrics {
+    /// Per seed.
+    pub seeds: Vec<SeedResult>,
+    /// Over seeds.
+    pub summary: Summary,
+}
+
+/// Hooks for a progress display.
+pub trait Progress {
+    /// A seed starts (at most `epochs` epochs).
+    fn seed_started(&mut self, _seed: u64, _epochs: usize) {}
+    /// An epoch ended.
+    fn epoch(&mut self, _seed: u64, _epoch: &Epoch) {}
+    /// A seed is scored.
+    fn seed_finished(&mut self, _result: &SeedResult) {}
+}
+
+/// No display.
+#[derive(Debug, Default)]
+pub struct Silent;
+
+impl Progress for Silent {}
+
+fn io(file: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
+    move |error| TrainError::Io {
+        file: file.to_path_buf(),
+        error,
+    }
+}
+
+fn write(file: &Path, text: &str) -> Result<()> {
+    std::fs::write(file, text).map_err(io(file))
+}
+
+fn json<T: Serialize>(file: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| TrainError::Format {
+        file: file.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    write(file, &(text + "\n"))
+}
+
+/// The labels of `w` for `task`.
+fn labels(w: &Windows, task: Task) -> &[u8] {
+    match task {
+        Task::Species => &w.species,
+        Task::Direction => &w.bin,
+    }
+}
+
+/// The model inputs of `w`: the scaled windows, or their static features.
+fn inputs(w: &Windows, model: ModelKind) -> (Vec<f32>, usize) {
+    match model {
+        ModelKind::Scensory => (w.features.clone(), w.window_len()),
+        ModelKind::Mlp | ModelKind::Rf => (
+            static_features_all(&w.features, w.window_len(), w.channels),
+            crate::features::PER_CHANNEL * w.channels,
+        ),
+    }
+}
+
+/// A trained model of any kind, ready to score.
+enum Trained {
+    Burn(Box<dyn Fn(&Samples) -> Result<Vec<usize>>>),
+    Forest(RandomForest),
+}
+
+/// Saves burn weights to `file`.
+fn save<M: Module>(model: M, file: &Path) -> Result<()> {
+    model.save_file(file).map_err(|e| TrainError::Format {
+        file: file.to_path_buf(),
+        message: format!("writing weights: {e}"),
+    })
+}
+
+/// Loads weights saved by a run into `model` (built with the run's config); a damaged or
+/// mismatched file is an error naming it.
+pub fn load_weights<M: Module>(model: M, file: &Path) -> Result<M> {
+    if !file.exists() {
+        return Err(TrainError::Io {
+            file: file.to_path_buf(),
+            error: std::io::Error::from(std::io::ErrorKind::NotFound),
+        });
+    }
+    model.try_load_file(file).map_err(|e| TrainError::Format {
+        file: file.to_path_buf(),
+        message: format!("not a weights file for this model: {e}"),
+    })
+}
+
+/// The species model a run with `sizes` and `classes` trains (to load its weights into).
+pub fn species_config(
+    sizes: &Sizes,
+    classes: usize,
+    steps: usize,
+    channels: usize,
+) -> SpeciesConfig {
+    SpeciesConfig::new(classes)
+        .with_hidden(sizes.hidden)
+        .with_heads(sizes.heads)
+        .with_steps(steps)
+        .with_channels(channels)
+}
+
+fn burn_fit<M: Classifier + 'static>(
+    init: impl FnOnce(&Device) -> M,
+    config: &RunConfig,
+    train: &Samples,
+    validation: &Samples,
+    classes: usize,
+    seed: u64,
+    dir: &Path,
+    progress: &mut dyn Progress,
+) -> Result<(Trained, Vec<Epoch>, usize)> {
+    let device = Device::flex();
+    let fitted = fit::fit(
+        init,
+        &config.fit,
+        train,
+        validation,
+        classes,
+        seed,
+        &device,
+        |e| progress.epoch(seed, e),
+    )?;
+    save(fitted.model.clone(), &dir.join("model.bpk"))?;
+    let model = fitted.model;
+    let score = move |s: &Samples| fit::predict(&model, s, classes, &device);
+    Ok((
+        Trained::Burn(Box::new(score)),
+        fitted.history,
+        fitted.best_epoch,
+    ))
+}
+
+fn history_csv(history: &[Epoch]) -> String {
+    let mut out = String::from("epoch,train_loss,val_loss,val_accuracy,lr,samples_per_s\n");
+    for e in history {
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{:.1}",
+            e.epoch, e.train_loss, e.val_loss, e.val_accuracy, e.lr, e.samples_per_s
+        );
+    }
+    out
+}
+
+/// Trains `config` on the dataset `r` of the store at `root`, writing the run to `out`.
+pub fn train(
+    root: &Path,
+    r: &DatasetRef,
+    config: &RunConfig,
+    out: &Path,
+    progress: &mut dyn Progress,
+) -> Result<(RunRecord, RunMetrics)> {
+    if config.seeds.is_empty() {
+        return Err(TrainError::Config {
+            field: "seeds".into(),
+            message: "at least one seed".into(),
+        });
+    }
+    if out.join("run.json").exists() {
+        return Err(TrainError::Config {
+            field: "out".into(),
+            message: format!("{} already holds a run; choose a new folder", out.display()),
+        });
+    }
+    let data = Dataset::open(root, r, Scaling::Standard)?;
+    let classes: Vec<String> = match config.task {
+        Task::Species => data.classes.clone(),
+        Task::Direction => (0..4).map(|b| format!("bin {b}")).collect(),
+    };
+    if classes.len() < 2 {
+        return Err(TrainError::Missing {
+            dataset: data.manifest.id(),
+            table: crate::data::WINDOWS_SINGLE.into(),
+            split: "train (fewer than two classes)".into(),
+        });
+    }
+    let k = classes.len();
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    let manifest_file = data.dir.join("manifest.json");
+    let manifest_bytes = std::fs::read(&manifest_file).map_err(io(&manifest_file))?;
+
+    let (tr, va) = (data.train(), data.validation());
+    let (tx, dim) = inputs(tr, config.model);
+    let (vx, _) = inputs(va, config.model);
+    let train_s = Samples {
+        x: &tx,
+        dim,
+        labels: labels(tr, config.task),
+    };
+    let val_s = Samples {
+        x: &vx,
+        dim,
+        labels: labels(va, config.task),
+    };
+
+    let mut test: Option<(Windows, Vec<f32>)> = None;
+    let mut results = Vec::new();
+    for &seed in &config.seeds {
+        let dir = out.join(format!("seed-{seed}"));
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        progress.seed_started(seed, config.fit.epochs);
+        let sz = &config.sizes;
+        let (trained, history, best_epoch) = match (config.model, config.task) {
+            (ModelKind::Rf, _) => {
+                let rf = RandomForest::fit(&tx, dim, train_s.labels, &config.rf, seed)?;
+                (Trained::Forest(rf), Vec::new(), 0)
+            }
+            (ModelKind::Mlp, _) => {
+                let c = MlpConfig::new(dim, k).with_hidden(sz.hidden);
+                burn_fit(
+                    |d| c.init(d),
+                    config,
+                    &train_s,
+                    &val_s,
+                    k,
+                    seed,
+                    &dir,
+                    progress,
+                )?
+            }
+            (ModelKind::Scensory, Task::Species) => {
+                let c = species_config(sz, k, tr.steps, tr.channels);
+                burn_fit(
+                    |d| c.init(d),
+                    config,
+                    &train_s,
+                    &val_s,
+                    k,
+                    seed,
+                    &dir,
+                    progress,
+                )?
+            }
+            (ModelKind::Scensory, Task::Direction) => {
+                let c = DirectionConfig::new()
+                    .with_classes(k)
+                    .with_hidden(sz.hidden)
+                    .with_heads(sz.heads)
+                    .with_layers(sz.lstm_layers)
+                    .with_steps(tr.steps)
+                    .with_channels(tr.channels);
+                burn_fit(
+                    |d| c.init(d),
+                    config,
+                    &train_s,
+                    &val_s,
+                    k,
+                    seed,
+                    &dir,
+                    progress,
+                )?
+            }
+        };
+        if !history.is_empty() {
+            write(&dir.join("history.csv"), &history_csv(&history))?;
+        }
+        if test.is_none() {
+            let w = data.test()?;
+            let (x, _) = inputs(&w, config.model);
+            test = Some((w, x));
+        }
+        let Some((tw, txs)) = &test else {
+            return Err(TrainError::Config {
+                field: "test".into(),
+                message: "the test split was not read".into(),
+            });
+        };
+        let test_s = Samples {
+            x: txs,
+            dim,
+            labels: labels(tw, config.task),
+        };
+        let predicted = match &trained {
+            Trained::Burn(score) => score(&test_s)?,
+            Trained::Forest(rf) => rf.predict(txs)?,
+        };
+        let truth: Vec<usize> = test_s.labels.iter().map(|&l| usize::from(l)).collect();
+        let metrics = ClassMetrics::from_confusion(Confusion::from_labels(k, &truth, &predicted));
+        let speed = if history.is_empty() {
+            0.0
+        } else {
+            history.iter().map(|e| e.samples_per_s).sum::<f64>() / history.len() as f64
+        };
+        let result = SeedResult {
+            seed,
+            epochs: history.len(),
+            best_epoch,
+            samples_per_s: speed,
+            test: metrics,
+        };
+        progress.seed_finished(&result);
+        results.push(result);
+    }
+
+    let test_w = test.map(|(w, _)| w).unwrap_or_default();
+    let mut test_trials: Vec<String> = test_w.trial_id.clone();
+    test_trials.sort();
+    test_trials.dedup();
+    let record = RunRecord {
+        tool: format!("scensory-train {}", env!("CARGO_PKG_VERSION")),
+        dataset: data.manifest.name.clone(),
+        version: data.manifest.version,
+        manifest_id: data.manifest.id(),
+        manifest_blake3: blake3::hash(&manifest_bytes).to_hex().to_string(),
+        classes: classes.clone(),
+        config: config.clone(),
+        windows: [tr.len(), va.len(), test_w.len()],
+        test_trials,
+    };
+    let metrics = RunMetrics {
+        summary: summarise(&results, k),
+        seeds: results,
+    };
+    json(&out.join("run.json"), &record)?;
+    json(&out.join("metrics.json"), &metrics)?;
+    write(&out.join("report.md"), &report(&record, &metrics))?;
+    Ok((record, metrics))
+}
+
+fn summarise(results: &[SeedResult], k: usize) -> Summary {
+    let over = |f: &dyn Fn(&ClassMetrics) -> f64| {
+        MeanStd::of(&results.iter().map(|r| f(&r.test)).collect::<Vec<_>>())
+    };
+    let per_class = |f: &dyn Fn(&ClassMetrics) -> &Vec<f64>| {
+        (0..k)
+            .map(|c| over(&|m| f(m).get(c).copied().unwrap_or(0.0)))
+            .collect()
+    };
+    let mut confusion = Confusion::new(k);
+    for r in results {
+        for (row, add) in confusion.counts.iter_mut().zip(&r.test.confusion.counts) {
+            for (cell, v) in row.iter_mut().zip(add) {
+                *cell += v;
+            }
+        }
+    }
+    Summary {
+        accuracy: over(&|m| m.accuracy),
+        macro_precision: over(&|m| m.macro_precision),
+        macro_recall: over(&|m| m.macro_recall),
+        macro_f1: over(&|m| m.macro_f1),
+        precision: per_class(&|m| &m.precision),
+        recall: per_class(&|m| &m.recall),
+        f1: per_class(&|m| &m.f1),
+        confusion,
+    }
+}
+
+/// `report.md`: the paper's Table 1 layout (model | accuracy | macro P/R/F1, mean ± std in %),
+/// then per seed, per class and the row-normalised confusion matrix summed over seeds.
+pub fn report(record: &RunRecord, metrics: &RunMetrics) -> String {
+    let s = &metrics.summary;
+    let c = &record.config;
+    let task = match c.task {
+        Task::Species => "Species",
+        Task::Direction => "Directions",
+    };
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "# {} — {} on {}\n",
+        c.model.label(),
+        task,
+        record.manifest_id
+    );
+    let _ = writeln!(
+        out,
+        "Dataset `{}` (manifest BLAKE3 `{}`); windows train/validation/test {}/{}/{}; {} test trial(s); seeds {}.\n",
+        record.manifest_id,
+        record.manifest_blake3,
+        record.windows[0],
+        record.windows[1],
+        record.windows[2],
+        record.test_trials.len(),
+        c.seeds
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let _ = writeln!(
+        out,
+        "## Test results (%, mean ± sample std over {} seed(s))\n",
+        c.seeds.len()
+    );
+    let _ = writeln!(out, "| Method | Task | Acc (%) | P (%) | R (%) | F1 (%) |");
+    let _ = writeln!(out, "| --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(
+        out,
+        "| {} | {} | {} | {} | {} | {} |\n",
+        c.model.label(),
+        task,
+        s.accuracy,
+        s.macro_precision,
+        s.macro_recall,
+        s.macro_f1
+    );
+    let _ = writeln!(out, "## Per seed\n");
+    let _ = writeln!(
+        out,
+        "| Seed | Acc (%) | P (%) | R (%) | F1 (%) | Best epoch | Epochs | Train samples/s |"
+    );
+    let _ = writeln!(out, "| --- | --- | --- | --- | --- | --- | --- | --- |");
+    for r in &metrics.seeds {
+        let t = &r.test;
+        let _ = writeln!(
+            out,
+            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {:.0} |",
+            r.seed,
+            t.accuracy * 100.0,
+            t.macro_precision * 100.0,
+            t.macro_recall * 100.0,
+            t.macro_f1 * 100.0,
+            r.best_epoch + 1,
+            r.epochs,
+            r.samples_per_s
+        );
+    }
+    let _ = writeln!(out, "\n## Per class (%, mean ± std)\n");
+    let _ = writeln!(out, "| Class | Precision | Recall | F1 |");
+    let _ = writeln!(out, "| --- | --- | --- | --- |");
+    for (i, name) in record.classes.iter().enumerate() {
+        let get = |v: &Vec<MeanStd>| v.get(i).map(ToString::to_string).unwrap_or_default();
+        let _ = writeln!(
+            out,
+            "| {name} | {} | {} | {} |",
+            get(&s.precision),
+            get(&s.recall),
+            get(&s.f1)
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\n## Confusion matrix (% of each true class, summed over seeds; rows true, columns predicted)\n"
+    );
+    let _ = writeln!(
+        out,
+        "| true \\ predicted | {} |",
+        record.classes.join(" | ")
+    );
+    let _ = writeln!(out, "| --- |{}", " --- |".repeat(record.classes.len()));
+    for (name, row) in record.classes.iter().zip(s.confusion.row_normalised()) {
+        let cells: Vec<String> = row.iter().map(|v| format!("{:.2}", v * 100.0)).collect();
+        let _ = writeln!(out, "| {name} | {} |", cells.join(" | "));
+    }
+    out
+}
+
+/// Where a seed's weights are.
+pub fn weights_file(run: &Path, seed: u64) -> PathBuf {
+    run.join(format!("seed-{seed}")).join("model.bpk")
+}

@@ -1,0 +1,187 @@
+//! End to end through a store: a small synthetic dataset version (`synthetic`: three species
+//! whose channel levels differ, direction bins that shift one channel, noise on top) written as
+//! the build writes it (manifest + hive-partitioned Parquet), then whole runs of the random forest, the
+//! static MLP and the species model; bad input gives errors that name what is wrong.
+
+use scensory_dataset::store::DatasetRef;
+use scensory_train::data::{Dataset, Scaling};
+use scensory_train::run::{self, ModelKind, RunConfig, Silent, Sizes, Task};
+use scensory_train::synthetic::Synthetic;
+use std::path::Path;
+
+const CHANNELS: usize = 9;
+
+/// Writes `synth@v1` (3 species; 40/12/16 windows per species) into `root`; returns its folder.
+fn synthetic_store(root: &Path) -> std::path::PathBuf {
+    Synthetic::default().write(root).unwrap()
+}
+
+fn quick(task: Task, model: ModelKind, epochs: usize) -> RunConfig {
+    let mut c = RunConfig::paper(task, model);
+    c.seeds = vec![860];
+    c.fit.epochs = epochs;
+    c.fit.lr = 3e-3;
+    c.rf.trees = 20;
+    c.sizes = Sizes {
+        hidden: 16,
+        heads: 2,
+        lstm_layers: 1,
+    };
+    c
+}
+
+fn synth() -> DatasetRef {
+    "synth@v1".parse().unwrap()
+}
+
+#[test]
+fn the_dataset_reads_splits_labels_and_scales_with_the_manifest() {
+    let tmp = tempfile::tempdir().unwrap();
+    synthetic_store(tmp.path());
+    let d = Dataset::open(tmp.path(), &synth(), Scaling::Standard).unwrap();
+    assert_eq!(d.classes, vec!["alpha", "beta", "gamma"]);
+    assert_eq!(d.train().len(), 120);
+    assert_eq!(d.validation().len(), 36);
+    assert_eq!((d.train().steps, d.train().channels), (30, 9));
+    assert_eq!(&d.train().species[..2], &[0, 0]);
+    assert_eq!(d.train().species[40], 1);
+    // Standard-scaled with the training rows' own statistics: every channel has mean ~0, std ~1.
+    let f = &d.train().features;
+    for c in 0..CHANNELS {
+        let v: Vec<f64> = f
+            .iter()
+            .skip(c)
+            .step_by(CHANNELS)
+            .map(|&x| f64::from(x))
+            .collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64;
+        assert!(
+            mean.abs() < 1e-4 && (var.sqrt() - 1.0).abs() < 1e-3,
+            "channel {c}: {mean} {var}"
+        );
+    }
+    assert_eq!(d.test().unwrap().len(), 48);
+}
+
+#[test]
+fn a_missing_version_or_table_is_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = synthetic_store(tmp.path());
+    let e = Dataset::open(tmp.path(), &"synth@v9".parse().unwrap(), Scaling::Standard).unwrap_err();
+    assert!(
+        e.to_string().contains("no version synth@v9") && e.to_string().contains("v1"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(dir.join("windows_single/split=validation")).unwrap();
+    let e = Dataset::open(tmp.path(), &synth(), Scaling::Standard).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "dataset synth@v1 has no windows_single rows in split validation"
+    );
+    let bad = dir.join("windows_single/split=train/part-train.parquet");
+    std::fs::write(&bad, b"not parquet").unwrap();
+    let e = Dataset::open(tmp.path(), &synth(), Scaling::Standard).unwrap_err();
+    assert!(e.to_string().contains("part-train.parquet"), "{e}");
+}
+
+#[test]
+fn random_forest_and_mlp_beat_chance_and_write_their_reports() {
+    let tmp = tempfile::tempdir().unwrap();
+    synthetic_store(tmp.path());
+    for (model, epochs) in [(ModelKind::Rf, 0), (ModelKind::Mlp, 8)] {
+        let out = tmp.path().join(format!("run-{model:?}"));
+        let (record, metrics) = run::train(
+            tmp.path(),
+            &synth(),
+            &quick(Task::Species, model, epochs),
+            &out,
+            &mut Silent,
+        )
+        .unwrap();
+        let acc = metrics.summary.accuracy.mean;
+        // Chance is 1/3.
+        assert!(acc > 0.6, "{model:?}: test accuracy {acc}");
+        assert_eq!(record.manifest_id, "synth@v1");
+        assert_eq!(
+            record.test_trials,
+            vec!["test-alpha", "test-beta", "test-gamma"]
+        );
+        assert_eq!(record.windows, [120, 36, 48]);
+        for f in ["run.json", "metrics.json", "report.md"] {
+            assert!(out.join(f).exists(), "{f}");
+        }
+        let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+        for section in [
+            "## Test results",
+            "| Method | Task | Acc (%)",
+            "## Per seed",
+            "## Per class",
+            "## Confusion matrix",
+            "| alpha |",
+        ] {
+            assert!(report.contains(section), "{section} missing from\n{report}");
+        }
+        if model == ModelKind::Mlp {
+            let history = std::fs::read_to_string(out.join("seed-860/history.csv")).unwrap();
+            assert!(history.starts_with("epoch,train_loss,val_loss,val_accuracy,lr"));
+            assert!(history.lines().count() > 1);
+            assert!(run::weights_file(&out, 860).exists());
+        }
+        // A run folder is never overwritten.
+        let again = run::train(
+            tmp.path(),
+            &synth(),
+            &quick(Task::Species, model, epochs),
+            &out,
+            &mut Silent,
+        );
+        assert!(
+            again
+                .unwrap_err()
+                .to_string()
+                .contains("already holds a run")
+        );
+    }
+}
+
+#[test]
+fn the_species_model_trains_deterministically_and_its_weights_load_back() {
+    let tmp = tempfile::tempdir().unwrap();
+    synthetic_store(tmp.path());
+    let config = quick(Task::Species, ModelKind::Scensory, 2);
+    let (_, a) = run::train(
+        tmp.path(),
+        &synth(),
+        &config,
+        &tmp.path().join("a"),
+        &mut Silent,
+    )
+    .unwrap();
+    let (_, b) = run::train(
+        tmp.path(),
+        &synth(),
+        &config,
+        &tmp.path().join("b"),
+        &mut Silent,
+    )
+    .unwrap();
+    assert_eq!(a.seeds[0].test, b.seeds[0].test);
+    let ha = std::fs::read_to_string(tmp.path().join("a/seed-860/history.csv")).unwrap();
+    let hb = std::fs::read_to_string(tmp.path().join("b/seed-860/history.csv")).unwrap();
+    let strip = |h: &str| {
+        h.lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect::<Vec<_>>()
+    };
+    // Everything but the samples/s column is identical.
+    assert_eq!(strip(&ha), strip(&hb));
+
+    let device = burn::prelude::Device::flex();
+    let model = || run::species_config(&config.sizes, 3, 30, 9).init(&device);
+    let weights = run::weights_file(&tmp.path().join("a"), 860);
+    run::load_weights(model(), &weights).unwrap();
+    std::fs::write(&weights, b"garbage").unwrap();
+    let e = run::load_weights(model(), &weights).unwrap_err();
+    assert!(e.to_string().contains("model.bpk"), "{e}");
+}
