@@ -252,9 +252,12 @@ fn inputs(w: &Windows, model: ModelKind) -> (Vec<f32>, usize) {
     }
 }
 
+/// Predicts the labels of a split.
+type Scorer = Box<dyn Fn(&Samples) -> Result<Vec<usize>>>;
+
 /// A trained model of any kind, ready to score.
 enum Trained {
-    Burn(Box<dyn Fn(&Samples) -> Result<Vec<usize>>>),
+    Burn(Scorer),
     Forest(RandomForest),
 }
 
@@ -295,6 +298,7 @@ pub fn species_config(
         .with_channels(channels)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn burn_fit<M: Classifier + 'static>(
     init: impl FnOnce(&Device) -> M,
     config: &RunConfig,

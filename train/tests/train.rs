@@ -3,6 +3,9 @@
 //! the build writes it (manifest + hive-partitioned Parquet), then whole runs of the random forest, the
 //! static MLP and the species model; bad input gives errors that name what is wrong.
 
+// Test helpers may panic: a failed fixture is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use scensory_dataset::store::DatasetRef;
 use scensory_train::data::{Dataset, Scaling};
 use scensory_train::run::{self, ModelKind, RunConfig, Silent, Sizes, Task};

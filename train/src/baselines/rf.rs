@@ -45,7 +45,7 @@ fn failed(e: smartcore::error::Failed) -> TrainError {
 }
 
 fn matrix(x: &[f32], dim: usize) -> Result<DenseMatrix<f32>> {
-    let rows = if dim == 0 { 0 } else { x.len() / dim };
+    let rows = x.len().checked_div(dim).unwrap_or(0);
     DenseMatrix::new(rows, dim, x.to_vec(), false).map_err(failed)
 }
 
