@@ -90,6 +90,21 @@ pub enum Command {
     /// Example: cargo run --release -- demo --out demo-campaign
     #[command(verbatim_doc_comment)]
     Demo(DemoArgs),
+    /// Train one of the paper's models or baselines on a dataset version, one run per seed
+    ///
+    /// Reads the version's training and validation windows (standard-scaled with the manifest's
+    /// scaler), trains each seed with early stopping on validation accuracy (best weights
+    /// restored), then scores the held-out test split once per seed. Writes OUT/run.json
+    /// (dataset, version, manifest hash, resolved config, seeds, test trials),
+    /// OUT/seed-N/history.csv and model.bpk, OUT/metrics.json and OUT/report.md (the paper's
+    /// Table 1 layout, per class, confusion matrix). OUT must not hold a run already.
+    ///
+    /// Examples:
+    ///   scensory train --dataset demo-campaign/datasets/demo@v1 --task species --model scensory --out runs/species
+    ///   scensory train --dataset datasets/fungi@latest --task direction --model rf --seeds 860 --out runs/rf
+    ///   scensory train --dataset datasets/fungi@v2 --task species --model mlp --epochs 50 --out runs/mlp --json
+    #[command(verbatim_doc_comment)]
+    Train(TrainArgs),
 }
 
 /// `plan` arguments.
@@ -302,6 +317,57 @@ pub struct DiffArgs {
     pub to: scensory_dataset::store::DatasetRef,
     #[command(flatten)]
     pub store: StoreArgs,
+}
+
+/// `train` arguments.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// The dataset version: STORE/NAME@vN, STORE/NAME@latest or STORE/NAME (the part before the
+    /// last `/` is the store folder).
+    #[arg(long, value_name = "STORE/NAME@vN")]
+    pub dataset: String,
+    /// What to predict.
+    #[arg(long, value_enum)]
+    pub task: TaskArg,
+    /// Which model: the paper's (`scensory`) or a static-feature baseline.
+    #[arg(long, value_enum, default_value = "scensory")]
+    pub model: ModelArg,
+    /// Seeds, one training each.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "860,6265,15795,54886,76820"
+    )]
+    pub seeds: Vec<u64>,
+    /// Most epochs per seed (early stopping usually ends sooner).
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
+    pub epochs: u64,
+    /// The run folder (created; must not hold a run).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Print run.json and metrics.json as one JSON document instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `train --task`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TaskArg {
+    /// The species (classes from the dataset).
+    Species,
+    /// The direction bin (4 classes).
+    Direction,
+}
+
+/// `train --model`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ModelArg {
+    /// The paper's model for the task.
+    Scensory,
+    /// Static features (per-channel mean, std, max) into an MLP.
+    Mlp,
+    /// Static features into a random forest.
+    Rf,
 }
 
 /// `demo` arguments.

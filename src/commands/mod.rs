@@ -7,6 +7,7 @@ mod dataset;
 mod demo;
 mod plan;
 mod sim;
+mod train;
 mod waypoints;
 
 use crate::Outcome;
@@ -29,6 +30,7 @@ pub fn run(cli: Cli) -> Result<Outcome> {
         Command::Campaign(cmd) => campaign::run(cmd),
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Demo(args) => demo::run(args),
+        Command::Train(args) => train::run(args),
     }
 }
 
