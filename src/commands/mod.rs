@@ -9,6 +9,7 @@ mod emulate;
 mod plan;
 mod rig;
 mod sim;
+mod train;
 mod waypoints;
 
 use crate::Outcome;
@@ -33,6 +34,7 @@ pub fn run(cli: Cli) -> Result<Outcome> {
         Command::Demo(args) => demo::run(args),
         Command::Emulate(cmd) => emulate::run(cmd),
         Command::Rig(cmd) => rig::run(cmd),
+        Command::Train(args) => train::run(args),
     }
 }
 
