@@ -58,13 +58,16 @@ impl Progress for Bars {
             bar.finish_and_clear();
         }
         if !self.quiet {
+            let epochs = if r.epochs == 0 {
+                String::new()
+            } else {
+                format!(" ({} epochs, best {})", r.epochs, r.best_epoch + 1)
+            };
             eprintln!(
-                "seed {:>5}: test accuracy {:.2} %, macro F1 {:.2} % ({} epochs, best {})",
+                "seed {:>5}: test accuracy {:.2} %, macro F1 {:.2} %{epochs}",
                 r.seed,
                 r.test.accuracy * 100.0,
                 r.test.macro_f1 * 100.0,
-                r.epochs,
-                r.best_epoch + 1
             );
         }
     }
