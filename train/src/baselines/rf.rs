@@ -80,7 +80,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn separates_two_clusters_and_is_seeded() {
+    fn separates_two_clusters_and_is_seeded() -> Result<()> {
         // Class 0 near (0, 0), class 1 near (5, 5), 20 points each.
         let mut x = Vec::new();
         let mut y = Vec::new();
@@ -94,9 +94,10 @@ mod tests {
             trees: 5,
             ..RfConfig::default()
         };
-        let rf = RandomForest::fit(&x, 2, &y, &config, 860).unwrap();
-        assert_eq!(rf.predict(&[0.1, 0.1, 4.9, 5.2]).unwrap(), vec![0, 1]);
-        let again = RandomForest::fit(&x, 2, &y, &config, 860).unwrap();
-        assert_eq!(again.predict(&x).unwrap(), rf.predict(&x).unwrap());
+        let rf = RandomForest::fit(&x, 2, &y, &config, 860)?;
+        assert_eq!(rf.predict(&[0.1, 0.1, 4.9, 5.2])?, vec![0, 1]);
+        let again = RandomForest::fit(&x, 2, &y, &config, 860)?;
+        assert_eq!(again.predict(&x)?, rf.predict(&x)?);
+        Ok(())
     }
 }
