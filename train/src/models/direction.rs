@@ -1,20 +1,20 @@
 //! The paper's single-array direction model (Supplementary Table "Single-array direction
 //! classification architecture"; the reference `SpatialBinClassifier`): a three-layer
-//! bidirectional LSTM (64 per direction, dropout 0.4 between layers; burn's `BiLstm` is one
-//! layer, so they are stacked), sinusoidal positional encoding and dropout 0.4, 4-head temporal
+//! bidirectional LSTM (64 per direction, dropout 0.4 between layers; [`super::lstm`]),
+//! sinusoidal positional encoding and dropout 0.4, 4-head temporal
 //! self-attention (dropout 0.4, no residual), mean pooling over time and a
 //! Linear-GroupNorm-ReLU-Dropout-Linear head (128 -> 64 -> 4).
 //!
-//! Initialisation as in the reference where burn allows it: He-normal weights for the LSTMs, the
-//! attention and the head. (The reference also zeroes every bias; burn's LSTM biases keep their
-//! own initialiser.) Not here yet: the direction recipe's weighted sampler, bin-specific loss and
+//! Initialisation as in the reference: He-normal weights for the LSTMs, the attention and the
+//! head, zero LSTM biases. Not here yet: the direction recipe's weighted sampler, bin-specific loss and
 //! gradient scaling (a later phase); trained through `fit` it gets the class-weighted loss.
 
+use super::lstm::{BiLstmStack, BiLstmStackConfig};
 use super::{Classifier, kaiming_relu};
 use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::{
-    BiLstm, BiLstmConfig, Dropout, DropoutConfig, GroupNorm, GroupNormConfig, Linear, LinearConfig,
-    PositionalEncoding, PositionalEncodingConfig, Relu,
+    Dropout, DropoutConfig, GroupNorm, GroupNormConfig, Linear, LinearConfig, PositionalEncoding,
+    PositionalEncodingConfig, Relu,
 };
 use burn::prelude::*;
 
@@ -47,7 +47,7 @@ pub struct DirectionConfig {
 /// The single-array direction classifier.
 #[derive(Module, Debug)]
 pub struct DirectionModel {
-    lstm: Vec<BiLstm>,
+    lstm: BiLstmStack,
     encoding: PositionalEncoding,
     attention: MultiHeadAttention,
     fc1: Linear,
@@ -63,14 +63,10 @@ impl DirectionConfig {
     /// The model on `device`, freshly initialised.
     pub fn init(&self, device: &Device) -> DirectionModel {
         let width = 2 * self.hidden;
-        let lstm = (0..self.layers.max(1))
-            .map(|i| {
-                let input = if i == 0 { self.channels } else { width };
-                BiLstmConfig::new(input, self.hidden, true)
-                    .with_initializer(kaiming_relu())
-                    .init(device)
-            })
-            .collect();
+        let lstm = BiLstmStackConfig::new(self.channels, self.hidden)
+            .with_layers(self.layers)
+            .with_dropout(self.dropout)
+            .init(device);
         DirectionModel {
             lstm,
             encoding: PositionalEncodingConfig::new(width)
@@ -98,13 +94,7 @@ impl DirectionConfig {
 impl DirectionModel {
     /// `[batch, steps, channels]` -> logits `[batch, classes]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<2> {
-        let mut x = x;
-        for (i, layer) in self.lstm.iter().enumerate() {
-            if i > 0 {
-                x = self.dropout.forward(x);
-            }
-            x = layer.forward(x, None).0;
-        }
+        let x = self.lstm.forward(x);
         let x = self.dropout.forward(self.encoding.forward(x));
         let x = self.attention.forward(MhaInput::self_attn(x)).context;
         let x: Tensor<2> = x.mean_dim(1).squeeze_dim(1);

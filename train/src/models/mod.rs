@@ -1,11 +1,14 @@
 //! The burn models, each a `#[derive(Module)]` struct with a `#[derive(Config)]` and
 //! `init(&device)`: the single-array species model ([`species`]), the direction model
-//! ([`direction`]) and the static-feature MLP baseline ([`mlp`]). Every classifier takes its
+//! ([`direction`]), the two multi-array models ([`multi`]) and the static-feature MLP baseline
+//! ([`mlp`]). Every classifier takes its
 //! input flattened, `[batch, values per window]`, and returns logits `[batch, classes]`
 //! ([`Classifier`]), so one training loop serves them all. Not here: training (`fit`).
 
 pub mod direction;
+pub mod lstm;
 pub mod mlp;
+pub mod multi;
 pub mod species;
 
 use burn::nn::Initializer;

@@ -1,0 +1,389 @@
+//! The paper's two multi-array models (Supplementary Tables "Multi-array species classification
+//! architecture" and "Multi-array direction classification architecture"). Both read one
+//! synchronized window of all six arrays, stored time-major as `[steps, arrays, channels]`
+//! (`30 x 6 x 9`, the dataset's `windows_multi` layout).
+//!
+//! - [`MultiSpeciesModel`]: at each time step, a shared encoder runs across the ordered array
+//!   axis (two residual Conv1d-BatchNorm-ReLU-Dropout blocks, 9 -> 64 with k 5, d 1 and a 1x1
+//!   projection, then 64 -> 64 with d 2; padded `(k - 1) d` on both sides and cut to the first
+//!   six positions, as the reference does), then two self-attention stages over the six arrays
+//!   (8 heads, dropout 0.1, residual, LayerNorm), mean pooling over time, a sinusoidal encoding of
+//!   the array positions, mean pooling over arrays and a Linear-ReLU-Dropout-Linear head.
+//!   The paper's table transposes time and arrays between the two attention stages, yet both
+//!   attend over arrays (ref/reference-code-facts.md 4.1); the second stage here does the same.
+//! - [`MultiDirectionModel`]: six independently parameterised branches, one per array
+//!   (Conv1d 9 -> 16, k 3, BatchNorm, ReLU, max-pool 2; Conv1d 16 -> 32, BatchNorm, ReLU,
+//!   max-pool 2; flatten, Linear -> 32), concatenated and fused by Linear-ReLU-Linear
+//!   (192 -> 64 -> 4). No dropout.
+
+use super::{Classifier, kaiming_relu};
+use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
+use burn::nn::conv::{Conv1d, Conv1dConfig};
+use burn::nn::pool::{MaxPool1d, MaxPool1dConfig};
+use burn::nn::{
+    BatchNorm, BatchNormConfig, Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear,
+    LinearConfig, PaddingConfig1d, PositionalEncoding, PositionalEncodingConfig, Relu,
+};
+use burn::prelude::*;
+
+/// [`MultiSpeciesModel`] settings; the defaults are the paper's.
+#[derive(Config, Debug)]
+pub struct MultiSpeciesConfig {
+    /// Classes (species).
+    pub classes: usize,
+    /// Arrays per window.
+    #[config(default = 6)]
+    pub arrays: usize,
+    /// Channels per array.
+    #[config(default = 9)]
+    pub channels: usize,
+    /// Time steps per window.
+    #[config(default = 30)]
+    pub steps: usize,
+    /// Encoder and attention width.
+    #[config(default = 64)]
+    pub hidden: usize,
+    /// Convolution kernel.
+    #[config(default = 5)]
+    pub kernel: usize,
+    /// Dropout in the encoder blocks and the head.
+    #[config(default = 0.3)]
+    pub dropout: f64,
+    /// Attention heads.
+    #[config(default = 8)]
+    pub heads: usize,
+    /// Dropout in and after attention.
+    #[config(default = 0.1)]
+    pub attention_dropout: f64,
+}
+
+/// A residual block across the array axis: two Conv1d-BatchNorm-ReLU-Dropout layers, cut to the
+/// input length, plus the input (through a 1x1 convolution when the widths differ), then ReLU.
+#[derive(Module, Debug)]
+pub struct ArrayBlock {
+    conv1: Conv1d,
+    norm1: BatchNorm,
+    conv2: Conv1d,
+    norm2: BatchNorm,
+    downsample: Option<Conv1d>,
+    relu: Relu,
+    dropout: Dropout,
+}
+
+impl ArrayBlock {
+    fn new(
+        input: usize,
+        output: usize,
+        kernel: usize,
+        dilation: usize,
+        dropout: f64,
+        device: &Device,
+    ) -> Self {
+        let pad = (kernel - 1) * dilation;
+        let conv = |i, o| {
+            Conv1dConfig::new(i, o, kernel)
+                .with_dilation(dilation)
+                .with_padding(PaddingConfig1d::Explicit(pad, pad))
+                .init(device)
+        };
+        Self {
+            conv1: conv(input, output),
+            norm1: BatchNormConfig::new(output).init(device),
+            conv2: conv(output, output),
+            norm2: BatchNormConfig::new(output).init(device),
+            downsample: (input != output).then(|| Conv1dConfig::new(input, output, 1).init(device)),
+            relu: Relu::new(),
+            dropout: DropoutConfig::new(dropout).init(),
+        }
+    }
+
+    /// `[n, channels, arrays]` -> `[n, output, arrays]`.
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [_, _, len] = x.dims();
+        let y = self.conv1.forward(x.clone());
+        let y = self
+            .dropout
+            .forward(self.relu.forward(self.norm1.forward(y)));
+        let y = self.conv2.forward(y);
+        let y = self
+            .dropout
+            .forward(self.relu.forward(self.norm2.forward(y)));
+        let y = y.slice(s![.., .., 0..len]);
+        let residual = match &self.downsample {
+            Some(d) => d.forward(x),
+            None => x,
+        };
+        self.relu.forward(y + residual)
+    }
+}
+
+/// Self-attention over the array axis with dropout, a residual and LayerNorm.
+#[derive(Module, Debug)]
+pub struct ArrayAttention {
+    attention: MultiHeadAttention,
+    dropout: Dropout,
+    norm: LayerNorm,
+}
+
+impl ArrayAttention {
+    fn new(width: usize, heads: usize, dropout: f64, device: &Device) -> Self {
+        Self {
+            attention: MultiHeadAttentionConfig::new(width, heads)
+                .with_dropout(dropout)
+                .init(device),
+            dropout: DropoutConfig::new(dropout).init(),
+            norm: LayerNormConfig::new(width).init(device),
+        }
+    }
+
+    /// `[n, arrays, width]` -> the same shape.
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let a = self
+            .attention
+            .forward(MhaInput::self_attn(x.clone()))
+            .context;
+        self.norm.forward(x + self.dropout.forward(a))
+    }
+}
+
+/// The multi-array species classifier.
+#[derive(Module, Debug)]
+pub struct MultiSpeciesModel {
+    block1: ArrayBlock,
+    block2: ArrayBlock,
+    attention1: ArrayAttention,
+    attention2: ArrayAttention,
+    encoding: PositionalEncoding,
+    fc1: Linear,
+    fc2: Linear,
+    relu: Relu,
+    dropout: Dropout,
+    steps: usize,
+    arrays: usize,
+    channels: usize,
+}
+
+impl MultiSpeciesConfig {
+    /// The model on `device`, freshly initialised.
+    pub fn init(&self, device: &Device) -> MultiSpeciesModel {
+        let h = self.hidden;
+        MultiSpeciesModel {
+            block1: ArrayBlock::new(self.channels, h, self.kernel, 1, self.dropout, device),
+            block2: ArrayBlock::new(h, h, self.kernel, 2, self.dropout, device),
+            attention1: ArrayAttention::new(h, self.heads, self.attention_dropout, device),
+            attention2: ArrayAttention::new(h, self.heads, self.attention_dropout, device),
+            encoding: PositionalEncodingConfig::new(h)
+                .with_max_sequence_size(self.arrays.max(1))
+                .init(device),
+            fc1: LinearConfig::new(h, h)
+                .with_initializer(kaiming_relu())
+                .init(device),
+            fc2: LinearConfig::new(h, self.classes)
+                .with_initializer(kaiming_relu())
+                .init(device),
+            relu: Relu::new(),
+            dropout: DropoutConfig::new(self.dropout).init(),
+            steps: self.steps,
+            arrays: self.arrays,
+            channels: self.channels,
+        }
+    }
+}
+
+impl MultiSpeciesModel {
+    /// `[batch, steps, arrays, channels]` -> logits `[batch, classes]`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        let [batch, steps, arrays, channels] = x.dims();
+        // Every (window, time step) is one sequence over the arrays.
+        let x = x.reshape([batch * steps, arrays, channels]).swap_dims(1, 2);
+        let x = self.block2.forward(self.block1.forward(x)).swap_dims(1, 2);
+        let x = self.attention2.forward(self.attention1.forward(x));
+        let [_, _, width] = x.dims();
+        let x: Tensor<3> = x
+            .reshape([batch, steps, arrays, width])
+            .mean_dim(1)
+            .squeeze_dim(1);
+        let x: Tensor<2> = self.encoding.forward(x).mean_dim(1).squeeze_dim(1);
+        let x = self.dropout.forward(self.relu.forward(self.fc1.forward(x)));
+        self.fc2.forward(x)
+    }
+}
+
+impl Classifier for MultiSpeciesModel {
+    fn input_dim(&self) -> usize {
+        self.steps * self.arrays * self.channels
+    }
+
+    fn logits(&self, x: Tensor<2>) -> Tensor<2> {
+        let [batch, _] = x.dims();
+        self.forward(x.reshape([batch, self.steps, self.arrays, self.channels]))
+    }
+}
+
+/// [`MultiDirectionModel`] settings; the defaults are the paper's.
+#[derive(Config, Debug)]
+pub struct MultiDirectionConfig {
+    /// Classes (direction bins).
+    #[config(default = 4)]
+    pub classes: usize,
+    /// Arrays per window (one branch each).
+    #[config(default = 6)]
+    pub arrays: usize,
+    /// Channels per array.
+    #[config(default = 9)]
+    pub channels: usize,
+    /// Time steps per window.
+    #[config(default = 30)]
+    pub steps: usize,
+    /// Width of each branch's embedding (the second convolution has this many channels, the
+    /// first half as many).
+    #[config(default = 32)]
+    pub branch: usize,
+    /// Width of the fusion layer.
+    #[config(default = 64)]
+    pub fusion: usize,
+}
+
+/// One array's branch.
+#[derive(Module, Debug)]
+pub struct Branch {
+    conv1: Conv1d,
+    norm1: BatchNorm,
+    conv2: Conv1d,
+    norm2: BatchNorm,
+    pool: MaxPool1d,
+    projection: Linear,
+    relu: Relu,
+}
+
+impl Branch {
+    fn new(c: &MultiDirectionConfig, device: &Device) -> Self {
+        let first = (c.branch / 2).max(1);
+        let conv = |i, o| {
+            Conv1dConfig::new(i, o, 3)
+                .with_padding(PaddingConfig1d::Explicit(1, 1))
+                .init(device)
+        };
+        Self {
+            conv1: conv(c.channels, first),
+            norm1: BatchNormConfig::new(first).init(device),
+            conv2: conv(first, c.branch),
+            norm2: BatchNormConfig::new(c.branch).init(device),
+            pool: MaxPool1dConfig::new(2).init(),
+            projection: LinearConfig::new(c.branch * (c.steps / 2 / 2), c.branch).init(device),
+            relu: Relu::new(),
+        }
+    }
+
+    /// `[batch, channels, steps]` -> `[batch, branch]`.
+    fn forward(&self, x: Tensor<3>) -> Tensor<2> {
+        let x = self
+            .pool
+            .forward(self.relu.forward(self.norm1.forward(self.conv1.forward(x))));
+        let x = self
+            .pool
+            .forward(self.relu.forward(self.norm2.forward(self.conv2.forward(x))));
+        let x: Tensor<2> = x.flatten(1, 2);
+        self.projection.forward(x)
+    }
+}
+
+/// The multi-array direction classifier.
+#[derive(Module, Debug)]
+pub struct MultiDirectionModel {
+    branches: Vec<Branch>,
+    fc1: Linear,
+    fc2: Linear,
+    relu: Relu,
+    steps: usize,
+    arrays: usize,
+    channels: usize,
+}
+
+impl MultiDirectionConfig {
+    /// The model on `device`, freshly initialised.
+    pub fn init(&self, device: &Device) -> MultiDirectionModel {
+        MultiDirectionModel {
+            branches: (0..self.arrays)
+                .map(|_| Branch::new(self, device))
+                .collect(),
+            fc1: LinearConfig::new(self.arrays * self.branch, self.fusion).init(device),
+            fc2: LinearConfig::new(self.fusion, self.classes).init(device),
+            relu: Relu::new(),
+            steps: self.steps,
+            arrays: self.arrays,
+            channels: self.channels,
+        }
+    }
+}
+
+impl MultiDirectionModel {
+    /// `[batch, steps, arrays, channels]` -> logits `[batch, classes]`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        let [batch, steps, _, channels] = x.dims();
+        let embeddings: Vec<Tensor<2>> = self
+            .branches
+            .iter()
+            .enumerate()
+            .map(|(i, branch)| {
+                let xi: Tensor<3> = x
+                    .clone()
+                    .slice(s![.., .., i..i + 1, ..])
+                    .reshape([batch, steps, channels]);
+                branch.forward(xi.swap_dims(1, 2))
+            })
+            .collect();
+        let x = Tensor::cat(embeddings, 1);
+        self.fc2.forward(self.relu.forward(self.fc1.forward(x)))
+    }
+}
+
+impl Classifier for MultiDirectionModel {
+    fn input_dim(&self) -> usize {
+        self.steps * self.arrays * self.channels
+    }
+
+    fn logits(&self, x: Tensor<2>) -> Tensor<2> {
+        let [batch, _] = x.dims();
+        self.forward(x.reshape([batch, self.steps, self.arrays, self.channels]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::Distribution;
+
+    #[test]
+    fn both_models_map_a_batch_of_six_array_windows_to_logits() {
+        let device = Device::flex();
+        let x = Tensor::<2>::random([3, 30 * 6 * 9], Distribution::Normal(0.0, 1.0), &device);
+        let species = MultiSpeciesConfig::new(5)
+            .with_hidden(16)
+            .with_heads(2)
+            .init(&device);
+        assert_eq!(species.input_dim(), 1620);
+        assert_eq!(species.logits(x.clone()).dims(), [3, 5]);
+        let direction = MultiDirectionConfig::new().init(&device);
+        assert_eq!(direction.logits(x).dims(), [3, 4]);
+    }
+
+    #[test]
+    fn the_direction_branches_flatten_224_values_and_share_no_weights() {
+        // 30 steps -> max-pool 2 -> 15 -> max-pool 2 -> 7; 32 channels x 7 = 224, the paper's
+        // flatten width.
+        let device = Device::flex();
+        let model = MultiDirectionConfig::new().init(&device);
+        assert_eq!(model.branches.len(), 6);
+        let weights = |b: &Branch| {
+            b.projection
+                .weight
+                .val()
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap_or_default()
+        };
+        assert_eq!(model.branches[0].projection.weight.val().dims(), [224, 32]);
+        assert_ne!(weights(&model.branches[0]), weights(&model.branches[1]));
+    }
+}
