@@ -1,12 +1,19 @@
-//! `scensory demo`: plan and collect the small simulated campaign in simulated time, then say
-//! what was written and where.
+//! `scensory demo`: plan and collect the small simulated campaign in simulated time, build its
+//! dataset, train a quick model of each kind on it, then say what was written and where.
 
 use super::collect::{outcome, print_summary, run_simulated};
 use super::plan::{duration, load_and_plan};
 use crate::Outcome;
 use crate::cli::DemoArgs;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use scensory_collector::session::{self, Options};
+use scensory_dataset::store::DatasetRef;
+use scensory_train::run::{self, ModelKind, RunConfig, RunMetrics, Task};
+use std::path::Path;
+
+/// The demo's training is a smoke run, not a result: one seed and a few epochs.
+const DEMO_EPOCHS: usize = 8;
+const DEMO_SEED: u64 = 860;
 
 pub fn run(args: DemoArgs) -> Result<Outcome> {
     let Some((campaign, plan)) = load_and_plan(&args.campaign)? else {
@@ -72,6 +79,12 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
     let (version, manifest) = super::dataset::build_with_progress(&req, &store)?;
     println!();
     super::dataset::print_manifest(&version, &manifest);
+    let runs = args.out.join("runs");
+    quick_training(
+        &store,
+        &DatasetRef::new("demo", Some(manifest.version)),
+        &runs,
+    )?;
     let dir = args.out.display();
     println!();
     println!(
@@ -84,6 +97,60 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
     println!(
         "  open a recording in Foxglove (ROS 2 profile: arrays, arm, dish pose, fan, events, tf)"
     );
+    println!(
+        "  and one training run per row above in {dir}/runs/ (run.json, metrics.json, report.md, seed-{DEMO_SEED}/)"
+    );
     println!("  scensory campaign status {dir}     per-trial QC and where a resume would start");
     Ok(outcome(&summary))
+}
+
+/// Species and direction with the paper's models and the random forest, one seed, a few epochs,
+/// each scored once on the test trials; a run already in `runs` (a demo run again) is read back,
+/// not retrained.
+fn quick_training(store: &Path, dataset: &DatasetRef, runs: &Path) -> Result<()> {
+    println!();
+    println!(
+        "quick training on {dataset}: seed {DEMO_SEED}, at most {DEMO_EPOCHS} epochs (a smoke run; `scensory train` runs the paper's protocol)"
+    );
+    let mut rows = Vec::new();
+    for (task, model) in [
+        (Task::Species, ModelKind::Scensory),
+        (Task::Species, ModelKind::Rf),
+        (Task::Direction, ModelKind::Scensory),
+        (Task::Direction, ModelKind::Rf),
+    ] {
+        let out = runs.join(format!("{}-{}", task.name(), model.name()));
+        let metrics: RunMetrics = if out.join("metrics.json").exists() {
+            let file = out.join("metrics.json");
+            let text = std::fs::read_to_string(&file)
+                .with_context(|| format!("reading {}", file.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("{}", file.display()))?
+        } else {
+            let mut config = RunConfig::paper(task, model);
+            config.seeds = vec![DEMO_SEED];
+            config.fit.epochs = DEMO_EPOCHS;
+            let mut bars = super::train::Bars::new(true);
+            run::train(store, dataset, &config, &out, &mut bars)
+                .with_context(|| format!("training {} on {dataset}", out.display()))?
+                .1
+        };
+        rows.push((task, model, metrics));
+    }
+    println!();
+    println!(
+        "{:<10} {:<14} {:>9} {:>9} {:>7}",
+        "task", "model", "test acc", "macro F1", "chance"
+    );
+    for (task, model, m) in &rows {
+        let classes = m.summary.confusion.counts.len().max(1);
+        println!(
+            "{:<10} {:<14} {:>8.1}% {:>8.1}% {:>6.1}%",
+            task.name(),
+            model.label(),
+            m.summary.accuracy.mean * 100.0,
+            m.summary.macro_f1.mean * 100.0,
+            100.0 / classes as f64
+        );
+    }
+    Ok(())
 }

@@ -24,9 +24,16 @@ fn split_dataset(arg: &str) -> Result<(PathBuf, DatasetRef)> {
 }
 
 /// One bar per seed, one tick per epoch, on stderr.
-struct Bars {
+pub(crate) struct Bars {
     bar: Option<ProgressBar>,
     quiet: bool,
+}
+
+impl Bars {
+    /// `quiet`: no line per finished seed (the bars still show).
+    pub(crate) fn new(quiet: bool) -> Self {
+        Self { bar: None, quiet }
+    }
 }
 
 impl Progress for Bars {
@@ -87,10 +94,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     let mut config = RunConfig::paper(task, model);
     config.seeds = args.seeds.clone();
     config.fit.epochs = usize::try_from(args.epochs).context("--epochs")?;
-    let mut bars = Bars {
-        bar: None,
-        quiet: args.json,
-    };
+    let mut bars = Bars::new(args.json);
     let (record, metrics) = run::train(&store, &r, &config, &args.out, &mut bars)
         .with_context(|| format!("training on {}", args.dataset))?;
     if args.json {
@@ -101,10 +105,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     println!(
         "{} on {} ({} seed(s)), test split of {}:",
         model.label(),
-        match task {
-            Task::Species => "species",
-            Task::Direction => "direction",
-        },
+        task.name(),
         config.seeds.len(),
         record.manifest_id
     );

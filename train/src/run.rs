@@ -56,7 +56,26 @@ pub enum ModelKind {
     Rf,
 }
 
+impl Task {
+    /// The name on the command line (`--task`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Task::Species => "species",
+            Task::Direction => "direction",
+        }
+    }
+}
+
 impl ModelKind {
+    /// The name on the command line (`--model`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Scensory => "scensory",
+            ModelKind::Mlp => "mlp",
+            ModelKind::Rf => "rf",
+        }
+    }
+
     /// The name in reports.
     pub fn label(self) -> &'static str {
         match self {
