@@ -494,6 +494,8 @@ pub enum TaskArg {
     Species,
     /// The direction bin (4 classes).
     Direction,
+    /// The source distance (m): one regressor per species, scored on that species' test windows.
+    Distance,
 }
 
 /// `train --model`.

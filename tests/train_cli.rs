@@ -103,3 +103,41 @@ fn train_bad_input_is_a_clear_error() {
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("NAME@vN"), "{}", stderr(&o));
 }
+
+#[test]
+fn train_distance_prints_per_species_metrics() {
+    let tmp = tempfile::tempdir().unwrap();
+    let store = tmp.path().join("store");
+    scensory_train::synthetic::Synthetic::default()
+        .write(&store)
+        .unwrap();
+    let dataset = format!("{}/synth@v1", store.display());
+    let out = tmp.path().join("run");
+    let out_s = out.to_str().unwrap();
+    let base = [
+        "train",
+        "--dataset",
+        &dataset,
+        "--task",
+        "distance",
+        "--model",
+        "rf",
+        "--seeds",
+        "860",
+    ];
+    let o = scensory(&[&base[..], &["--out", out_s, "--json"]].concat());
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["run"]["config"]["task"], "distance");
+    let species = v["metrics"]["species"].as_array().unwrap();
+    assert_eq!(species.len(), 3);
+    assert_eq!(species[0]["species"], "alpha");
+    assert!(species[0]["mae"]["mean"].as_f64().unwrap() < 0.05);
+    assert!(out.join("seed-860/alpha").is_dir());
+    let table = tmp.path().join("table");
+    let o = scensory(&[&base[..], &["--out", table.to_str().unwrap()]].concat());
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("Random Forest on distance"), "{text}");
+    assert!(text.contains("gamma"), "{text}");
+}

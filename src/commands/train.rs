@@ -7,7 +7,8 @@ use crate::output::json;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_dataset::store::DatasetRef;
-use scensory_train::fit::Epoch;
+use scensory_train::distance::{self, SpeciesSeed};
+use scensory_train::fit::{Epoch, RegressionEpoch};
 use scensory_train::run::{self, ModelKind, Progress, RunConfig, SeedResult, Task};
 use std::path::PathBuf;
 
@@ -53,6 +54,33 @@ impl Progress for Bars {
         }
     }
 
+    fn distance_epoch(&mut self, _seed: u64, species: &str, e: &RegressionEpoch) {
+        if let Some(bar) = &self.bar {
+            bar.inc(1);
+            bar.set_message(format!(
+                "{species}: loss {:.4}  val MAE {:.4} m  lr {:.1e}  {:.0} samples/s",
+                e.train_loss, e.val_mae, e.lr, e.samples_per_s
+            ));
+        }
+    }
+
+    fn distance_finished(&mut self, r: &SpeciesSeed) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+        if !self.quiet {
+            let epochs = if r.epochs == 0 {
+                String::new()
+            } else {
+                format!(" ({} epochs, best {})", r.epochs, r.best_epoch + 1)
+            };
+            eprintln!(
+                "seed {:>5} {}: test MAE {:.4} m, RMSE {:.4} m{epochs}",
+                r.seed, r.species, r.test.mae, r.test.rmse,
+            );
+        }
+    }
+
     fn seed_finished(&mut self, r: &SeedResult) {
         if let Some(bar) = self.bar.take() {
             bar.finish_and_clear();
@@ -78,6 +106,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     let task = match args.task {
         TaskArg::Species => Task::Species,
         TaskArg::Direction => Task::Direction,
+        TaskArg::Distance => Task::Distance,
     };
     let model = match args.model {
         ModelArg::Scensory => ModelKind::Scensory,
@@ -91,6 +120,9 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         bar: None,
         quiet: args.json,
     };
+    if task == Task::Distance {
+        return run_distance(&args, &store, &r, &config, &mut bars);
+    }
     let (record, metrics) = run::train(&store, &r, &config, &args.out, &mut bars)
         .with_context(|| format!("training on {}", args.dataset))?;
     if args.json {
@@ -104,6 +136,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         match task {
             Task::Species => "species",
             Task::Direction => "direction",
+            Task::Distance => "distance",
         },
         config.seeds.len(),
         record.manifest_id
@@ -114,6 +147,49 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     println!("  F1        {} %  (macro)", s.macro_f1);
     let dir = args.out.display();
     println!("wrote {dir}/run.json, {dir}/metrics.json, {dir}/report.md, {dir}/seed-N/");
+    Ok(Outcome::Done)
+}
+
+/// The distance task: one regressor per species; prints a Table 2 row per species.
+fn run_distance(
+    args: &TrainArgs,
+    store: &std::path::Path,
+    r: &DatasetRef,
+    config: &RunConfig,
+    bars: &mut Bars,
+) -> Result<Outcome> {
+    let (record, metrics) = distance::train(store, r, config, &args.out, bars)
+        .with_context(|| format!("training on {}", args.dataset))?;
+    if args.json {
+        json(&serde_json::json!({ "run": record, "metrics": metrics }))?;
+        return Ok(Outcome::Done);
+    }
+    println!(
+        "{} on distance ({} seed(s)), test split of {} (m, mean ± std over seeds):",
+        config.model.label(),
+        config.seeds.len(),
+        record.manifest_id
+    );
+    println!(
+        "  {:<16} {:>17} {:>17} {:>17} {:>15}",
+        "species", "MAE", "MSE", "RMSE", "resolution"
+    );
+    for s in &metrics.species {
+        let f = |m: &scensory_train::metrics::MeanStd| format!("{:.4} ± {:.4}", m.mean, m.std);
+        let ratio = format!(
+            "{:.2} ± {:.2}",
+            s.resolution_ratio.mean, s.resolution_ratio.std
+        );
+        println!(
+            "  {:<16} {:>17} {:>17} {:>17} {ratio:>15}",
+            s.species,
+            f(&s.mae),
+            f(&s.mse),
+            f(&s.rmse),
+        );
+    }
+    let dir = args.out.display();
+    println!("wrote {dir}/run.json, {dir}/metrics.json, {dir}/report.md, {dir}/seed-N/<species>/");
     Ok(Outcome::Done)
 }
 

@@ -1,6 +1,8 @@
-//! The training loop for the burn classifiers: seeded, batched AdamW with class-weighted
-//! cross-entropy, the plateau scheduler on validation accuracy, early stopping with the best
-//! epoch's weights restored, and a history row per epoch.
+//! The training loop for the burn models: seeded, batched AdamW, the plateau scheduler and early
+//! stopping on a validation metric with the best epoch's weights restored, and a history row per
+//! epoch. One loop serves two objectives: classification ([`fit`]: class-weighted cross-entropy
+//! on validation accuracy, or the direction recipe of `recipe`) and regression
+//! ([`fit_regressor`]: MSE on validation MAE, the distance recipe).
 //!
 //! Determinism: the backend RNG (initialisation, dropout) is seeded with the run seed and the
 //! batch order comes from a ChaCha8 stream of the same seed, so on the CPU `flex` backend a seed
@@ -9,11 +11,12 @@
 //! threads cannot interleave their draws. Not here: the test split (the caller evaluates it once,
 //! with [`predict`], after `fit` returns) and the random forest (`baselines::rf`).
 
-use crate::models::Classifier;
-use crate::schedule::{EarlyStopping, ReduceLrOnPlateau, Verdict};
+use crate::models::{Classifier, Regressor};
+use crate::recipe::{self, Recipe};
+use crate::schedule::{EarlyStopping, Mode, ReduceLrOnPlateau, Verdict};
 use crate::{Result, TrainError};
 use burn::grad_clipping::GradientClippingConfig;
-use burn::nn::loss::{CrossEntropyLoss, CrossEntropyLossConfig};
+use burn::nn::loss::{CrossEntropyLoss, CrossEntropyLossConfig, MseLoss, Reduction};
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use rand::SeedableRng;
@@ -41,8 +44,11 @@ pub struct FitConfig {
     pub patience: usize,
     /// Halve the rate on a validation-accuracy plateau (factor 0.5, patience 3).
     pub plateau: bool,
-    /// Weight the loss by inverse class frequency in the training split.
+    /// Weight the loss by inverse class frequency in the training split (standard recipe only).
     pub class_weights: bool,
+    /// The sampling and loss recipe (`standard` for runs recorded before recipes existed).
+    #[serde(default)]
+    pub recipe: Recipe,
 }
 
 impl Default for FitConfig {
@@ -56,6 +62,7 @@ impl Default for FitConfig {
             patience: EarlyStopping::PAPER_PATIENCE,
             plateau: true,
             class_weights: true,
+            recipe: Recipe::Standard,
         }
     }
 }
@@ -183,57 +190,117 @@ pub fn predict<M: Classifier>(
     Ok(out)
 }
 
-/// Validation loss and accuracy.
-fn evaluate<M: Classifier>(
-    model: &M,
-    s: &Samples,
-    loss: &CrossEntropyLoss,
-    classes: usize,
-    device: &Device,
-) -> Result<(f64, f64)> {
-    let all: Vec<usize> = (0..s.len()).collect();
-    let (mut total, mut correct) = (0.0f64, 0usize);
-    for idx in all.chunks(256) {
-        let (x, y) = batch_tensors(s, idx, device);
-        let logits = model.logits(x);
-        let l: f32 = loss.forward(logits.clone(), y).into_scalar();
-        total += f64::from(l) * idx.len() as f64;
-        let pred = argmax_rows(&to_f32(logits, "validation")?, classes);
-        correct += pred
-            .iter()
-            .zip(idx)
-            .filter(|(p, i)| s.labels.get(**i).is_some_and(|&l| usize::from(l) == **p))
-            .count();
-    }
-    let n = s.len().max(1) as f64;
-    Ok((total / n, correct as f64 / n))
+/// How the loop trains on a batch and scores the validation split: the classification objective
+/// (with or without the direction recipe) and the regression one. Keeps one loop for both.
+trait Objective<M> {
+    /// Fills `order` with the epoch's training samples, in batch order.
+    fn order(&self, rng: &mut ChaCha8Rng, order: &mut Vec<usize>) -> Result<()>;
+    /// The batch loss (one element) and the factor its gradients are scaled by.
+    fn batch_loss(&self, model: &M, idx: &[usize], device: &Device) -> (Tensor<1>, f32);
+    /// Validation loss and the selection metric.
+    fn validate(&self, model: &M, device: &Device) -> Result<(f64, f64)>;
 }
 
-/// Trains the model `init` builds (on the autodiff version of `device`, after seeding) on
-/// `train`, selecting on `validation`; `on_epoch` sees each epoch as it ends.
+/// Shuffles `order` (every training sample once).
+fn shuffle(rng: &mut ChaCha8Rng, order: &mut [usize]) {
+    order.shuffle(rng);
+}
+
+/// The classifiers' objective.
+struct Classify<'a> {
+    train: &'a Samples<'a>,
+    validation: &'a Samples<'a>,
+    classes: usize,
+    /// The standard loss (train and plain devices); unused by the direction recipe.
+    ce: (CrossEntropyLoss, CrossEntropyLoss),
+    /// The direction recipe's sampler weights (`Some` selects the recipe).
+    sampler: Option<Vec<f64>>,
+}
+
+impl<M: Classifier> Objective<M> for Classify<'_> {
+    fn order(&self, rng: &mut ChaCha8Rng, order: &mut Vec<usize>) -> Result<()> {
+        match &self.sampler {
+            Some(w) => *order = recipe::draw_epoch(w, rng)?,
+            None => shuffle(rng, order),
+        }
+        Ok(())
+    }
+
+    fn batch_loss(&self, model: &M, idx: &[usize], device: &Device) -> (Tensor<1>, f32) {
+        let (x, y) = batch_tensors(self.train, idx, device);
+        let logits = model.logits(x);
+        match self.sampler {
+            Some(_) => {
+                let targets: Vec<u8> = idx
+                    .iter()
+                    .map(|&i| self.train.labels.get(i).copied().unwrap_or(0))
+                    .collect();
+                // The reference multiplies every gradient by this factor after backward and
+                // before clipping; scaling the loss before backward gives the same gradients.
+                (
+                    recipe::bin_specific_loss(logits, &targets),
+                    recipe::grad_multiplier(&targets),
+                )
+            }
+            None => (self.ce.0.forward(logits, y), 1.0),
+        }
+    }
+
+    /// Validation loss and accuracy (both sample-weighted over batches of 256).
+    fn validate(&self, model: &M, device: &Device) -> Result<(f64, f64)> {
+        let s = self.validation;
+        let all: Vec<usize> = (0..s.len()).collect();
+        let (mut total, mut correct) = (0.0f64, 0usize);
+        for idx in all.chunks(256) {
+            let (x, y) = batch_tensors(s, idx, device);
+            let logits = model.logits(x);
+            let l: f32 = match self.sampler {
+                Some(_) => {
+                    let targets: Vec<u8> = idx
+                        .iter()
+                        .map(|&i| s.labels.get(i).copied().unwrap_or(0))
+                        .collect();
+                    recipe::bin_specific_loss(logits.clone(), &targets).into_scalar()
+                }
+                None => self.ce.1.forward(logits.clone(), y).into_scalar(),
+            };
+            total += f64::from(l) * idx.len() as f64;
+            let pred = argmax_rows(&to_f32(logits, "validation")?, self.classes);
+            correct += pred
+                .iter()
+                .zip(idx)
+                .filter(|(p, i)| s.labels.get(**i).is_some_and(|&l| usize::from(l) == **p))
+                .count();
+        }
+        let n = s.len().max(1) as f64;
+        Ok((total / n, correct as f64 / n))
+    }
+}
+
+/// What the generic loop reports per epoch.
+struct Row {
+    epoch: usize,
+    train_loss: f64,
+    val_loss: f64,
+    metric: f64,
+    lr: f64,
+    samples_per_s: f64,
+}
+
+/// The seeded loop shared by classification and regression: AdamW (with clipping), the plateau
+/// schedule and early stopping on the objective's metric (both in `mode`), the best weights kept.
 #[allow(clippy::too_many_arguments)]
-pub fn fit<M: Classifier>(
+fn train_loop<M: Module + 'static, O: Objective<M>>(
     init: impl FnOnce(&Device) -> M,
     config: &FitConfig,
-    train: &Samples,
-    validation: &Samples,
-    classes: usize,
+    objective: &O,
+    n_train: usize,
+    mut plateau: ReduceLrOnPlateau,
+    mut stopping: EarlyStopping,
     seed: u64,
     device: &Device,
-    mut on_epoch: impl FnMut(&Epoch),
-) -> Result<Fitted<M>> {
-    if config.batch == 0 {
-        return Err(TrainError::Config {
-            field: "batch".into(),
-            message: "must be at least 1".into(),
-        });
-    }
-    if train.len() == 0 || validation.len() == 0 {
-        return Err(TrainError::Config {
-            field: "data".into(),
-            message: "training and validation need at least one window each".into(),
-        });
-    }
+    mut on_epoch: impl FnMut(&Row),
+) -> Result<(M, usize)> {
     let _guard = ONE_AT_A_TIME
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner());
@@ -243,33 +310,22 @@ pub fn fit<M: Classifier>(
     ad.seed(seed);
     let mut model = init(&ad);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-
-    let weights = config
-        .class_weights
-        .then(|| class_weights(train.labels, classes));
-    let loss_config = CrossEntropyLossConfig::new().with_weights(weights);
-    let train_loss = loss_config.init(&ad);
-    let val_loss = loss_config.init(&plain);
     let mut optim_config = AdamWConfig::new().with_weight_decay(config.weight_decay as f32);
     if let Some(clip) = config.grad_clip {
         optim_config = optim_config.with_grad_clipping(Some(GradientClippingConfig::Norm(clip)));
     }
     let mut optim = optim_config.init();
-    let mut plateau = ReduceLrOnPlateau::paper(config.lr);
-    let mut stopping = EarlyStopping::new(config.patience.max(1));
     let mut best: Option<(usize, M)> = None;
-    let mut history = Vec::new();
-    let mut order: Vec<usize> = (0..train.len()).collect();
+    let mut order: Vec<usize> = (0..n_train).collect();
 
     for epoch in 0..config.epochs {
         let lr = plateau.lr();
         let started = Instant::now();
-        order.shuffle(&mut rng);
+        objective.order(&mut rng, &mut order)?;
         let mut loss_sum = 0.0f64;
         let mut batches = 0usize;
         for idx in order.chunks(config.batch) {
-            let (x, y) = batch_tensors(train, idx, &ad);
-            let loss = train_loss.forward(model.logits(x), y);
+            let (loss, factor) = objective.batch_loss(&model, idx, &ad);
             let value: f32 = loss.clone().into_scalar();
             if !value.is_finite() {
                 return Err(TrainError::Model {
@@ -279,36 +335,265 @@ pub fn fit<M: Classifier>(
             }
             loss_sum += f64::from(value);
             batches += 1;
+            let loss = if factor == 1.0 {
+                loss
+            } else {
+                loss.mul_scalar(factor)
+            };
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = optim.step(lr, model, grads);
         }
         let seconds = started.elapsed().as_secs_f64();
         let snapshot = model.valid();
-        let (vl, va) = evaluate(&snapshot, validation, &val_loss, classes, &plain)?;
-        let row = Epoch {
+        let (val_loss, metric) = objective.validate(&snapshot, &plain)?;
+        on_epoch(&Row {
             epoch,
             train_loss: loss_sum / batches.max(1) as f64,
-            val_loss: vl,
-            val_accuracy: va,
+            val_loss,
+            metric,
             lr,
-            samples_per_s: train.len() as f64 / seconds.max(1e-9),
-        };
-        on_epoch(&row);
-        history.push(row);
+            samples_per_s: order.len() as f64 / seconds.max(1e-9),
+        });
         if config.plateau {
-            plateau.step(va);
+            plateau.step(metric);
         }
-        match stopping.observe(epoch, va) {
+        match stopping.observe(epoch, metric) {
             Verdict::Improved => best = Some((epoch, snapshot)),
             Verdict::Wait => {}
             Verdict::Stop => break,
         }
     }
-    let (best_epoch, model) = match best {
-        Some(b) => b,
-        None => (0, model.valid()),
+    Ok(match best {
+        Some((epoch, m)) => (m, epoch),
+        None => (model.valid(), 0),
+    })
+}
+
+fn check_sizes(config: &FitConfig, n_train: usize, n_val: usize) -> Result<()> {
+    if config.batch == 0 {
+        return Err(TrainError::Config {
+            field: "batch".into(),
+            message: "must be at least 1".into(),
+        });
+    }
+    if n_train == 0 || n_val == 0 {
+        return Err(TrainError::Config {
+            field: "data".into(),
+            message: "training and validation need at least one window each".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Trains the model `init` builds (on the autodiff version of `device`, after seeding) on
+/// `train`, selecting on `validation`; `on_epoch` sees each epoch as it ends. With
+/// [`Recipe::Direction`] the epochs are drawn by the direction sampler and the loss is the
+/// bin-specific one (training and validation), with its gradient multiplier.
+#[allow(clippy::too_many_arguments)]
+pub fn fit<M: Classifier + 'static>(
+    init: impl FnOnce(&Device) -> M,
+    config: &FitConfig,
+    train: &Samples,
+    validation: &Samples,
+    classes: usize,
+    seed: u64,
+    device: &Device,
+    mut on_epoch: impl FnMut(&Epoch),
+) -> Result<Fitted<M>> {
+    check_sizes(config, train.len(), validation.len())?;
+    let plain = device.clone().without_autodiff();
+    let weights = (config.class_weights && config.recipe == Recipe::Standard)
+        .then(|| class_weights(train.labels, classes));
+    let loss_config = CrossEntropyLossConfig::new().with_weights(weights);
+    let objective = Classify {
+        train,
+        validation,
+        classes,
+        ce: (
+            loss_config.init(&plain.clone().autodiff()),
+            loss_config.init(&plain),
+        ),
+        sampler: (config.recipe == Recipe::Direction)
+            .then(|| recipe::sampler_weights(train.labels)),
     };
+    let mut history = Vec::new();
+    let (model, best_epoch) = train_loop(
+        init,
+        config,
+        &objective,
+        train.len(),
+        ReduceLrOnPlateau::paper(config.lr),
+        EarlyStopping::new(config.patience.max(1)),
+        seed,
+        device,
+        |r| {
+            let row = Epoch {
+                epoch: r.epoch,
+                train_loss: r.train_loss,
+                val_loss: r.val_loss,
+                val_accuracy: r.metric,
+                lr: r.lr,
+                samples_per_s: r.samples_per_s,
+            };
+            on_epoch(&row);
+            history.push(row);
+        },
+    )?;
     Ok(Fitted {
+        model,
+        history,
+        best_epoch,
+    })
+}
+
+/// Inputs and regression targets of one split: `x` holds `y.len() * dim` values.
+#[derive(Debug, Clone, Copy)]
+pub struct Targets<'a> {
+    /// Row after row.
+    pub x: &'a [f32],
+    /// Values per row.
+    pub dim: usize,
+    /// One target per row.
+    pub y: &'a [f32],
+}
+
+impl Targets<'_> {
+    fn batch(&self, idx: &[usize], device: &Device) -> (Tensor<2>, Tensor<1>) {
+        let mut x = Vec::with_capacity(idx.len() * self.dim);
+        for &i in idx {
+            x.extend_from_slice(self.x.get(i * self.dim..(i + 1) * self.dim).unwrap_or(&[]));
+        }
+        let y: Vec<f32> = idx
+            .iter()
+            .map(|&i| self.y.get(i).copied().unwrap_or(0.0))
+            .collect();
+        (
+            Tensor::<2>::from_data(TensorData::new(x, [idx.len(), self.dim]), device),
+            Tensor::<1>::from_data(TensorData::new(y, [idx.len()]), device),
+        )
+    }
+}
+
+/// One epoch of a regressor's history.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RegressionEpoch {
+    /// 0-based.
+    pub epoch: usize,
+    /// Mean training MSE over the epoch's batches.
+    pub train_loss: f64,
+    /// Validation MSE (sample-weighted).
+    pub val_loss: f64,
+    /// Validation MAE (the selection metric).
+    pub val_mae: f64,
+    /// The rate this epoch trained with.
+    pub lr: f64,
+    /// Training samples per second this epoch.
+    pub samples_per_s: f64,
+}
+
+/// A trained regressor and how it got there.
+#[derive(Debug)]
+pub struct FittedRegressor<M> {
+    /// The best epoch's weights (lowest validation MAE).
+    pub model: M,
+    /// Every epoch run.
+    pub history: Vec<RegressionEpoch>,
+    /// The epoch whose weights `model` holds.
+    pub best_epoch: usize,
+}
+
+/// The regressors' objective: MSE, selected on validation MAE.
+struct Regress<'a> {
+    train: &'a Targets<'a>,
+    validation: &'a Targets<'a>,
+}
+
+impl<M: Regressor> Objective<M> for Regress<'_> {
+    fn order(&self, rng: &mut ChaCha8Rng, order: &mut Vec<usize>) -> Result<()> {
+        shuffle(rng, order);
+        Ok(())
+    }
+
+    fn batch_loss(&self, model: &M, idx: &[usize], device: &Device) -> (Tensor<1>, f32) {
+        let (x, y) = self.train.batch(idx, device);
+        (
+            MseLoss::new().forward(model.predict(x), y, Reduction::Mean),
+            1.0,
+        )
+    }
+
+    fn validate(&self, model: &M, device: &Device) -> Result<(f64, f64)> {
+        let predicted = regress(model, self.validation, device)?;
+        let (mut se, mut ae) = (0.0f64, 0.0f64);
+        for (p, t) in predicted.iter().zip(self.validation.y) {
+            let d = f64::from(*p) - f64::from(*t);
+            se += d * d;
+            ae += d.abs();
+        }
+        let n = predicted.len().max(1) as f64;
+        Ok((se / n, ae / n))
+    }
+}
+
+/// Predictions for every row of `s` (the model in validation mode, batches of 256).
+pub fn regress<M: Regressor>(model: &M, s: &Targets, device: &Device) -> Result<Vec<f32>> {
+    let n = s.y.len();
+    let mut out = Vec::with_capacity(n);
+    let all: Vec<usize> = (0..n).collect();
+    for idx in all.chunks(256) {
+        let (x, _) = s.batch(idx, device);
+        let p = model
+            .predict(x)
+            .into_data()
+            .try_into_vec::<f32>()
+            .map_err(|e| TrainError::Model {
+                model: "regress".into(),
+                message: format!("reading predictions: {e:?}"),
+            })?;
+        out.extend(p);
+    }
+    Ok(out)
+}
+
+/// Trains the regressor `init` builds on `train` with MSE, the plateau schedule (mode min, factor
+/// 0.5, patience 5) and early stopping (min_delta 1e-6) on validation MAE, the best weights
+/// restored: the paper's distance recipe (`config.plateau` and `config.patience` apply).
+#[allow(clippy::too_many_arguments)]
+pub fn fit_regressor<M: Regressor + 'static>(
+    init: impl FnOnce(&Device) -> M,
+    config: &FitConfig,
+    train: &Targets,
+    validation: &Targets,
+    seed: u64,
+    device: &Device,
+    mut on_epoch: impl FnMut(&RegressionEpoch),
+) -> Result<FittedRegressor<M>> {
+    check_sizes(config, train.y.len(), validation.y.len())?;
+    let objective = Regress { train, validation };
+    let mut history = Vec::new();
+    let (model, best_epoch) = train_loop(
+        init,
+        config,
+        &objective,
+        train.y.len(),
+        ReduceLrOnPlateau::new(config.lr, 0.5, 5, 1e-4, 0.0).with_mode(Mode::Min),
+        EarlyStopping::min(config.patience.max(1), EarlyStopping::PAPER_MIN_DELTA),
+        seed,
+        device,
+        |r| {
+            let row = RegressionEpoch {
+                epoch: r.epoch,
+                train_loss: r.train_loss,
+                val_loss: r.val_loss,
+                val_mae: r.metric,
+                lr: r.lr,
+                samples_per_s: r.samples_per_s,
+            };
+            on_epoch(&row);
+            history.push(row);
+        },
+    )?;
+    Ok(FittedRegressor {
         model,
         history,
         best_epoch,

@@ -4,18 +4,21 @@
 //! directories that trace every model to its data.
 //!
 //! Map: [`data`] opens a version and scales its windows; [`features`] makes the baselines'
-//! static features; [`models`] holds the burn modules; [`baselines`] the random forest;
-//! [`schedule`] the plateau scheduler and early stopping burn lacks; [`fit`] the training loop;
-//! [`metrics`] the scores; [`run`] a whole run (seeds, files, reports). Not here: the CLI (the
-//! `scensory train` command) and the multi-array, direction-sampler and distance recipes of
-//! later phases.
+//! static features; [`models`] holds the burn modules; [`baselines`] the random forests;
+//! [`schedule`] the plateau scheduler and early stopping burn lacks (modes max and min);
+//! [`recipe`] the direction recipe's sampler, loss and gradient multiplier; [`fit`] the training
+//! loop (classification and regression); [`metrics`] the scores; [`run`] a whole classification
+//! run (seeds, files, reports) and [`distance`] a whole distance run (one regressor per species).
+//! Not here: the CLI (the `scensory train` command) and the multi-array models of a later phase.
 
 pub mod baselines;
 pub mod data;
+pub mod distance;
 pub mod features;
 pub mod fit;
 pub mod metrics;
 pub mod models;
+pub mod recipe;
 pub mod run;
 pub mod schedule;
 pub mod synthetic;

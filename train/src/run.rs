@@ -10,6 +10,12 @@
 //! <out>/report.md           the paper's Table 1 layout, per-class scores, confusion matrix
 //! ```
 //!
+//! A distance run (`distance::train`, one regressor per species) has the same `run.json`, its
+//! own `metrics.json` (per species and seed, and per species over seeds) and `report.md` (the
+//! paper's Table 2 layout), and per species a folder in each seed's:
+//! `<out>/seed-<N>/<species>/model.bpk` and `<out>/seed-<N>/<species>/history.csv` (epoch,
+//! train_loss, val_loss, val_mae, lr, samples_per_s).
+//!
 //! The test split is read once, after the first seed has trained, and every seed is scored on
 //! it once. A run directory is never overwritten. Not here: the training loop (`fit`) or the
 //! command line (`scensory train`).
@@ -17,12 +23,13 @@
 use crate::baselines::rf::{RandomForest, RfConfig};
 use crate::data::{Dataset, Scaling, Windows};
 use crate::features::static_features_all;
-use crate::fit::{self, Epoch, FitConfig, Samples};
+use crate::fit::{self, Epoch, FitConfig, RegressionEpoch, Samples};
 use crate::metrics::{ClassMetrics, Confusion, MeanStd};
 use crate::models::Classifier;
 use crate::models::direction::DirectionConfig;
 use crate::models::mlp::MlpConfig;
 use crate::models::species::SpeciesConfig;
+use crate::recipe::Recipe;
 use crate::{Result, TrainError};
 use burn::prelude::*;
 use scensory_dataset::store::DatasetRef;
@@ -41,6 +48,8 @@ pub enum Task {
     Species,
     /// The direction bin (classes: bins 0..=3).
     Direction,
+    /// The source distance (m), one regressor per species (`distance::train`).
+    Distance,
 }
 
 /// Which model.
@@ -70,11 +79,12 @@ impl ModelKind {
 /// Model widths (the defaults are the paper's; tests shrink them).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sizes {
-    /// Hidden width (TCN/attention for species, LSTM units for direction, MLP units).
+    /// Hidden width (TCN/attention for species, LSTM units for direction and distance, MLP
+    /// units).
     pub hidden: usize,
-    /// Attention heads.
+    /// Attention heads (for distance: the first attention's; the second has half as many).
     pub heads: usize,
-    /// Stacked BiLSTM layers (direction).
+    /// Stacked BiLSTM layers (direction, distance).
     pub lstm_layers: usize,
 }
 
@@ -106,26 +116,41 @@ pub struct RunConfig {
 }
 
 impl RunConfig {
-    /// The paper's recipe for `task` and `model`: batch 32 for species, 64 for direction;
-    /// lr 1e-4 for the paper's models, 1e-3 for the MLP baseline (the paper gives none).
+    /// The paper's recipe for `task` and `model`: batch 32 for species, 64 for direction and
+    /// distance; lr 1e-4 for the paper's classifiers, 1e-3 for the distance regressor and the
+    /// MLP baseline (the paper gives none for it); the direction recipe (weighted sampler,
+    /// bin-specific loss, gradient scaling) for the paper's direction model; for distance
+    /// the reference's widths (128 LSTM units, 2 layers, 8 + 4 heads).
     pub fn paper(task: Task, model: ModelKind) -> Self {
         let mut fit = FitConfig {
             batch: match task {
                 Task::Species => 32,
-                Task::Direction => 64,
+                Task::Direction | Task::Distance => 64,
             },
             ..FitConfig::default()
         };
-        if model == ModelKind::Mlp {
+        if model == ModelKind::Mlp || task == Task::Distance {
             fit.lr = 1e-3;
         }
+        if (task, model) == (Task::Direction, ModelKind::Scensory) {
+            fit.recipe = Recipe::Direction;
+        }
+        let sizes = if (task, model) == (Task::Distance, ModelKind::Scensory) {
+            Sizes {
+                hidden: 128,
+                heads: 8,
+                lstm_layers: 2,
+            }
+        } else {
+            Sizes::default()
+        };
         Self {
             task,
             model,
             seeds: PAPER_SEEDS.to_vec(),
             fit,
             rf: RfConfig::default(),
-            sizes: Sizes::default(),
+            sizes,
         }
     }
 }
@@ -206,6 +231,11 @@ pub trait Progress {
     fn epoch(&mut self, _seed: u64, _epoch: &Epoch) {}
     /// A seed is scored.
     fn seed_finished(&mut self, _result: &SeedResult) {}
+    /// An epoch of a distance regressor ended (a distance run calls `seed_started` once per
+    /// species and seed).
+    fn distance_epoch(&mut self, _seed: u64, _species: &str, _epoch: &RegressionEpoch) {}
+    /// A species' regressor of a seed is scored.
+    fn distance_finished(&mut self, _result: &crate::distance::SpeciesSeed) {}
 }
 
 /// No display.
@@ -214,18 +244,18 @@ pub struct Silent;
 
 impl Progress for Silent {}
 
-fn io(file: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
+pub(crate) fn io(file: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
     move |error| TrainError::Io {
         file: file.to_path_buf(),
         error,
     }
 }
 
-fn write(file: &Path, text: &str) -> Result<()> {
+pub(crate) fn write(file: &Path, text: &str) -> Result<()> {
     std::fs::write(file, text).map_err(io(file))
 }
 
-fn json<T: Serialize>(file: &Path, value: &T) -> Result<()> {
+pub(crate) fn json<T: Serialize>(file: &Path, value: &T) -> Result<()> {
     let text = serde_json::to_string_pretty(value).map_err(|e| TrainError::Format {
         file: file.to_path_buf(),
         message: e.to_string(),
@@ -236,13 +266,13 @@ fn json<T: Serialize>(file: &Path, value: &T) -> Result<()> {
 /// The labels of `w` for `task`.
 fn labels(w: &Windows, task: Task) -> &[u8] {
     match task {
-        Task::Species => &w.species,
+        Task::Species | Task::Distance => &w.species,
         Task::Direction => &w.bin,
     }
 }
 
 /// The model inputs of `w`: the scaled windows, or their static features.
-fn inputs(w: &Windows, model: ModelKind) -> (Vec<f32>, usize) {
+pub(crate) fn inputs(w: &Windows, model: ModelKind) -> (Vec<f32>, usize) {
     match model {
         ModelKind::Scensory => (w.features.clone(), w.window_len()),
         ModelKind::Mlp | ModelKind::Rf => (
@@ -262,7 +292,7 @@ enum Trained {
 }
 
 /// Saves burn weights to `file`.
-fn save<M: Module>(model: M, file: &Path) -> Result<()> {
+pub(crate) fn save<M: Module>(model: M, file: &Path) -> Result<()> {
     model.save_file(file).map_err(|e| TrainError::Format {
         file: file.to_path_buf(),
         message: format!("writing weights: {e}"),
@@ -342,14 +372,8 @@ fn history_csv(history: &[Epoch]) -> String {
     out
 }
 
-/// Trains `config` on the dataset `r` of the store at `root`, writing the run to `out`.
-pub fn train(
-    root: &Path,
-    r: &DatasetRef,
-    config: &RunConfig,
-    out: &Path,
-    progress: &mut dyn Progress,
-) -> Result<(RunRecord, RunMetrics)> {
+/// A run needs seeds and a folder that holds no run yet.
+pub(crate) fn check_run(config: &RunConfig, out: &Path) -> Result<()> {
     if config.seeds.is_empty() {
         return Err(TrainError::Config {
             field: "seeds".into(),
@@ -362,9 +386,27 @@ pub fn train(
             message: format!("{} already holds a run; choose a new folder", out.display()),
         });
     }
+    Ok(())
+}
+
+/// Trains `config` on the dataset `r` of the store at `root`, writing the run to `out`.
+pub fn train(
+    root: &Path,
+    r: &DatasetRef,
+    config: &RunConfig,
+    out: &Path,
+    progress: &mut dyn Progress,
+) -> Result<(RunRecord, RunMetrics)> {
+    if config.task == Task::Distance {
+        return Err(TrainError::Config {
+            field: "task".into(),
+            message: "distance is a regression task: train it with `distance::train`".into(),
+        });
+    }
+    check_run(config, out)?;
     let data = Dataset::open(root, r, Scaling::Standard)?;
     let classes: Vec<String> = match config.task {
-        Task::Species => data.classes.clone(),
+        Task::Species | Task::Distance => data.classes.clone(),
         Task::Direction => (0..4).map(|b| format!("bin {b}")).collect(),
     };
     if classes.len() < 2 {
@@ -431,7 +473,7 @@ pub fn train(
                     progress,
                 )?
             }
-            (ModelKind::Scensory, Task::Direction) => {
+            (ModelKind::Scensory, Task::Direction | Task::Distance) => {
                 let c = DirectionConfig::new()
                     .with_classes(k)
                     .with_hidden(sz.hidden)
@@ -554,6 +596,7 @@ pub fn report(record: &RunRecord, metrics: &RunMetrics) -> String {
     let task = match c.task {
         Task::Species => "Species",
         Task::Direction => "Directions",
+        Task::Distance => "Distance",
     };
     let mut out = String::new();
     let _ = writeln!(

@@ -1,7 +1,9 @@
 //! A small synthetic dataset version written into a store as the build writes one (a manifest and
 //! hive-partitioned `windows_single` Parquet), for tests, examples and benchmarks that must not
 //! wait for a simulated campaign. Species differ in one channel's level each, direction bins
-//! shift channel 7, and uniform noise covers both; the scaler is fitted on the training rows.
+//! shift channel 7, and uniform noise covers both; the distance is a function of the bin
+//! (0.10 to 0.25 m), so it too shows in channel 7's level and a regressor can learn it. The
+//! scaler is fitted on the training rows.
 //! Only the columns training reads are written (`trial_id`, `species`, `features`, `bin`,
 //! `distance_m`). Not a model of real VOC data.
 
@@ -38,6 +40,8 @@ pub struct Synthetic {
     pub noise: f32,
     /// RNG seed.
     pub seed: u64,
+    /// (species, split) pairs written with no windows (to test refusals).
+    pub absent: Vec<(String, Split)>,
 }
 
 impl Default for Synthetic {
@@ -48,6 +52,7 @@ impl Default for Synthetic {
             windows: [40, 12, 16],
             noise: 1.0,
             seed: 7,
+            absent: Vec::new(),
         }
     }
 }
@@ -77,6 +82,9 @@ impl Synthetic {
             features: vec![],
         };
         for (s, name) in self.species.iter().enumerate() {
+            if self.absent.iter().any(|(a, sp)| a == name && *sp == split) {
+                continue;
+            }
             for i in 0..n {
                 let bin = (i % 4) as u8;
                 for t in 0..STEPS {
@@ -117,10 +125,11 @@ impl Synthetic {
                 scaler = Some(fit_scaler(&r.features));
             }
             rows.insert(split, r.species.len() as u64);
-            classes.insert(
-                split,
-                self.species.iter().map(|s| (s.clone(), n as u64)).collect(),
-            );
+            let mut counts = BTreeMap::new();
+            for s in &r.species {
+                *counts.entry(s.clone()).or_insert(0u64) += 1;
+            }
+            classes.insert(split, counts);
             for t in &r.trial {
                 splits.insert(t.clone(), split);
             }

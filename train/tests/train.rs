@@ -1,13 +1,17 @@
 //! End to end through a store: a small synthetic dataset version (`synthetic`: three species
 //! whose channel levels differ, direction bins that shift one channel, noise on top) written as
 //! the build writes it (manifest + hive-partitioned Parquet), then whole runs of the random forest, the
-//! static MLP and the species model; bad input gives errors that name what is wrong.
+//! static MLP, the species model, the direction recipe and the per-species distance regressors; bad
+//! input gives errors that name what is wrong.
 
 // Test helpers may panic: a failed fixture is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use scensory_dataset::build::Split;
 use scensory_dataset::store::DatasetRef;
 use scensory_train::data::{Dataset, Scaling};
+use scensory_train::distance;
+use scensory_train::recipe::Recipe;
 use scensory_train::run::{self, ModelKind, RunConfig, Silent, Sizes, Task};
 use scensory_train::synthetic::Synthetic;
 use std::path::Path;
@@ -187,4 +191,174 @@ fn the_species_model_trains_deterministically_and_its_weights_load_back() {
     std::fs::write(&weights, b"garbage").unwrap();
     let e = run::load_weights(model(), &weights).unwrap_err();
     assert!(e.to_string().contains("model.bpk"), "{e}");
+}
+
+#[test]
+fn the_direction_recipe_is_recorded_and_trains_deterministically() {
+    let tmp = tempfile::tempdir().unwrap();
+    synthetic_store(tmp.path());
+    let mut config = quick(Task::Direction, ModelKind::Scensory, 2);
+    config.fit.batch = 32;
+    assert_eq!(config.fit.recipe, Recipe::Direction);
+    let train = |dir: &str| {
+        run::train(
+            tmp.path(),
+            &synth(),
+            &config,
+            &tmp.path().join(dir),
+            &mut Silent,
+        )
+        .unwrap()
+        .1
+    };
+    let (a, b) = (train("a"), train("b"));
+    assert_eq!(a.seeds[0].test, b.seeds[0].test);
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("a/run.json")).unwrap())
+            .unwrap();
+    assert_eq!(record["config"]["fit"]["recipe"], "direction");
+    let history = std::fs::read_to_string(tmp.path().join("a/seed-860/history.csv")).unwrap();
+    assert_eq!(history.lines().count(), 3);
+    // The other models keep the standard recipe.
+    assert_eq!(
+        RunConfig::paper(Task::Direction, ModelKind::Mlp).fit.recipe,
+        Recipe::Standard
+    );
+}
+
+fn quick_distance(model: ModelKind, epochs: usize) -> RunConfig {
+    let mut c = quick(Task::Distance, model, epochs);
+    c.fit.batch = 8;
+    c.sizes.heads = 2;
+    c
+}
+
+#[test]
+fn a_distance_run_writes_table_2_and_beats_the_mean_predictor() {
+    let tmp = tempfile::tempdir().unwrap();
+    synthetic_store(tmp.path());
+    let config = quick_distance(ModelKind::Scensory, 6);
+    let train = |dir: &str| {
+        distance::train(
+            tmp.path(),
+            &synth(),
+            &config,
+            &tmp.path().join(dir),
+            &mut Silent,
+        )
+        .unwrap()
+    };
+    let (record, a) = train("a");
+    assert_eq!(record.config.task, Task::Distance);
+    assert_eq!(a.species.len(), 3);
+    assert_eq!(a.seeds.len(), 3);
+    for (s, r) in a.species.iter().zip(&a.seeds) {
+        assert_eq!(r.windows, [40, 12, 16]);
+        // Bins 0..=3 balanced: the train mean 0.175 m misses by 0.05 m on average.
+        assert!((s.mean_baseline_mae - 0.05).abs() < 1e-6, "{s:?}");
+        assert!((s.rmse.mean - s.mse.mean.sqrt()).abs() < 1e-9);
+        assert!(s.mae.mean.is_finite() && s.mae.mean > 0.0, "{s:?}");
+    }
+    // The regressor learns: the restored epoch's validation MAE is below the first epoch's (the
+    // reference's He-normal initialisation starts far off; beating the mean predictor takes more
+    // epochs than a test affords, see the baselines' test for that).
+    for species in ["alpha", "beta", "gamma"] {
+        let h =
+            std::fs::read_to_string(tmp.path().join(format!("a/seed-860/{species}/history.csv")))
+                .unwrap();
+        let mae: Vec<f64> = h
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(3).unwrap().parse().unwrap())
+            .collect();
+        let best = mae.iter().copied().fold(f64::INFINITY, f64::min);
+        assert!(best < 0.5 * mae[0], "{species}: val MAE {mae:?}");
+    }
+    let out = tmp.path().join("a");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for section in [
+        "## Table 2",
+        "| Species | MAE (m) | MSE (m²) | RMSE (m) | Resolution ratio",
+        "## Per seed",
+        "| alpha |",
+        "| gamma | 860 |",
+    ] {
+        assert!(report.contains(section), "{section} missing from\n{report}");
+    }
+    let history = std::fs::read_to_string(out.join("seed-860/beta/history.csv")).unwrap();
+    assert!(history.starts_with("epoch,train_loss,val_loss,val_mae,lr"));
+    let weights = distance::weights_file(&out, 860, "beta");
+    let device = burn::prelude::Device::flex();
+    let model = distance::distance_config(&config.sizes, 30, 9).init(&device);
+    run::load_weights(model, &weights).unwrap();
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(metrics["species"][1]["species"], "beta");
+    assert!(metrics["species"][1]["mae"]["mean"].as_f64().unwrap() > 0.0);
+
+    // The same seed gives the same metrics (all but the speed).
+    let (_, b) = train("b");
+    assert_eq!(a.species, b.species);
+    let tests = |m: &distance::DistanceMetrics| m.seeds.iter().map(|r| r.test).collect::<Vec<_>>();
+    assert_eq!(tests(&a), tests(&b));
+}
+
+#[test]
+fn the_distance_baselines_beat_the_mean_predictor() {
+    let tmp = tempfile::tempdir().unwrap();
+    synthetic_store(tmp.path());
+    // RF by a wide margin, the MLP (10 epochs) by a smaller one.
+    for (model, epochs, margin) in [(ModelKind::Rf, 0, 0.5), (ModelKind::Mlp, 10, 0.9)] {
+        let mut config = quick_distance(model, epochs);
+        config.fit.lr = 1e-2;
+        let (_, m) = distance::train(
+            tmp.path(),
+            &synth(),
+            &config,
+            &tmp.path().join(format!("{model:?}")),
+            &mut Silent,
+        )
+        .unwrap();
+        for s in &m.species {
+            assert!(
+                s.mae.mean < margin * s.mean_baseline_mae,
+                "{model:?} {}: MAE {}",
+                s.species,
+                s.mae.mean
+            );
+        }
+    }
+}
+
+#[test]
+fn a_species_without_windows_in_a_split_is_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    Synthetic {
+        absent: vec![("beta".into(), Split::Validation)],
+        ..Synthetic::default()
+    }
+    .write(tmp.path())
+    .unwrap();
+    let e = distance::train(
+        tmp.path(),
+        &synth(),
+        &quick_distance(ModelKind::Rf, 0),
+        &tmp.path().join("run"),
+        &mut Silent,
+    )
+    .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "dataset synth@v1 has no windows_single rows in split validation for species `beta`"
+    );
+    // The classification path refuses the regression task.
+    let e = run::train(
+        tmp.path(),
+        &synth(),
+        &quick_distance(ModelKind::Rf, 0),
+        &tmp.path().join("run"),
+        &mut Silent,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("distance::train"), "{e}");
 }

@@ -1,11 +1,16 @@
 //! The random-forest baseline: smartcore's `RandomForestClassifier` on the static features
 //! (`features`). The paper gives no forest settings, so these are sklearn's defaults, which the
 //! baseline most likely used: 100 trees, Gini, unlimited depth, `sqrt(features)` candidates per
-//! split, bootstrap samples. The seed fixes the bootstrap and the split candidates.
+//! split, bootstrap samples. The seed fixes the bootstrap and the split candidates. The distance
+//! baseline is smartcore's `RandomForestRegressor` with the same settings, except that every
+//! feature is a split candidate (sklearn's regressor default, `max_features = 1.0`).
 
 use crate::{Result, TrainError};
 use smartcore::ensemble::random_forest_classifier::{
     RandomForestClassifier, RandomForestClassifierParameters,
+};
+use smartcore::ensemble::random_forest_regressor::{
+    RandomForestRegressor, RandomForestRegressorParameters,
 };
 use smartcore::linalg::basic::matrix::DenseMatrix;
 
@@ -72,6 +77,38 @@ impl RandomForest {
         }
         let p = self.forest.predict(&matrix(x, self.dim)?).map_err(failed)?;
         Ok(p.into_iter().map(|v| v as usize).collect())
+    }
+}
+
+/// A fitted regression forest.
+#[derive(Debug)]
+pub struct RandomForestRegression {
+    forest: RandomForestRegressor<f32, f32, DenseMatrix<f32>, Vec<f32>>,
+    dim: usize,
+}
+
+impl RandomForestRegression {
+    /// Fits on `x` (`dim` features per row, row after row) with targets `y`.
+    pub fn fit(x: &[f32], dim: usize, y: &[f32], config: &RfConfig, seed: u64) -> Result<Self> {
+        let mut params = RandomForestRegressorParameters::default()
+            .with_n_trees(usize::from(config.trees))
+            .with_min_samples_leaf(config.min_samples_leaf)
+            .with_m(dim.max(1))
+            .with_seed(seed);
+        if let Some(d) = config.max_depth {
+            params = params.with_max_depth(d);
+        }
+        let forest =
+            RandomForestRegressor::fit(&matrix(x, dim)?, &y.to_vec(), params).map_err(failed)?;
+        Ok(Self { forest, dim })
+    }
+
+    /// The prediction for every row of `x`.
+    pub fn predict(&self, x: &[f32]) -> Result<Vec<f32>> {
+        if x.is_empty() {
+            return Ok(Vec::new());
+        }
+        self.forest.predict(&matrix(x, self.dim)?).map_err(failed)
     }
 }
 

@@ -1,8 +1,9 @@
 //! The static-feature MLP baseline: per-channel mean, std and max (`features`, 27 values) through
 //! two hidden layers. The paper gives no sizes for it; these are ours, chosen to match the
-//! species head: 64 units, ReLU, dropout 0.3.
+//! species head: 64 units, ReLU, dropout 0.3. Built with one output it is also the distance
+//! baseline ([`Regressor`]: the single output, trained with MSE).
 
-use super::{Classifier, kaiming_relu};
+use super::{Classifier, Regressor, kaiming_relu};
 use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig, Relu};
 use burn::prelude::*;
 
@@ -60,5 +61,14 @@ impl Classifier for Mlp {
         let x = self.dropout.forward(self.relu.forward(self.fc1.forward(x)));
         let x = self.dropout.forward(self.relu.forward(self.fc2.forward(x)));
         self.out.forward(x)
+    }
+}
+
+impl Regressor for Mlp {
+    /// The first output of each row (build the MLP with `classes = 1`).
+    fn predict(&self, x: Tensor<2>) -> Tensor<1> {
+        let y = self.logits(x);
+        let [batch, _] = y.dims();
+        y.slice(s![.., 0..1]).reshape([batch])
     }
 }

@@ -1,10 +1,12 @@
 //! The burn models, each a `#[derive(Module)]` struct with a `#[derive(Config)]` and
 //! `init(&device)`: the single-array species model ([`species`]), the direction model
-//! ([`direction`]) and the static-feature MLP baseline ([`mlp`]). Every classifier takes its
-//! input flattened, `[batch, values per window]`, and returns logits `[batch, classes]`
-//! ([`Classifier`]), so one training loop serves them all. Not here: training (`fit`).
+//! ([`direction`]), the species-conditioned distance regressor ([`distance`]) and the
+//! static-feature MLP baseline ([`mlp`]). Every model takes its input flattened, `[batch, values
+//! per window]`, and returns logits `[batch, classes]` ([`Classifier`]) or one value per row
+//! ([`Regressor`]), so one training loop serves them all. Not here: training (`fit`).
 
 pub mod direction;
+pub mod distance;
 pub mod mlp;
 pub mod species;
 
@@ -17,6 +19,12 @@ pub trait Classifier: Module {
     fn input_dim(&self) -> usize;
     /// Logits for a batch.
     fn logits(&self, x: Tensor<2>) -> Tensor<2>;
+}
+
+/// A model that maps flattened inputs `[batch, dim]` to one value per row `[batch]`.
+pub trait Regressor: Module {
+    /// Predictions for a batch.
+    fn predict(&self, x: Tensor<2>) -> Tensor<1>;
 }
 
 /// He-normal (`kaiming_normal_` with ReLU gain) initialisation, as the reference code uses for
