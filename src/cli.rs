@@ -120,12 +120,31 @@ pub enum Command {
     /// OUT/seed-N/history.csv and model.bpk, OUT/metrics.json and OUT/report.md (the paper's
     /// Table 1 layout, per class, confusion matrix). OUT must not hold a run already.
     ///
+    /// `scensory train compare RUN_A RUN_B` puts two finished runs side by side (see its --help).
+    ///
     /// Examples:
     ///   scensory train --dataset demo-campaign/datasets/demo@v1 --task species --model scensory --out runs/species
     ///   scensory train --dataset datasets/fungi@latest --task direction --model rf --seeds 860 --out runs/rf
     ///   scensory train --dataset datasets/fungi@v2 --task species --model mlp --epochs 50 --out runs/mlp --json
+    ///   scensory train compare runs/species-v1 runs/species-v2
     #[command(verbatim_doc_comment)]
     Train(TrainArgs),
+    /// Apply a trained run's model to windows from a Parquet file
+    ///
+    /// Loads RUN's run.json (model, task, classes), inputs.json (the scaler and window shape the
+    /// model trained with, so the run folder alone is enough) and one seed's weights
+    /// (seed-N/model.bpk, or seed-N/model.rf.json for the random forest; default: the run's
+    /// first seed). The input is one Parquet file in the dataset's windows_single layout, e.g. a
+    /// file under a version's windows_single/split=test/; labels in it are ignored. Prints per
+    /// window its trial, array and window id, the predicted class with its softmax probability
+    /// and the two most probable classes (the forest gives the class only). MCAP recordings are
+    /// not supported yet: build a dataset version from them first.
+    ///
+    /// Examples:
+    ///   scensory predict --model runs/species-v2 --input datasets/fungi/v0002/windows_single/split=test/part-0.parquet
+    ///   scensory predict --model runs/species-v2 --input windows.parquet --seed 6265 --json
+    #[command(verbatim_doc_comment)]
+    Predict(PredictArgs),
 }
 
 /// Emulators.
@@ -456,16 +475,20 @@ pub struct DiffArgs {
     pub store: StoreArgs,
 }
 
-/// `train` arguments.
+/// `train` arguments: a training run, or a subcommand on finished runs.
 #[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct TrainArgs {
+    /// Work on finished runs instead of training.
+    #[command(subcommand)]
+    pub command: Option<TrainCommand>,
     /// The dataset version: STORE/NAME@vN, STORE/NAME@latest or STORE/NAME (the part before the
     /// last `/` is the store folder).
-    #[arg(long, value_name = "STORE/NAME@vN")]
-    pub dataset: String,
+    #[arg(long, value_name = "STORE/NAME@vN", required = true)]
+    pub dataset: Option<String>,
     /// What to predict.
-    #[arg(long, value_enum)]
-    pub task: TaskArg,
+    #[arg(long, value_enum, required = true)]
+    pub task: Option<TaskArg>,
     /// Which model: the paper's (`scensory`) or a static-feature baseline.
     #[arg(long, value_enum, default_value = "scensory")]
     pub model: ModelArg,
@@ -480,9 +503,63 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
     pub epochs: u64,
     /// The run folder (created; must not hold a run).
-    #[arg(long, value_name = "DIR")]
-    pub out: PathBuf,
+    #[arg(long, value_name = "DIR", required = true)]
+    pub out: Option<PathBuf>,
     /// Print run.json and metrics.json as one JSON document instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `predict` arguments.
+#[derive(Debug, Args)]
+pub struct PredictArgs {
+    /// The run folder (what `scensory train --out` wrote).
+    #[arg(long, value_name = "RUN")]
+    pub model: PathBuf,
+    /// A Parquet file of windows_single rows.
+    #[arg(long, value_name = "FILE")]
+    pub input: PathBuf,
+    /// Whose weights to use (one of the run's seeds; default: the first).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Print one JSON document (the run, the seed and one object per window).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `train` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum TrainCommand {
+    /// Compare two finished runs on the same test trials (B is the candidate, A the reference)
+    ///
+    /// Reads RUN_A and RUN_B (their run.json and metrics.json) and prints accuracy and macro
+    /// precision / recall / F1 (%, mean ± sample std over seeds) for A and B, the difference
+    /// B - A, and a verdict on accuracy. The rule is cautious on purpose: B beats A when B's
+    /// mean accuracy is higher by more than std(A) + std(B), A beats B the other way round,
+    /// anything closer is "no clear difference", and a run with fewer than two seeds gets no
+    /// verdict. Runs on different dataset versions (the retraining case: v1 against v2 with the
+    /// same sticky test trials) compare fine; both versions are printed.
+    ///
+    /// Refused (exit code 3, every reason listed) when the tasks differ, the classes differ, or
+    /// the test trials differ (the trials only in A and only in B are named).
+    ///
+    /// Examples:
+    ///   scensory train compare runs/species-v1 runs/species-v2
+    ///   scensory train compare runs/rf runs/species-v2 --json
+    #[command(verbatim_doc_comment)]
+    Compare(CompareArgs),
+}
+
+/// `train compare` arguments.
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    /// The reference run folder.
+    #[arg(value_name = "RUN_A")]
+    pub a: PathBuf,
+    /// The candidate run folder.
+    #[arg(value_name = "RUN_B")]
+    pub b: PathBuf,
+    /// Print the comparison (or the reasons for refusing it) as JSON.
     #[arg(long)]
     pub json: bool,
 }

@@ -103,3 +103,216 @@ fn train_bad_input_is_a_clear_error() {
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("NAME@vN"), "{}", stderr(&o));
 }
+
+/// Writes the synthetic `synth@v1` into `store` and a copy of it as `synth@v2` (the retraining
+/// case: a new version, the same sticky test trials).
+fn store_with_two_versions(store: &std::path::Path) {
+    let v1 = scensory_train::synthetic::Synthetic::default()
+        .write(store)
+        .unwrap();
+    let v2 = store.join("synth/v0002");
+    std::fs::create_dir_all(&v2).unwrap();
+    let copy = Command::new("cp")
+        .arg("-r")
+        .arg(v1.join("windows_single"))
+        .arg(&v2)
+        .status()
+        .unwrap();
+    assert!(copy.success());
+    let manifest = std::fs::read_to_string(v1.join("manifest.json")).unwrap();
+    assert!(manifest.contains("\"version\": 1,"));
+    std::fs::write(
+        v2.join("manifest.json"),
+        manifest.replacen("\"version\": 1,", "\"version\": 2,", 1),
+    )
+    .unwrap();
+}
+
+/// Trains a random forest on `dataset` into `out`.
+fn train_rf(dataset: &str, seeds: &str, out: &std::path::Path) {
+    let o = scensory(&[
+        "train",
+        "--dataset",
+        dataset,
+        "--task",
+        "species",
+        "--model",
+        "rf",
+        "--seeds",
+        seeds,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
+
+#[test]
+fn train_compare_puts_two_versions_side_by_side_and_refuses_other_test_trials() {
+    let tmp = tempfile::tempdir().unwrap();
+    let store = tmp.path().join("store");
+    store_with_two_versions(&store);
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    train_rf(&format!("{}/synth@v1", store.display()), "860,6265", &a);
+    train_rf(&format!("{}/synth@v2", store.display()), "860,6265", &b);
+    let (a_s, b_s) = (a.to_str().unwrap(), b.to_str().unwrap());
+
+    let o = scensory(&["train", "compare", a_s, b_s]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    for want in [
+        "different dataset versions: A synth@v1, B synth@v2",
+        "accuracy",
+        "macro_f1",
+        "B - A",
+        // The same data and seeds: the same forests, a difference of zero.
+        "verdict (accuracy): no clear difference",
+    ] {
+        assert!(out.contains(want), "{want} missing from\n{out}");
+    }
+    let o = scensory(&["train", "compare", a_s, b_s, "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["comparison"]["a"]["version"], 1);
+    assert_eq!(v["comparison"]["b"]["version"], 2);
+    assert_eq!(v["comparison"]["rows"][0]["difference"], 0.0);
+    assert_eq!(v["comparison"]["verdict"], "no_clear_difference");
+
+    // Another dataset: two species, so other classes and a test trial only A has.
+    let other = tmp.path().join("other");
+    scensory_train::synthetic::Synthetic {
+        species: vec!["alpha".into(), "beta".into()],
+        ..Default::default()
+    }
+    .write(&other)
+    .unwrap();
+    let c = tmp.path().join("c");
+    train_rf(&format!("{}/synth@v1", other.display()), "860", &c);
+    let o = scensory(&["train", "compare", a_s, c.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("the classes differ"), "{err}");
+    assert!(
+        err.contains("only in A: test-gamma; only in B: none"),
+        "{err}"
+    );
+    // A folder that holds no run is an error naming run.json.
+    let o = scensory(&["train", "compare", a_s, tmp.path().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("run.json"), "{}", stderr(&o));
+    // Training still needs its flags; clap says which (usage error).
+    let o = scensory(&["train", "--task", "species"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--dataset"), "{}", stderr(&o));
+}
+
+#[test]
+fn predict_applies_a_run_to_a_parquet_file_and_names_what_is_wrong() {
+    let tmp = tempfile::tempdir().unwrap();
+    let store = tmp.path().join("store");
+    let version = scensory_train::synthetic::Synthetic::default()
+        .write(&store)
+        .unwrap();
+    let run = tmp.path().join("mlp");
+    let o = scensory(&[
+        "train",
+        "--dataset",
+        &format!("{}/synth@v1", store.display()),
+        "--task",
+        "species",
+        "--model",
+        "mlp",
+        "--seeds",
+        "860,6265",
+        "--epochs",
+        "3",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let input = version.join("windows_single/split=test/part-test.parquet");
+    let (run_s, input_s) = (run.to_str().unwrap(), input.to_str().unwrap());
+
+    let o = scensory(&["predict", "--model", run_s, "--input", input_s, "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["seed"], 860);
+    let windows = v["windows"].as_array().unwrap();
+    assert_eq!(windows.len(), 48);
+    let first = &windows[0];
+    assert_eq!(first["trial_id"], "test-alpha");
+    assert_eq!(first["window_id"], "row 0");
+    assert_eq!(first["top"].as_array().unwrap().len(), 2);
+    let p = first["probability"].as_f64().unwrap();
+    assert!(p > 1.0 / 3.0 && p <= 1.0, "{p}");
+    assert_eq!(first["top"][0][0], first["class"]);
+    // On the run's own test split the predictions score exactly what training reported for
+    // the seed: the same weights on identically scaled inputs.
+    let correct = windows
+        .iter()
+        .filter(|w| {
+            w["trial_id"].as_str().unwrap() == format!("test-{}", w["class"].as_str().unwrap())
+        })
+        .count();
+    let metrics: Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("metrics.json")).unwrap()).unwrap();
+    let reported = metrics["seeds"][0]["test"]["accuracy"].as_f64().unwrap();
+    assert!(
+        (correct as f64 / 48.0 - reported).abs() < 1e-9,
+        "{correct} of 48 against {reported}"
+    );
+
+    let o = scensory(&[
+        "predict", "--model", run_s, "--input", input_s, "--seed", "6265",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(out.contains("seed 6265): 48 window(s)"), "{out}");
+    assert!(out.contains("test-gamma"), "{out}");
+
+    // A seed the run does not have.
+    let o = scensory(&[
+        "predict", "--model", run_s, "--input", input_s, "--seed", "5",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("seed 5 is not in the run") && stderr(&o).contains("860, 6265"),
+        "{}",
+        stderr(&o)
+    );
+    // An MCAP recording is not supported yet, and says so naming the file.
+    let mcap = tmp.path().join("trial.mcap");
+    std::fs::write(&mcap, b"\x89MCAP0\r\n").unwrap();
+    let o = scensory(&[
+        "predict",
+        "--model",
+        run_s,
+        "--input",
+        mcap.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("trial.mcap: MCAP input is not supported yet"),
+        "{}",
+        stderr(&o)
+    );
+    // Corrupt weights.
+    let weights = run.join("seed-860/model.bpk");
+    std::fs::write(&weights, b"garbage").unwrap();
+    let o = scensory(&["predict", "--model", run_s, "--input", input_s]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("seed-860/model.bpk: not a weights file"),
+        "{}",
+        stderr(&o)
+    );
+    // No run here.
+    let o = scensory(&[
+        "predict",
+        "--model",
+        tmp.path().to_str().unwrap(),
+        "--input",
+        input_s,
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("run.json"), "{}", stderr(&o));
+}

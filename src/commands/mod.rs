@@ -7,6 +7,7 @@ mod dataset;
 mod demo;
 mod emulate;
 mod plan;
+mod predict;
 mod rig;
 mod sim;
 mod train;
@@ -35,6 +36,7 @@ pub fn run(cli: Cli) -> Result<Outcome> {
         Command::Emulate(cmd) => emulate::run(cmd),
         Command::Rig(cmd) => rig::run(cmd),
         Command::Train(args) => train::run(args),
+        Command::Predict(args) => predict::run(args),
     }
 }
 

@@ -1,12 +1,14 @@
 //! `scensory train`: one model on one task of a dataset version, a run per seed, with a progress
 //! bar per epoch; prints the paper-style table (or JSON) and where the run was written.
+//! `scensory train compare`: two finished runs side by side, or why they cannot be compared.
 
 use crate::Outcome;
-use crate::cli::{ModelArg, TaskArg, TrainArgs};
+use crate::cli::{CompareArgs, ModelArg, TaskArg, TrainArgs, TrainCommand};
 use crate::output::json;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_dataset::store::DatasetRef;
+use scensory_train::compare::{self, Comparison, FinishedRun};
 use scensory_train::fit::Epoch;
 use scensory_train::run::{self, ModelKind, Progress, RunConfig, SeedResult, Task};
 use std::path::PathBuf;
@@ -73,9 +75,19 @@ impl Progress for Bars {
     }
 }
 
+/// A flag clap requires whenever no subcommand is given.
+fn required<T>(value: Option<T>, flag: &str) -> Result<T> {
+    value.with_context(|| format!("{flag} is required to train"))
+}
+
 pub fn run(args: TrainArgs) -> Result<Outcome> {
-    let (store, r) = split_dataset(&args.dataset)?;
-    let task = match args.task {
+    if let Some(TrainCommand::Compare(c)) = args.command {
+        return compare(c);
+    }
+    let dataset = required(args.dataset, "--dataset")?;
+    let out = required(args.out, "--out")?;
+    let (store, r) = split_dataset(&dataset)?;
+    let task = match required(args.task, "--task")? {
         TaskArg::Species => Task::Species,
         TaskArg::Direction => Task::Direction,
     };
@@ -91,8 +103,8 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         bar: None,
         quiet: args.json,
     };
-    let (record, metrics) = run::train(&store, &r, &config, &args.out, &mut bars)
-        .with_context(|| format!("training on {}", args.dataset))?;
+    let (record, metrics) = run::train(&store, &r, &config, &out, &mut bars)
+        .with_context(|| format!("training on {dataset}"))?;
     if args.json {
         json(&serde_json::json!({ "run": record, "metrics": metrics }))?;
         return Ok(Outcome::Done);
@@ -112,9 +124,77 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     println!("  precision {} %  (macro)", s.macro_precision);
     println!("  recall    {} %  (macro)", s.macro_recall);
     println!("  F1        {} %  (macro)", s.macro_f1);
-    let dir = args.out.display();
+    let dir = out.display();
     println!("wrote {dir}/run.json, {dir}/metrics.json, {dir}/report.md, {dir}/seed-N/");
     Ok(Outcome::Done)
+}
+
+fn compare(args: CompareArgs) -> Result<Outcome> {
+    let read = |dir: &std::path::Path, name: &str| {
+        FinishedRun::read(dir).with_context(|| format!("reading run {name} ({})", dir.display()))
+    };
+    let (a, b) = (read(&args.a, "A")?, read(&args.b, "B")?);
+    let c = match compare::compare(&a, &b) {
+        Ok(c) => c,
+        Err(refused) => {
+            if args.json {
+                json(&serde_json::json!({ "compatible": false, "refused": refused }))?;
+            }
+            eprintln!(
+                "refused: {} and {} cannot be compared:",
+                args.a.display(),
+                args.b.display()
+            );
+            for reason in &refused.reasons {
+                eprintln!("  - {reason}");
+            }
+            return Ok(Outcome::Refused);
+        }
+    };
+    if args.json {
+        json(&serde_json::json!({ "compatible": true, "comparison": c }))?;
+        return Ok(Outcome::Done);
+    }
+    print_comparison(&c, &args);
+    Ok(Outcome::Done)
+}
+
+fn print_comparison(c: &Comparison, args: &CompareArgs) {
+    let side = |name: &str, dir: &std::path::Path, s: &compare::Side| {
+        println!(
+            "{name}: {}  {} on {} ({} seed(s), {} test windows)",
+            dir.display(),
+            s.model,
+            s.dataset,
+            s.seeds.len(),
+            s.test_windows
+        );
+    };
+    side("A", &args.a, &c.a);
+    side("B", &args.b, &c.b);
+    if c.different_versions {
+        println!(
+            "different dataset versions: A {}, B {} (same test trials)",
+            c.a.dataset, c.b.dataset
+        );
+    }
+    println!();
+    println!(
+        "{:<16} {:>16} {:>16} {:>9}",
+        "metric (%)", "A", "B", "B - A"
+    );
+    for r in &c.rows {
+        println!(
+            "{:<16} {:>16} {:>16} {:>+9.2}",
+            r.metric,
+            r.a.to_string(),
+            r.b.to_string(),
+            r.difference * 100.0
+        );
+    }
+    println!();
+    println!("verdict (accuracy): {}", c.verdict.text());
+    println!("rule: {}", c.rule);
 }
 
 #[cfg(test)]

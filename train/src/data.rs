@@ -141,7 +141,8 @@ impl Dataset {
         }
     }
 
-    fn scaler(&self) -> Result<&Scaler> {
+    /// The manifest's scaler of the single-array windows (fitted on the training rows).
+    pub fn scaler(&self) -> Result<&Scaler> {
         self.manifest
             .scalers
             .get(WINDOWS_SINGLE)
@@ -180,41 +181,61 @@ impl Dataset {
         if self.scaling == Scaling::None {
             return Ok(());
         }
-        let s = self.scaler()?;
-        let channels = w.channels;
-        let pick = |v: &[f64], c: usize| v.get(c).copied();
-        let mut coef = Vec::with_capacity(channels);
-        for c in 0..channels {
-            let (offset, span) = match self.scaling {
-                Scaling::Standard => (pick(&s.mean, c), pick(&s.std, c)),
-                Scaling::MinMax => (
-                    pick(&s.min, c),
-                    pick(&s.max, c).zip(pick(&s.min, c)).map(|(hi, lo)| hi - lo),
-                ),
-                Scaling::None => (Some(0.0), Some(1.0)),
-            };
-            let (Some(offset), Some(span)) = (offset, span) else {
-                return Err(TrainError::Format {
-                    file: self.dir.join("manifest.json"),
-                    message: format!(
-                        "scaler of {WINDOWS_SINGLE} has fewer than the {channels} channels of its features"
-                    ),
-                });
-            };
-            let span = if span > 0.0 && span.is_finite() {
-                span
-            } else {
-                1.0
-            };
-            coef.push((offset as f32, (1.0 / span) as f32));
-        }
-        for (i, x) in w.features.iter_mut().enumerate() {
-            if let Some(&(offset, inv)) = coef.get(i % channels) {
-                *x = (*x - offset) * inv;
-            }
-        }
-        Ok(())
+        let manifest = self.dir.join("manifest.json");
+        scale(
+            &mut w.features,
+            w.channels,
+            self.scaler()?,
+            self.scaling,
+            &manifest,
+        )
     }
+}
+
+/// Scales time-major `features` (`channels` values per step) in place with `scaler`, as
+/// training does; `source` names where the scaler came from, for errors.
+pub fn scale(
+    features: &mut [f32],
+    channels: usize,
+    s: &Scaler,
+    scaling: Scaling,
+    source: &Path,
+) -> Result<()> {
+    if scaling == Scaling::None || channels == 0 {
+        return Ok(());
+    }
+    let pick = |v: &[f64], c: usize| v.get(c).copied();
+    let mut coef = Vec::with_capacity(channels);
+    for c in 0..channels {
+        let (offset, span) = match scaling {
+            Scaling::Standard => (pick(&s.mean, c), pick(&s.std, c)),
+            Scaling::MinMax => (
+                pick(&s.min, c),
+                pick(&s.max, c).zip(pick(&s.min, c)).map(|(hi, lo)| hi - lo),
+            ),
+            Scaling::None => (Some(0.0), Some(1.0)),
+        };
+        let (Some(offset), Some(span)) = (offset, span) else {
+            return Err(TrainError::Format {
+                file: source.to_path_buf(),
+                message: format!(
+                    "scaler of {WINDOWS_SINGLE} has fewer than the {channels} channels of its features"
+                ),
+            });
+        };
+        let span = if span > 0.0 && span.is_finite() {
+            span
+        } else {
+            1.0
+        };
+        coef.push((offset as f32, (1.0 / span) as f32));
+    }
+    for (i, x) in features.iter_mut().enumerate() {
+        if let Some(&(offset, inv)) = coef.get(i % channels) {
+            *x = (*x - offset) * inv;
+        }
+    }
+    Ok(())
 }
 
 fn bad(file: &Path, message: impl Into<String>) -> TrainError {
@@ -237,43 +258,70 @@ fn column<'a, T: 'static>(
         .ok_or_else(|| bad(file, format!("column `{name}` has the wrong type")))
 }
 
-/// Appends the rows of one Parquet file of `windows_single` to `out`.
-fn read_file(file: &Path, classes: &[String], out: &mut Windows) -> Result<()> {
-    let channels = scensory_dataset::build::windows::FEATURES;
+/// The record batches of one Parquet file; an unreadable file is an error naming it.
+fn batches(file: &Path) -> Result<parquet::arrow::arrow_reader::ParquetRecordBatchReader> {
     let f = std::fs::File::open(file).map_err(|error| TrainError::Io {
         file: file.to_path_buf(),
         error,
     })?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(f)
+    ParquetRecordBatchReaderBuilder::try_new(f)
         .and_then(|b| b.build())
-        .map_err(|e| bad(file, format!("not a readable Parquet file: {e}")))?;
-    for batch in reader {
+        .map_err(|e| bad(file, format!("not a readable Parquet file: {e}")))
+}
+
+/// The `features` column of a batch, checked to hold whole steps of the nine channels, and
+/// its steps per window (which must equal `steps` once that is known, 0 before).
+fn features<'a>(
+    batch: &'a arrow::record_batch::RecordBatch,
+    file: &Path,
+    steps: usize,
+) -> Result<(&'a FixedSizeListArray, usize)> {
+    let channels = scensory_dataset::build::windows::FEATURES;
+    let features = column::<FixedSizeListArray>(batch, "features", file)?;
+    let len = usize::try_from(features.value_length()).unwrap_or(0);
+    if len == 0 || len % channels != 0 {
+        return Err(bad(
+            file,
+            format!("`features` holds {len} values, not a multiple of {channels} channels"),
+        ));
+    }
+    let found = len / channels;
+    if steps != 0 && steps != found {
+        return Err(bad(
+            file,
+            format!("windows of {found} steps where earlier files have {steps}"),
+        ));
+    }
+    Ok((features, found))
+}
+
+/// Appends the values of row `row` of `features` to `out`.
+fn push_row(
+    features: &FixedSizeListArray,
+    row: usize,
+    file: &Path,
+    out: &mut Vec<f32>,
+) -> Result<()> {
+    let values = features.value(row);
+    let values = values
+        .as_any()
+        .downcast_ref::<Float32Array>()
+        .ok_or_else(|| bad(file, "`features` items are not float32"))?;
+    out.extend(values.values().iter().copied());
+    Ok(())
+}
+
+/// Appends the rows of one Parquet file of `windows_single` to `out`.
+fn read_file(file: &Path, classes: &[String], out: &mut Windows) -> Result<()> {
+    for batch in batches(file)? {
         let batch = batch.map_err(|e| bad(file, format!("Parquet: {e}")))?;
         let trial = column::<StringArray>(&batch, "trial_id", file)?;
         let species = column::<StringArray>(&batch, "species", file)?;
         let bin = column::<UInt8Array>(&batch, "bin", file)?;
         let distance = column::<Float64Array>(&batch, "distance_m", file)?;
-        let features = column::<FixedSizeListArray>(&batch, "features", file)?;
-        let len = usize::try_from(features.value_length()).unwrap_or(0);
-        if len == 0 || len % channels != 0 {
-            return Err(bad(
-                file,
-                format!("`features` holds {len} values, not a multiple of {channels} channels"),
-            ));
-        }
-        let steps = len / channels;
-        if out.steps == 0 {
-            out.steps = steps;
-            out.channels = channels;
-        } else if out.steps != steps {
-            return Err(bad(
-                file,
-                format!(
-                    "windows of {steps} steps where earlier files have {}",
-                    out.steps
-                ),
-            ));
-        }
+        let (features, steps) = features(&batch, file, out.steps)?;
+        out.steps = steps;
+        out.channels = scensory_dataset::build::windows::FEATURES;
         for row in 0..batch.num_rows() {
             let name = species.value(row);
             let label = classes
@@ -290,12 +338,7 @@ fn read_file(file: &Path, classes: &[String], out: &mut Windows) -> Result<()> {
             if b > 3 {
                 return Err(bad(file, format!("row {row}: bin {b} is not 0..=3")));
             }
-            let values = features.value(row);
-            let values = values
-                .as_any()
-                .downcast_ref::<Float32Array>()
-                .ok_or_else(|| bad(file, "`features` items are not float32"))?;
-            out.features.extend(values.values().iter().copied());
+            push_row(features, row, file, &mut out.features)?;
             out.species.push(label);
             out.bin.push(b);
             out.distance_m.push(distance.value(row) as f32);
@@ -303,4 +346,67 @@ fn read_file(file: &Path, classes: &[String], out: &mut Windows) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Windows read for prediction: the features as stored (not scaled) and what identifies each
+/// window; no labels are needed.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Unlabelled {
+    /// `len() * steps * channels` values, time-major per window.
+    pub features: Vec<f32>,
+    /// Time steps per window.
+    pub steps: usize,
+    /// Channels per step.
+    pub channels: usize,
+    /// `window_id` (the row number, `row N`, where the file has no such column).
+    pub window_id: Vec<String>,
+    /// `trial_id`.
+    pub trial_id: Vec<String>,
+    /// `array_id`, where the file has the column.
+    pub array_id: Vec<Option<u8>>,
+}
+
+impl Unlabelled {
+    /// Number of windows.
+    pub fn len(&self) -> usize {
+        self.trial_id.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.trial_id.is_empty()
+    }
+}
+
+/// Reads every row of one Parquet file in the `windows_single` layout (columns `trial_id`,
+/// `features`, and `window_id` and `array_id` where present), unscaled.
+pub fn read_unlabelled(file: &Path) -> Result<Unlabelled> {
+    let mut out = Unlabelled {
+        channels: scensory_dataset::build::windows::FEATURES,
+        ..Unlabelled::default()
+    };
+    for batch in batches(file)? {
+        let batch = batch.map_err(|e| bad(file, format!("Parquet: {e}")))?;
+        let trial = column::<StringArray>(&batch, "trial_id", file)?;
+        let window = match batch.column_by_name("window_id") {
+            Some(_) => Some(column::<StringArray>(&batch, "window_id", file)?),
+            None => None,
+        };
+        let array = match batch.column_by_name("array_id") {
+            Some(_) => Some(column::<UInt8Array>(&batch, "array_id", file)?),
+            None => None,
+        };
+        let (features, steps) = features(&batch, file, out.steps)?;
+        out.steps = steps;
+        for row in 0..batch.num_rows() {
+            push_row(features, row, file, &mut out.features)?;
+            out.window_id.push(match window {
+                Some(w) => w.value(row).to_string(),
+                None => format!("row {}", out.trial_id.len()),
+            });
+            out.trial_id.push(trial.value(row).to_string());
+            out.array_id.push(array.map(|a| a.value(row)));
+        }
+    }
+    Ok(out)
 }

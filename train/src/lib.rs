@@ -6,16 +6,19 @@
 //! Map: [`data`] opens a version and scales its windows; [`features`] makes the baselines'
 //! static features; [`models`] holds the burn modules; [`baselines`] the random forest;
 //! [`schedule`] the plateau scheduler and early stopping burn lacks; [`fit`] the training loop;
-//! [`metrics`] the scores; [`run`] a whole run (seeds, files, reports). Not here: the CLI (the
+//! [`metrics`] the scores; [`run`] a whole run (seeds, files, reports); [`compare`] two finished
+//! runs side by side; [`predict`] a run's model applied to new windows. Not here: the CLI (the
 //! `scensory train` command) and the multi-array, direction-sampler and distance recipes of
 //! later phases.
 
 pub mod baselines;
+pub mod compare;
 pub mod data;
 pub mod features;
 pub mod fit;
 pub mod metrics;
 pub mod models;
+pub mod predict;
 pub mod run;
 pub mod schedule;
 pub mod synthetic;

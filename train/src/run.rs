@@ -6,6 +6,7 @@
 //!                           resolved config, the seeds, the test trials
 //! <out>/seed-<N>/history.csv  epoch, train_loss, val_loss, val_accuracy, lr, samples_per_s
 //! <out>/seed-<N>/model.bpk    the restored best weights (burn record, burnpack)
+//! <out>/inputs.json         the scaler and window shape the model takes (for `predict`)
 //! <out>/metrics.json        test metrics per seed and mean ± std over seeds
 //! <out>/report.md           the paper's Table 1 layout, per-class scores, confusion matrix
 //! ```
@@ -513,6 +514,7 @@ pub fn train(
     };
     json(&out.join("run.json"), &record)?;
     json(&out.join("metrics.json"), &metrics)?;
+    crate::predict::write_inputs(out, &data)?;
     write(&out.join("report.md"), &report(&record, &metrics))?;
     Ok((record, metrics))
 }
