@@ -8,16 +8,19 @@
 //! [`schedule`] the plateau scheduler and early stopping burn lacks (modes max and min);
 //! [`recipe`] the direction recipe's sampler, loss and gradient multiplier; [`fit`] the training
 //! loop (classification and regression); [`metrics`] the scores; [`run`] a whole classification
-//! run (seeds, files, reports) and [`distance`] a whole distance run (one regressor per species).
-//! Not here: the CLI (the `scensory train` command) and the multi-array models of a later phase.
+//! run (seeds, files, reports) and [`distance`] a whole distance run (one regressor per species);
+//! [`compare`] two finished runs side by side; [`predict`] a run's model applied to new windows.
+//! Not here: the CLI (the `scensory train` and `scensory predict` commands).
 
 pub mod baselines;
+pub mod compare;
 pub mod data;
 pub mod distance;
 pub mod features;
 pub mod fit;
 pub mod metrics;
 pub mod models;
+pub mod predict;
 pub mod recipe;
 pub mod run;
 pub mod schedule;
