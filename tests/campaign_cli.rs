@@ -310,6 +310,8 @@ fn demo_twice_gives_byte_identical_recordings() {
             out.to_str().unwrap(),
             "--campaign",
             campaign.to_str().unwrap(),
+            "--epochs",
+            "1",
         ]);
         assert!(o.status.success(), "{}", text(&o.stderr));
         let s = text(&o.stdout);
@@ -317,7 +319,28 @@ fn demo_twice_gives_byte_identical_recordings() {
             s.contains("campaign finished") && s.contains("recordings"),
             "{s}"
         );
+        // The closing quick training: four runs and their table.
+        assert!(
+            s.contains("test acc") && s.contains("Random Forest") && s.contains("Scensory"),
+            "{s}"
+        );
         runs.push(out);
+    }
+    // The same seed on the same data gives the same scores (the speeds differ, so only the test
+    // scores are compared).
+    for run in [
+        "species-scensory",
+        "direction-scensory",
+        "species-rf",
+        "direction-rf",
+    ] {
+        let scores = |d: &Path| {
+            let text =
+                std::fs::read_to_string(d.join("runs").join(run).join("metrics.json")).unwrap();
+            let v: Value = serde_json::from_str(&text).unwrap();
+            v["seeds"][0]["test"].clone()
+        };
+        assert_eq!(scores(&runs[0]), scores(&runs[1]), "{run}");
     }
     let names = mcaps(&runs[0].join("recordings"));
     assert!(!names.is_empty());
@@ -474,6 +497,10 @@ fn demo_twice_gives_byte_identical_recordings() {
     ]);
     assert!(o.status.success());
     assert!(text(&o.stdout).contains("0 completed"));
+    assert!(
+        text(&o.stdout).contains("test acc"),
+        "the runs are read back"
+    );
     assert!(
         runs[0].join("datasets/demo/v0002/manifest.json").exists(),
         "a new version"

@@ -12,7 +12,6 @@ use scensory_train::run::{self, ModelKind, RunConfig, RunMetrics, Task};
 use std::path::Path;
 
 /// The demo's training is a smoke run, not a result: one seed and a few epochs.
-const DEMO_EPOCHS: usize = 8;
 const DEMO_SEED: u64 = 860;
 
 pub fn run(args: DemoArgs) -> Result<Outcome> {
@@ -84,6 +83,7 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
         &store,
         &DatasetRef::new("demo", Some(manifest.version)),
         &runs,
+        args.epochs,
     )?;
     let dir = args.out.display();
     println!();
@@ -107,10 +107,10 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
 /// Species and direction with the paper's models and the random forest, one seed, a few epochs,
 /// each scored once on the test trials; a run already in `runs` (a demo run again) is read back,
 /// not retrained.
-fn quick_training(store: &Path, dataset: &DatasetRef, runs: &Path) -> Result<()> {
+fn quick_training(store: &Path, dataset: &DatasetRef, runs: &Path, epochs: usize) -> Result<()> {
     println!();
     println!(
-        "quick training on {dataset}: seed {DEMO_SEED}, at most {DEMO_EPOCHS} epochs (a smoke run; `scensory train` runs the paper's protocol)"
+        "quick training on {dataset}: seed {DEMO_SEED}, at most {epochs} epochs (a smoke run; `scensory train` runs the paper's protocol)"
     );
     let mut rows = Vec::new();
     for (task, model) in [
@@ -128,7 +128,7 @@ fn quick_training(store: &Path, dataset: &DatasetRef, runs: &Path) -> Result<()>
         } else {
             let mut config = RunConfig::paper(task, model);
             config.seeds = vec![DEMO_SEED];
-            config.fit.epochs = DEMO_EPOCHS;
+            config.fit.epochs = epochs;
             let mut bars = super::train::Bars::new(true);
             run::train(store, dataset, &config, &out, &mut bars)
                 .with_context(|| format!("training {} on {dataset}", out.display()))?
