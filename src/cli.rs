@@ -120,12 +120,18 @@ pub enum Command {
     /// OUT/seed-N/history.csv and model.bpk, OUT/metrics.json and OUT/report.md (the paper's
     /// Table 1 layout, per class, confusion matrix). OUT must not hold a run already.
     ///
+    /// species, direction and distance read the single-array windows (one array's window,
+    /// labelled in its frame); multi-species and multi-direction read the multi-array windows
+    /// (all six arrays at once, labelled about the testbed centre) with the paper's task-1
+    /// models and recipes. A version without the table a task reads is refused, naming it.
+    ///
     /// `scensory train compare RUN_A RUN_B` puts two finished runs side by side (see its --help).
     ///
     /// Examples:
     ///   scensory train --dataset demo-campaign/datasets/demo@v1 --task species --model scensory --out runs/species
     ///   scensory train --dataset datasets/fungi@latest --task direction --model rf --seeds 860 --out runs/rf
     ///   scensory train --dataset datasets/fungi@v2 --task species --model mlp --epochs 50 --out runs/mlp --json
+    ///   scensory train --dataset datasets/fungi@v2 --task multi-species --seeds 860 --out runs/multi
     ///   scensory train compare runs/species-v1 runs/species-v2
     #[command(verbatim_doc_comment)]
     Train(TrainArgs),
@@ -573,6 +579,10 @@ pub enum TaskArg {
     Direction,
     /// The source distance (m): one regressor per species, scored on that species' test windows.
     Distance,
+    /// The species from one synchronized window of all arrays (the `windows_multi` table).
+    MultiSpecies,
+    /// The direction bin about the testbed centre from all arrays at once (`windows_multi`).
+    MultiDirection,
 }
 
 /// `train --model`.

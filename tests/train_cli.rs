@@ -354,3 +354,97 @@ fn predict_applies_a_run_to_a_parquet_file_and_names_what_is_wrong() {
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("run.json"), "{}", stderr(&o));
 }
+
+#[test]
+fn multi_array_runs_train_predict_and_refuse_a_dataset_without_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let store = tmp.path().join("store");
+    let version = scensory_train::synthetic::Synthetic::default()
+        .write(&store)
+        .unwrap();
+    let run = tmp.path().join("multi");
+    let train = |dataset: &str, out: &std::path::Path| {
+        scensory(&[
+            "train",
+            "--dataset",
+            dataset,
+            "--task",
+            "multi-species",
+            "--seeds",
+            "860",
+            "--epochs",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let o = train(&format!("{}/synth@v1", store.display()), &run);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("Scensory on multi-species"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+
+    // predict reads the multi-array layout and scores what training reported.
+    let input = version.join("windows_multi/split=test/part-test.parquet");
+    let run_s = run.to_str().unwrap();
+    let o = scensory(&[
+        "predict",
+        "--model",
+        run_s,
+        "--input",
+        input.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let windows = v["windows"].as_array().unwrap();
+    assert_eq!(windows.len(), 48);
+    let correct = windows
+        .iter()
+        .filter(|w| {
+            w["trial_id"].as_str().unwrap() == format!("test-{}", w["class"].as_str().unwrap())
+        })
+        .count();
+    let metrics: Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("metrics.json")).unwrap()).unwrap();
+    let reported = metrics["seeds"][0]["test"]["accuracy"].as_f64().unwrap();
+    assert!((correct as f64 / 48.0 - reported).abs() < 1e-9);
+
+    // Single-array windows do not fit a multi-array model.
+    let single = version.join("windows_single/split=test/part-test.parquet");
+    let o = scensory(&[
+        "predict",
+        "--model",
+        run_s,
+        "--input",
+        single.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o)
+            .contains("30 steps x 1 arrays x 9 channels, but the model takes 30 steps x 6 arrays"),
+        "{}",
+        stderr(&o)
+    );
+
+    // A dataset version without multi-array windows: the task it lacks is named.
+    let bare = tmp.path().join("bare");
+    scensory_train::synthetic::Synthetic {
+        multi: false,
+        ..Default::default()
+    }
+    .write(&bare)
+    .unwrap();
+    let o = train(
+        &format!("{}/synth@v1", bare.display()),
+        &tmp.path().join("r2"),
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("has no windows_multi rows in split train"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -126,6 +126,8 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         TaskArg::Species => Task::Species,
         TaskArg::Direction => Task::Direction,
         TaskArg::Distance => Task::Distance,
+        TaskArg::MultiSpecies => Task::MultiSpecies,
+        TaskArg::MultiDirection => Task::MultiDirection,
     };
     let model = match args.model {
         ModelArg::Scensory => ModelKind::Scensory,

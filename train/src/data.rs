@@ -1,12 +1,13 @@
-//! Reading a dataset version for training: the `windows_single` rows of each split, from the
-//! version's hive-partitioned Parquet (`windows_single/split=<s>/*.parquet`), scaled with the
-//! scaler its manifest fitted on the training rows.
+//! Reading a dataset version for training: the rows of one window table (`windows_single`, or
+//! `windows_multi` for the multi-array tasks) for each split, from the version's hive-partitioned
+//! Parquet (`<table>/split=<s>/*.parquet`), scaled with the scaler its manifest fitted on that
+//! table's training rows.
 //!
 //! The training and validation splits are read by [`Dataset::open`]; the test split only by an
 //! explicit [`Dataset::test`], which the training loop calls once, after model selection, for
 //! the final evaluation. Labels: species as an index into [`Dataset::classes`] (the species
 //! names of the manifest, sorted), the direction bin (0..=3) and the distance (m). Not here:
-//! the multi-array table (a later phase) and any fitting of scalers (the build does that).
+//! any fitting of scalers (the build does that).
 
 use crate::{Result, TrainError};
 use arrow::array::{
@@ -20,6 +21,53 @@ use std::path::{Path, PathBuf};
 
 /// The single-array window table.
 pub const WINDOWS_SINGLE: &str = "windows_single";
+
+/// The multi-array window table.
+pub const WINDOWS_MULTI: &str = "windows_multi";
+
+/// Which window table a task reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Table {
+    /// One array's window per row (`steps x 9`), labelled in that array's frame.
+    #[serde(rename = "windows_single")]
+    Single,
+    /// Every array's synchronized window per row (`steps x arrays x 9`), labelled in `bed`.
+    #[serde(rename = "windows_multi")]
+    Multi,
+}
+
+impl Table {
+    /// The table's folder and manifest key.
+    pub fn name(self) -> &'static str {
+        match self {
+            Table::Single => WINDOWS_SINGLE,
+            Table::Multi => WINDOWS_MULTI,
+        }
+    }
+}
+
+/// The shape of one window: `steps x arrays x channels`, time-major, then array, then channel.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Shape {
+    /// Time steps.
+    pub steps: usize,
+    /// Arrays per step (1 in the single-array table).
+    pub arrays: usize,
+    /// Channels per array.
+    pub channels: usize,
+}
+
+impl Shape {
+    /// Values per window.
+    pub fn values(self) -> usize {
+        self.steps * self.arrays * self.channels
+    }
+
+    /// Values per time step.
+    pub fn per_step(self) -> usize {
+        self.arrays * self.channels
+    }
+}
 
 /// How the features are scaled, with the manifest's per-channel scaler.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -36,12 +84,10 @@ pub enum Scaling {
 /// Windows of one split, row by row.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Windows {
-    /// `len() * steps * channels` scaled values, time-major per window.
+    /// `len() * shape.values()` scaled values, window after window.
     pub features: Vec<f32>,
-    /// Time steps per window.
-    pub steps: usize,
-    /// Channels per step.
-    pub channels: usize,
+    /// The shape of every window.
+    pub shape: Shape,
     /// Species label: an index into [`Dataset::classes`].
     pub species: Vec<u8>,
     /// Direction bin, 0..=3.
@@ -65,7 +111,7 @@ impl Windows {
 
     /// Values per window.
     pub fn window_len(&self) -> usize {
-        self.steps * self.channels
+        self.shape.values()
     }
 
     /// The features of window `i`.
@@ -86,19 +132,23 @@ pub struct Dataset {
     pub classes: Vec<String>,
     /// The scaling applied.
     pub scaling: Scaling,
+    /// The table read.
+    pub table: Table,
     train: Windows,
     validation: Windows,
 }
 
 impl Dataset {
-    /// Opens `r` in the store at `root` and reads its training and validation windows.
-    pub fn open(root: &Path, r: &DatasetRef, scaling: Scaling) -> Result<Self> {
+    /// Opens `r` in the store at `root` and reads the training and validation windows of
+    /// `table`. A version with no rows of that table in a split (a campaign whose arrays were
+    /// never all usable at once has no multi-array windows) is an error naming table and split.
+    pub fn open(root: &Path, r: &DatasetRef, table: Table, scaling: Scaling) -> Result<Self> {
         let store = Store::new(root);
         let (_, dir) = store.resolve(r)?;
         let manifest = store.manifest(r)?;
         let classes: Vec<String> = manifest
             .classes
-            .get(WINDOWS_SINGLE)
+            .get(table.name())
             .into_iter()
             .flat_map(|by_split| by_split.values())
             .flat_map(|by_species| by_species.keys().cloned())
@@ -110,6 +160,7 @@ impl Dataset {
             dir,
             classes,
             scaling,
+            table,
             train: Windows::default(),
             validation: Windows::default(),
         };
@@ -136,27 +187,35 @@ impl Dataset {
     fn missing(&self, split: Split) -> TrainError {
         TrainError::Missing {
             dataset: self.manifest.id(),
-            table: WINDOWS_SINGLE.into(),
+            table: self.table.name().into(),
             split: split.to_string(),
         }
     }
 
-    /// The manifest's scaler of the single-array windows (fitted on the training rows).
+    /// The manifest's scaler of the table read (fitted on its training rows).
     pub fn scaler(&self) -> Result<&Scaler> {
+        let table = self.table.name();
         self.manifest
             .scalers
-            .get(WINDOWS_SINGLE)
+            .get(table)
             .ok_or_else(|| TrainError::Format {
                 file: self.dir.join("manifest.json"),
-                message: format!("no scaler for {WINDOWS_SINGLE}"),
+                message: format!("no scaler for {table}"),
             })
+    }
+
+    /// The time steps of a window as the manifest's build configured them: the multi-array
+    /// table's features hold `steps x arrays x 9` values, so the split needs it; the
+    /// single-array table's steps follow from its `9`-channel rows.
+    fn steps(&self) -> Option<usize> {
+        (self.table == Table::Multi).then_some(self.manifest.config.windows.length)
     }
 
     /// Reads and scales every row of `split`.
     fn read(&self, split: Split) -> Result<Windows> {
         let part = self
             .dir
-            .join(WINDOWS_SINGLE)
+            .join(self.table.name())
             .join(format!("split={}", split.as_str()));
         let Ok(entries) = std::fs::read_dir(&part) else {
             return Err(self.missing(split));
@@ -168,7 +227,7 @@ impl Dataset {
         files.sort();
         let mut out = Windows::default();
         for file in &files {
-            read_file(file, &self.classes, &mut out)?;
+            read_file(file, &self.classes, self.steps(), &mut out)?;
         }
         if out.is_empty() {
             return Err(self.missing(split));
@@ -184,7 +243,7 @@ impl Dataset {
         let manifest = self.dir.join("manifest.json");
         scale(
             &mut w.features,
-            w.channels,
+            w.shape.channels,
             self.scaler()?,
             self.scaling,
             &manifest,
@@ -192,8 +251,8 @@ impl Dataset {
     }
 }
 
-/// Scales time-major `features` (`channels` values per step) in place with `scaler`, as
-/// training does; `source` names where the scaler came from, for errors.
+/// Scales `features` (channel-minor: value `i` is channel `i % channels`, in both tables) in
+/// place with `scaler`, as training does; `source` names where the scaler came from, for errors.
 pub fn scale(
     features: &mut [f32],
     channels: usize,
@@ -219,7 +278,7 @@ pub fn scale(
             return Err(TrainError::Format {
                 file: source.to_path_buf(),
                 message: format!(
-                    "scaler of {WINDOWS_SINGLE} has fewer than the {channels} channels of its features"
+                    "the scaler has fewer than the {channels} channels of the features"
                 ),
             });
         };
@@ -269,27 +328,48 @@ fn batches(file: &Path) -> Result<parquet::arrow::arrow_reader::ParquetRecordBat
         .map_err(|e| bad(file, format!("not a readable Parquet file: {e}")))
 }
 
-/// The `features` column of a batch, checked to hold whole steps of the nine channels, and
-/// its steps per window (which must equal `steps` once that is known, 0 before).
+/// The `features` column of a batch and the shape of its windows, checked to hold whole steps
+/// of the nine channels: `steps` given (the multi-array table), the rest is the array count;
+/// not given, one array. The shape must equal `known` once that is known (non-empty).
 fn features<'a>(
     batch: &'a arrow::record_batch::RecordBatch,
     file: &Path,
-    steps: usize,
-) -> Result<(&'a FixedSizeListArray, usize)> {
+    steps: Option<usize>,
+    known: Shape,
+) -> Result<(&'a FixedSizeListArray, Shape)> {
     let channels = scensory_dataset::build::windows::FEATURES;
     let features = column::<FixedSizeListArray>(batch, "features", file)?;
     let len = usize::try_from(features.value_length()).unwrap_or(0);
-    if len == 0 || len % channels != 0 {
+    let per_array = steps.unwrap_or(1) * channels;
+    if len == 0 || len % per_array != 0 {
+        let what = match steps {
+            Some(s) => format!("{s} steps x {channels} channels per array"),
+            None => format!("{channels} channels"),
+        };
         return Err(bad(
             file,
-            format!("`features` holds {len} values, not a multiple of {channels} channels"),
+            format!("`features` holds {len} values, not a multiple of {what}"),
         ));
     }
-    let found = len / channels;
-    if steps != 0 && steps != found {
+    let found = match steps {
+        Some(steps) => Shape {
+            steps,
+            arrays: len / per_array,
+            channels,
+        },
+        None => Shape {
+            steps: len / channels,
+            arrays: 1,
+            channels,
+        },
+    };
+    if known != Shape::default() && known != found {
         return Err(bad(
             file,
-            format!("windows of {found} steps where earlier files have {steps}"),
+            format!(
+                "windows of {} steps x {} arrays where earlier files have {} x {}",
+                found.steps, found.arrays, known.steps, known.arrays
+            ),
         ));
     }
     Ok((features, found))
@@ -311,17 +391,21 @@ fn push_row(
     Ok(())
 }
 
-/// Appends the rows of one Parquet file of `windows_single` to `out`.
-fn read_file(file: &Path, classes: &[String], out: &mut Windows) -> Result<()> {
+/// Appends the rows of one Parquet file of a window table to `out` (`steps`: see [`features`]).
+fn read_file(
+    file: &Path,
+    classes: &[String],
+    steps: Option<usize>,
+    out: &mut Windows,
+) -> Result<()> {
     for batch in batches(file)? {
         let batch = batch.map_err(|e| bad(file, format!("Parquet: {e}")))?;
         let trial = column::<StringArray>(&batch, "trial_id", file)?;
         let species = column::<StringArray>(&batch, "species", file)?;
         let bin = column::<UInt8Array>(&batch, "bin", file)?;
         let distance = column::<Float64Array>(&batch, "distance_m", file)?;
-        let (features, steps) = features(&batch, file, out.steps)?;
-        out.steps = steps;
-        out.channels = scensory_dataset::build::windows::FEATURES;
+        let (features, shape) = features(&batch, file, steps, out.shape)?;
+        out.shape = shape;
         for row in 0..batch.num_rows() {
             let name = species.value(row);
             let label = classes
@@ -352,12 +436,10 @@ fn read_file(file: &Path, classes: &[String], out: &mut Windows) -> Result<()> {
 /// window; no labels are needed.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Unlabelled {
-    /// `len() * steps * channels` values, time-major per window.
+    /// `len() * shape.values()` values, window after window.
     pub features: Vec<f32>,
-    /// Time steps per window.
-    pub steps: usize,
-    /// Channels per step.
-    pub channels: usize,
+    /// The shape of every window.
+    pub shape: Shape,
     /// `window_id` (the row number, `row N`, where the file has no such column).
     pub window_id: Vec<String>,
     /// `trial_id`.
@@ -378,13 +460,11 @@ impl Unlabelled {
     }
 }
 
-/// Reads every row of one Parquet file in the `windows_single` layout (columns `trial_id`,
-/// `features`, and `window_id` and `array_id` where present), unscaled.
-pub fn read_unlabelled(file: &Path) -> Result<Unlabelled> {
-    let mut out = Unlabelled {
-        channels: scensory_dataset::build::windows::FEATURES,
-        ..Unlabelled::default()
-    };
+/// Reads every row of one Parquet file in a window table's layout (columns `trial_id`,
+/// `features`, and `window_id` and `array_id` where present), unscaled; `steps` as for
+/// [`features`] (given for the multi-array table).
+pub fn read_unlabelled(file: &Path, steps: Option<usize>) -> Result<Unlabelled> {
+    let mut out = Unlabelled::default();
     for batch in batches(file)? {
         let batch = batch.map_err(|e| bad(file, format!("Parquet: {e}")))?;
         let trial = column::<StringArray>(&batch, "trial_id", file)?;
@@ -396,8 +476,8 @@ pub fn read_unlabelled(file: &Path) -> Result<Unlabelled> {
             Some(_) => Some(column::<UInt8Array>(&batch, "array_id", file)?),
             None => None,
         };
-        let (features, steps) = features(&batch, file, out.steps)?;
-        out.steps = steps;
+        let (features, shape) = features(&batch, file, steps, out.shape)?;
+        out.shape = shape;
         for row in 0..batch.num_rows() {
             push_row(features, row, file, &mut out.features)?;
             out.window_id.push(match window {

@@ -17,7 +17,7 @@
 //! tasks (`run::train`).
 
 use crate::baselines::rf::RandomForestRegression;
-use crate::data::{Dataset, Scaling, WINDOWS_SINGLE, Windows};
+use crate::data::{Dataset, Scaling, Table, Windows};
 use crate::fit::{self, RegressionEpoch, Targets};
 use crate::metrics::{MeanStd, RegressionMetrics};
 use crate::models::distance::DistanceConfig;
@@ -96,7 +96,7 @@ fn of_species(w: &Windows, x: &[f32], dim: usize, label: u8) -> (Vec<f32>, Vec<f
 fn missing(data: &Dataset, species: &str, split: &str) -> TrainError {
     TrainError::Missing {
         dataset: data.manifest.id(),
-        table: WINDOWS_SINGLE.into(),
+        table: data.table.name().into(),
         split: format!("{split} for species `{species}`"),
     }
 }
@@ -203,11 +203,11 @@ pub fn train(
         });
     }
     check_run(config, out)?;
-    let data = Dataset::open(root, r, Scaling::MinMax)?;
+    let data = Dataset::open(root, r, Table::Single, Scaling::MinMax)?;
     let classes = data.classes.clone();
     let (tr, va) = (data.train(), data.validation());
-    let (tx, dim) = inputs(tr, config.model);
-    let (vx, _) = inputs(va, config.model);
+    let (tx, dim) = inputs(&tr.features, tr.shape, config.model);
+    let (vx, _) = inputs(&va.features, va.shape, config.model);
     let mut per_species = Vec::with_capacity(classes.len());
     for (label, name) in classes.iter().enumerate() {
         let label = u8::try_from(label).map_err(|_| TrainError::Config {
@@ -249,8 +249,8 @@ pub fn train(
                 config,
                 &train_t,
                 &val_t,
-                tr.steps,
-                tr.channels,
+                tr.shape.steps,
+                tr.shape.channels,
                 seed,
                 name,
                 &dir,
@@ -258,7 +258,7 @@ pub fn train(
             )?;
             if test.is_none() {
                 let w = data.test()?;
-                let (x, _) = inputs(&w, config.model);
+                let (x, _) = inputs(&w.features, w.shape, config.model);
                 test = Some((w, x));
             }
             let Some((tw, txs)) = &test else {

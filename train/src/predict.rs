@@ -3,20 +3,18 @@
 //! one seed's weights (`seed-N/model.bpk`, or `seed-N/model.rf.json` for the forest) make the
 //! model. So a run folder alone is enough: the dataset it trained on need not be at hand.
 //!
-//! Input: one Parquet file in the dataset's `windows_single` layout (`trial_id`, `features`, and
-//! `window_id` / `array_id` where present); labels are not read. MCAP recordings are not
+//! Input: one Parquet file in the layout of the table the run trained on (`windows_single` or
+//! `windows_multi`: `trial_id`, `features`, and `window_id` / `array_id` where present); labels
+//! are not read. MCAP recordings are not
 //! supported yet (they would need the dataset build's preprocessing and windowing first). Each
 //! window gets its predicted class, the softmax probability of it and the two most probable
 //! classes; the forest gives only the class (smartcore exposes no per-tree votes). Not here:
 //! printing (the `scensory predict` command renders [`Predictions`]).
 
-use crate::data::{self, Dataset, Scaling, WINDOWS_SINGLE};
-use crate::features::{PER_CHANNEL, static_features_all};
+use crate::data::{self, Dataset, Scaling, Shape, Table};
 use crate::fit;
 use crate::models::Classifier;
-use crate::models::direction::DirectionConfig;
-use crate::models::mlp::MlpConfig;
-use crate::run::{self, ModelKind, RunRecord, Task};
+use crate::run::{self, RunRecord, Task, WithClassifier};
 use crate::{Result, TrainError};
 use burn::prelude::*;
 use scensory_dataset::build::finish::Scaler;
@@ -31,24 +29,43 @@ pub const INPUTS_FILE: &str = "inputs.json";
 #[serde(deny_unknown_fields)]
 pub struct Inputs {
     /// The table the windows come from.
-    pub table: String,
+    pub table: Table,
     /// The scaling applied with `scaler`.
     pub scaling: Scaling,
     /// Time steps per window.
     pub steps: usize,
-    /// Channels per step.
+    /// Arrays per step (absent in runs from before the multi-array tasks: one).
+    #[serde(default = "one")]
+    pub arrays: usize,
+    /// Channels per array.
     pub channels: usize,
     /// The dataset version's scaler (fitted on its training rows).
     pub scaler: Scaler,
 }
 
+fn one() -> usize {
+    1
+}
+
+impl Inputs {
+    fn shape(&self) -> Shape {
+        Shape {
+            steps: self.steps,
+            arrays: self.arrays,
+            channels: self.channels,
+        }
+    }
+}
+
 /// Writes `inputs.json` for a run trained on `data` into `out`.
 pub fn write_inputs(out: &Path, data: &Dataset) -> Result<()> {
+    let shape = data.train().shape;
     let inputs = Inputs {
-        table: WINDOWS_SINGLE.into(),
+        table: data.table,
         scaling: data.scaling,
-        steps: data.train().steps,
-        channels: data.train().channels,
+        steps: shape.steps,
+        arrays: shape.arrays,
+        channels: shape.channels,
         scaler: data.scaler()?.clone(),
     };
     let file = out.join(INPUTS_FILE);
@@ -135,16 +152,25 @@ fn probabilities<M: Classifier>(
     Ok(out)
 }
 
-fn load_burn<M: Classifier>(
-    model: M,
-    file: &Path,
-    x: &[f32],
-    dim: usize,
+/// Loads a seed's weights into the visited classifier and gives the probabilities of `x`.
+struct Apply<'a> {
+    weights: &'a Path,
+    x: &'a [f32],
     classes: usize,
-    device: &Device,
-) -> Result<Vec<Vec<f64>>> {
-    let model = run::load_weights(model, file)?;
-    probabilities(&model, x, dim, classes, device)
+    device: &'a Device,
+}
+
+impl WithClassifier for Apply<'_> {
+    type Out = Result<Vec<Vec<f64>>>;
+
+    fn with<M: Classifier + 'static>(
+        self,
+        init: impl FnOnce(&Device) -> M,
+        dim: usize,
+    ) -> Self::Out {
+        let model = run::load_weights(fit::blank(init, self.device), self.weights)?;
+        probabilities(&model, self.x, dim, self.classes, self.device)
+    }
 }
 
 /// Checks `input` is a Parquet file, naming it and saying what is supported when it is not.
@@ -166,15 +192,16 @@ fn check_parquet(input: &Path) -> Result<()> {
     if mcap {
         return Err(TrainError::Format {
             file: input.to_path_buf(),
-            message: "MCAP input is not supported yet: give a Parquet file of windows_single \
-                      rows (a dataset version's windows_single/split=*/*.parquet)"
+            message: "MCAP input is not supported yet: give a Parquet file of window rows (a \
+                      dataset version's windows_single/split=*/*.parquet, or windows_multi for a \
+                      multi-array run)"
                 .into(),
         });
     }
     if !head.starts_with(b"PAR1") {
         return Err(TrainError::Format {
             file: input.to_path_buf(),
-            message: "not a Parquet file: give a Parquet file of windows_single rows".into(),
+            message: "not a Parquet file: give a Parquet file of window rows".into(),
         });
     }
     Ok(())
@@ -205,75 +232,60 @@ pub fn predict(run_dir: &Path, input: &Path, seed: Option<u64>) -> Result<Predic
     };
     let inputs: Inputs = crate::compare::read_json(&run_dir.join(INPUTS_FILE))?;
     check_parquet(input)?;
-    let mut w = data::read_unlabelled(input)?;
+    let expected = inputs.shape();
+    let steps = (inputs.table == Table::Multi).then_some(expected.steps);
+    let mut w = data::read_unlabelled(input, steps)?;
     if w.is_empty() {
         return Err(TrainError::Format {
             file: input.to_path_buf(),
             message: "no windows".into(),
         });
     }
-    if (w.steps, w.channels) != (inputs.steps, inputs.channels) {
+    if w.shape != expected {
+        let s = |s: Shape| {
+            format!(
+                "{} steps x {} arrays x {} channels",
+                s.steps, s.arrays, s.channels
+            )
+        };
         return Err(TrainError::Format {
             file: input.to_path_buf(),
             message: format!(
-                "windows of {} steps x {} channels, but the model takes {} x {}",
-                w.steps, w.channels, inputs.steps, inputs.channels
+                "windows of {}, but the model takes {} ({} rows)",
+                s(w.shape),
+                s(expected),
+                inputs.table.name()
             ),
         });
     }
     data::scale(
         &mut w.features,
-        w.channels,
+        w.shape.channels,
         &inputs.scaler,
         inputs.scaling,
         &run_dir.join(INPUTS_FILE),
     )?;
     let classes = &record.classes;
-    let k = classes.len();
     let c = &record.config;
-    let sz = &c.sizes;
-    let window_len = w.steps * w.channels;
+    if c.task == Task::Distance {
+        return Err(TrainError::Config {
+            field: "model".into(),
+            message: format!(
+                "{} is a distance run (one regressor per species); predict applies the classification runs only, for now",
+                run_dir.display()
+            ),
+        });
+    }
     let device = Device::flex();
     let weights = run::weights_file(run_dir, seed);
-    let probs: Option<Vec<Vec<f64>>> = match (c.model, c.task) {
-        (_, Task::Distance) => {
-            return Err(TrainError::Config {
-                field: "model".into(),
-                message: format!(
-                    "{} is a distance run (one regressor per species); predict applies species and direction runs only, for now",
-                    run_dir.display()
-                ),
-            });
-        }
-        (ModelKind::Rf, _) => None,
-        (ModelKind::Mlp, _) => {
-            let x = static_features_all(&w.features, window_len, w.channels);
-            let dim = PER_CHANNEL * w.channels;
-            let m = fit::blank(
-                |d| MlpConfig::new(dim, k).with_hidden(sz.hidden).init(d),
-                &device,
-            );
-            Some(load_burn(m, &weights, &x, dim, k, &device)?)
-        }
-        (ModelKind::Scensory, Task::Species) => {
-            let m = fit::blank(
-                |d| run::species_config(sz, k, w.steps, w.channels).init(d),
-                &device,
-            );
-            Some(load_burn(m, &weights, &w.features, window_len, k, &device)?)
-        }
-        (ModelKind::Scensory, Task::Direction) => {
-            let c = DirectionConfig::new()
-                .with_classes(k)
-                .with_hidden(sz.hidden)
-                .with_heads(sz.heads)
-                .with_layers(sz.lstm_layers)
-                .with_steps(w.steps)
-                .with_channels(w.channels);
-            let m = fit::blank(|d| c.init(d), &device);
-            Some(load_burn(m, &weights, &w.features, window_len, k, &device)?)
-        }
+    let (x, _) = run::inputs(&w.features, w.shape, c.model);
+    let apply = Apply {
+        weights: &weights,
+        x: &x,
+        classes: classes.len(),
+        device: &device,
     };
+    let probs = run::with_classifier(c, w.shape, classes.len(), apply)?.transpose()?;
     let name = |i: usize| {
         classes
             .get(i)

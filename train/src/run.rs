@@ -22,13 +22,14 @@
 //! command line (`scensory train`).
 
 use crate::baselines::rf::{RandomForest, RfConfig};
-use crate::data::{Dataset, Scaling, Windows};
+use crate::data::{Dataset, Scaling, Shape, Table, Windows};
 use crate::features::static_features_all;
 use crate::fit::{self, Epoch, FitConfig, RegressionEpoch, Samples};
 use crate::metrics::{ClassMetrics, Confusion, MeanStd};
 use crate::models::Classifier;
 use crate::models::direction::DirectionConfig;
 use crate::models::mlp::MlpConfig;
+use crate::models::multi::{MultiDirectionConfig, MultiSpeciesConfig};
 use crate::models::species::SpeciesConfig;
 use crate::recipe::Recipe;
 use crate::{Result, TrainError};
@@ -51,6 +52,10 @@ pub enum Task {
     Direction,
     /// The source distance (m), one regressor per species (`distance::train`).
     Distance,
+    /// The species, from one synchronized window of every array (`windows_multi`).
+    MultiSpecies,
+    /// The direction bin about the testbed centre, from every array at once (`windows_multi`).
+    MultiDirection,
 }
 
 /// Which model.
@@ -73,7 +78,33 @@ impl Task {
             Task::Species => "species",
             Task::Direction => "direction",
             Task::Distance => "distance",
+            Task::MultiSpecies => "multi-species",
+            Task::MultiDirection => "multi-direction",
         }
+    }
+
+    /// The name in reports.
+    pub fn label(self) -> &'static str {
+        match self {
+            Task::Species => "Species",
+            Task::Direction => "Directions",
+            Task::Distance => "Distance",
+            Task::MultiSpecies => "Multi-array species",
+            Task::MultiDirection => "Multi-array directions",
+        }
+    }
+
+    /// The window table the task reads.
+    pub fn table(self) -> Table {
+        match self {
+            Task::Species | Task::Direction | Task::Distance => Table::Single,
+            Task::MultiSpecies | Task::MultiDirection => Table::Multi,
+        }
+    }
+
+    /// Whether the classes are the direction bins (else the species).
+    pub fn is_direction(self) -> bool {
+        matches!(self, Task::Direction | Task::MultiDirection)
     }
 }
 
@@ -137,34 +168,48 @@ pub struct RunConfig {
 }
 
 impl RunConfig {
-    /// The paper's recipe for `task` and `model`: batch 32 for species, 64 for direction and
-    /// distance; lr 1e-4 for the paper's classifiers, 1e-3 for the distance regressor and the
-    /// MLP baseline (the paper gives none for it); the direction recipe (weighted sampler,
-    /// bin-specific loss, gradient scaling) for the paper's direction model; for distance
-    /// the reference's widths (128 LSTM units, 2 layers, 8 + 4 heads).
+    /// The paper's recipe for `task` and `model` (ref/reference-code-facts.md 4.6): batch 32
+    /// for species, 64 for direction and distance; lr 1e-4 for the paper's classifiers, 1e-3
+    /// for the distance regressor and the MLP baseline (the paper gives none for it); the
+    /// direction recipe (weighted sampler, bin-specific loss, gradient scaling) for the paper's
+    /// direction model; for distance the reference's widths (128 LSTM units, 2 layers, 8 + 4
+    /// heads). The multi-array models train as the reference's task 1 did: Adam without weight
+    /// decay (AdamW with none is Adam), no schedule, no clipping, plain cross-entropy, lr 1e-4
+    /// for species (8 heads) and 1e-5 for direction.
     pub fn paper(task: Task, model: ModelKind) -> Self {
         let mut fit = FitConfig {
             batch: match task {
-                Task::Species => 32,
-                Task::Direction | Task::Distance => 64,
+                Task::Species | Task::MultiSpecies => 32,
+                Task::Direction | Task::Distance | Task::MultiDirection => 64,
             },
             ..FitConfig::default()
         };
         if model == ModelKind::Mlp || task == Task::Distance {
             fit.lr = 1e-3;
         }
-        if (task, model) == (Task::Direction, ModelKind::Scensory) {
-            fit.recipe = Recipe::Direction;
-        }
-        let sizes = if (task, model) == (Task::Distance, ModelKind::Scensory) {
-            Sizes {
-                hidden: 128,
-                heads: 8,
-                lstm_layers: 2,
+        let mut sizes = Sizes::default();
+        match (task, model) {
+            (Task::Direction, ModelKind::Scensory) => fit.recipe = Recipe::Direction,
+            (Task::Distance, ModelKind::Scensory) => {
+                sizes = Sizes {
+                    hidden: 128,
+                    heads: 8,
+                    lstm_layers: 2,
+                };
             }
-        } else {
-            Sizes::default()
-        };
+            (Task::MultiSpecies | Task::MultiDirection, ModelKind::Scensory) => {
+                fit.weight_decay = 0.0;
+                fit.plateau = false;
+                fit.grad_clip = None;
+                fit.class_weights = false;
+                if task == Task::MultiDirection {
+                    fit.lr = 1e-5;
+                } else {
+                    sizes.heads = 8;
+                }
+            }
+            _ => {}
+        }
         Self {
             task,
             model,
@@ -286,21 +331,95 @@ pub(crate) fn json<T: Serialize>(file: &Path, value: &T) -> Result<()> {
 
 /// The labels of `w` for `task`.
 fn labels(w: &Windows, task: Task) -> &[u8] {
-    match task {
-        Task::Species | Task::Distance => &w.species,
-        Task::Direction => &w.bin,
+    if task.is_direction() {
+        &w.bin
+    } else {
+        &w.species
     }
 }
 
-/// The model inputs of `w`: the scaled windows, or their static features.
-pub(crate) fn inputs(w: &Windows, model: ModelKind) -> (Vec<f32>, usize) {
+/// The model inputs of windows of `shape`: the scaled windows, or their static features (for
+/// a multi-array window, those of every array's channels).
+pub(crate) fn inputs(features: &[f32], shape: Shape, model: ModelKind) -> (Vec<f32>, usize) {
     match model {
-        ModelKind::Scensory => (w.features.clone(), w.window_len()),
+        ModelKind::Scensory => (features.to_vec(), shape.values()),
         ModelKind::Mlp | ModelKind::Rf => (
-            static_features_all(&w.features, w.window_len(), w.channels),
-            crate::features::PER_CHANNEL * w.channels,
+            static_features_all(features, shape.values(), shape.per_step()),
+            crate::features::PER_CHANNEL * shape.per_step(),
         ),
     }
+}
+
+/// What to do with a run's burn classifier once it is built (train it, or load weights into
+/// it and apply it). A visitor, since every model is its own type.
+pub(crate) trait WithClassifier {
+    /// What it gives.
+    type Out;
+    /// Called with the model's initialiser and its input width.
+    fn with<M: Classifier + 'static>(
+        self,
+        init: impl FnOnce(&Device) -> M,
+        dim: usize,
+    ) -> Self::Out;
+}
+
+/// Builds the burn classifier a run of `config` trains on windows of `shape` with `classes`
+/// classes and hands it to `f`; `None` for the forest, and an error for distance (its
+/// regressors are trained by `distance::train`).
+pub(crate) fn with_classifier<F: WithClassifier>(
+    config: &RunConfig,
+    shape: Shape,
+    classes: usize,
+    f: F,
+) -> Result<Option<F::Out>> {
+    let sz = &config.sizes;
+    let k = classes;
+    let (_, dim) = inputs(&[], shape, config.model);
+    let out = match (config.model, config.task) {
+        (_, Task::Distance) => {
+            return Err(TrainError::Config {
+                field: "task".into(),
+                message: "distance is a regression task: train it with `distance::train`".into(),
+            });
+        }
+        (ModelKind::Rf, _) => return Ok(None),
+        (ModelKind::Mlp, _) => {
+            let c = MlpConfig::new(dim, k).with_hidden(sz.hidden);
+            f.with(|d| c.init(d), dim)
+        }
+        (ModelKind::Scensory, Task::Species) => {
+            let c = species_config(sz, k, shape.steps, shape.channels);
+            f.with(|d| c.init(d), dim)
+        }
+        (ModelKind::Scensory, Task::Direction) => {
+            let c = DirectionConfig::new()
+                .with_classes(k)
+                .with_hidden(sz.hidden)
+                .with_heads(sz.heads)
+                .with_layers(sz.lstm_layers)
+                .with_steps(shape.steps)
+                .with_channels(shape.channels);
+            f.with(|d| c.init(d), dim)
+        }
+        (ModelKind::Scensory, Task::MultiSpecies) => {
+            let c = MultiSpeciesConfig::new(k)
+                .with_arrays(shape.arrays)
+                .with_steps(shape.steps)
+                .with_channels(shape.channels)
+                .with_hidden(sz.hidden)
+                .with_heads(sz.heads);
+            f.with(|d| c.init(d), dim)
+        }
+        (ModelKind::Scensory, Task::MultiDirection) => {
+            let c = MultiDirectionConfig::new()
+                .with_classes(k)
+                .with_arrays(shape.arrays)
+                .with_steps(shape.steps)
+                .with_channels(shape.channels);
+            f.with(|d| c.init(d), dim)
+        }
+    };
+    Ok(Some(out))
 }
 
 /// Predicts the labels of a split.
@@ -349,36 +468,47 @@ pub fn species_config(
         .with_channels(channels)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn burn_fit<M: Classifier + 'static>(
-    init: impl FnOnce(&Device) -> M,
-    config: &RunConfig,
-    train: &Samples,
-    validation: &Samples,
+/// Trains the visited classifier and saves its best weights in the seed's folder.
+struct Fit<'a> {
+    config: &'a RunConfig,
+    train: &'a Samples<'a>,
+    validation: &'a Samples<'a>,
     classes: usize,
     seed: u64,
-    dir: &Path,
-    progress: &mut dyn Progress,
-) -> Result<(Trained, Vec<Epoch>, usize)> {
-    let device = Device::flex();
-    let fitted = fit::fit(
-        init,
-        &config.fit,
-        train,
-        validation,
-        classes,
-        seed,
-        &device,
-        |e| progress.epoch(seed, e),
-    )?;
-    save(fitted.model.clone(), &dir.join("model.bpk"))?;
-    let model = fitted.model;
-    let score = move |s: &Samples| fit::predict(&model, s, classes, &device);
-    Ok((
-        Trained::Burn(Box::new(score)),
-        fitted.history,
-        fitted.best_epoch,
-    ))
+    dir: &'a Path,
+    progress: &'a mut dyn Progress,
+}
+
+impl WithClassifier for Fit<'_> {
+    type Out = Result<(Trained, Vec<Epoch>, usize)>;
+
+    fn with<M: Classifier + 'static>(
+        self,
+        init: impl FnOnce(&Device) -> M,
+        _dim: usize,
+    ) -> Self::Out {
+        let device = Device::flex();
+        let (seed, classes) = (self.seed, self.classes);
+        let progress = self.progress;
+        let fitted = fit::fit(
+            init,
+            &self.config.fit,
+            self.train,
+            self.validation,
+            classes,
+            seed,
+            &device,
+            |e| progress.epoch(seed, e),
+        )?;
+        save(fitted.model.clone(), &self.dir.join("model.bpk"))?;
+        let model = fitted.model;
+        let score = move |s: &Samples| fit::predict(&model, s, classes, &device);
+        Ok((
+            Trained::Burn(Box::new(score)),
+            fitted.history,
+            fitted.best_epoch,
+        ))
+    }
 }
 
 fn history_csv(history: &[Epoch]) -> String {
@@ -425,15 +555,16 @@ pub fn train(
         });
     }
     check_run(config, out)?;
-    let data = Dataset::open(root, r, Scaling::Standard)?;
-    let classes: Vec<String> = match config.task {
-        Task::Species | Task::Distance => data.classes.clone(),
-        Task::Direction => (0..4).map(|b| format!("bin {b}")).collect(),
+    let data = Dataset::open(root, r, config.task.table(), Scaling::Standard)?;
+    let classes: Vec<String> = if config.task.is_direction() {
+        (0..4).map(|b| format!("bin {b}")).collect()
+    } else {
+        data.classes.clone()
     };
     if classes.len() < 2 {
         return Err(TrainError::Missing {
             dataset: data.manifest.id(),
-            table: crate::data::WINDOWS_SINGLE.into(),
+            table: data.table.name().into(),
             split: "train (fewer than two classes)".into(),
         });
     }
@@ -443,8 +574,8 @@ pub fn train(
     let manifest_bytes = std::fs::read(&manifest_file).map_err(io(&manifest_file))?;
 
     let (tr, va) = (data.train(), data.validation());
-    let (tx, dim) = inputs(tr, config.model);
-    let (vx, _) = inputs(va, config.model);
+    let (tx, dim) = inputs(&tr.features, tr.shape, config.model);
+    let (vx, _) = inputs(&va.features, va.shape, config.model);
     let train_s = Samples {
         x: &tx,
         dim,
@@ -462,56 +593,20 @@ pub fn train(
         let dir = out.join(format!("seed-{seed}"));
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
         progress.seed_started(seed, config.fit.epochs);
-        let sz = &config.sizes;
-        let (trained, history, best_epoch) = match (config.model, config.task) {
-            (ModelKind::Rf, _) => {
+        let fit = Fit {
+            config,
+            train: &train_s,
+            validation: &val_s,
+            classes: k,
+            seed,
+            dir: &dir,
+            progress: &mut *progress,
+        };
+        let (trained, history, best_epoch) = match with_classifier(config, tr.shape, k, fit)? {
+            Some(fitted) => fitted?,
+            None => {
                 let rf = RandomForest::fit(&tx, dim, train_s.labels, &config.rf, seed)?;
                 (Trained::Forest(rf), Vec::new(), 0)
-            }
-            (ModelKind::Mlp, _) => {
-                let c = MlpConfig::new(dim, k).with_hidden(sz.hidden);
-                burn_fit(
-                    |d| c.init(d),
-                    config,
-                    &train_s,
-                    &val_s,
-                    k,
-                    seed,
-                    &dir,
-                    progress,
-                )?
-            }
-            (ModelKind::Scensory, Task::Species) => {
-                let c = species_config(sz, k, tr.steps, tr.channels);
-                burn_fit(
-                    |d| c.init(d),
-                    config,
-                    &train_s,
-                    &val_s,
-                    k,
-                    seed,
-                    &dir,
-                    progress,
-                )?
-            }
-            (ModelKind::Scensory, Task::Direction | Task::Distance) => {
-                let c = DirectionConfig::new()
-                    .with_classes(k)
-                    .with_hidden(sz.hidden)
-                    .with_heads(sz.heads)
-                    .with_layers(sz.lstm_layers)
-                    .with_steps(tr.steps)
-                    .with_channels(tr.channels);
-                burn_fit(
-                    |d| c.init(d),
-                    config,
-                    &train_s,
-                    &val_s,
-                    k,
-                    seed,
-                    &dir,
-                    progress,
-                )?
             }
         };
         if !history.is_empty() {
@@ -519,7 +614,7 @@ pub fn train(
         }
         if test.is_none() {
             let w = data.test()?;
-            let (x, _) = inputs(&w, config.model);
+            let (x, _) = inputs(&w.features, w.shape, config.model);
             test = Some((w, x));
         }
         let Some((tw, txs)) = &test else {
@@ -615,11 +710,7 @@ fn summarise(results: &[SeedResult], k: usize) -> Summary {
 pub fn report(record: &RunRecord, metrics: &RunMetrics) -> String {
     let s = &metrics.summary;
     let c = &record.config;
-    let task = match c.task {
-        Task::Species => "Species",
-        Task::Direction => "Directions",
-        Task::Distance => "Distance",
-    };
+    let task = c.task.label();
     let mut out = String::new();
     let _ = writeln!(
         out,

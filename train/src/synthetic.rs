@@ -1,9 +1,10 @@
 //! A small synthetic dataset version written into a store as the build writes one (a manifest and
-//! hive-partitioned `windows_single` Parquet), for tests, examples and benchmarks that must not
-//! wait for a simulated campaign. Species differ in one channel's level each, direction bins
-//! shift channel 7, and uniform noise covers both; the distance is a function of the bin
-//! (0.10 to 0.25 m), so it too shows in channel 7's level and a regressor can learn it. The
-//! scaler is fitted on the training rows.
+//! hive-partitioned `windows_single` and `windows_multi` Parquet), for tests, examples and
+//! benchmarks that must not wait for a simulated campaign. Species differ in one channel's level
+//! each, direction bins shift channel 7, and uniform noise covers both; the distance is a
+//! function of the bin (0.10 to 0.25 m), so it too shows in channel 7's level and a regressor
+//! can learn it. In the multi-array windows every array carries the species level and the bin
+//! shows as a raised channel 7 in array `bin` only. The scalers are fitted on the training rows.
 //! Only the columns training reads are written (`trial_id`, `species`, `features`, `bin`,
 //! `distance_m`). Not a model of real VOC data.
 
@@ -24,8 +25,10 @@ use std::sync::Arc;
 
 /// Steps per window.
 pub const STEPS: usize = 30;
-/// Channels per step.
+/// Channels per array.
 pub const CHANNELS: usize = 9;
+/// Arrays in a multi-array window.
+pub const ARRAYS: usize = 6;
 
 /// What to write.
 #[derive(Debug, Clone)]
@@ -42,6 +45,8 @@ pub struct Synthetic {
     pub seed: u64,
     /// (species, split) pairs written with no windows (to test refusals).
     pub absent: Vec<(String, Split)>,
+    /// Whether to write the multi-array table too (as many windows as the single-array one).
+    pub multi: bool,
 }
 
 impl Default for Synthetic {
@@ -53,6 +58,7 @@ impl Default for Synthetic {
             noise: 1.0,
             seed: 7,
             absent: Vec::new(),
+            multi: true,
         }
     }
 }
@@ -73,7 +79,8 @@ fn fail(file: &Path, message: impl std::fmt::Display) -> TrainError {
 }
 
 impl Synthetic {
-    fn rows(&self, split: Split, n: usize, rng: &mut ChaCha8Rng) -> Rows {
+    /// Rows of one split with `arrays` arrays per window (`None`: the single-array table).
+    fn rows(&self, split: Split, n: usize, arrays: Option<usize>, rng: &mut ChaCha8Rng) -> Rows {
         let mut r = Rows {
             trial: vec![],
             species: vec![],
@@ -88,13 +95,19 @@ impl Synthetic {
             for i in 0..n {
                 let bin = (i % 4) as u8;
                 for t in 0..STEPS {
-                    for c in 0..CHANNELS {
-                        let species_level = if c == s % 7 { 1.5 } else { 0.0 };
-                        let bin_level = if c == 7 { f32::from(bin) * 0.8 } else { 0.0 };
-                        let wave = ((t as f32) * 0.3 + c as f32).sin() * 0.3;
-                        let noise: f32 = rng.random_range(-1.0..1.0) * self.noise;
-                        r.features
-                            .push(2.0 + species_level + bin_level + wave + noise);
+                    for a in 0..arrays.unwrap_or(1) {
+                        for c in 0..CHANNELS {
+                            let species_level = if c == s % 7 { 1.5 } else { 0.0 };
+                            let bin_level = match arrays {
+                                None if c == 7 => f32::from(bin) * 0.8,
+                                Some(_) if c == 7 && a == usize::from(bin) => 1.5,
+                                _ => 0.0,
+                            };
+                            let wave = ((t as f32) * 0.3 + c as f32).sin() * 0.3;
+                            let noise: f32 = rng.random_range(-1.0..1.0) * self.noise;
+                            r.features
+                                .push(2.0 + species_level + bin_level + wave + noise);
+                        }
                     }
                 }
                 r.trial.push(format!("{}-{name}", split.as_str()));
@@ -109,32 +122,40 @@ impl Synthetic {
     /// Writes `NAME@v1` into the store at `root`; returns the version folder.
     pub fn write(&self, root: &Path) -> Result<PathBuf> {
         let dir = root.join(&self.name).join("v0001");
-        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         let mut rows = BTreeMap::new();
         let mut classes = BTreeMap::new();
+        let mut scalers = BTreeMap::new();
         let mut splits = BTreeMap::new();
-        let mut scaler = None;
-        for (split, n) in Split::ALL.into_iter().zip(self.windows) {
-            let r = self.rows(split, n, &mut rng);
-            let file = dir
-                .join("windows_single")
-                .join(format!("split={}", split.as_str()))
-                .join(format!("part-{}.parquet", split.as_str()));
-            write_parquet(&file, &r)?;
-            if split == Split::Train {
-                scaler = Some(fit_scaler(&r.features));
-            }
-            rows.insert(split, r.species.len() as u64);
-            let mut counts = BTreeMap::new();
-            for s in &r.species {
-                *counts.entry(s.clone()).or_insert(0u64) += 1;
-            }
-            classes.insert(split, counts);
-            for t in &r.trial {
-                splits.insert(t.clone(), split);
-            }
+        let mut tables = vec![(crate::data::WINDOWS_SINGLE, None)];
+        if self.multi {
+            tables.push((crate::data::WINDOWS_MULTI, Some(ARRAYS)));
         }
-        let table = || crate::data::WINDOWS_SINGLE.to_string();
+        for (index, (table, arrays)) in tables.into_iter().enumerate() {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.seed + index as u64);
+            let (mut t_rows, mut t_classes) = (BTreeMap::new(), BTreeMap::new());
+            for (split, n) in Split::ALL.into_iter().zip(self.windows) {
+                let r = self.rows(split, n, arrays, &mut rng);
+                let file = dir
+                    .join(table)
+                    .join(format!("split={}", split.as_str()))
+                    .join(format!("part-{}.parquet", split.as_str()));
+                write_parquet(&file, &r, arrays.unwrap_or(1))?;
+                if split == Split::Train {
+                    scalers.insert(table.to_string(), fit_scaler(&r.features));
+                }
+                t_rows.insert(split, r.species.len() as u64);
+                let mut counts = BTreeMap::new();
+                for s in &r.species {
+                    *counts.entry(s.clone()).or_insert(0u64) += 1;
+                }
+                t_classes.insert(split, counts);
+                for t in &r.trial {
+                    splits.insert(t.clone(), split);
+                }
+            }
+            rows.insert(table.to_string(), t_rows);
+            classes.insert(table.to_string(), t_classes);
+        }
         let manifest = Manifest {
             format: MANIFEST_FORMAT,
             name: self.name.clone(),
@@ -146,11 +167,11 @@ impl Synthetic {
             sources: vec![],
             skipped: vec![],
             splits,
-            rows: BTreeMap::from([(table(), rows)]),
-            classes: BTreeMap::from([(table(), classes)]),
+            rows,
+            classes,
             bins: BTreeMap::new(),
             shift: [0.0; 7],
-            scalers: scaler.map(|s| (table(), s)).into_iter().collect(),
+            scalers,
             schema: BTreeMap::new(),
             files: vec![],
         };
@@ -192,8 +213,8 @@ fn fit_scaler(features: &[f32]) -> Scaler {
     }
 }
 
-fn write_parquet(file: &Path, r: &Rows) -> Result<()> {
-    let len = (STEPS * CHANNELS) as i32;
+fn write_parquet(file: &Path, r: &Rows, arrays: usize) -> Result<()> {
+    let len = (STEPS * arrays * CHANNELS) as i32;
     let item = Arc::new(Field::new("item", DataType::Float32, false));
     let features = FixedSizeListArray::try_new(
         item.clone(),

@@ -9,7 +9,7 @@
 
 use scensory_dataset::build::Split;
 use scensory_dataset::store::DatasetRef;
-use scensory_train::data::{Dataset, Scaling};
+use scensory_train::data::{Dataset, Scaling, Table};
 use scensory_train::distance;
 use scensory_train::recipe::Recipe;
 use scensory_train::run::{self, ModelKind, RunConfig, Silent, Sizes, Task};
@@ -45,11 +45,18 @@ fn synth() -> DatasetRef {
 fn the_dataset_reads_splits_labels_and_scales_with_the_manifest() {
     let tmp = tempfile::tempdir().unwrap();
     synthetic_store(tmp.path());
-    let d = Dataset::open(tmp.path(), &synth(), Scaling::Standard).unwrap();
+    let d = Dataset::open(tmp.path(), &synth(), Table::Single, Scaling::Standard).unwrap();
     assert_eq!(d.classes, vec!["alpha", "beta", "gamma"]);
     assert_eq!(d.train().len(), 120);
     assert_eq!(d.validation().len(), 36);
-    assert_eq!((d.train().steps, d.train().channels), (30, 9));
+    assert_eq!(
+        (
+            d.train().shape.steps,
+            d.train().shape.arrays,
+            d.train().shape.channels
+        ),
+        (30, 1, 9)
+    );
     assert_eq!(&d.train().species[..2], &[0, 0]);
     assert_eq!(d.train().species[40], 1);
     // Standard-scaled with the training rows' own statistics: every channel has mean ~0, std ~1.
@@ -75,20 +82,26 @@ fn the_dataset_reads_splits_labels_and_scales_with_the_manifest() {
 fn a_missing_version_or_table_is_a_clear_error() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = synthetic_store(tmp.path());
-    let e = Dataset::open(tmp.path(), &"synth@v9".parse().unwrap(), Scaling::Standard).unwrap_err();
+    let e = Dataset::open(
+        tmp.path(),
+        &"synth@v9".parse().unwrap(),
+        Table::Single,
+        Scaling::Standard,
+    )
+    .unwrap_err();
     assert!(
         e.to_string().contains("no version synth@v9") && e.to_string().contains("v1"),
         "{e}"
     );
     std::fs::remove_dir_all(dir.join("windows_single/split=validation")).unwrap();
-    let e = Dataset::open(tmp.path(), &synth(), Scaling::Standard).unwrap_err();
+    let e = Dataset::open(tmp.path(), &synth(), Table::Single, Scaling::Standard).unwrap_err();
     assert_eq!(
         e.to_string(),
         "dataset synth@v1 has no windows_single rows in split validation"
     );
     let bad = dir.join("windows_single/split=train/part-train.parquet");
     std::fs::write(&bad, b"not parquet").unwrap();
-    let e = Dataset::open(tmp.path(), &synth(), Scaling::Standard).unwrap_err();
+    let e = Dataset::open(tmp.path(), &synth(), Table::Single, Scaling::Standard).unwrap_err();
     assert!(e.to_string().contains("part-train.parquet"), "{e}");
 }
 
@@ -370,4 +383,97 @@ fn a_species_without_windows_in_a_split_is_a_clear_error() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("distance::train"), "{e}");
+}
+
+#[test]
+fn the_multi_array_tasks_read_windows_multi_and_learn() {
+    let tmp = tempfile::tempdir().unwrap();
+    synthetic_store(tmp.path());
+    let d = Dataset::open(tmp.path(), &synth(), Table::Multi, Scaling::Standard).unwrap();
+    let s = d.train().shape;
+    assert_eq!((s.steps, s.arrays, s.channels), (30, 6, 9));
+    assert_eq!(d.train().features.len(), 120 * 30 * 6 * 9);
+    // The paper's task-1 recipes: Adam without decay, no schedule, no clipping.
+    let paper = RunConfig::paper(Task::MultiDirection, ModelKind::Scensory).fit;
+    assert_eq!(
+        (paper.lr, paper.batch, paper.weight_decay, paper.plateau),
+        (1e-5, 64, 0.0, false)
+    );
+    assert_eq!(paper.grad_clip, None);
+    assert_eq!(
+        RunConfig::paper(Task::MultiSpecies, ModelKind::Scensory)
+            .sizes
+            .heads,
+        8
+    );
+    for (task, model, epochs) in [
+        (Task::MultiSpecies, ModelKind::Scensory, 6),
+        (Task::MultiDirection, ModelKind::Scensory, 6),
+        (Task::MultiDirection, ModelKind::Rf, 0),
+    ] {
+        let out = tmp.path().join(format!("{task:?}-{model:?}"));
+        let (record, metrics) = run::train(
+            tmp.path(),
+            &synth(),
+            &quick(task, model, epochs),
+            &out,
+            &mut Silent,
+        )
+        .unwrap();
+        let acc = metrics.summary.accuracy.mean;
+        // Chance is 1/3 for species, 1/4 for the bins.
+        assert!(acc > 0.6, "{task:?} {model:?}: test accuracy {acc}");
+        assert_eq!(record.windows, [120, 36, 48]);
+        let inputs: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("inputs.json")).unwrap())
+                .unwrap();
+        assert_eq!(inputs["table"], "windows_multi");
+        assert_eq!(inputs["arrays"], 6);
+        let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+        assert!(report.contains("Multi-array"), "{report}");
+    }
+}
+
+#[test]
+fn the_multi_array_species_model_trains_deterministically() {
+    let tmp = tempfile::tempdir().unwrap();
+    synthetic_store(tmp.path());
+    let config = quick(Task::MultiSpecies, ModelKind::Scensory, 2);
+    let train = |dir: &str| {
+        run::train(
+            tmp.path(),
+            &synth(),
+            &config,
+            &tmp.path().join(dir),
+            &mut Silent,
+        )
+        .unwrap()
+        .1
+    };
+    let (a, b) = (train("a"), train("b"));
+    assert_eq!(a.seeds[0].test, b.seeds[0].test);
+}
+
+#[test]
+fn a_dataset_without_multi_array_windows_is_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    Synthetic {
+        multi: false,
+        ..Synthetic::default()
+    }
+    .write(tmp.path())
+    .unwrap();
+    let e = run::train(
+        tmp.path(),
+        &synth(),
+        &quick(Task::MultiSpecies, ModelKind::Rf, 0),
+        &tmp.path().join("run"),
+        &mut Silent,
+    )
+    .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "dataset synth@v1 has no windows_multi rows in split train"
+    );
+    assert!(!tmp.path().join("run/run.json").exists());
 }
