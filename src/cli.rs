@@ -485,9 +485,16 @@ pub struct DiffArgs {
 #[derive(Debug, Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct TrainArgs {
-    /// Work on finished runs instead of training.
+    /// Work on finished runs, or run the ablation, instead of training once.
     #[command(subcommand)]
     pub command: Option<TrainCommand>,
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+/// What a training run is: the dataset, task, model, seeds and the folder it writes.
+#[derive(Debug, Args)]
+pub struct RunArgs {
     /// The dataset version: STORE/NAME@vN, STORE/NAME@latest or STORE/NAME (the part before the
     /// last `/` is the store folder).
     #[arg(long, value_name = "STORE/NAME@vN", required = true)]
@@ -554,6 +561,20 @@ pub enum TrainCommand {
     ///   scensory train compare runs/rf runs/species-v2 --json
     #[command(verbatim_doc_comment)]
     Compare(CompareArgs),
+    /// Leave-one-channel-out ablation: which channels the model relies on
+    ///
+    /// Trains the full run into OUT/all/, then one run per channel with that channel removed
+    /// from every window (every array's, for the multi-array tasks) into OUT/without-<channel>/,
+    /// with the same task, model, recipe and seeds. Writes OUT/ablation.json and OUT/ablation.md:
+    /// per channel the test accuracy and macro F1 (mean ± std over seeds) and the drop from the
+    /// full run, the largest drop first. That is ten runs: with the paper's model and five seeds
+    /// it takes a while; the random forest takes minutes. Classification tasks only.
+    ///
+    /// Examples:
+    ///   scensory train ablate --dataset datasets/fungi@v2 --task species --model rf --out runs/ablate-rf
+    ///   scensory train ablate --dataset datasets/fungi@v2 --task multi-species --seeds 860 --out runs/ablate-multi --json
+    #[command(verbatim_doc_comment)]
+    Ablate(RunArgs),
 }
 
 /// `train compare` arguments.

@@ -448,3 +448,46 @@ fn multi_array_runs_train_predict_and_refuse_a_dataset_without_them() {
         stderr(&o)
     );
 }
+
+#[test]
+fn train_ablate_tabulates_the_drop_per_channel() {
+    let tmp = tempfile::tempdir().unwrap();
+    let store = tmp.path().join("store");
+    scensory_train::synthetic::Synthetic::default()
+        .write(&store)
+        .unwrap();
+    let out = tmp.path().join("ablate");
+    let o = scensory(&[
+        "train",
+        "ablate",
+        "--dataset",
+        &format!("{}/synth@v1", store.display()),
+        "--task",
+        "direction",
+        "--model",
+        "rf",
+        "--seeds",
+        "860",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    let rows: Vec<&str> = text
+        .lines()
+        .skip_while(|l| !l.trim_start().starts_with("without"))
+        .skip(1)
+        .take(9)
+        .collect();
+    assert!(rows[0].trim_start().starts_with("humidity"), "{text}");
+    assert!(
+        stderr(&o).contains("== run 10 of 10: without temperature"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(out.join("ablation.json").exists() && out.join("without-mq3/run.json").exists());
+    // The arguments a run needs are required here too.
+    let o = scensory(&["train", "ablate", "--task", "species"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--dataset"), "{}", stderr(&o));
+}

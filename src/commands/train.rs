@@ -1,13 +1,15 @@
 //! `scensory train`: one model on one task of a dataset version, a run per seed, with a progress
 //! bar per epoch; prints the paper-style table (or JSON) and where the run was written.
 //! `scensory train compare`: two finished runs side by side, or why they cannot be compared.
+//! `scensory train ablate`: the leave-one-channel-out ablation, a table of drops per channel.
 
 use crate::Outcome;
-use crate::cli::{CompareArgs, ModelArg, TaskArg, TrainArgs, TrainCommand};
+use crate::cli::{CompareArgs, ModelArg, RunArgs, TaskArg, TrainArgs, TrainCommand};
 use crate::output::json;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_dataset::store::DatasetRef;
+use scensory_train::ablate::{self, Ablation};
 use scensory_train::compare::{self, Comparison, FinishedRun};
 use scensory_train::distance::{self, SpeciesSeed};
 use scensory_train::fit::{Epoch, RegressionEpoch};
@@ -90,6 +92,12 @@ impl Progress for Bars {
         }
     }
 
+    fn ablation_step(&mut self, label: &str, index: usize, total: usize) {
+        if !self.quiet {
+            eprintln!("== run {index} of {total}: {label}");
+        }
+    }
+
     fn seed_finished(&mut self, r: &SeedResult) {
         if let Some(bar) = self.bar.take() {
             bar.finish_and_clear();
@@ -115,12 +123,18 @@ fn required<T>(value: Option<T>, flag: &str) -> Result<T> {
     value.with_context(|| format!("{flag} is required to train"))
 }
 
-pub fn run(args: TrainArgs) -> Result<Outcome> {
-    if let Some(TrainCommand::Compare(c)) = args.command {
-        return compare(c);
-    }
-    let dataset = required(args.dataset, "--dataset")?;
-    let out = required(args.out, "--out")?;
+/// A run's dataset (as given, and split into store and version), config and folder.
+struct Planned {
+    dataset: String,
+    store: PathBuf,
+    r: DatasetRef,
+    config: RunConfig,
+    out: PathBuf,
+}
+
+fn plan(args: &RunArgs) -> Result<Planned> {
+    let dataset = required(args.dataset.clone(), "--dataset")?;
+    let out = required(args.out.clone(), "--out")?;
     let (store, r) = split_dataset(&dataset)?;
     let task = match required(args.task, "--task")? {
         TaskArg::Species => Task::Species,
@@ -137,6 +151,30 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     let mut config = RunConfig::paper(task, model);
     config.seeds = args.seeds.clone();
     config.fit.epochs = usize::try_from(args.epochs).context("--epochs")?;
+    Ok(Planned {
+        dataset,
+        store,
+        r,
+        config,
+        out,
+    })
+}
+
+pub fn run(args: TrainArgs) -> Result<Outcome> {
+    match args.command {
+        Some(TrainCommand::Compare(c)) => return compare(c),
+        Some(TrainCommand::Ablate(a)) => return run_ablation(&a),
+        None => {}
+    }
+    let args = args.run;
+    let Planned {
+        dataset,
+        store,
+        r,
+        config,
+        out,
+    } = plan(&args)?;
+    let (task, model) = (config.task, config.model);
     let mut bars = Bars::new(args.json);
     if task == Task::Distance {
         return run_distance(&dataset, &out, args.json, &store, &r, &config, &mut bars);
@@ -275,6 +313,46 @@ fn print_comparison(c: &Comparison, args: &CompareArgs) {
     println!();
     println!("verdict (accuracy): {}", c.verdict.text());
     println!("rule: {}", c.rule);
+}
+
+/// `train ablate`: the ten runs, then the table of drops (or the ablation as JSON).
+fn run_ablation(args: &RunArgs) -> Result<Outcome> {
+    let p = plan(args)?;
+    let mut bars = Bars::new(args.json);
+    let a: Ablation = ablate::ablate(&p.store, &p.r, &p.config, &p.out, &mut bars)
+        .with_context(|| format!("ablation on {}", p.dataset))?;
+    if args.json {
+        json(&a)?;
+        return Ok(Outcome::Done);
+    }
+    println!(
+        "{} on {}, leave one channel out ({} seed(s)), test split of {}:",
+        a.model.label(),
+        a.task.name(),
+        a.seeds.len(),
+        a.dataset
+    );
+    println!(
+        "  all channels: accuracy {} %, macro F1 {} %",
+        a.accuracy, a.macro_f1
+    );
+    println!(
+        "  {:<12} {:>16} {:>9} {:>16} {:>9}",
+        "without", "accuracy %", "drop", "macro F1 %", "drop"
+    );
+    for c in &a.channels {
+        println!(
+            "  {:<12} {:>16} {:>+9.2} {:>16} {:>+9.2}",
+            c.channel,
+            c.accuracy.to_string(),
+            c.accuracy_drop * 100.0,
+            c.macro_f1.to_string(),
+            c.macro_f1_drop * 100.0
+        );
+    }
+    let dir = p.out.display();
+    println!("wrote {dir}/ablation.json, {dir}/ablation.md, {dir}/all/, {dir}/without-<channel>/");
+    Ok(Outcome::Done)
 }
 
 #[cfg(test)]

@@ -134,6 +134,8 @@ pub struct Dataset {
     pub scaling: Scaling,
     /// The table read.
     pub table: Table,
+    /// The channel left out of every window (the ablation), if any.
+    pub dropped: Option<usize>,
     train: Windows,
     validation: Windows,
 }
@@ -161,12 +163,37 @@ impl Dataset {
             classes,
             scaling,
             table,
+            dropped: None,
             train: Windows::default(),
             validation: Windows::default(),
         };
         d.train = d.read(Split::Train)?;
         d.validation = d.read(Split::Validation)?;
         Ok(d)
+    }
+
+    /// Leaves channel `c` out of every window, of the test split too (after scaling: the
+    /// other channels keep their scaler); an error if the windows have no channel `c`.
+    pub fn without_channel(mut self, c: usize) -> Result<Self> {
+        let channels = self.train.shape.channels;
+        if c >= channels {
+            return Err(TrainError::Config {
+                field: "channel".into(),
+                message: format!("channel {c} is not one of the windows' {channels}"),
+            });
+        }
+        self.dropped = Some(c);
+        drop_channel(&mut self.train, c);
+        drop_channel(&mut self.validation, c);
+        Ok(self)
+    }
+
+    /// [`Self::without_channel`] when `c` is given.
+    pub fn without(self, c: Option<usize>) -> Result<Self> {
+        match c {
+            Some(c) => self.without_channel(c),
+            None => Ok(self),
+        }
     }
 
     /// The training windows.
@@ -233,6 +260,9 @@ impl Dataset {
             return Err(self.missing(split));
         }
         self.scale(&mut out)?;
+        if let Some(c) = self.dropped {
+            drop_channel(&mut out, c);
+        }
         Ok(out)
     }
 
@@ -249,6 +279,32 @@ impl Dataset {
             &manifest,
         )
     }
+}
+
+/// Removes channel `c` from every step (and array) of `w`.
+fn drop_channel(w: &mut Windows, c: usize) {
+    let (features, shape) = without_channel(&w.features, w.shape, c);
+    w.features = features;
+    w.shape = shape;
+}
+
+/// `features` of windows of `shape` without channel `c` (of every array at every step), and
+/// the shape that leaves; `c` past the last channel leaves them as they are.
+pub fn without_channel(features: &[f32], shape: Shape, c: usize) -> (Vec<f32>, Shape) {
+    if c >= shape.channels {
+        return (features.to_vec(), shape);
+    }
+    let kept = features
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| i % shape.channels != c)
+        .map(|(_, &v)| v)
+        .collect();
+    let shape = Shape {
+        channels: shape.channels - 1,
+        ..shape
+    };
+    (kept, shape)
 }
 
 /// Scales `features` (channel-minor: value `i` is channel `i % channels`, in both tables) in
@@ -489,4 +545,27 @@ pub fn read_unlabelled(file: &Path, steps: Option<usize>) -> Result<Unlabelled> 
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn leaving_a_channel_out_removes_it_from_every_step_and_array() {
+        // Two steps x two arrays x three channels, value = 100 step + 10 array + channel.
+        let shape = Shape {
+            steps: 2,
+            arrays: 2,
+            channels: 3,
+        };
+        let features: Vec<f32> = [0.0, 1.0, 2.0, 10.0, 11.0, 12.0, 100.0, 101.0, 102.0]
+            .into_iter()
+            .chain([110.0, 111.0, 112.0])
+            .collect();
+        let (kept, s) = without_channel(&features, shape, 1);
+        assert_eq!(kept, [0.0, 2.0, 10.0, 12.0, 100.0, 102.0, 110.0, 112.0]);
+        assert_eq!((s.steps, s.arrays, s.channels), (2, 2, 2));
+        assert_eq!(without_channel(&features, shape, 3), (features, shape));
+    }
 }

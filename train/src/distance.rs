@@ -203,7 +203,8 @@ pub fn train(
         });
     }
     check_run(config, out)?;
-    let data = Dataset::open(root, r, Table::Single, Scaling::MinMax)?;
+    let data =
+        Dataset::open(root, r, Table::Single, Scaling::MinMax)?.without(config.drop_channel)?;
     let classes = data.classes.clone();
     let (tr, va) = (data.train(), data.validation());
     let (tx, dim) = inputs(&tr.features, tr.shape, config.model);

@@ -9,9 +9,11 @@
 //! [`recipe`] the direction recipe's sampler, loss and gradient multiplier; [`fit`] the training
 //! loop (classification and regression); [`metrics`] the scores; [`run`] a whole classification
 //! run (seeds, files, reports) and [`distance`] a whole distance run (one regressor per species);
-//! [`compare`] two finished runs side by side; [`predict`] a run's model applied to new windows.
+//! [`compare`] two finished runs side by side; [`ablate`] the leave-one-channel-out ablation;
+//! [`predict`] a run's model applied to new windows.
 //! Not here: the CLI (the `scensory train` and `scensory predict` commands).
 
+pub mod ablate;
 pub mod baselines;
 pub mod compare;
 pub mod data;

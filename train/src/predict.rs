@@ -37,8 +37,11 @@ pub struct Inputs {
     /// Arrays per step (absent in runs from before the multi-array tasks: one).
     #[serde(default = "one")]
     pub arrays: usize,
-    /// Channels per array.
+    /// Channels per array, as stored (before `dropped_channel` is left out).
     pub channels: usize,
+    /// The channel the model was trained without (an ablation run), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dropped_channel: Option<usize>,
     /// The dataset version's scaler (fitted on its training rows).
     pub scaler: Scaler,
 }
@@ -65,7 +68,8 @@ pub fn write_inputs(out: &Path, data: &Dataset) -> Result<()> {
         scaling: data.scaling,
         steps: shape.steps,
         arrays: shape.arrays,
-        channels: shape.channels,
+        channels: shape.channels + usize::from(data.dropped.is_some()),
+        dropped_channel: data.dropped,
         scaler: data.scaler()?.clone(),
     };
     let file = out.join(INPUTS_FILE);
@@ -265,6 +269,9 @@ pub fn predict(run_dir: &Path, input: &Path, seed: Option<u64>) -> Result<Predic
         inputs.scaling,
         &run_dir.join(INPUTS_FILE),
     )?;
+    if let Some(c) = inputs.dropped_channel {
+        (w.features, w.shape) = data::without_channel(&w.features, w.shape, c);
+    }
     let classes = &record.classes;
     let c = &record.config;
     if c.task == Task::Distance {

@@ -165,6 +165,9 @@ pub struct RunConfig {
     pub rf: RfConfig,
     /// Model widths.
     pub sizes: Sizes,
+    /// A channel left out of every window (`train ablate`), as an index into the nine.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drop_channel: Option<usize>,
 }
 
 impl RunConfig {
@@ -217,6 +220,7 @@ impl RunConfig {
             fit,
             rf: RfConfig::default(),
             sizes,
+            drop_channel: None,
         }
     }
 }
@@ -302,6 +306,8 @@ pub trait Progress {
     fn distance_epoch(&mut self, _seed: u64, _species: &str, _epoch: &RegressionEpoch) {}
     /// A species' regressor of a seed is scored.
     fn distance_finished(&mut self, _result: &crate::distance::SpeciesSeed) {}
+    /// Run `index` of `total` of an ablation starts (`label`: which channels it has).
+    fn ablation_step(&mut self, _label: &str, _index: usize, _total: usize) {}
 }
 
 /// No display.
@@ -555,7 +561,8 @@ pub fn train(
         });
     }
     check_run(config, out)?;
-    let data = Dataset::open(root, r, config.task.table(), Scaling::Standard)?;
+    let data = Dataset::open(root, r, config.task.table(), Scaling::Standard)?
+        .without(config.drop_channel)?;
     let classes: Vec<String> = if config.task.is_direction() {
         (0..4).map(|b| format!("bin {b}")).collect()
     } else {

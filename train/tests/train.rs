@@ -477,3 +477,55 @@ fn a_dataset_without_multi_array_windows_is_a_clear_error() {
     );
     assert!(!tmp.path().join("run/run.json").exists());
 }
+
+#[test]
+fn the_ablation_finds_the_channel_the_direction_lives_in() {
+    let tmp = tempfile::tempdir().unwrap();
+    synthetic_store(tmp.path());
+    let out = tmp.path().join("ablate");
+    let config = quick(Task::Direction, ModelKind::Rf, 0);
+    let a =
+        scensory_train::ablate::ablate(tmp.path(), &synth(), &config, &out, &mut Silent).unwrap();
+    // The synthetic bins show in channel 7 (humidity) only: without it direction is guesswork.
+    assert_eq!(a.channels.len(), 9);
+    let top = &a.channels[0];
+    assert_eq!((top.channel.as_str(), top.index), ("humidity", 7));
+    assert!(a.accuracy.mean > 0.6, "{:?}", a.accuracy);
+    assert!(top.accuracy_drop > 0.3, "{top:?}");
+    for c in &a.channels[1..] {
+        assert!(c.accuracy_drop < 0.15, "{c:?}");
+    }
+    // Each run is an ordinary run folder, narrower by the channel it lacks.
+    let record: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("without-humidity/run.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(record["config"]["drop_channel"], 7);
+    let inputs: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("without-humidity/inputs.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        (
+            inputs["channels"].clone(),
+            inputs["dropped_channel"].clone()
+        ),
+        (9.into(), 7.into())
+    );
+    assert!(out.join("all/report.md").exists());
+    let md = std::fs::read_to_string(out.join("ablation.md")).unwrap();
+    assert!(md.contains("| humidity |"), "{md}");
+    // Never over an earlier ablation; not for the regression task.
+    let e = scensory_train::ablate::ablate(tmp.path(), &synth(), &config, &out, &mut Silent)
+        .unwrap_err();
+    assert!(e.to_string().contains("already holds an ablation"), "{e}");
+    let e = scensory_train::ablate::ablate(
+        tmp.path(),
+        &synth(),
+        &quick_distance(ModelKind::Rf, 0),
+        &tmp.path().join("d"),
+        &mut Silent,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("classification"), "{e}");
+}
