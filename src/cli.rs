@@ -615,6 +615,9 @@ pub enum ModelArg {
     Mlp,
     /// Static features into a random forest.
     Rf,
+    /// The Drosophila-inspired denoise (per-channel filter), aggregate (glomeruli with divisive
+    /// normalisation), MLP (Kenyon-cell expansion) baseline; classification tasks only.
+    Drosophila,
 }
 
 /// `demo` arguments.

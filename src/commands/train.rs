@@ -147,6 +147,7 @@ fn plan(args: &RunArgs) -> Result<Planned> {
         ModelArg::Scensory => ModelKind::Scensory,
         ModelArg::Mlp => ModelKind::Mlp,
         ModelArg::Rf => ModelKind::Rf,
+        ModelArg::Drosophila => ModelKind::Drosophila,
     };
     let mut config = RunConfig::paper(task, model);
     config.seeds = args.seeds.clone();

@@ -93,6 +93,14 @@ fn of_species(w: &Windows, x: &[f32], dim: usize, label: u8) -> (Vec<f32>, Vec<f
     (xs, ys)
 }
 
+fn not_a_regressor() -> TrainError {
+    TrainError::Config {
+        field: "model".into(),
+        message: "the Drosophila baseline is a classifier: distance takes scensory, mlp or rf"
+            .into(),
+    }
+}
+
 fn missing(data: &Dataset, species: &str, split: &str) -> TrainError {
     TrainError::Missing {
         dataset: data.manifest.id(),
@@ -179,6 +187,7 @@ fn train_one(
             let c = MlpConfig::new(train.dim, 1).with_hidden(config.sizes.hidden);
             burn_model!(|d: &Device| c.init(d))
         }
+        ModelKind::Drosophila => return Err(not_a_regressor()),
         ModelKind::Rf => {
             let rf = RandomForestRegression::fit(train.x, train.dim, train.y, &config.rf, seed)?;
             let score: Scorer = Box::new(move |s: &Targets| rf.predict(s.x));
@@ -201,6 +210,9 @@ pub fn train(
             field: "task".into(),
             message: "distance::train trains the distance task only (see run::train)".into(),
         });
+    }
+    if config.model == ModelKind::Drosophila {
+        return Err(not_a_regressor());
     }
     check_run(config, out)?;
     let data =

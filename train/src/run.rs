@@ -28,6 +28,7 @@ use crate::fit::{self, Epoch, FitConfig, RegressionEpoch, Samples};
 use crate::metrics::{ClassMetrics, Confusion, MeanStd};
 use crate::models::Classifier;
 use crate::models::direction::DirectionConfig;
+use crate::models::drosophila::DrosophilaConfig;
 use crate::models::mlp::MlpConfig;
 use crate::models::multi::{MultiDirectionConfig, MultiSpeciesConfig};
 use crate::models::species::SpeciesConfig;
@@ -69,6 +70,8 @@ pub enum ModelKind {
     Mlp,
     /// The static-feature random forest baseline.
     Rf,
+    /// The Drosophila-inspired denoise-aggregate-MLP baseline (`models::drosophila`).
+    Drosophila,
 }
 
 impl Task {
@@ -115,6 +118,7 @@ impl ModelKind {
             ModelKind::Scensory => "scensory",
             ModelKind::Mlp => "mlp",
             ModelKind::Rf => "rf",
+            ModelKind::Drosophila => "drosophila",
         }
     }
 
@@ -124,6 +128,7 @@ impl ModelKind {
             ModelKind::Scensory => "Scensory",
             ModelKind::Mlp => "Static MLP",
             ModelKind::Rf => "Random Forest",
+            ModelKind::Drosophila => "Drosophila",
         }
     }
 }
@@ -173,7 +178,8 @@ pub struct RunConfig {
 impl RunConfig {
     /// The paper's recipe for `task` and `model` (ref/reference-code-facts.md 4.6): batch 32
     /// for species, 64 for direction and distance; lr 1e-4 for the paper's classifiers, 1e-3
-    /// for the distance regressor and the MLP baseline (the paper gives none for it); the
+    /// for the distance regressor and the MLP and Drosophila baselines (the paper gives none for
+    /// them); the
     /// direction recipe (weighted sampler, bin-specific loss, gradient scaling) for the paper's
     /// direction model; for distance the reference's widths (128 LSTM units, 2 layers, 8 + 4
     /// heads). The multi-array models train as the reference's task 1 did: Adam without weight
@@ -187,7 +193,7 @@ impl RunConfig {
             },
             ..FitConfig::default()
         };
-        if model == ModelKind::Mlp || task == Task::Distance {
+        if matches!(model, ModelKind::Mlp | ModelKind::Drosophila) || task == Task::Distance {
             fit.lr = 1e-3;
         }
         let mut sizes = Sizes::default();
@@ -348,7 +354,7 @@ fn labels(w: &Windows, task: Task) -> &[u8] {
 /// a multi-array window, those of every array's channels).
 pub(crate) fn inputs(features: &[f32], shape: Shape, model: ModelKind) -> (Vec<f32>, usize) {
     match model {
-        ModelKind::Scensory => (features.to_vec(), shape.values()),
+        ModelKind::Scensory | ModelKind::Drosophila => (features.to_vec(), shape.values()),
         ModelKind::Mlp | ModelKind::Rf => (
             static_features_all(features, shape.values(), shape.per_step()),
             crate::features::PER_CHANNEL * shape.per_step(),
@@ -391,6 +397,13 @@ pub(crate) fn with_classifier<F: WithClassifier>(
         (ModelKind::Rf, _) => return Ok(None),
         (ModelKind::Mlp, _) => {
             let c = MlpConfig::new(dim, k).with_hidden(sz.hidden);
+            f.with(|d| c.init(d), dim)
+        }
+        (ModelKind::Drosophila, _) => {
+            let c = DrosophilaConfig::new(k)
+                .with_steps(shape.steps)
+                .with_channels(shape.per_step())
+                .with_glomeruli(sz.hidden);
             f.with(|d| c.init(d), dim)
         }
         (ModelKind::Scensory, Task::Species) => {

@@ -106,10 +106,14 @@ fn a_missing_version_or_table_is_a_clear_error() {
 }
 
 #[test]
-fn random_forest_and_mlp_beat_chance_and_write_their_reports() {
+fn the_baselines_beat_chance_and_write_their_reports() {
     let tmp = tempfile::tempdir().unwrap();
     synthetic_store(tmp.path());
-    for (model, epochs) in [(ModelKind::Rf, 0), (ModelKind::Mlp, 8)] {
+    for (model, epochs) in [
+        (ModelKind::Rf, 0),
+        (ModelKind::Mlp, 8),
+        (ModelKind::Drosophila, 8),
+    ] {
         let out = tmp.path().join(format!("run-{model:?}"));
         let (record, metrics) = run::train(
             tmp.path(),
@@ -383,6 +387,20 @@ fn a_species_without_windows_in_a_split_is_a_clear_error() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("distance::train"), "{e}");
+    // The Drosophila baseline is a classifier only.
+    let e = distance::train(
+        tmp.path(),
+        &synth(),
+        &quick_distance(ModelKind::Drosophila, 1),
+        &tmp.path().join("run-d"),
+        &mut Silent,
+    )
+    .unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("Drosophila baseline is a classifier"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -1,13 +1,15 @@
 //! The burn models, each a `#[derive(Module)]` struct with a `#[derive(Config)]` and
 //! `init(&device)`: the single-array species model ([`species`]), the direction model
 //! ([`direction`]), the species-conditioned distance regressor ([`distance`]), the two
-//! multi-array models ([`multi`]) and the static-feature MLP baseline ([`mlp`]); [`lstm`] is the
+//! multi-array models ([`multi`]), the static-feature MLP baseline ([`mlp`]) and the
+//! Drosophila-inspired denoise-aggregate-MLP baseline ([`drosophila`]); [`lstm`] is the
 //! stacked BiLSTM the recurrent ones share. Every model takes its input flattened, `[batch,
 //! values per window]`, and returns logits `[batch, classes]` ([`Classifier`]) or one value per
 //! row ([`Regressor`]), so one training loop serves them all. Not here: training (`fit`).
 
 pub mod direction;
 pub mod distance;
+pub mod drosophila;
 pub mod lstm;
 pub mod mlp;
 pub mod multi;
