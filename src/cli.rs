@@ -135,19 +135,21 @@ pub enum Command {
     ///   scensory train compare runs/species-v1 runs/species-v2
     #[command(verbatim_doc_comment)]
     Train(TrainArgs),
-    /// Apply a trained run's model to windows from a Parquet file
+    /// Apply a trained run's model to windows from a Parquet file or a trial recording
     ///
-    /// Loads RUN's run.json (model, task, classes), inputs.json (the scaler and window shape the
-    /// model trained with, so the run folder alone is enough) and one seed's weights
+    /// Loads RUN's run.json (model, task, classes), inputs.json (the scaler, the window shape and
+    /// how its dataset cut recordings, so the run folder alone is enough) and one seed's weights
     /// (seed-N/model.bpk, or seed-N/model.rf.json for the random forest; default: the run's
-    /// first seed). The input is one Parquet file in the dataset's windows_single layout, e.g. a
-    /// file under a version's windows_single/split=test/; labels in it are ignored. Prints per
+    /// first seed). The input is a Parquet file in the layout of the table the run trained on
+    /// (e.g. a file under a version's windows_single/split=test/; labels in it are ignored), or
+    /// a trial recording (.mcap) for a single-array run: preprocessed and cut as the dataset build
+    /// did, every presenting window of every usable array, with no label filter. Prints per
     /// window its trial, array and window id, the predicted class with its softmax probability
-    /// and the two most probable classes (the forest gives the class only). MCAP recordings are
-    /// not supported yet: build a dataset version from them first.
+    /// and the two most probable classes (the forest gives the class only).
     ///
     /// Examples:
     ///   scensory predict --model runs/species-v2 --input datasets/fungi/v0002/windows_single/split=test/part-0.parquet
+    ///   scensory predict --model runs/species-v2 --input recordings/d03-s02.mcap
     ///   scensory predict --model runs/species-v2 --input windows.parquet --seed 6265 --json
     #[command(verbatim_doc_comment)]
     Predict(PredictArgs),
@@ -529,7 +531,7 @@ pub struct PredictArgs {
     /// The run folder (what `scensory train --out` wrote).
     #[arg(long, value_name = "RUN")]
     pub model: PathBuf,
-    /// A Parquet file of windows_single rows.
+    /// A Parquet file of window rows, or a trial recording (.mcap).
     #[arg(long, value_name = "FILE")]
     pub input: PathBuf,
     /// Whose weights to use (one of the run's seeds; default: the first).

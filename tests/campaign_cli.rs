@@ -363,6 +363,60 @@ fn demo_twice_gives_byte_identical_recordings() {
         (Some("ros2"), Some(true))
     );
     assert_eq!(v["metadata"]["scensory.trial"]["trial_id"], "d01-s01");
+    // predict applies the demo's species model to the recording itself: cut as the build cut
+    // it, every window the dataset kept scores as its Parquet row does.
+    let run = runs[0].join("runs/species-scensory");
+    let predict = |input: &Path| -> Value {
+        let o = scensory(&[
+            "predict",
+            "--model",
+            run.to_str().unwrap(),
+            "--input",
+            input.to_str().unwrap(),
+            "--json",
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let of_trial = |v: &Value| -> Vec<(u64, f64)> {
+        v["windows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|w| w["trial_id"] == "d01-s01")
+            .map(|w| {
+                (
+                    w["array_id"].as_u64().unwrap(),
+                    w["probability"].as_f64().unwrap(),
+                )
+            })
+            .collect()
+    };
+    let from_mcap = predict(&first);
+    let cut = of_trial(&from_mcap);
+    assert!(!cut.is_empty());
+    assert!(
+        from_mcap["windows"][0]["window_id"]
+            .as_str()
+            .unwrap()
+            .starts_with("d01-s01/a")
+    );
+    let mut kept = Vec::new();
+    for store in std::fs::read_dir(runs[0].join("datasets")).unwrap() {
+        let table = store.unwrap().path().join("v0001/windows_single");
+        for split in std::fs::read_dir(table).unwrap() {
+            for part in std::fs::read_dir(split.unwrap().path()).unwrap() {
+                kept.extend(of_trial(&predict(&part.unwrap().path())));
+            }
+        }
+    }
+    assert!(!kept.is_empty() && kept.len() < cut.len());
+    for (array, p) in &kept {
+        assert!(
+            cut.iter().any(|(a, q)| a == array && (p - q).abs() < 1e-5),
+            "array {array}: {p} is not among the recording's windows"
+        );
+    }
     // And they preprocess: all six arrays, each in one segment with its clean-air baseline.
     let rec = Recording::read(&first).unwrap();
     let signal =

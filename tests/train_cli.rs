@@ -55,9 +55,35 @@ fn train_rf_writes_a_run_and_prints_json() {
             .unwrap()
             > 0.6
     );
-    for f in ["run.json", "metrics.json", "report.md"] {
+    for f in ["run.json", "metrics.json", "report.md", "confusion.png"] {
         assert!(out.join(f).exists(), "{f}");
     }
+    // The forests are saved: predict applies one and scores what training reported.
+    let input = store.join("synth/v0001/windows_single/split=test/part-test.parquet");
+    let o = scensory(&[
+        "predict",
+        "--model",
+        out_s,
+        "--input",
+        input.to_str().unwrap(),
+        "--seed",
+        "6265",
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let p: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let windows = p["windows"].as_array().unwrap();
+    assert!(windows.iter().all(|w| w["probability"].is_null()));
+    let correct = windows
+        .iter()
+        .filter(|w| {
+            w["trial_id"].as_str().unwrap() == format!("test-{}", w["class"].as_str().unwrap())
+        })
+        .count();
+    let reported = v["metrics"]["seeds"][1]["test"]["accuracy"]
+        .as_f64()
+        .unwrap();
+    assert!((correct as f64 / windows.len() as f64 - reported).abs() < 1e-9);
     // The same folder again is refused.
     let o = scensory(&args);
     assert_eq!(o.status.code(), Some(1));
@@ -317,7 +343,7 @@ fn predict_applies_a_run_to_a_parquet_file_and_names_what_is_wrong() {
         "{}",
         stderr(&o)
     );
-    // An MCAP recording is not supported yet, and says so naming the file.
+    // A truncated recording is named; a file that is neither Parquet nor MCAP says so.
     let mcap = tmp.path().join("trial.mcap");
     std::fs::write(&mcap, b"\x89MCAP0\r\n").unwrap();
     let o = scensory(&[
@@ -328,8 +354,13 @@ fn predict_applies_a_run_to_a_parquet_file_and_names_what_is_wrong() {
         mcap.to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("trial.mcap"), "{}", stderr(&o));
+    let csv = tmp.path().join("windows.csv");
+    std::fs::write(&csv, b"trial_id,features\n").unwrap();
+    let o = scensory(&["predict", "--model", run_s, "--input", csv.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
     assert!(
-        stderr(&o).contains("trial.mcap: MCAP input is not supported yet"),
+        stderr(&o).contains("windows.csv: neither Parquet nor MCAP"),
         "{}",
         stderr(&o)
     );

@@ -9,7 +9,7 @@
 //! [`recipe`] the direction recipe's sampler, loss and gradient multiplier; [`fit`] the training
 //! loop (classification and regression); [`metrics`] the scores; [`run`] a whole classification
 //! run (seeds, files, reports) and [`distance`] a whole distance run (one regressor per species);
-//! [`compare`] two finished runs side by side; [`ablate`] the leave-one-channel-out ablation;
+//! [`plots`] the PNG confusion matrix and training curves; [`compare`] two finished runs side by side; [`ablate`] the leave-one-channel-out ablation;
 //! [`predict`] a run's model applied to new windows.
 //! Not here: the CLI (the `scensory train` and `scensory predict` commands).
 
@@ -22,6 +22,7 @@ pub mod features;
 pub mod fit;
 pub mod metrics;
 pub mod models;
+pub mod plots;
 pub mod predict;
 pub mod recipe;
 pub mod run;

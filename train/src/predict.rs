@@ -4,13 +4,16 @@
 //! model. So a run folder alone is enough: the dataset it trained on need not be at hand.
 //!
 //! Input: one Parquet file in the layout of the table the run trained on (`windows_single` or
-//! `windows_multi`: `trial_id`, `features`, and `window_id` / `array_id` where present); labels
-//! are not read. MCAP recordings are not
-//! supported yet (they would need the dataset build's preprocessing and windowing first). Each
+//! `windows_multi`: `trial_id`, `features`, and `window_id` / `array_id` where present; labels
+//! are not read), or a trial recording (MCAP) for a single-array run: it is preprocessed and cut
+//! as the run's dataset build did (`inputs.json` keeps the build's preprocessing, window length
+//! and stride, and the shift it added to the gas channels), every presenting window of every
+//! usable array, without the label filters (no source pose is needed). Each
 //! window gets its predicted class, the softmax probability of it and the two most probable
 //! classes; the forest gives only the class (smartcore exposes no per-tree votes). Not here:
 //! printing (the `scensory predict` command renders [`Predictions`]).
 
+use crate::baselines::rf::RandomForest;
 use crate::data::{self, Dataset, Scaling, Shape, Table};
 use crate::fit;
 use crate::models::Classifier;
@@ -18,6 +21,10 @@ use crate::run::{self, RunRecord, Task, WithClassifier};
 use crate::{Result, TrainError};
 use burn::prelude::*;
 use scensory_dataset::build::finish::Scaler;
+use scensory_dataset::build::trial::{Settings, preprocess};
+use scensory_dataset::build::windows::{FEATURES, WindowSettings, unlabelled_windows};
+use scensory_dataset::recording::Recording;
+use scensory_labeling::GAS_CHANNELS;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -44,6 +51,23 @@ pub struct Inputs {
     pub dropped_channel: Option<usize>,
     /// The dataset version's scaler (fitted on its training rows).
     pub scaler: Scaler,
+    /// How the dataset build made windows from a recording (absent in runs from before MCAP
+    /// input: such runs take Parquet only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording: Option<FromRecording>,
+}
+
+/// What cutting a recording's windows as the dataset build did takes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FromRecording {
+    /// The build's grid, smoothing and baseline settings.
+    pub preprocess: Settings,
+    /// The build's window length and stride (its label rules are not applied).
+    pub windows: WindowSettings,
+    /// The positive shift the build added to the seven gas channels (fitted on its training
+    /// trials).
+    pub shift: [f64; GAS_CHANNELS],
 }
 
 fn one() -> usize {
@@ -71,6 +95,11 @@ pub fn write_inputs(out: &Path, data: &Dataset) -> Result<()> {
         channels: shape.channels + usize::from(data.dropped.is_some()),
         dropped_channel: data.dropped,
         scaler: data.scaler()?.clone(),
+        recording: Some(FromRecording {
+            preprocess: data.manifest.config.preprocess.clone(),
+            windows: data.manifest.config.windows,
+            shift: data.manifest.shift,
+        }),
     };
     let file = out.join(INPUTS_FILE);
     let text = serde_json::to_string_pretty(&inputs).map_err(|e| TrainError::Format {
@@ -177,8 +206,14 @@ impl WithClassifier for Apply<'_> {
     }
 }
 
-/// Checks `input` is a Parquet file, naming it and saying what is supported when it is not.
-fn check_parquet(input: &Path) -> Result<()> {
+/// What an input file is, from its first bytes (and a `.mcap` name).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Parquet,
+    Mcap,
+}
+
+fn kind(input: &Path) -> Result<Kind> {
     let mut head = [0u8; 8];
     let n = {
         use std::io::Read;
@@ -192,23 +227,72 @@ fn check_parquet(input: &Path) -> Result<()> {
         })?
     };
     let head = head.get(..n).unwrap_or(&[]);
-    let mcap = head.starts_with(b"\x89MCAP") || input.extension().is_some_and(|e| e == "mcap");
-    if mcap {
-        return Err(TrainError::Format {
+    if head.starts_with(b"\x89MCAP") || input.extension().is_some_and(|e| e == "mcap") {
+        Ok(Kind::Mcap)
+    } else if head.starts_with(b"PAR1") {
+        Ok(Kind::Parquet)
+    } else {
+        Err(TrainError::Format {
             file: input.to_path_buf(),
-            message: "MCAP input is not supported yet: give a Parquet file of window rows (a \
-                      dataset version's windows_single/split=*/*.parquet, or windows_multi for a \
-                      multi-array run)"
+            message: "neither Parquet nor MCAP: give a Parquet file of window rows or a trial \
+                      recording"
                 .into(),
-        });
+        })
     }
-    if !head.starts_with(b"PAR1") {
-        return Err(TrainError::Format {
-            file: input.to_path_buf(),
-            message: "not a Parquet file: give a Parquet file of window rows".into(),
-        });
+}
+
+/// The windows of the recording `input`, cut as the run's dataset build cut them (unscaled,
+/// shifted as the build shifted them).
+fn read_recording(input: &Path, inputs: &Inputs, run_dir: &Path) -> Result<data::Unlabelled> {
+    let refuse = |message: String| TrainError::Format {
+        file: input.to_path_buf(),
+        message,
+    };
+    if inputs.table == Table::Multi {
+        return Err(refuse(
+            "a recording is applied to single-array runs only: build a dataset version from it \
+             for a multi-array run"
+                .into(),
+        ));
     }
-    Ok(())
+    let Some(how) = &inputs.recording else {
+        return Err(refuse(format!(
+            "{} does not say how its dataset cut recordings (a run from before MCAP input): \
+             retrain it, or give a Parquet file of windows",
+            run_dir.join(INPUTS_FILE).display()
+        )));
+    };
+    let rec = Recording::read(input)?;
+    let signal = preprocess(&rec, input, &how.preprocess)?;
+    let trial = rec
+        .trial
+        .get("trial_id")
+        .and_then(|v| v.as_str())
+        .unwrap_or("recording")
+        .to_string();
+    let mut out = data::Unlabelled {
+        shape: Shape {
+            steps: how.windows.length,
+            arrays: 1,
+            channels: FEATURES,
+        },
+        ..data::Unlabelled::default()
+    };
+    for w in unlabelled_windows(&signal, &how.windows) {
+        let after_s = w.start_ns.saturating_sub(signal.present.as_ns()) as f64 / 1e9;
+        out.window_id
+            .push(format!("{trial}/a{}/present+{after_s:.1}s", w.array_id));
+        out.trial_id.push(trial.clone());
+        out.array_id.push(Some(w.array_id));
+        out.features
+            .extend(w.features.iter().enumerate().map(|(i, &v)| {
+                match how.shift.get(i % FEATURES) {
+                    Some(&s) => v + s as f32,
+                    None => v,
+                }
+            }));
+    }
+    Ok(out)
 }
 
 /// Applies seed `seed` (default: the run's first) of the run at `run_dir` to the windows in
@@ -235,10 +319,14 @@ pub fn predict(run_dir: &Path, input: &Path, seed: Option<u64>) -> Result<Predic
         }
     };
     let inputs: Inputs = crate::compare::read_json(&run_dir.join(INPUTS_FILE))?;
-    check_parquet(input)?;
     let expected = inputs.shape();
-    let steps = (inputs.table == Table::Multi).then_some(expected.steps);
-    let mut w = data::read_unlabelled(input, steps)?;
+    let mut w = match kind(input)? {
+        Kind::Mcap => read_recording(input, &inputs, run_dir)?,
+        Kind::Parquet => {
+            let steps = (inputs.table == Table::Multi).then_some(expected.steps);
+            data::read_unlabelled(input, steps)?
+        }
+    };
     if w.is_empty() {
         return Err(TrainError::Format {
             file: input.to_path_buf(),
@@ -313,13 +401,12 @@ pub fn predict(run_dir: &Path, input: &Path, seed: Option<u64>) -> Result<Predic
             })
             .collect(),
         None => {
-            return Err(TrainError::Config {
-                field: "model".into(),
-                message: format!(
-                    "{} is a random forest run: its forests are not saved yet, so it cannot predict",
-                    run_dir.display()
-                ),
-            });
+            let forest = RandomForest::load(&forest_file(run_dir, seed))?;
+            forest
+                .predict(&x)?
+                .into_iter()
+                .map(|label| (label, None, Vec::new()))
+                .collect()
         }
     };
     for (i, (label, probability, top)) in labels.into_iter().enumerate() {

@@ -6,9 +6,12 @@
 //!                           resolved config, the seeds, the test trials
 //! <out>/seed-<N>/history.csv  epoch, train_loss, val_loss, val_accuracy, lr, samples_per_s
 //! <out>/seed-<N>/model.bpk    the restored best weights (burn record, burnpack)
+//! <out>/seed-<N>/model.rf.json  the fitted forest (random-forest runs, instead)
+//! <out>/seed-<N>/curves.png   loss and validation accuracy per epoch, best epoch marked
 //! <out>/inputs.json         the scaler and window shape the model takes (for `predict`)
 //! <out>/metrics.json        test metrics per seed and mean ± std over seeds
 //! <out>/report.md           the paper's Table 1 layout, per-class scores, confusion matrix
+//! <out>/confusion.png       the row-normalised confusion matrix summed over seeds
 //! ```
 //!
 //! A distance run (`distance::train`, one regressor per species) has the same `run.json`, its
@@ -626,11 +629,13 @@ pub fn train(
             Some(fitted) => fitted?,
             None => {
                 let rf = RandomForest::fit(&tx, dim, train_s.labels, &config.rf, seed)?;
+                rf.save(&crate::predict::forest_file(out, seed))?;
                 (Trained::Forest(rf), Vec::new(), 0)
             }
         };
         if !history.is_empty() {
             write(&dir.join("history.csv"), &history_csv(&history))?;
+            crate::plots::curves(&dir.join("curves.png"), seed, &history, best_epoch)?;
         }
         if test.is_none() {
             let w = data.test()?;
@@ -692,7 +697,9 @@ pub fn train(
     json(&out.join("run.json"), &record)?;
     json(&out.join("metrics.json"), &metrics)?;
     crate::predict::write_inputs(out, &data)?;
-    write(&out.join("report.md"), &report(&record, &metrics))?;
+    crate::plots::confusion(&out.join("confusion.png"), &record, &metrics)?;
+    let report = report(&record, &metrics) + &crate::plots::markdown(&metrics);
+    write(&out.join("report.md"), &report)?;
     Ok((record, metrics))
 }
 

@@ -200,6 +200,19 @@ fn the_species_model_trains_deterministically_and_its_weights_load_back() {
     };
     // Everything but the samples/s column is identical.
     assert_eq!(strip(&ha), strip(&hb));
+    // The plots: PNGs of the documented size with something drawn on them.
+    for (file, size) in [
+        ("a/confusion.png", scensory_train::plots::CONFUSION_SIZE),
+        ("a/seed-860/curves.png", scensory_train::plots::CURVES_SIZE),
+    ] {
+        let img = image::open(tmp.path().join(file)).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), size, "{file}");
+        let inked = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+        assert!(inked > 2000, "{file}: {inked} non-white pixels");
+    }
+    let report = std::fs::read_to_string(tmp.path().join("a/report.md")).unwrap();
+    assert!(report.contains("![confusion](confusion.png)"), "{report}");
+    assert!(report.contains("seed-860/curves.png"), "{report}");
 
     let device = burn::prelude::Device::flex();
     let model = || {

@@ -99,6 +99,75 @@ pub fn single_windows(
     (out, counts)
 }
 
+/// A window cut from a recording without labels (what `predict` applies a model to): no source
+/// pose is needed and no label filter applies.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnlabelledWindow {
+    /// Array id.
+    pub array_id: u8,
+    /// Grid time of the first sample (ns).
+    pub start_ns: u64,
+    /// Grid time of the last sample (ns).
+    pub end_ns: u64,
+    /// `length x 9` values, time-major, as [`SingleWindow::features`] (unshifted).
+    pub features: Vec<f32>,
+}
+
+/// Every window of every usable array of `signal` cut as [`single_windows`] cuts them (length,
+/// stride, all rows presenting), without labelling or filtering them.
+pub fn unlabelled_windows(signal: &TrialSignal, s: &WindowSettings) -> Vec<UnlabelledWindow> {
+    let present = present_index();
+    let mut out = Vec::new();
+    for a in &signal.arrays {
+        for seg in &a.segments {
+            for rows in presenting(seg, present, s) {
+                out.push(UnlabelledWindow {
+                    array_id: a.array_id,
+                    start_ns: seg.time(*rows.start()).as_ns(),
+                    end_ns: seg.time(*rows.end()).as_ns(),
+                    features: window_features(seg, rows),
+                });
+            }
+        }
+    }
+    out
+}
+
+/// The row ranges of `seg` that make a window: `s.length` rows every `s.stride`, every row in
+/// the `present` phase.
+fn presenting<'a>(
+    seg: &'a Series,
+    present: Option<u8>,
+    s: &WindowSettings,
+) -> impl Iterator<Item = std::ops::RangeInclusive<usize>> + 'a {
+    let (n, length) = (seg.raw.len(), s.length);
+    let starts = if length == 0 || n < length {
+        0..0
+    } else {
+        0..n - length + 1
+    };
+    starts
+        .step_by(s.stride.max(1))
+        .map(move |start| start..=start + length - 1)
+        .filter(move |rows| {
+            seg.phase[rows.clone()]
+                .iter()
+                .all(|p| *p == present && p.is_some())
+        })
+}
+
+/// The features of `rows`: the seven gas channels as filtered, humidity and temperature as
+/// received, step after step.
+fn window_features(seg: &Series, rows: std::ops::RangeInclusive<usize>) -> Vec<f32> {
+    let mut features = Vec::with_capacity(rows.clone().count() * FEATURES);
+    for i in rows {
+        features.extend(seg.gas[i].iter().map(|&v| v as f32));
+        features.push(seg.raw[i][7] as f32);
+        features.push(seg.raw[i][8] as f32);
+    }
+    features
+}
+
 fn cut(
     seg: &Series,
     pose: &ArrayPose,
@@ -108,26 +177,14 @@ fn cut(
     out: &mut Vec<SingleWindow>,
 ) {
     let n = seg.raw.len();
-    if s.length == 0 || n < s.length {
-        return;
-    }
     let times: Vec<u64> = (0..n).map(|i| seg.time(i).as_ns()).collect();
     let positions: Vec<Vec3> = seg
         .source_m
         .iter()
         .map(|p| p.map_or(Vec3::new(f64::NAN, f64::NAN, f64::NAN), Vec3::from_array))
         .collect();
-    let mut start = 0;
-    while start + s.length <= n {
-        let end = start + s.length - 1;
-        let rows = start..=end;
-        start += s.stride.max(1);
-        if !seg.phase[rows.clone()]
-            .iter()
-            .all(|p| *p == present && p.is_some())
-        {
-            continue;
-        }
+    for rows in presenting(seg, present, s) {
+        let end = *rows.end();
         c.candidates += 1;
         // Also false where the series does not reach 7 s back or a pose is missing.
         if !s
@@ -154,12 +211,7 @@ fn cut(
                 continue;
             }
         };
-        let mut features = Vec::with_capacity(s.length * FEATURES);
-        for i in rows {
-            features.extend(seg.gas[i].iter().map(|&v| v as f32));
-            features.push(seg.raw[i][7] as f32);
-            features.push(seg.raw[i][8] as f32);
-        }
+        let features = window_features(seg, rows);
         c.kept += 1;
         out.push(SingleWindow {
             array_id: pose.id,
@@ -264,5 +316,27 @@ mod tests {
         let (w, counts) = single_windows(&sig, &rig(), &WindowSettings::default());
         assert!(w.is_empty());
         assert!(counts[&0].out_of_band > 0);
+    }
+
+    #[test]
+    fn unlabelled_windows_are_every_candidate_and_hold_the_kept_ones() {
+        let sig = signal([0.85, 0.35, 0.2], [0.85, 0.5, 0.2]);
+        let s = WindowSettings::default();
+        let (kept, counts) = single_windows(&sig, &rig(), &s);
+        let all = unlabelled_windows(&sig, &s);
+        // Every presenting window, filtered or not, with no poses needed.
+        assert_eq!(all.len() as u64, counts[&0].candidates);
+        assert_eq!(all[0].start_ns, 1_000_000_000_000 + 20 * 100_000_000);
+        for k in &kept {
+            let same = all
+                .iter()
+                .find(|u| u.start_ns == k.start_ns && u.array_id == k.array_id);
+            assert_eq!(same.map(|u| &u.features), Some(&k.features));
+        }
+        let mut blind = sig.clone();
+        for seg in &mut blind.arrays[0].segments {
+            seg.source_m.iter_mut().for_each(|p| *p = None);
+        }
+        assert_eq!(unlabelled_windows(&blind, &s), all);
     }
 }

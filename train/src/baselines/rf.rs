@@ -13,6 +13,7 @@ use smartcore::ensemble::random_forest_regressor::{
     RandomForestRegressor, RandomForestRegressorParameters,
 };
 use smartcore::linalg::basic::matrix::DenseMatrix;
+use std::path::Path;
 
 /// Forest settings.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -36,7 +37,7 @@ impl Default for RfConfig {
 }
 
 /// A fitted forest.
-#[derive(Debug)]
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
 pub struct RandomForest {
     forest: RandomForestClassifier<f32, u32, DenseMatrix<f32>, Vec<u32>>,
     dim: usize,
@@ -68,6 +69,35 @@ impl RandomForest {
         let forest =
             RandomForestClassifier::fit(&matrix(x, dim)?, &labels, params).map_err(failed)?;
         Ok(Self { forest, dim })
+    }
+
+    /// Features per row.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Writes the forest to `file` (JSON).
+    pub fn save(&self, file: &Path) -> Result<()> {
+        let text = serde_json::to_string(self).map_err(|e| TrainError::Format {
+            file: file.to_path_buf(),
+            message: format!("writing the forest: {e}"),
+        })?;
+        std::fs::write(file, text).map_err(|error| TrainError::Io {
+            file: file.to_path_buf(),
+            error,
+        })
+    }
+
+    /// Reads a forest [`save`](Self::save) wrote; a damaged file is an error naming it.
+    pub fn load(file: &Path) -> Result<Self> {
+        let text = std::fs::read(file).map_err(|error| TrainError::Io {
+            file: file.to_path_buf(),
+            error,
+        })?;
+        serde_json::from_slice(&text).map_err(|e| TrainError::Format {
+            file: file.to_path_buf(),
+            message: format!("not a saved random forest: {e}"),
+        })
     }
 
     /// The predicted label of every row of `x`.
@@ -135,6 +165,45 @@ mod tests {
         assert_eq!(rf.predict(&[0.1, 0.1, 4.9, 5.2])?, vec![0, 1]);
         let again = RandomForest::fit(&x, 2, &y, &config, 860)?;
         assert_eq!(again.predict(&x)?, rf.predict(&x)?);
+        Ok(())
+    }
+
+    #[test]
+    fn a_saved_forest_loads_back_to_the_same_predictions() -> Result<()> {
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        for i in 0..30u8 {
+            let c = i % 3;
+            x.extend([f32::from(c) + f32::from(i) * 0.013, f32::from(i % 5)]);
+            y.push(c);
+        }
+        let config = RfConfig {
+            trees: 7,
+            ..RfConfig::default()
+        };
+        let rf = RandomForest::fit(&x, 2, &y, &config, 6265)?;
+        let tmp = tempfile::tempdir().map_err(|error| TrainError::Io {
+            file: "tempdir".into(),
+            error,
+        })?;
+        let file = tmp.path().join("model.rf.json");
+        rf.save(&file)?;
+        let back = RandomForest::load(&file)?;
+        assert_eq!(back.dim(), 2);
+        let probe: Vec<f32> = (0..40).map(|i| i as f32 * 0.07).collect();
+        assert_eq!(back.predict(&probe)?, rf.predict(&probe)?);
+        std::fs::write(&file, b"{\"forest\": 3").map_err(|error| TrainError::Io {
+            file: file.clone(),
+            error,
+        })?;
+        let Err(e) = RandomForest::load(&file) else {
+            return Err(TrainError::Config {
+                field: "test".into(),
+                message: "a damaged forest file loaded".into(),
+            });
+        };
+        assert!(e.to_string().contains("model.rf.json"), "{e}");
+        assert!(e.to_string().contains("not a saved random forest"), "{e}");
         Ok(())
     }
 }
