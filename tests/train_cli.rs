@@ -357,7 +357,13 @@ fn predict_applies_a_run_to_a_parquet_file_and_names_what_is_wrong() {
     assert!(stderr(&o).contains("trial.mcap"), "{}", stderr(&o));
     let csv = tmp.path().join("windows.csv");
     std::fs::write(&csv, b"trial_id,features\n").unwrap();
-    let o = scensory(&["predict", "--model", run_s, "--input", csv.to_str().unwrap()]);
+    let o = scensory(&[
+        "predict",
+        "--model",
+        run_s,
+        "--input",
+        csv.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(
         stderr(&o).contains("windows.csv: neither Parquet nor MCAP"),

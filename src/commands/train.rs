@@ -76,20 +76,14 @@ impl Progress for Bars {
     }
 
     fn distance_finished(&mut self, r: &SpeciesSeed) {
-        if let Some(bar) = self.bar.take() {
-            bar.finish_and_clear();
-        }
-        if !self.quiet {
-            let epochs = if r.epochs == 0 {
-                String::new()
-            } else {
-                format!(" ({} epochs, best {})", r.epochs, r.best_epoch + 1)
-            };
-            eprintln!(
-                "seed {:>5} {}: test MAE {:.4} m, RMSE {:.4} m{epochs}",
+        self.finished(
+            r.epochs,
+            r.best_epoch,
+            format!(
+                "seed {:>5} {}: test MAE {:.4} m, RMSE {:.4} m",
                 r.seed, r.species, r.test.mae, r.test.rmse,
-            );
-        }
+            ),
+        );
     }
 
     fn ablation_step(&mut self, label: &str, index: usize, total: usize) {
@@ -99,21 +93,32 @@ impl Progress for Bars {
     }
 
     fn seed_finished(&mut self, r: &SeedResult) {
+        self.finished(
+            r.epochs,
+            r.best_epoch,
+            format!(
+                "seed {:>5}: test accuracy {:.2} %, macro F1 {:.2} %",
+                r.seed,
+                r.test.accuracy * 100.0,
+                r.test.macro_f1 * 100.0,
+            ),
+        );
+    }
+}
+
+impl Bars {
+    /// Clears the bar and, unless quiet, prints `line` with the epochs run (none for a forest).
+    fn finished(&mut self, epochs: usize, best_epoch: usize, line: String) {
         if let Some(bar) = self.bar.take() {
             bar.finish_and_clear();
         }
         if !self.quiet {
-            let epochs = if r.epochs == 0 {
+            let epochs = if epochs == 0 {
                 String::new()
             } else {
-                format!(" ({} epochs, best {})", r.epochs, r.best_epoch + 1)
+                format!(" ({epochs} epochs, best {})", best_epoch + 1)
             };
-            eprintln!(
-                "seed {:>5}: test accuracy {:.2} %, macro F1 {:.2} %{epochs}",
-                r.seed,
-                r.test.accuracy * 100.0,
-                r.test.macro_f1 * 100.0,
-            );
+            eprintln!("{line}{epochs}");
         }
     }
 }

@@ -285,12 +285,12 @@ fn read_recording(input: &Path, inputs: &Inputs, run_dir: &Path) -> Result<data:
         out.trial_id.push(trial.clone());
         out.array_id.push(Some(w.array_id));
         out.features
-            .extend(w.features.iter().enumerate().map(|(i, &v)| {
-                match how.shift.get(i % FEATURES) {
+            .extend(w.features.iter().enumerate().map(
+                |(i, &v)| match how.shift.get(i % FEATURES) {
                     Some(&s) => v + s as f32,
                     None => v,
-                }
-            }));
+                },
+            ));
     }
     Ok(out)
 }
