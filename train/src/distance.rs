@@ -23,8 +23,8 @@ use crate::metrics::{MeanStd, RegressionMetrics};
 use crate::models::distance::DistanceConfig;
 use crate::models::mlp::MlpConfig;
 use crate::run::{
-    ModelKind, Progress, RunConfig, RunRecord, Sizes, Task, check_run, inputs, io, json, save,
-    write,
+    self, ModelKind, Progress, RunConfig, RunRecord, Sizes, Task, check_run, inputs, io, json,
+    save, write,
 };
 use crate::{Result, TrainError};
 use burn::prelude::*;
@@ -238,8 +238,7 @@ pub fn train(
         per_species.push((label, name.clone(), train, val));
     }
     std::fs::create_dir_all(out).map_err(io(out))?;
-    let manifest_file = data.dir.join("manifest.json");
-    let manifest_bytes = std::fs::read(&manifest_file).map_err(io(&manifest_file))?;
+    let manifest_blake3 = run::manifest_hash(&data)?;
 
     let mut test: Option<(Windows, Vec<f32>)> = None;
     let mut results = Vec::new();
@@ -293,17 +292,12 @@ pub fn train(
             let predicted: Vec<f64> = predicted.iter().map(|&v| f64::from(v)).collect();
             let mean = tr_y.iter().map(|&v| f64::from(v)).sum::<f64>() / tr_y.len() as f64;
             let baseline = RegressionMetrics::new(&truth, &vec![mean; truth.len()]).mae;
-            let speed = if history.is_empty() {
-                0.0
-            } else {
-                history.iter().map(|e| e.samples_per_s).sum::<f64>() / history.len() as f64
-            };
             let result = SpeciesSeed {
                 species: name.clone(),
                 seed,
                 epochs: history.len(),
                 best_epoch,
-                samples_per_s: speed,
+                samples_per_s: run::mean_rate(history.iter().map(|e| e.samples_per_s)),
                 windows: [tr_y.len(), vay.len(), tey.len()],
                 test: RegressionMetrics::new(&truth, &predicted),
                 mean_baseline_mae: baseline,
@@ -314,20 +308,7 @@ pub fn train(
     }
 
     let test_w = test.map(|(w, _)| w).unwrap_or_default();
-    let mut test_trials: Vec<String> = test_w.trial_id.clone();
-    test_trials.sort();
-    test_trials.dedup();
-    let record = RunRecord {
-        tool: format!("scensory-train {}", env!("CARGO_PKG_VERSION")),
-        dataset: data.manifest.name.clone(),
-        version: data.manifest.version,
-        manifest_id: data.manifest.id(),
-        manifest_blake3: blake3::hash(&manifest_bytes).to_hex().to_string(),
-        classes: classes.clone(),
-        config: config.clone(),
-        windows: [tr.len(), va.len(), test_w.len()],
-        test_trials,
-    };
+    let record = RunRecord::new(&data, manifest_blake3, &classes, config, &test_w);
     let metrics = DistanceMetrics {
         species: summarise(&classes, &results),
         seeds: results,

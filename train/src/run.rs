@@ -257,6 +257,50 @@ pub struct RunRecord {
     pub test_trials: Vec<String>,
 }
 
+impl RunRecord {
+    /// The record of a run of `config` on `data` (whose manifest hashes to `manifest_blake3`),
+    /// scored on the test windows `test`.
+    pub(crate) fn new(
+        data: &Dataset,
+        manifest_blake3: String,
+        classes: &[String],
+        config: &RunConfig,
+        test: &Windows,
+    ) -> Self {
+        let mut test_trials: Vec<String> = test.trial_id.clone();
+        test_trials.sort();
+        test_trials.dedup();
+        Self {
+            tool: format!("scensory-train {}", env!("CARGO_PKG_VERSION")),
+            dataset: data.manifest.name.clone(),
+            version: data.manifest.version,
+            manifest_id: data.manifest.id(),
+            manifest_blake3,
+            classes: classes.to_vec(),
+            config: config.clone(),
+            windows: [data.train().len(), data.validation().len(), test.len()],
+            test_trials,
+        }
+    }
+}
+
+/// BLAKE3 of `data`'s `manifest.json`, read when a run starts.
+pub(crate) fn manifest_hash(data: &Dataset) -> Result<String> {
+    let file = data.dir.join("manifest.json");
+    let bytes = std::fs::read(&file).map_err(io(&file))?;
+    Ok(blake3::hash(&bytes).to_hex().to_string())
+}
+
+/// The mean of per-epoch training rates (0 with none: a forest).
+pub(crate) fn mean_rate(rates: impl ExactSizeIterator<Item = f64>) -> f64 {
+    let n = rates.len();
+    if n == 0 {
+        0.0
+    } else {
+        rates.sum::<f64>() / n as f64
+    }
+}
+
 /// One seed's outcome.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SeedResult {
@@ -593,8 +637,7 @@ pub fn train(
     }
     let k = classes.len();
     std::fs::create_dir_all(out).map_err(io(out))?;
-    let manifest_file = data.dir.join("manifest.json");
-    let manifest_bytes = std::fs::read(&manifest_file).map_err(io(&manifest_file))?;
+    let manifest_blake3 = manifest_hash(&data)?;
 
     let (tr, va) = (data.train(), data.validation());
     let (tx, dim) = inputs(&tr.features, tr.shape, config.model);
@@ -659,16 +702,11 @@ pub fn train(
         };
         let truth: Vec<usize> = test_s.labels.iter().map(|&l| usize::from(l)).collect();
         let metrics = ClassMetrics::from_confusion(Confusion::from_labels(k, &truth, &predicted));
-        let speed = if history.is_empty() {
-            0.0
-        } else {
-            history.iter().map(|e| e.samples_per_s).sum::<f64>() / history.len() as f64
-        };
         let result = SeedResult {
             seed,
             epochs: history.len(),
             best_epoch,
-            samples_per_s: speed,
+            samples_per_s: mean_rate(history.iter().map(|e| e.samples_per_s)),
             test: metrics,
         };
         progress.seed_finished(&result);
@@ -676,20 +714,7 @@ pub fn train(
     }
 
     let test_w = test.map(|(w, _)| w).unwrap_or_default();
-    let mut test_trials: Vec<String> = test_w.trial_id.clone();
-    test_trials.sort();
-    test_trials.dedup();
-    let record = RunRecord {
-        tool: format!("scensory-train {}", env!("CARGO_PKG_VERSION")),
-        dataset: data.manifest.name.clone(),
-        version: data.manifest.version,
-        manifest_id: data.manifest.id(),
-        manifest_blake3: blake3::hash(&manifest_bytes).to_hex().to_string(),
-        classes: classes.clone(),
-        config: config.clone(),
-        windows: [tr.len(), va.len(), test_w.len()],
-        test_trials,
-    };
+    let record = RunRecord::new(&data, manifest_blake3, &classes, config, &test_w);
     let metrics = RunMetrics {
         summary: summarise(&results, k),
         seeds: results,
