@@ -10,18 +10,24 @@
 //! training seconds; validation is not timed on either side.
 //!
 //! Environment: `SCENSORY_BENCH_WINDOWS` (4096), `SCENSORY_BENCH_EPOCHS` (3),
-//! `SCENSORY_BENCH_THREADS`, `SCENSORY_BENCH_NO_REFERENCE=1` to skip PyTorch, and
+//! `SCENSORY_BENCH_THREADS`, `SCENSORY_BENCH_NO_REFERENCE=1` to skip PyTorch,
+//! `SCENSORY_BENCH_DEVICE` (`cpu`, or `cuda` / `cuda:N` in a `--features cuda` build; the
+//! PyTorch side stays on the CPU, so only the burn rate means anything there), and
 //! `SCENSORY_TORCH_PYTHON`: the interpreter with torch (default `/usr/bin/python3`, where
 //! Debian's `python3-torch` lives).
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
-use burn::prelude::Device;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use scensory_train::device::Compute;
 use scensory_train::fit::{Epoch, FitConfig, Samples, fit};
 use scensory_train::models::direction::DirectionConfig;
 use scensory_train::models::species::SpeciesConfig;
 use std::process::Command;
+
+/// The allocator the `scensory` binary trains with (see src/main.rs).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 const DIM: usize = 30 * 9;
 
@@ -47,8 +53,8 @@ fn data(windows: usize, classes: u8, seed: u64) -> (Vec<f32>, Vec<u8>) {
     (x, y)
 }
 
-fn burn_rate(model: &str, windows: usize, epochs: usize) -> Row {
-    let device = Device::flex();
+fn burn_rate(model: &str, windows: usize, epochs: usize, compute: Compute) -> Row {
+    let device = compute.device().unwrap();
     let classes: u8 = if model == "species" { 5 } else { 4 };
     let (x, y) = data(windows, classes, 860);
     let (vx, vy) = data(64, classes, 861);
@@ -108,7 +114,10 @@ fn burn_rate(model: &str, windows: usize, epochs: usize) -> Row {
     let seconds: f64 = timed.iter().map(|r| windows as f64 / r).sum();
     Row {
         model: model.into(),
-        framework: "burn 0.22.1 flex".into(),
+        framework: match compute {
+            Compute::Cpu => "burn 0.22.1 flex".into(),
+            gpu => format!("burn 0.22.1 {gpu}"),
+        },
         samples_per_s: windows as f64 * timed.len() as f64 / seconds,
     }
 }
@@ -159,9 +168,12 @@ fn main() {
     println!(
         "training throughput: {windows} windows of 30 x 9, {epochs} timed epoch(s) after one warm-up, {threads} thread(s)"
     );
+    let compute: Compute = std::env::var("SCENSORY_BENCH_DEVICE")
+        .map_or(Ok(Compute::Cpu), |v| v.parse())
+        .unwrap();
     let ours = [
-        burn_rate("species", windows, epochs),
-        burn_rate("direction", windows, epochs),
+        burn_rate("species", windows, epochs, compute),
+        burn_rate("direction", windows, epochs, compute),
     ];
     for r in &ours {
         println!(

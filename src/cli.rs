@@ -2,6 +2,7 @@
 //! that must be finite are checked here so NaN never reaches a library.
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use scensory_train::device::Compute;
 use std::path::PathBuf;
 
 /// Scensory lab suite: plan, collect, build datasets and train for robotic olfaction.
@@ -520,6 +521,10 @@ pub struct RunArgs {
     /// The run folder (created; must not hold a run).
     #[arg(long, value_name = "DIR", required = true)]
     pub out: Option<PathBuf>,
+    /// Where burn models train: `cpu` (burn's flex backend, deterministic for a seed) or `cuda`,
+    /// `cuda:N` (a GPU; needs a build with `--features cuda`). The forest always uses the CPU.
+    #[arg(long, default_value = "cpu", value_name = "cpu|cuda[:N]")]
+    pub device: Compute,
     /// Print run.json and metrics.json as one JSON document instead of the table.
     #[arg(long)]
     pub json: bool,

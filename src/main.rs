@@ -8,6 +8,12 @@ mod output;
 use clap::Parser;
 use std::process::ExitCode;
 
+/// burn's CPU backend allocates a fresh buffer for every tensor op, and glibc's malloc hands the
+/// larger ones back to the kernel each time (mmap / munmap, then page faults on the next touch);
+/// mimalloc keeps them, which made training 10-15 % faster (`cargo bench --bench train`).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// How a command ended, beyond plain success.
 pub enum Outcome {
     /// Everything asked for was done.

@@ -131,6 +131,49 @@ fn train_bad_input_is_a_clear_error() {
 }
 
 #[test]
+fn train_refuses_a_device_this_build_lacks_before_writing_anything() {
+    let tmp = tempfile::tempdir().unwrap();
+    let store = tmp.path().join("store");
+    scensory_train::synthetic::Synthetic::default()
+        .write(&store)
+        .unwrap();
+    let dataset = format!("{}/synth@v1", store.display());
+    let out = tmp.path().join("run");
+    let run = |device: &str| {
+        scensory(&[
+            "train",
+            "--dataset",
+            &dataset,
+            "--task",
+            "species",
+            "--model",
+            "mlp",
+            "--device",
+            device,
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let o = run("tpu");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("`tpu`: expected cpu, cuda or cuda:N"),
+        "{}",
+        stderr(&o)
+    );
+    if cfg!(not(feature = "cuda")) {
+        let o = run("cuda:1");
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains("device: cuda:1: this build has no GPU backend; build with `cargo build --release --features cuda`"),
+            "{}",
+            stderr(&o)
+        );
+    }
+    assert!(!out.exists(), "nothing is written");
+}
+
+#[test]
 fn train_distance_prints_per_species_metrics() {
     let tmp = tempfile::tempdir().unwrap();
     let store = tmp.path().join("store");

@@ -157,6 +157,7 @@ fn plan(args: &RunArgs) -> Result<Planned> {
     let mut config = RunConfig::paper(task, model);
     config.seeds = args.seeds.clone();
     config.fit.epochs = usize::try_from(args.epochs).context("--epochs")?;
+    config.device = args.device;
     Ok(Planned {
         dataset,
         store,

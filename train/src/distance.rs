@@ -165,7 +165,7 @@ fn train_one(
     dir: &Path,
     progress: &mut dyn Progress,
 ) -> Result<(Scorer, Vec<RegressionEpoch>, usize)> {
-    let device = Device::flex();
+    let device = config.device.device()?;
     let mut on_epoch = |e: &RegressionEpoch| progress.distance_epoch(seed, species, e);
     macro_rules! burn_model {
         ($init:expr) => {{

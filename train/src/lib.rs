@@ -3,20 +3,23 @@
 //! backend, early stopping on validation, the test split read once at the end, and run
 //! directories that trace every model to its data.
 //!
-//! Map: [`data`] opens a version and scales its windows; [`features`] makes the baselines'
-//! static features; [`models`] holds the burn modules; [`baselines`] the random forests;
-//! [`schedule`] the plateau scheduler and early stopping burn lacks (modes max and min);
-//! [`recipe`] the direction recipe's sampler, loss and gradient multiplier; [`fit`] the training
-//! loop (classification and regression); [`metrics`] the scores; [`run`] a whole classification
-//! run (seeds, files, reports) and [`distance`] a whole distance run (one regressor per species);
-//! [`plots`] the PNG confusion matrix and training curves; [`compare`] two finished runs side by side; [`ablate`] the leave-one-channel-out ablation;
-//! [`predict`] a run's model applied to new windows.
+//! Map: [`data`] opens a version and scales its windows; [`device`] says where burn models
+//! train (CPU, or CUDA with the `cuda` feature); [`features`] makes the baselines' static
+//! features; [`models`] holds the burn modules; [`baselines`] the random forests; [`schedule`]
+//! the plateau scheduler and early stopping burn lacks (modes max and min); [`recipe`] the
+//! direction recipe's sampler, loss and gradient multiplier; [`fit`] the training loop
+//! (classification and regression); [`metrics`] the scores; [`run`] a whole classification run
+//! (seeds, files, reports) and [`distance`] a whole distance run (one regressor per species);
+//! [`plots`] the PNG confusion matrix and training curves; [`compare`] two finished runs side by
+//! side; [`ablate`] the leave-one-channel-out ablation; [`predict`] a run's model applied to new
+//! windows.
 //! Not here: the CLI (the `scensory train` and `scensory predict` commands).
 
 pub mod ablate;
 pub mod baselines;
 pub mod compare;
 pub mod data;
+pub mod device;
 pub mod distance;
 pub mod features;
 pub mod fit;

@@ -26,6 +26,7 @@
 
 use crate::baselines::rf::{RandomForest, RfConfig};
 use crate::data::{Dataset, Scaling, Shape, Table, Windows};
+use crate::device::Compute;
 use crate::features::static_features_all;
 use crate::fit::{self, Epoch, FitConfig, RegressionEpoch, Samples};
 use crate::metrics::{ClassMetrics, Confusion, MeanStd};
@@ -176,6 +177,9 @@ pub struct RunConfig {
     /// A channel left out of every window (`train ablate`), as an index into the nine.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drop_channel: Option<usize>,
+    /// Where the burn models train (runs from before devices were recorded trained on the CPU).
+    #[serde(default)]
+    pub device: Compute,
 }
 
 impl RunConfig {
@@ -230,6 +234,7 @@ impl RunConfig {
             rf: RfConfig::default(),
             sizes,
             drop_channel: None,
+            device: Compute::Cpu,
         }
     }
 }
@@ -553,7 +558,7 @@ impl WithClassifier for Fit<'_> {
         init: impl FnOnce(&Device) -> M,
         _dim: usize,
     ) -> Self::Out {
-        let device = Device::flex();
+        let device = self.config.device.device()?;
         let (seed, classes) = (self.seed, self.classes);
         let progress = self.progress;
         let fitted = fit::fit(
@@ -589,7 +594,7 @@ fn history_csv(history: &[Epoch]) -> String {
     out
 }
 
-/// A run needs seeds and a folder that holds no run yet.
+/// A run needs seeds, a device this build has and a folder that holds no run yet.
 pub(crate) fn check_run(config: &RunConfig, out: &Path) -> Result<()> {
     if config.seeds.is_empty() {
         return Err(TrainError::Config {
@@ -597,6 +602,7 @@ pub(crate) fn check_run(config: &RunConfig, out: &Path) -> Result<()> {
             message: "at least one seed".into(),
         });
     }
+    config.device.device()?;
     if out.join("run.json").exists() {
         return Err(TrainError::Config {
             field: "out".into(),
