@@ -1,6 +1,7 @@
 //! Where the burn models train: burn's pure-Rust `flex` CPU backend by default, or a CUDA GPU
 //! when the crate is built with the `cuda` feature (`cargo build --release --features cuda`;
-//! CUDA is loaded at run time, so the build needs no toolkit). Runs are deterministic for a seed
+//! CUDA is loaded at run time, so the build needs no toolkit, but cubecl's build script downloads
+//! an LLVM bundle, so it needs the internet once). Runs are deterministic for a seed
 //! on the CPU only: GPU reductions need not add in the same order twice. The forest always runs
 //! on the CPU.
 
