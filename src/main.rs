@@ -10,7 +10,7 @@ use std::process::ExitCode;
 
 /// burn's CPU backend allocates a fresh buffer for every tensor op, and glibc's malloc hands the
 /// larger ones back to the kernel each time (mmap / munmap, then page faults on the next touch);
-/// mimalloc keeps them, which made training 10-15 % faster (`cargo bench --bench train`).
+/// mimalloc keeps them, which made training 6-10 % faster (`cargo bench --bench train`).
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
