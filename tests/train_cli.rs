@@ -19,13 +19,19 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-#[test]
-fn train_rf_writes_a_run_and_prints_json() {
+/// A temporary folder holding a store with the small synthetic dataset `synth@v1`.
+fn synthetic_store() -> (tempfile::TempDir, std::path::PathBuf) {
     let tmp = tempfile::tempdir().unwrap();
     let store = tmp.path().join("store");
     scensory_train::synthetic::Synthetic::default()
         .write(&store)
         .unwrap();
+    (tmp, store)
+}
+
+#[test]
+fn train_rf_writes_a_run_and_prints_json() {
+    let (tmp, store) = synthetic_store();
     let dataset = format!("{}/synth@v1", store.display());
     let out = tmp.path().join("run");
     let out_s = out.to_str().unwrap();
@@ -92,11 +98,7 @@ fn train_rf_writes_a_run_and_prints_json() {
 
 #[test]
 fn train_bad_input_is_a_clear_error() {
-    let tmp = tempfile::tempdir().unwrap();
-    let store = tmp.path().join("store");
-    scensory_train::synthetic::Synthetic::default()
-        .write(&store)
-        .unwrap();
+    let (tmp, store) = synthetic_store();
     let out = tmp.path().join("run");
     let run = |dataset: &str| {
         scensory(&[
@@ -132,11 +134,7 @@ fn train_bad_input_is_a_clear_error() {
 
 #[test]
 fn train_refuses_a_device_this_build_lacks_before_writing_anything() {
-    let tmp = tempfile::tempdir().unwrap();
-    let store = tmp.path().join("store");
-    scensory_train::synthetic::Synthetic::default()
-        .write(&store)
-        .unwrap();
+    let (tmp, store) = synthetic_store();
     let dataset = format!("{}/synth@v1", store.display());
     let out = tmp.path().join("run");
     let run = |device: &str| {
@@ -175,11 +173,7 @@ fn train_refuses_a_device_this_build_lacks_before_writing_anything() {
 
 #[test]
 fn train_distance_prints_per_species_metrics() {
-    let tmp = tempfile::tempdir().unwrap();
-    let store = tmp.path().join("store");
-    scensory_train::synthetic::Synthetic::default()
-        .write(&store)
-        .unwrap();
+    let (tmp, store) = synthetic_store();
     let dataset = format!("{}/synth@v1", store.display());
     let out = tmp.path().join("run");
     let out_s = out.to_str().unwrap();
@@ -531,11 +525,7 @@ fn multi_array_runs_train_predict_and_refuse_a_dataset_without_them() {
 
 #[test]
 fn train_ablate_tabulates_the_drop_per_channel() {
-    let tmp = tempfile::tempdir().unwrap();
-    let store = tmp.path().join("store");
-    scensory_train::synthetic::Synthetic::default()
-        .write(&store)
-        .unwrap();
+    let (tmp, store) = synthetic_store();
     let out = tmp.path().join("ablate");
     let o = scensory(&[
         "train",
