@@ -10,7 +10,8 @@
 //! training seconds; validation is not timed on either side.
 //!
 //! Environment: `SCENSORY_BENCH_WINDOWS` (4096), `SCENSORY_BENCH_EPOCHS` (3),
-//! `SCENSORY_BENCH_THREADS`, `SCENSORY_BENCH_NO_REFERENCE=1` to skip PyTorch,
+//! `SCENSORY_BENCH_THREADS`, `SCENSORY_BENCH_MODELS` (`species,direction`; one of them to
+//! profile it alone), `SCENSORY_BENCH_NO_REFERENCE=1` to skip PyTorch,
 //! `SCENSORY_BENCH_DEVICE` (`cpu`, or `cuda` / `cuda:N` in a `--features cuda` build; the
 //! PyTorch side stays on the CPU, so only the burn rate means anything there), and
 //! `SCENSORY_TORCH_PYTHON`: the interpreter with torch (default `/usr/bin/python3`, where
@@ -122,7 +123,12 @@ fn burn_rate(model: &str, windows: usize, epochs: usize, compute: Compute) -> Ro
     }
 }
 
-fn torch_rates(windows: usize, epochs: usize, threads: usize) -> Result<Vec<Row>, String> {
+fn torch_rates(
+    windows: usize,
+    epochs: usize,
+    threads: usize,
+    models: &[String],
+) -> Result<Vec<Row>, String> {
     let python =
         std::env::var("SCENSORY_TORCH_PYTHON").unwrap_or_else(|_| "/usr/bin/python3".into());
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/train_reference.py");
@@ -131,6 +137,7 @@ fn torch_rates(windows: usize, epochs: usize, threads: usize) -> Result<Vec<Row>
         .args(["--windows", &windows.to_string()])
         .args(["--epochs", &epochs.to_string()])
         .args(["--threads", &threads.to_string()])
+        .args(["--models", &models.join(",")])
         // Debian's torch runs on OpenBLAS (libopenblas0-pthread); one BLAS thread inside each of
         // torch's own, so the two pools do not oversubscribe the cores.
         .env(
@@ -171,10 +178,21 @@ fn main() {
     let compute: Compute = std::env::var("SCENSORY_BENCH_DEVICE")
         .map_or(Ok(Compute::Cpu), |v| v.parse())
         .unwrap();
-    let ours = [
-        burn_rate("species", windows, epochs, compute),
-        burn_rate("direction", windows, epochs, compute),
-    ];
+    let models: Vec<String> = std::env::var("SCENSORY_BENCH_MODELS")
+        .unwrap_or_else(|_| "species,direction".into())
+        .split(',')
+        .map(|m| m.trim().to_string())
+        .collect();
+    if let Some(m) = models
+        .iter()
+        .find(|m| !["species", "direction"].contains(&m.as_str()))
+    {
+        panic!("SCENSORY_BENCH_MODELS: `{m}`: expected species and/or direction");
+    }
+    let ours: Vec<Row> = models
+        .iter()
+        .map(|m| burn_rate(m, windows, epochs, compute))
+        .collect();
     for r in &ours {
         println!(
             "{:<10} {:<22} {:>9.0} samples/s",
@@ -184,7 +202,7 @@ fn main() {
     if std::env::var_os("SCENSORY_BENCH_NO_REFERENCE").is_some() {
         return;
     }
-    match torch_rates(windows, epochs, threads) {
+    match torch_rates(windows, epochs, threads, &models) {
         Ok(theirs) => {
             for t in &theirs {
                 println!(

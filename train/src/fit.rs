@@ -27,6 +27,14 @@ use std::time::Instant;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
+/// Holds the process-wide backend RNG: seeding or drawing from it outside a [`fit`] (as tests
+/// do) takes this first, so it never shifts the draws of a fit on another thread.
+pub(crate) fn backend_rng() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 /// Loop settings; the defaults are the paper's single-array species recipe.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FitConfig {
@@ -291,9 +299,7 @@ struct Row {
 /// under the same lock as [`fit`]'s, so building it never shifts the draws of a fit running on
 /// another thread (the backend RNG is process-wide); the values themselves are overwritten.
 pub fn blank<M>(init: impl FnOnce(&Device) -> M, device: &Device) -> M {
-    let _guard = ONE_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner());
+    let _guard = backend_rng();
     init(device)
 }
 
@@ -311,9 +317,7 @@ fn train_loop<M: Module + 'static, O: Objective<M>>(
     device: &Device,
     mut on_epoch: impl FnMut(&Row),
 ) -> Result<(M, usize)> {
-    let _guard = ONE_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner());
+    let _guard = backend_rng();
     let plain = device.clone().without_autodiff();
     let ad = plain.clone().autodiff();
     plain.seed(seed);

@@ -9,12 +9,13 @@
 //! head, zero LSTM biases. Not here yet: the direction recipe's weighted sampler, bin-specific loss and
 //! gradient scaling (a later phase); trained through `fit` it gets the class-weighted loss.
 
+use super::attention::{SelfAttention, SelfAttentionConfig};
+use super::dropout::Dropout;
 use super::lstm::{BiLstmStack, BiLstmStackConfig};
 use super::{Classifier, kaiming_relu};
-use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::{
-    Dropout, DropoutConfig, GroupNorm, GroupNormConfig, Linear, LinearConfig, PositionalEncoding,
-    PositionalEncodingConfig, Relu,
+    GroupNorm, GroupNormConfig, Linear, LinearConfig, PositionalEncoding, PositionalEncodingConfig,
+    Relu,
 };
 use burn::prelude::*;
 
@@ -49,7 +50,7 @@ pub struct DirectionConfig {
 pub struct DirectionModel {
     lstm: BiLstmStack,
     encoding: PositionalEncoding,
-    attention: MultiHeadAttention,
+    attention: SelfAttention,
     fc1: Linear,
     norm: GroupNorm,
     fc2: Linear,
@@ -72,7 +73,7 @@ impl DirectionConfig {
             encoding: PositionalEncodingConfig::new(width)
                 .with_max_sequence_size(self.steps.max(1))
                 .init(device),
-            attention: MultiHeadAttentionConfig::new(width, self.heads)
+            attention: SelfAttentionConfig::new(width, self.heads)
                 .with_dropout(self.dropout)
                 .with_initializer(kaiming_relu())
                 .init(device),
@@ -84,7 +85,7 @@ impl DirectionConfig {
                 .with_initializer(kaiming_relu())
                 .init(device),
             relu: Relu::new(),
-            dropout: DropoutConfig::new(self.dropout).init(),
+            dropout: Dropout::new(self.dropout),
             steps: self.steps,
             channels: self.channels,
         }
@@ -96,7 +97,7 @@ impl DirectionModel {
     pub fn forward(&self, x: Tensor<3>) -> Tensor<2> {
         let x = self.lstm.forward(x);
         let x = self.dropout.forward(self.encoding.forward(x));
-        let x = self.attention.forward(MhaInput::self_attn(x)).context;
+        let x = self.attention.forward(x);
         let x: Tensor<2> = x.mean_dim(1).squeeze_dim(1);
         let x = self.relu.forward(self.norm.forward(self.fc1.forward(x)));
         self.fc2.forward(self.dropout.forward(x))

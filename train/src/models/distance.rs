@@ -14,12 +14,13 @@
 //! LSTM biases (the reference zeroes every bias; burn's `Linear` keeps its own bias initialiser). Not here: the
 //! per-species training (`distance`), which builds one of these per species.
 
+use super::attention::{SelfAttention, SelfAttentionConfig};
+use super::dropout::Dropout;
 use super::lstm::{BiLstmStack, BiLstmStackConfig};
 use super::{Regressor, kaiming_relu};
-use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::{
-    Dropout, DropoutConfig, GroupNorm, GroupNormConfig, Linear, LinearConfig, PositionalEncoding,
-    PositionalEncodingConfig, Relu,
+    GroupNorm, GroupNormConfig, Linear, LinearConfig, PositionalEncoding, PositionalEncodingConfig,
+    Relu,
 };
 use burn::prelude::*;
 
@@ -61,8 +62,8 @@ pub struct DistanceModel {
     input_dropout: Dropout,
     lstm: BiLstmStack,
     encoding: PositionalEncoding,
-    attention1: MultiHeadAttention,
-    attention2: MultiHeadAttention,
+    attention1: SelfAttention,
+    attention2: SelfAttention,
     pool1: Linear,
     pool2: Linear,
     shared1: Linear,
@@ -94,7 +95,7 @@ impl DistanceConfig {
             .with_dropout(self.dropout)
             .init(device);
         let attention = |heads: usize| {
-            MultiHeadAttentionConfig::new(width, heads)
+            SelfAttentionConfig::new(width, heads)
                 .with_dropout(self.dropout)
                 .with_initializer(kaiming_relu())
                 .init(device)
@@ -102,7 +103,7 @@ impl DistanceConfig {
         DistanceModel {
             project_in: linear(self.channels, 2 * self.channels),
             project_out: linear(2 * self.channels, self.channels),
-            input_dropout: DropoutConfig::new(self.input_dropout).init(),
+            input_dropout: Dropout::new(self.input_dropout),
             lstm,
             encoding: PositionalEncodingConfig::new(width)
                 .with_max_sequence_size(self.steps.max(1))
@@ -120,7 +121,7 @@ impl DistanceConfig {
             reg2: linear(h, h / 2),
             reg3: linear(h / 2, 1),
             relu: Relu::new(),
-            dropout: DropoutConfig::new(self.dropout).init(),
+            dropout: Dropout::new(self.dropout),
             steps: self.steps,
             channels: self.channels,
         }
@@ -136,11 +137,8 @@ impl DistanceModel {
             .lstm
             .forward(self.project_out.forward(self.input_dropout.forward(x)));
         let x = self.dropout.forward(self.encoding.forward(x));
-        let a1 = self.attention1.forward(MhaInput::self_attn(x)).context;
-        let a2 = self
-            .attention2
-            .forward(MhaInput::self_attn(a1.clone()))
-            .context;
+        let a1 = self.attention1.forward(x);
+        let a2 = self.attention2.forward(a1.clone());
         let x = a2 + a1;
         // Attention pooling: one score per step, softmax over time, weighted sum.
         let scores = self

@@ -15,9 +15,10 @@
 //! it has no temporal convolutions or attention past the denoising filter. A multi-array window
 //! is taken as one series of `arrays x channels` channels.
 
+use super::dropout::Dropout;
 use super::{Classifier, kaiming_relu};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
-use burn::nn::{Dropout, DropoutConfig, Initializer, Linear, LinearConfig, PaddingConfig1d, Relu};
+use burn::nn::{Initializer, Linear, LinearConfig, PaddingConfig1d, Relu};
 use burn::prelude::*;
 
 /// Kenyon cells per glomerulus.
@@ -81,7 +82,7 @@ impl DrosophilaConfig {
             kenyon: linear(self.glomeruli, EXPANSION * self.glomeruli),
             out: LinearConfig::new(EXPANSION * self.glomeruli, self.classes).init(device),
             relu: Relu::new(),
-            dropout: DropoutConfig::new(self.dropout).init(),
+            dropout: Dropout::new(self.dropout),
             steps: self.steps,
             channels: c,
         }

@@ -4,13 +4,14 @@
 //!
 //! Why not burn's `BiLstm`: it runs eight small matmuls per time step (one per gate for the
 //! input and for the hidden state) and writes each step's output into the full sequence tensor
-//! with `slice_assign`, whose backward copies the whole tensor again per step. Here the input
-//! projection of every step is one matmul (`[batch * steps, input] x [input, 4 hidden]`), each
-//! step adds one hidden matmul for all four gates, and the outputs are stacked once at the end.
+//! with `slice_assign`, whose backward copies the whole tensor again per step. Here each step
+//! runs one input and one hidden matmul for all four gates, the steps pass from layer to layer
+//! as separate tensors, and the last layer's are stacked once at the end.
 //! Initialisation follows the reference direction model: He-normal weights, zero biases.
 
+use super::dropout::Dropout;
 use super::kaiming_relu;
-use burn::nn::{Dropout, DropoutConfig, Initializer, Linear, LinearConfig};
+use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::{sigmoid, tanh};
 
@@ -53,40 +54,35 @@ impl LstmDirection {
         }
     }
 
-    /// `[steps, batch, input]` (time-major) -> `[steps, batch, hidden]`, run backwards in time
-    /// when `reverse`.
-    fn forward(&self, x: Tensor<3>, reverse: bool) -> Tensor<3> {
-        let [steps, batch, _] = x.dims();
-        let h4 = 4 * self.hidden;
-        let projected = self.input.forward(x);
-        let device = projected.device();
-        let mut h = Tensor::<2>::zeros([batch, self.hidden], &device);
-        let mut c = Tensor::<2>::zeros([batch, self.hidden], &device);
-        let mut outputs = Vec::with_capacity(steps);
-        let order: Vec<usize> = if reverse {
-            (0..steps).rev().collect()
-        } else {
-            (0..steps).collect()
+    /// The hidden states of every step (in time order) for the inputs of every step, run
+    /// backwards in time when `reverse`.
+    fn forward(&self, inputs: &[Tensor<2>], reverse: bool) -> Vec<Tensor<2>> {
+        let Some(first) = inputs.first() else {
+            return Vec::new();
         };
+        let [batch, _] = first.dims();
+        let device = first.device();
         let hd = self.hidden;
-        for t in order {
-            let gates: Tensor<2> = projected
-                .clone()
-                .slice(s![t..t + 1, .., ..])
-                .reshape([batch, h4])
-                + self.recurrent.forward(h);
+        let mut h = Tensor::<2>::zeros([batch, hd], &device);
+        let mut c = Tensor::<2>::zeros([batch, hd], &device);
+        let mut outputs = Vec::with_capacity(inputs.len());
+        let mut step = |x: &Tensor<2>| {
+            let gates = self.input.forward(x.clone()) + self.recurrent.forward(h.clone());
             let i = sigmoid(gates.clone().slice(s![.., 0..hd]));
             let f = sigmoid(gates.clone().slice(s![.., hd..2 * hd]));
             let g = tanh(gates.clone().slice(s![.., 2 * hd..3 * hd]));
             let o = sigmoid(gates.slice(s![.., 3 * hd..4 * hd]));
-            c = f * c + i * g;
+            c = f * c.clone() + i * g;
             h = o * tanh(c.clone());
             outputs.push(h.clone());
-        }
+        };
         if reverse {
+            inputs.iter().rev().for_each(&mut step);
             outputs.reverse();
+        } else {
+            inputs.iter().for_each(&mut step);
         }
-        Tensor::stack(outputs, 0)
+        outputs
     }
 }
 
@@ -118,24 +114,35 @@ impl BiLstmStackConfig {
             .collect();
         BiLstmStack {
             layers,
-            dropout: DropoutConfig::new(self.dropout).init(),
+            dropout: Dropout::new(self.dropout),
         }
     }
 }
 
 impl BiLstmStack {
     /// `[batch, steps, input]` -> `[batch, steps, 2 hidden]` (forward then reverse features).
+    ///
+    /// Between layers the steps stay separate tensors: the backward of every slice of one
+    /// sequence tensor writes a zeroed copy of the whole tensor, which per step per layer cost
+    /// more than the recurrence itself.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let mut x = x.swap_dims(0, 1);
+        let [_, steps, _] = x.dims();
+        let mut xs: Vec<Tensor<2>> = (0..steps)
+            .map(|t| x.clone().slice(s![.., t..t + 1, ..]).squeeze_dim(1))
+            .collect();
         for (i, layer) in self.layers.iter().enumerate() {
             if i > 0 {
-                x = self.dropout.forward(x);
+                xs = xs.into_iter().map(|x| self.dropout.forward(x)).collect();
             }
-            let f = layer.forward.forward(x.clone(), false);
-            let r = layer.reverse.forward(x, true);
-            x = Tensor::cat(vec![f, r], 2);
+            let f = layer.forward.forward(&xs, false);
+            let r = layer.reverse.forward(&xs, true);
+            xs = f
+                .into_iter()
+                .zip(r)
+                .map(|(f, r)| Tensor::cat(vec![f, r], 1))
+                .collect();
         }
-        x.swap_dims(0, 1)
+        Tensor::stack(xs, 1)
     }
 }
 
@@ -160,8 +167,11 @@ mod tests {
     use super::*;
     use burn::tensor::Distribution;
 
-    fn values(t: Tensor<3>) -> Vec<f32> {
-        t.into_data().try_to_vec::<f32>().unwrap_or_default()
+    fn values(steps: Vec<Tensor<2>>) -> Vec<f32> {
+        steps
+            .into_iter()
+            .flat_map(|t| t.into_data().try_to_vec::<f32>().unwrap_or_default())
+            .collect()
     }
 
     #[test]
@@ -176,8 +186,8 @@ mod tests {
             TensorData::new(vec![0.5f32, -0.5, 1.0, 2.0], [1, 4]),
             &device,
         ));
-        let x = Tensor::<3>::from_data(TensorData::new(vec![1.0f32], [1, 1, 1]), &device);
-        let h = values(d.forward(x, false));
+        let x = Tensor::<2>::from_data(TensorData::new(vec![1.0f32], [1, 1]), &device);
+        let h = values(d.forward(&[x], false));
         assert!((h[0] - 0.388_847).abs() < 1e-5, "{h:?}");
     }
 
@@ -187,14 +197,41 @@ mod tests {
         // with its outputs put back in time order.
         let device = Device::flex();
         let d = LstmDirection::new(3, 4, &device);
-        let x = Tensor::<3>::random([5, 2, 3], Distribution::Normal(0.0, 1.0), &device);
-        let flipped = x.clone().flip([0]);
-        let a = values(d.forward(x, true));
-        let b = values(d.forward(flipped, false).flip([0]));
+        let x: Vec<Tensor<2>> = (0..5)
+            .map(|_| Tensor::<2>::random([2, 3], Distribution::Normal(0.0, 1.0), &device))
+            .collect();
+        let flipped: Vec<Tensor<2>> = x.iter().rev().cloned().collect();
+        let a = values(d.forward(&x, true));
+        let mut b = d.forward(&flipped, false);
+        b.reverse();
+        let b = values(b);
         assert_eq!(a.len(), 5 * 2 * 4);
         for (p, q) in a.iter().zip(&b) {
             assert!((p - q).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn a_step_sees_the_past_forwards_and_the_future_backwards() {
+        // In one layer, changing the last step leaves the forward features of earlier steps
+        // alone and moves the reverse ones. (Past one layer both see everything.)
+        let device = Device::flex();
+        let lstm = BiLstmStackConfig::new(2, 3).init(&device);
+        let x = Tensor::<3>::random([1, 4, 2], Distribution::Normal(0.0, 1.0), &device);
+        let changed = x.clone().slice_assign(
+            s![.., 3..4, ..],
+            Tensor::<3>::from_data(TensorData::new(vec![5.0f32, -5.0], [1, 1, 2]), &device),
+        );
+        let (a, b) = (lstm.forward(x), lstm.forward(changed));
+        let part = |t: Tensor<3>, range: std::ops::Range<usize>| {
+            t.slice(s![.., 0..3, range])
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap_or_default()
+        };
+        assert_eq!(part(a.clone(), 0..3), part(b.clone(), 0..3));
+        let (ra, rb) = (part(a, 3..6), part(b, 3..6));
+        assert!(ra.iter().zip(&rb).any(|(p, q)| (p - q).abs() > 1e-4));
     }
 
     #[test]

@@ -3,8 +3,9 @@
 //! species head: 64 units, ReLU, dropout 0.3. Built with one output it is also the distance
 //! baseline ([`Regressor`]: the single output, trained with MSE).
 
+use super::dropout::Dropout;
 use super::{Classifier, Regressor, kaiming_relu};
-use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig, Relu};
+use burn::nn::{Linear, LinearConfig, Relu};
 use burn::prelude::*;
 
 /// [`Mlp`] settings.
@@ -46,7 +47,7 @@ impl MlpConfig {
             fc2: linear(self.hidden, self.hidden),
             out: LinearConfig::new(self.hidden, self.classes).init(device),
             relu: Relu::new(),
-            dropout: DropoutConfig::new(self.dropout).init(),
+            dropout: Dropout::new(self.dropout),
             input: self.input,
         }
     }

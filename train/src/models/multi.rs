@@ -16,13 +16,14 @@
 //!   max-pool 2; flatten, Linear -> 32), concatenated and fused by Linear-ReLU-Linear
 //!   (192 -> 64 -> 4). No dropout.
 
+use super::attention::{SelfAttention, SelfAttentionConfig};
+use super::dropout::Dropout;
 use super::{Classifier, kaiming_relu};
-use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::pool::{MaxPool1d, MaxPool1dConfig};
 use burn::nn::{
-    BatchNorm, BatchNormConfig, Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear,
-    LinearConfig, PaddingConfig1d, PositionalEncoding, PositionalEncodingConfig, Relu,
+    BatchNorm, BatchNormConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig,
+    PaddingConfig1d, PositionalEncoding, PositionalEncodingConfig, Relu,
 };
 use burn::prelude::*;
 
@@ -93,7 +94,7 @@ impl ArrayBlock {
             norm2: BatchNormConfig::new(output).init(device),
             downsample: (input != output).then(|| Conv1dConfig::new(input, output, 1).init(device)),
             relu: Relu::new(),
-            dropout: DropoutConfig::new(dropout).init(),
+            dropout: Dropout::new(dropout),
         }
     }
 
@@ -120,7 +121,7 @@ impl ArrayBlock {
 /// Self-attention over the array axis with dropout, a residual and LayerNorm.
 #[derive(Module, Debug)]
 pub struct ArrayAttention {
-    attention: MultiHeadAttention,
+    attention: SelfAttention,
     dropout: Dropout,
     norm: LayerNorm,
 }
@@ -128,20 +129,22 @@ pub struct ArrayAttention {
 impl ArrayAttention {
     fn new(width: usize, heads: usize, dropout: f64, device: &Device) -> Self {
         Self {
-            attention: MultiHeadAttentionConfig::new(width, heads)
+            // The initialiser of burn's attention, which this model used before.
+            attention: SelfAttentionConfig::new(width, heads)
                 .with_dropout(dropout)
+                .with_initializer(Initializer::KaimingUniform {
+                    gain: 1.0 / 3f64.sqrt(),
+                    fan_out_only: false,
+                })
                 .init(device),
-            dropout: DropoutConfig::new(dropout).init(),
+            dropout: Dropout::new(dropout),
             norm: LayerNormConfig::new(width).init(device),
         }
     }
 
     /// `[n, arrays, width]` -> the same shape.
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let a = self
-            .attention
-            .forward(MhaInput::self_attn(x.clone()))
-            .context;
+        let a = self.attention.forward(x.clone());
         self.norm.forward(x + self.dropout.forward(a))
     }
 }
@@ -182,7 +185,7 @@ impl MultiSpeciesConfig {
                 .with_initializer(kaiming_relu())
                 .init(device),
             relu: Relu::new(),
-            dropout: DropoutConfig::new(self.dropout).init(),
+            dropout: Dropout::new(self.dropout),
             steps: self.steps,
             arrays: self.arrays,
             channels: self.channels,

@@ -9,12 +9,13 @@
 //! output is cut to its first `L` steps, which makes the block causal. Initialisation follows the
 //! reference: He-normal convolutions and head, Xavier-normal attention projections.
 
+use super::attention::{SelfAttention, SelfAttentionConfig};
+use super::dropout::Dropout;
 use super::{Classifier, kaiming_relu};
-use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{
-    Dropout, DropoutConfig, GroupNorm, GroupNormConfig, Initializer, Linear, LinearConfig,
-    PaddingConfig1d, PositionalEncoding, PositionalEncodingConfig, Relu,
+    GroupNorm, GroupNormConfig, Linear, LinearConfig, PaddingConfig1d, PositionalEncoding,
+    PositionalEncodingConfig, Relu,
 };
 use burn::prelude::*;
 
@@ -87,7 +88,7 @@ impl TemporalBlock {
                     .init(device)
             }),
             relu: Relu::new(),
-            dropout: DropoutConfig::new(dropout).init(),
+            dropout: Dropout::new(dropout),
         }
     }
 
@@ -118,7 +119,7 @@ pub struct SpeciesModel {
     tcn2: TemporalBlock,
     encoding: PositionalEncoding,
     encoding_dropout: Dropout,
-    attention: MultiHeadAttention,
+    attention: SelfAttention,
     fc1: Linear,
     fc2: Linear,
     relu: Relu,
@@ -150,11 +151,8 @@ impl SpeciesConfig {
             encoding: PositionalEncodingConfig::new(self.hidden)
                 .with_max_sequence_size(self.steps.max(1))
                 .init(device),
-            encoding_dropout: DropoutConfig::new(self.encoding_dropout).init(),
-            attention: MultiHeadAttentionConfig::new(self.hidden, self.heads)
-                .with_dropout(0.0)
-                .with_initializer(Initializer::XavierNormal { gain: 1.0 })
-                .init(device),
+            encoding_dropout: Dropout::new(self.encoding_dropout),
+            attention: SelfAttentionConfig::new(self.hidden, self.heads).init(device),
             fc1: LinearConfig::new(self.hidden, self.hidden)
                 .with_initializer(kaiming_relu())
                 .init(device),
@@ -162,7 +160,7 @@ impl SpeciesConfig {
                 .with_initializer(kaiming_relu())
                 .init(device),
             relu: Relu::new(),
-            dropout: DropoutConfig::new(self.dropout).init(),
+            dropout: Dropout::new(self.dropout),
             steps: self.steps,
             channels: self.channels,
         }
@@ -177,7 +175,7 @@ impl SpeciesModel {
         let out2 = self.tcn2.forward(out1.clone());
         let x = (out1 + out2).swap_dims(1, 2);
         let x = self.encoding_dropout.forward(self.encoding.forward(x));
-        let x = self.attention.forward(MhaInput::self_attn(x)).context;
+        let x = self.attention.forward(x);
         let x: Tensor<2> = x.mean_dim(1).squeeze_dim(1);
         let x = self.dropout.forward(self.relu.forward(self.fc1.forward(x)));
         self.fc2.forward(x)
