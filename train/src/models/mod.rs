@@ -3,12 +3,13 @@
 //! ([`direction`]), the species-conditioned distance regressor ([`distance`]), the two
 //! multi-array models ([`multi`]), the static-feature MLP baseline ([`mlp`]) and the
 //! Drosophila-inspired denoise-aggregate-MLP baseline ([`drosophila`]); [`lstm`] is the
-//! stacked BiLSTM the recurrent ones share, [`attention`] and [`dropout`] the layers that stand
-//! in for burn's where those were slow. Every model takes its input flattened, `[batch,
+//! stacked BiLSTM the recurrent ones share, [`attention`], [`conv`] and [`dropout`] the layers
+//! that stand in for burn's where those were slow. Every model takes its input flattened, `[batch,
 //! values per window]`, and returns logits `[batch, classes]` ([`Classifier`]) or one value per
 //! row ([`Regressor`]), so one training loop serves them all. Not here: training (`fit`).
 
 pub mod attention;
+pub mod conv;
 pub mod direction;
 pub mod distance;
 pub mod dropout;

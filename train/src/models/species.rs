@@ -7,9 +7,11 @@
 //!
 //! Like the reference blocks, each convolution pads `(k - 1) * d` on both sides and the block
 //! output is cut to its first `L` steps, which makes the block causal. Initialisation follows the
-//! reference: He-normal convolutions and head, Xavier-normal attention projections.
+//! reference: He-normal convolutions and head, Xavier-normal attention projections. The blocks
+//! run time-major ([`super::conv`]), as the attention after them does.
 
 use super::attention::{SelfAttention, SelfAttentionConfig};
+use super::conv::{conv1d, group_norm};
 use super::dropout::Dropout;
 use super::{Classifier, kaiming_relu};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
@@ -58,6 +60,7 @@ pub struct TemporalBlock {
     downsample: Option<Conv1d>,
     relu: Relu,
     dropout: Dropout,
+    pad: usize,
 }
 
 impl TemporalBlock {
@@ -89,23 +92,24 @@ impl TemporalBlock {
             }),
             relu: Relu::new(),
             dropout: Dropout::new(dropout),
+            pad,
         }
     }
 
-    /// `[batch, channels, steps]` -> `[batch, output, steps]`.
+    /// `[batch, steps, channels]` -> `[batch, steps, output]`.
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let [_, _, steps] = x.dims();
-        let y = self.conv1.forward(x.clone());
+        let [_, steps, _] = x.dims();
+        let y = conv1d(&self.conv1, x.clone(), self.pad);
         let y = self
             .dropout
-            .forward(self.relu.forward(self.norm1.forward(y)));
-        let y = self.conv2.forward(y);
+            .forward(self.relu.forward(group_norm(&self.norm1, y)));
+        let y = conv1d(&self.conv2, y, self.pad);
         let y = self
             .dropout
-            .forward(self.relu.forward(self.norm2.forward(y)));
-        let y = y.slice(s![.., .., 0..steps]);
+            .forward(self.relu.forward(group_norm(&self.norm2, y)));
+        let y = y.slice(s![.., 0..steps, ..]);
         let residual = match &self.downsample {
-            Some(d) => d.forward(x),
+            Some(d) => conv1d(d, x, 0),
             None => x,
         };
         self.relu.forward(y + residual)
@@ -170,10 +174,9 @@ impl SpeciesConfig {
 impl SpeciesModel {
     /// `[batch, steps, channels]` -> logits `[batch, classes]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<2> {
-        let x = x.swap_dims(1, 2);
         let out1 = self.tcn1.forward(x);
         let out2 = self.tcn2.forward(out1.clone());
-        let x = (out1 + out2).swap_dims(1, 2);
+        let x = out1 + out2;
         let x = self.encoding_dropout.forward(self.encoding.forward(x));
         let x = self.attention.forward(x);
         let x: Tensor<2> = x.mean_dim(1).squeeze_dim(1);

@@ -1,0 +1,146 @@
+//! burn's `Conv1d` and `GroupNorm` layers applied to time-major sequences (`[batch, steps,
+//! channels]`), computed as one matmul over the whole batch.
+//!
+//! Why: on the `flex` backend a `Conv1d` runs one small matmul per batch element (an output
+//! of ~34 steps per call, too narrow for the matmul kernels to run at speed) and its input
+//! gradient goes through a transposed convolution; with the taps gathered into
+//! `[batch * steps, channels * kernel]` the forward and both gradients are single large
+//! matmuls, and the sequence never leaves the time-major layout the attention after it wants.
+//! The parameters stay burn's modules, so weights saved either way load into the other.
+
+use burn::nn::GroupNorm;
+use burn::nn::conv::Conv1d;
+use burn::prelude::*;
+
+/// `conv` (stride 1, one group) over `x` `[batch, steps, in]` zero-padded by `pad` steps on
+/// both ends: `[batch, steps + 2 pad - dilation (kernel - 1), out]`.
+pub fn conv1d(conv: &Conv1d, x: Tensor<3>, pad: usize) -> Tensor<3> {
+    let [batch, steps, channels] = x.dims();
+    let [out, _, kernel] = conv.weight.dims();
+    let dilation = conv.dilation;
+    let x = if pad > 0 {
+        let zeros = Tensor::<3>::zeros([batch, pad, channels], &x.device());
+        Tensor::cat(vec![zeros.clone(), x, zeros], 1)
+    } else {
+        x
+    };
+    let len = (steps + 2 * pad).saturating_sub(dilation * (kernel - 1));
+    // Tap j of output step t reads padded step t + j * dilation. The taps are stacked as
+    // `[.., kernel, channels]` (each tap one contiguous run of channels: a stack across the
+    // last axis copies value by value on flex), so the weights are reordered to match.
+    let taps: Vec<Tensor<3>> = (0..kernel)
+        .map(|j| {
+            x.clone()
+                .slice(s![.., j * dilation..j * dilation + len, ..])
+        })
+        .collect();
+    let cols = Tensor::stack::<4>(taps, 2).reshape([batch * len, kernel * channels]);
+    let weight = conv
+        .weight
+        .val()
+        .swap_dims(1, 2)
+        .reshape([out, kernel * channels])
+        .transpose();
+    let y = cols.matmul(weight);
+    let y = match &conv.bias {
+        Some(bias) => y + bias.val().unsqueeze_dim(0),
+        None => y,
+    };
+    y.reshape([batch, len, out])
+}
+
+/// `norm` over `x` `[batch, steps, channels]`.
+pub fn group_norm(norm: &GroupNorm, x: Tensor<3>) -> Tensor<3> {
+    if norm.num_groups != 1 {
+        return norm.forward(x.swap_dims(1, 2)).swap_dims(1, 2);
+    }
+    // One group: every value of a window shares one mean and variance, whatever the layout.
+    let [batch, steps, channels] = x.dims();
+    let flat = x.reshape([batch, steps * channels]);
+    let centred = flat.clone() - flat.mean_dim(1);
+    let var = centred.clone().square().mean_dim(1);
+    let y = (centred / var.add_scalar(norm.epsilon).sqrt()).reshape([batch, steps, channels]);
+    match (&norm.gamma, &norm.beta) {
+        (Some(gamma), Some(beta)) => {
+            y * gamma.val().reshape([1, 1, channels]) + beta.val().reshape([1, 1, channels])
+        }
+        _ => y,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::nn::conv::Conv1dConfig;
+    use burn::nn::{GroupNormConfig, PaddingConfig1d};
+    use burn::tensor::Distribution;
+
+    fn close(a: Tensor<3>, b: Tensor<3>) {
+        assert_eq!(a.dims(), b.dims());
+        let a = a.into_data().try_to_vec::<f32>().unwrap();
+        let b = b.into_data().try_to_vec::<f32>().unwrap();
+        for (p, q) in a.iter().zip(&b) {
+            assert!((p - q).abs() < 1e-4, "{p} vs {q}");
+        }
+    }
+
+    #[test]
+    fn matches_burns_conv1d_for_dilations_paddings_and_the_1x1() {
+        let device = Device::flex();
+        for (input, output, kernel, dilation, pad) in [
+            (9, 8, 5, 1, 4),
+            (8, 8, 5, 2, 8),
+            (9, 8, 1, 1, 0),
+            (3, 2, 3, 2, 0),
+        ] {
+            let conv = Conv1dConfig::new(input, output, kernel)
+                .with_dilation(dilation)
+                .with_padding(PaddingConfig1d::Explicit(pad, pad))
+                .init(&device);
+            let x = Tensor::<3>::random([3, 11, input], Distribution::Normal(0.0, 1.0), &device);
+            let theirs = conv.forward(x.clone().swap_dims(1, 2)).swap_dims(1, 2);
+            close(conv1d(&conv, x, pad), theirs);
+        }
+    }
+
+    #[test]
+    fn a_two_tap_kernel_by_hand() {
+        // One channel, weights [1, 10], bias 0.5, dilation 2, no padding: y_t = x_t + 10 x_{t+2}
+        // + 0.5, so x = [1, 2, 3, 4] gives [1 + 30 + 0.5, 2 + 40 + 0.5].
+        let device = Device::flex();
+        let mut conv = Conv1dConfig::new(1, 1, 2).with_dilation(2).init(&device);
+        conv.weight = burn::module::Param::from_tensor(Tensor::<3>::from_data(
+            TensorData::new(vec![1.0f32, 10.0], [1, 1, 2]),
+            &device,
+        ));
+        conv.bias = Some(burn::module::Param::from_tensor(Tensor::<1>::from_data(
+            TensorData::new(vec![0.5f32], [1]),
+            &device,
+        )));
+        let x = Tensor::<3>::from_data(
+            TensorData::new(vec![1.0f32, 2.0, 3.0, 4.0], [1, 4, 1]),
+            &device,
+        );
+        let y = conv1d(&conv, x, 0).into_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(y, vec![31.5, 42.5]);
+    }
+
+    #[test]
+    fn matches_burns_group_norm_with_one_group_and_several() {
+        let device = Device::flex();
+        for groups in [1, 2] {
+            let norm = GroupNormConfig::new(groups, 4).init(&device);
+            let norm = GroupNorm {
+                gamma: Some(burn::module::Param::from_tensor(Tensor::<1>::random(
+                    [4],
+                    Distribution::Normal(1.0, 0.5),
+                    &device,
+                ))),
+                ..norm
+            };
+            let x = Tensor::<3>::random([2, 7, 4], Distribution::Normal(3.0, 2.0), &device);
+            let theirs = norm.forward(x.clone().swap_dims(1, 2)).swap_dims(1, 2);
+            close(group_norm(&norm, x), theirs);
+        }
+    }
+}
