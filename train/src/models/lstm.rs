@@ -13,7 +13,7 @@ use super::dropout::Dropout;
 use super::kaiming_relu;
 use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::activation::{sigmoid, tanh};
+use burn::tensor::activation::sigmoid;
 
 /// [`BiLstmStack`] settings.
 #[derive(Config, Debug)]
@@ -66,12 +66,22 @@ impl LstmDirection {
         let mut h = Tensor::<2>::zeros([batch, hd], &device);
         let mut c = Tensor::<2>::zeros([batch, hd], &device);
         let mut outputs = Vec::with_capacity(inputs.len());
+        // One sigmoid for all four gates, the cell gate's pre-activation doubled first so that
+        // tanh(g) = 2 sigmoid(2 g) - 1 (see `tanh` below).
+        let mut scale = vec![1.0f32; 4 * hd];
+        scale[2 * hd..3 * hd].fill(2.0);
+        let scale = Tensor::<2>::from_data(TensorData::new(scale, [1, 4 * hd]), &device);
         let mut step = |x: &Tensor<2>| {
             let gates = self.input.forward(x.clone()) + self.recurrent.forward(h.clone());
-            let i = sigmoid(gates.clone().slice(s![.., 0..hd]));
-            let f = sigmoid(gates.clone().slice(s![.., hd..2 * hd]));
-            let g = tanh(gates.clone().slice(s![.., 2 * hd..3 * hd]));
-            let o = sigmoid(gates.slice(s![.., 3 * hd..4 * hd]));
+            let gates = sigmoid(gates * scale.clone());
+            let i = gates.clone().slice(s![.., 0..hd]);
+            let f = gates.clone().slice(s![.., hd..2 * hd]);
+            let g = gates
+                .clone()
+                .slice(s![.., 2 * hd..3 * hd])
+                .mul_scalar(2.0)
+                .sub_scalar(1.0);
+            let o = gates.slice(s![.., 3 * hd..4 * hd]);
             c = f * c.clone() + i * g;
             h = o * tanh(c.clone());
             outputs.push(h.clone());
@@ -84,6 +94,13 @@ impl LstmDirection {
         }
         outputs
     }
+}
+
+/// `tanh(x) = 2 sigmoid(2 x) - 1`. On flex, tanh (glibc's `tanhf`) costs about three sigmoids
+/// and its backward computes it again, where sigmoid's backward reuses the output: with burn's
+/// tanh the two per step took a quarter of the direction model's training time.
+fn tanh(x: Tensor<2>) -> Tensor<2> {
+    sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
 }
 
 /// One bidirectional layer.
@@ -232,6 +249,25 @@ mod tests {
         assert_eq!(part(a.clone(), 0..3), part(b.clone(), 0..3));
         let (ra, rb) = (part(a, 3..6), part(b, 3..6));
         assert!(ra.iter().zip(&rb).any(|(p, q)| (p - q).abs() > 1e-4));
+    }
+
+    #[test]
+    fn tanh_through_sigmoid_matches_tanh() {
+        let device = Device::flex();
+        let xs: Vec<f32> = (-200..=200).map(|i| i as f32 * 0.05).collect();
+        let t = tanh(Tensor::<2>::from_data(
+            TensorData::new(xs.clone(), [1, xs.len()]),
+            &device,
+        ));
+        let t = t.into_data().try_to_vec::<f32>().unwrap_or_default();
+        assert_eq!(t.len(), xs.len());
+        for (x, y) in xs.iter().zip(&t) {
+            assert!(
+                (x.tanh() - y).abs() < 1e-6,
+                "tanh({x}) = {} vs {y}",
+                x.tanh()
+            );
+        }
     }
 
     #[test]
