@@ -25,16 +25,17 @@ pub fn conv1d(conv: &Conv1d, x: Tensor<3>, pad: usize) -> Tensor<3> {
         x
     };
     let len = (steps + 2 * pad).saturating_sub(dilation * (kernel - 1));
-    // Tap j of output step t reads padded step t + j * dilation. The taps are stacked as
-    // `[.., kernel, channels]` (each tap one contiguous run of channels: a stack across the
-    // last axis copies value by value on flex), so the weights are reordered to match.
+    // Tap j of output step t reads padded step t + j * dilation. The taps are joined along the
+    // channels, `[.., kernel * channels]` with each tap one contiguous run (flex copies a join
+    // across a new last axis value by value, and `stack` copies each tap once more), so the
+    // weights are reordered to match.
     let taps: Vec<Tensor<3>> = (0..kernel)
         .map(|j| {
             x.clone()
                 .slice(s![.., j * dilation..j * dilation + len, ..])
         })
         .collect();
-    let cols = Tensor::stack::<4>(taps, 2).reshape([batch * len, kernel * channels]);
+    let cols = Tensor::cat(taps, 2).reshape([batch * len, kernel * channels]);
     let weight = conv
         .weight
         .val()

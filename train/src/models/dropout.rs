@@ -11,7 +11,7 @@
 use burn::module::{Flag, Param};
 use burn::prelude::*;
 use burn::tensor::Distribution;
-use rand::{RngCore, SeedableRng};
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// A dropout layer; build it with [`Dropout::new`].
@@ -60,21 +60,19 @@ fn stream_seed(device: &Device) -> u64 {
         .fold(0u64, |s, d| (s << 32) | u64::from(d.to_bits()))
 }
 
-/// `n` mask values: `1 / (1 - prob)` kept, `0` dropped, each kept with probability `1 - prob`.
+/// `n` mask values: `1 / (1 - prob)` kept, `0` dropped, each kept with probability `1 - prob`
+/// (`prob` in `(0, 1)`).
 fn mask(n: usize, prob: f64, seed: u64) -> Vec<f32> {
     let keep = 1.0 - prob;
-    // Kept when a uniform u32 falls below keep * 2^32 (u64, so keep = 1 needs no special case).
-    let threshold = (keep * 4_294_967_296.0) as u64;
+    // Kept when a uniform u32 falls below keep * 2^32. The draws are made in one block, then
+    // compared, which the compiler vectorises; one call per draw cost a third of the time.
+    let threshold = (keep * 4_294_967_296.0) as u32;
     let scale = (1.0 / keep) as f32;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    (0..n)
-        .map(|_| {
-            if u64::from(rng.next_u32()) < threshold {
-                scale
-            } else {
-                0.0
-            }
-        })
+    let mut draws = vec![0u32; n];
+    ChaCha8Rng::seed_from_u64(seed).fill(draws.as_mut_slice());
+    draws
+        .into_iter()
+        .map(|r| if r < threshold { scale } else { 0.0 })
         .collect()
 }
 
