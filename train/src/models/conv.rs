@@ -1,41 +1,41 @@
-//! burn's `Conv1d` and `GroupNorm` layers applied to time-major sequences (`[batch, steps,
-//! channels]`), computed as one matmul over the whole batch.
+//! burn's `Conv1d` and `GroupNorm` layers applied to step-major sequences (`[steps, batch,
+//! channels]`), each convolution computed as one matmul over the whole batch.
 //!
 //! Why: on the `flex` backend a `Conv1d` runs one small matmul per batch element (an output
 //! of ~34 steps per call, too narrow for the matmul kernels to run at speed) and its input
-//! gradient goes through a transposed convolution; with the taps gathered into
-//! `[batch * steps, channels * kernel]` the forward and both gradients are single large
-//! matmuls, and the sequence never leaves the time-major layout the attention after it wants.
-//! The parameters stay burn's modules, so weights saved either way load into the other.
+//! gradient goes through a transposed convolution. Here the taps are gathered into
+//! `[steps * batch, kernel * channels]`, so the forward and both gradients are single large
+//! matmuls; with the steps outermost every tap is a contiguous block of its input, which flex
+//! copies (and its backward writes) in one run. The parameters stay burn's modules, so weights
+//! saved either way load into the other.
 
 use burn::nn::GroupNorm;
 use burn::nn::conv::Conv1d;
 use burn::prelude::*;
 
-/// `conv` (stride 1, one group) over `x` `[batch, steps, in]` zero-padded by `pad` steps on
-/// both ends: `[batch, steps + 2 pad - dilation (kernel - 1), out]`.
+/// `conv` (stride 1, one group) over `x` `[steps, batch, in]` zero-padded by `pad` steps on
+/// both ends: `[steps + 2 pad - dilation (kernel - 1), batch, out]`.
 pub fn conv1d(conv: &Conv1d, x: Tensor<3>, pad: usize) -> Tensor<3> {
-    let [batch, steps, channels] = x.dims();
+    let [steps, batch, channels] = x.dims();
     let [out, _, kernel] = conv.weight.dims();
     let dilation = conv.dilation;
     let x = if pad > 0 {
-        let zeros = Tensor::<3>::zeros([batch, pad, channels], &x.device());
-        Tensor::cat(vec![zeros.clone(), x, zeros], 1)
+        let zeros = Tensor::<3>::zeros([pad, batch, channels], &x.device());
+        Tensor::cat(vec![zeros.clone(), x, zeros], 0)
     } else {
         x
     };
     let len = (steps + 2 * pad).saturating_sub(dilation * (kernel - 1));
     // Tap j of output step t reads padded step t + j * dilation. The taps are joined along the
-    // channels, `[.., kernel * channels]` with each tap one contiguous run (flex copies a join
-    // across a new last axis value by value, and `stack` copies each tap once more), so the
-    // weights are reordered to match.
+    // channels, `[.., kernel * channels]` (flex copies a join across a new last axis value by
+    // value), so the weights are reordered to match.
     let taps: Vec<Tensor<3>> = (0..kernel)
         .map(|j| {
             x.clone()
-                .slice(s![.., j * dilation..j * dilation + len, ..])
+                .slice(s![j * dilation..j * dilation + len, .., ..])
         })
         .collect();
-    let cols = Tensor::cat(taps, 2).reshape([batch * len, kernel * channels]);
+    let cols = Tensor::cat(taps, 2).reshape([len * batch, kernel * channels]);
     let weight = conv
         .weight
         .val()
@@ -47,20 +47,20 @@ pub fn conv1d(conv: &Conv1d, x: Tensor<3>, pad: usize) -> Tensor<3> {
         Some(bias) => y + bias.val().unsqueeze_dim(0),
         None => y,
     };
-    y.reshape([batch, len, out])
+    y.reshape([len, batch, out])
 }
 
-/// `norm` over `x` `[batch, steps, channels]`.
+/// `norm` over `x` `[steps, batch, channels]`.
 pub fn group_norm(norm: &GroupNorm, x: Tensor<3>) -> Tensor<3> {
     if norm.num_groups != 1 {
-        return norm.forward(x.swap_dims(1, 2)).swap_dims(1, 2);
+        return norm.forward(x.permute([1, 2, 0])).permute([2, 0, 1]);
     }
-    // One group: every value of a window shares one mean and variance, whatever the layout.
-    let [batch, steps, channels] = x.dims();
-    let flat = x.reshape([batch, steps * channels]);
-    let centred = flat.clone() - flat.mean_dim(1);
-    let var = centred.clone().square().mean_dim(1);
-    let y = (centred / var.add_scalar(norm.epsilon).sqrt()).reshape([batch, steps, channels]);
+    // One group: all the values of a window share one mean and variance (means over the
+    // channels, then over the steps: equal counts, so the mean of the means is the mean).
+    let [_, _, channels] = x.dims();
+    let centred = x.clone() - x.mean_dim(2).mean_dim(0);
+    let var = centred.clone().square().mean_dim(2).mean_dim(0);
+    let y = centred / var.add_scalar(norm.epsilon).sqrt();
     match (&norm.gamma, &norm.beta) {
         (Some(gamma), Some(beta)) => {
             y * gamma.val().reshape([1, 1, channels]) + beta.val().reshape([1, 1, channels])
@@ -98,8 +98,10 @@ mod tests {
                 .with_dilation(dilation)
                 .with_padding(PaddingConfig1d::Explicit(pad, pad))
                 .init(&device);
-            let x = Tensor::<3>::random([3, 11, input], Distribution::Normal(0.0, 1.0), &device);
-            let theirs = conv.forward(x.clone().swap_dims(1, 2)).swap_dims(1, 2);
+            let x = Tensor::<3>::random([11, 3, input], Distribution::Normal(0.0, 1.0), &device);
+            let theirs = conv
+                .forward(x.clone().permute([1, 2, 0]))
+                .permute([2, 0, 1]);
             close(conv1d(&conv, x, pad), theirs);
         }
     }
@@ -119,7 +121,7 @@ mod tests {
             &device,
         )));
         let x = Tensor::<3>::from_data(
-            TensorData::new(vec![1.0f32, 2.0, 3.0, 4.0], [1, 4, 1]),
+            TensorData::new(vec![1.0f32, 2.0, 3.0, 4.0], [4, 1, 1]),
             &device,
         );
         let y = conv1d(&conv, x, 0).into_data().try_to_vec::<f32>().unwrap();
@@ -139,8 +141,10 @@ mod tests {
                 ))),
                 ..norm
             };
-            let x = Tensor::<3>::random([2, 7, 4], Distribution::Normal(3.0, 2.0), &device);
-            let theirs = norm.forward(x.clone().swap_dims(1, 2)).swap_dims(1, 2);
+            let x = Tensor::<3>::random([7, 2, 4], Distribution::Normal(3.0, 2.0), &device);
+            let theirs = norm
+                .forward(x.clone().permute([1, 2, 0]))
+                .permute([2, 0, 1]);
             close(group_norm(&norm, x), theirs);
         }
     }

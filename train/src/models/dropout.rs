@@ -64,16 +64,21 @@ fn stream_seed(device: &Device) -> u64 {
 /// (`prob` in `(0, 1)`).
 fn mask(n: usize, prob: f64, seed: u64) -> Vec<f32> {
     let keep = 1.0 - prob;
-    // Kept when a uniform u32 falls below keep * 2^32. The draws are made in one block, then
-    // compared, which the compiler vectorises; one call per draw cost a third of the time.
+    // Kept when a uniform u32 falls below keep * 2^32. The draws are made a block at a time
+    // into a buffer that stays in cache, then compared, which the compiler vectorises.
     let threshold = (keep * 4_294_967_296.0) as u32;
     let scale = (1.0 / keep) as f32;
-    let mut draws = vec![0u32; n];
-    ChaCha8Rng::seed_from_u64(seed).fill(draws.as_mut_slice());
-    draws
-        .into_iter()
-        .map(|r| if r < threshold { scale } else { 0.0 })
-        .collect()
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = vec![0.0f32; n];
+    let mut draws = [0u32; 256];
+    for chunk in out.chunks_mut(draws.len()) {
+        let draws = &mut draws[..chunk.len()];
+        rng.fill(&mut *draws);
+        for (o, r) in chunk.iter_mut().zip(draws.iter()) {
+            *o = if *r < threshold { scale } else { 0.0 };
+        }
+    }
+    out
 }
 
 #[cfg(test)]

@@ -8,7 +8,7 @@
 //! Like the reference blocks, each convolution pads `(k - 1) * d` on both sides and the block
 //! output is cut to its first `L` steps, which makes the block causal. Initialisation follows the
 //! reference: He-normal convolutions and head, Xavier-normal attention projections. The blocks
-//! run time-major ([`super::conv`]), as the attention after them does.
+//! run step-major ([`super::conv`]).
 
 use super::attention::{SelfAttention, SelfAttentionConfig};
 use super::conv::{conv1d, group_norm};
@@ -96,9 +96,9 @@ impl TemporalBlock {
         }
     }
 
-    /// `[batch, steps, channels]` -> `[batch, steps, output]`.
+    /// `[steps, batch, channels]` -> `[steps, batch, output]`.
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let [_, steps, _] = x.dims();
+        let [steps, _, _] = x.dims();
         let y = conv1d(&self.conv1, x.clone(), self.pad);
         let y = self
             .dropout
@@ -107,7 +107,7 @@ impl TemporalBlock {
         let y = self
             .dropout
             .forward(self.relu.forward(group_norm(&self.norm2, y)));
-        let y = y.slice(s![.., 0..steps, ..]);
+        let y = y.slice(s![0..steps, .., ..]);
         let residual = match &self.downsample {
             Some(d) => conv1d(d, x, 0),
             None => x,
@@ -174,9 +174,9 @@ impl SpeciesConfig {
 impl SpeciesModel {
     /// `[batch, steps, channels]` -> logits `[batch, classes]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<2> {
-        let out1 = self.tcn1.forward(x);
+        let out1 = self.tcn1.forward(x.swap_dims(0, 1));
         let out2 = self.tcn2.forward(out1.clone());
-        let x = out1 + out2;
+        let x = (out1 + out2).swap_dims(0, 1);
         let x = self.encoding_dropout.forward(self.encoding.forward(x));
         let x = self.attention.forward(x);
         let x: Tensor<2> = x.mean_dim(1).squeeze_dim(1);
