@@ -141,11 +141,7 @@ pub fn report(a: &Ablation) -> String {
         out,
         "Test scores (%, mean ± sample std over seeds {}). All channels: accuracy {}, macro F1 {}. \
          Drop = all channels minus without the channel (positive: the channel helped).\n",
-        a.seeds
-            .iter()
-            .map(u64::to_string)
-            .collect::<Vec<_>>()
-            .join(", "),
+        run::seed_list(&a.seeds),
         a.accuracy,
         a.macro_f1
     );

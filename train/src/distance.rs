@@ -357,18 +357,8 @@ pub fn report(record: &RunRecord, metrics: &DistanceMetrics) -> String {
     );
     let _ = writeln!(
         out,
-        "Dataset `{}` (manifest BLAKE3 `{}`); windows train/validation/test {}/{}/{}; {} test trial(s); seeds {}. One regressor per species and seed, scored on that species' test windows.\n",
-        record.manifest_id,
-        record.manifest_blake3,
-        record.windows[0],
-        record.windows[1],
-        record.windows[2],
-        record.test_trials.len(),
-        c.seeds
-            .iter()
-            .map(u64::to_string)
-            .collect::<Vec<_>>()
-            .join(", ")
+        "{}. One regressor per species and seed, scored on that species' test windows.\n",
+        record.dataset_line()
     );
     let _ = writeln!(
         out,

@@ -262,7 +262,31 @@ pub struct RunRecord {
     pub test_trials: Vec<String>,
 }
 
+/// Seeds as a report lists them: `860, 6265`.
+pub(crate) fn seed_list(seeds: &[u64]) -> String {
+    seeds
+        .iter()
+        .map(u64::to_string)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 impl RunRecord {
+    /// The report line naming the dataset, its manifest hash, the window counts, the test
+    /// trials and the seeds (without the closing full stop).
+    pub(crate) fn dataset_line(&self) -> String {
+        format!(
+            "Dataset `{}` (manifest BLAKE3 `{}`); windows train/validation/test {}/{}/{}; {} test trial(s); seeds {}",
+            self.manifest_id,
+            self.manifest_blake3,
+            self.windows[0],
+            self.windows[1],
+            self.windows[2],
+            self.test_trials.len(),
+            seed_list(&self.config.seeds)
+        )
+    }
+
     /// The record of a run of `config` on `data` (whose manifest hashes to `manifest_blake3`),
     /// scored on the test windows `test`.
     pub(crate) fn new(
@@ -777,21 +801,7 @@ pub fn report(record: &RunRecord, metrics: &RunMetrics) -> String {
         task,
         record.manifest_id
     );
-    let _ = writeln!(
-        out,
-        "Dataset `{}` (manifest BLAKE3 `{}`); windows train/validation/test {}/{}/{}; {} test trial(s); seeds {}.\n",
-        record.manifest_id,
-        record.manifest_blake3,
-        record.windows[0],
-        record.windows[1],
-        record.windows[2],
-        record.test_trials.len(),
-        c.seeds
-            .iter()
-            .map(u64::to_string)
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
+    let _ = writeln!(out, "{}.\n", record.dataset_line());
     let _ = writeln!(
         out,
         "## Test results (%, mean ± sample std over {} seed(s))\n",
