@@ -6,8 +6,8 @@
 //! Linear-GroupNorm-ReLU-Dropout-Linear head (128 -> 64 -> 4).
 //!
 //! Initialisation as in the reference: He-normal weights for the LSTMs, the attention and the
-//! head, zero LSTM biases. Not here yet: the direction recipe's weighted sampler, bin-specific loss and
-//! gradient scaling (a later phase); trained through `fit` it gets the class-weighted loss.
+//! head, zero LSTM biases. Not here: the direction recipe that trains it (weighted sampler,
+//! bin-specific loss, gradient scaling; `crate::recipe`).
 
 use super::attention::{SelfAttention, SelfAttentionConfig};
 use super::dropout::Dropout;
