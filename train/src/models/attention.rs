@@ -103,14 +103,14 @@ mod tests {
             .forward(x.clone())
             .into_data()
             .try_to_vec::<f32>()
-            .unwrap();
+            .unwrap_or_default();
         let b = theirs
             .forward(MhaInput::self_attn(x))
             .context
             .into_data()
             .try_to_vec::<f32>()
-            .unwrap();
-        assert_eq!(a.len(), 3 * 7 * 16);
+            .unwrap_or_default();
+        assert_eq!((a.len(), b.len()), (3 * 7 * 16, 3 * 7 * 16));
         for (p, q) in a.iter().zip(&b) {
             assert!((p - q).abs() < 1e-5, "{p} vs {q}");
         }
@@ -136,7 +136,11 @@ mod tests {
             heads: 1,
         };
         let x = Tensor::<3>::from_data(TensorData::new(vec![0.0f32, 1.0], [1, 2, 1]), &device);
-        let y = layer.forward(x).into_data().try_to_vec::<f32>().unwrap();
+        let y = layer
+            .forward(x)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
         assert!((y[0] - 0.5).abs() < 1e-6, "{y:?}");
         assert!((y[1] - 0.731_059).abs() < 1e-5, "{y:?}");
     }

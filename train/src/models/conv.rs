@@ -78,8 +78,9 @@ mod tests {
 
     fn close(a: Tensor<3>, b: Tensor<3>) {
         assert_eq!(a.dims(), b.dims());
-        let a = a.into_data().try_to_vec::<f32>().unwrap();
-        let b = b.into_data().try_to_vec::<f32>().unwrap();
+        let a = a.into_data().try_to_vec::<f32>().unwrap_or_default();
+        let b = b.into_data().try_to_vec::<f32>().unwrap_or_default();
+        assert!(!a.is_empty() && a.len() == b.len());
         for (p, q) in a.iter().zip(&b) {
             assert!((p - q).abs() < 1e-4, "{p} vs {q}");
         }
@@ -124,7 +125,10 @@ mod tests {
             TensorData::new(vec![1.0f32, 2.0, 3.0, 4.0], [4, 1, 1]),
             &device,
         );
-        let y = conv1d(&conv, x, 0).into_data().try_to_vec::<f32>().unwrap();
+        let y = conv1d(&conv, x, 0)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
         assert_eq!(y, vec![31.5, 42.5]);
     }
 

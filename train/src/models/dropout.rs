@@ -96,6 +96,10 @@ mod tests {
         assert_ne!(m, mask(100_000, 0.4, 8));
     }
 
+    fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap_or_default()
+    }
+
     #[test]
     fn training_drops_and_scales_evaluation_passes_through() {
         let _rng = crate::fit::backend_rng();
@@ -103,11 +107,8 @@ mod tests {
         device.seed(3);
         let x = Tensor::<2>::ones([50, 40], &device);
         let layer = Dropout::new(0.5);
-        let y = layer
-            .forward(x.clone())
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
+        let y = values(layer.forward(x.clone()));
+        assert_eq!(y.len(), 2000);
         assert!(y.iter().all(|v| *v == 0.0 || (*v - 2.0).abs() < 1e-6));
         let zeros = y.iter().filter(|v| **v == 0.0).count();
         assert!((800..1200).contains(&zeros), "{zeros} of 2000 dropped");
@@ -115,31 +116,16 @@ mod tests {
         // The same backend seed gives the same mask; validation mode and plain devices pass
         // the input through unchanged.
         device.seed(3);
-        let again = layer
-            .forward(x.clone())
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
-        assert_eq!(y, again);
-        let valid = layer
-            .valid()
-            .forward(Tensor::<2>::ones([50, 40], &Device::flex()));
-        assert!(
-            valid
-                .into_data()
-                .try_to_vec::<f32>()
-                .unwrap()
-                .iter()
-                .all(|v| *v == 1.0)
+        assert_eq!(y, values(layer.forward(x.clone())));
+        let ones = vec![1.0f32; 2000];
+        let valid = layer.valid();
+        assert_eq!(
+            values(valid.forward(Tensor::<2>::ones([50, 40], &Device::flex()))),
+            ones
         );
-        let plain = layer.forward(Tensor::<2>::ones([5, 4], &Device::flex()));
-        assert!(
-            plain
-                .into_data()
-                .try_to_vec::<f32>()
-                .unwrap()
-                .iter()
-                .all(|v| *v == 1.0)
+        assert_eq!(
+            values(layer.forward(Tensor::<2>::ones([50, 40], &Device::flex()))),
+            ones
         );
     }
 
@@ -150,14 +136,12 @@ mod tests {
         device.seed(11);
         let x = Tensor::<1>::ones([64], &device).require_grad();
         let y = Dropout::new(0.25).forward(x.clone());
-        let out = y.clone().into_data().try_to_vec::<f32>().unwrap();
+        let out = values(y.clone());
+        assert_eq!(out.len(), 64);
         let grads = y.sum().backward();
-        let g = x
-            .grad(&grads)
-            .unwrap()
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
-        assert_eq!(g, out, "d(x * mask)/dx = mask");
+        let Some(g) = x.grad(&grads) else {
+            panic!("x has no gradient");
+        };
+        assert_eq!(values(g), out, "d(x * mask)/dx = mask");
     }
 }
