@@ -9,23 +9,31 @@
 //! copies (and its backward writes) in one run. The parameters stay burn's modules, so weights
 //! saved either way load into the other.
 
-use burn::nn::GroupNorm;
 use burn::nn::conv::Conv1d;
+use burn::nn::{GroupNorm, PaddingConfig1d};
 use burn::prelude::*;
 
-/// `conv` (stride 1, one group) over `x` `[steps, batch, in]` zero-padded by `pad` steps on
-/// both ends: `[steps + 2 pad - dilation (kernel - 1), batch, out]`.
-pub fn conv1d(conv: &Conv1d, x: Tensor<3>, pad: usize) -> Tensor<3> {
+/// `conv` (stride 1, one group, zero-padded as its `padding` says) over `x` `[steps, batch,
+/// in]`: `[steps + padding - dilation (kernel - 1), batch, out]`.
+pub fn conv1d(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
     let [steps, batch, channels] = x.dims();
     let [out, _, kernel] = conv.weight.dims();
     let dilation = conv.dilation;
-    let x = if pad > 0 {
-        let zeros = Tensor::<3>::zeros([pad, batch, channels], &x.device());
-        Tensor::cat(vec![zeros.clone(), x, zeros], 0)
-    } else {
-        x
+    let span = dilation * (kernel - 1);
+    let (left, right) = match conv.padding {
+        PaddingConfig1d::Valid => (0, 0),
+        PaddingConfig1d::Same => (span / 2, span - span / 2),
+        PaddingConfig1d::Explicit(left, right) => (left, right),
     };
-    let len = (steps + 2 * pad).saturating_sub(dilation * (kernel - 1));
+    let device = x.device();
+    let zeros = |n| Tensor::<3>::zeros([n, batch, channels], &device);
+    let x = match (left, right) {
+        (0, 0) => x,
+        (0, r) => Tensor::cat(vec![x, zeros(r)], 0),
+        (l, 0) => Tensor::cat(vec![zeros(l), x], 0),
+        (l, r) => Tensor::cat(vec![zeros(l), x, zeros(r)], 0),
+    };
+    let len = (steps + left + right).saturating_sub(span);
     // Tap j of output step t reads padded step t + j * dilation. The taps are joined along the
     // channels, `[.., kernel * channels]` (flex copies a join across a new last axis value by
     // value), so the weights are reordered to match.
@@ -103,7 +111,7 @@ mod tests {
             let theirs = conv
                 .forward(x.clone().permute([1, 2, 0]))
                 .permute([2, 0, 1]);
-            close(conv1d(&conv, x, pad), theirs);
+            close(conv1d(&conv, x), theirs);
         }
     }
 
@@ -125,7 +133,7 @@ mod tests {
             TensorData::new(vec![1.0f32, 2.0, 3.0, 4.0], [4, 1, 1]),
             &device,
         );
-        let y = conv1d(&conv, x, 0)
+        let y = conv1d(&conv, x)
             .into_data()
             .try_to_vec::<f32>()
             .unwrap_or_default();

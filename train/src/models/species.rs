@@ -60,7 +60,6 @@ pub struct TemporalBlock {
     downsample: Option<Conv1d>,
     relu: Relu,
     dropout: Dropout,
-    pad: usize,
 }
 
 impl TemporalBlock {
@@ -92,24 +91,23 @@ impl TemporalBlock {
             }),
             relu: Relu::new(),
             dropout: Dropout::new(dropout),
-            pad,
         }
     }
 
     /// `[steps, batch, channels]` -> `[steps, batch, output]`.
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let [steps, _, _] = x.dims();
-        let y = conv1d(&self.conv1, x.clone(), self.pad);
+        let y = conv1d(&self.conv1, x.clone());
         let y = self
             .dropout
             .forward(self.relu.forward(group_norm(&self.norm1, y)));
-        let y = conv1d(&self.conv2, y, self.pad);
+        let y = conv1d(&self.conv2, y);
         let y = self
             .dropout
             .forward(self.relu.forward(group_norm(&self.norm2, y)));
         let y = y.slice(s![0..steps, .., ..]);
         let residual = match &self.downsample {
-            Some(d) => conv1d(d, x, 0),
+            Some(d) => conv1d(d, x),
             None => x,
         };
         self.relu.forward(y + residual)
