@@ -45,6 +45,10 @@ pub struct EmissionConfig {
     pub kappa: Option<f64>,
     /// Per-plate Dirichlet concentration around the species mean.
     pub kappa_plate: f64,
+    /// Scale on the species' differences from one another (log-ratio geometry, see
+    /// `Species::contrasted`); 1 is `sim-physics.md`'s table, whose differences the sensors'
+    /// broad, saturating responses all but erase.
+    pub contrast: f64,
     /// Range of the shared ethanol/acetaldehyde fraction `phi`.
     pub phi: [f64; 2],
     /// Headspace released when the lid opens, as seconds of steady emission.
@@ -134,8 +138,14 @@ impl Default for EmissionConfig {
             scale_ug_min: 12.0,
             sigma_e: 0.6,
             kappa: None,
-            kappa_plate: 400.0,
-            phi: [0.3, 0.6],
+            // Calibrated (sim-physics.md section 7, species knobs): with the section 3.2 table,
+            // phi 0.3-0.6 and a 0.25 sensitivity spread, a gradient-boosting reference on
+            // channel/sum ratios reached 36 % on one array's windows, against a 60-80 % target;
+            // these four values give 65 % with the table's confusion structure kept. The
+            // measurement is in the README.
+            kappa_plate: 1000.0,
+            contrast: 3.0,
+            phi: [0.1, 0.2],
             burst_equiv_s: 60.0,
             burst_tau_s: [5.0, 20.0],
         }
@@ -161,7 +171,7 @@ impl Default for SensorConfig {
             mox_k_scale: 8_000.0,
             mox_output_gain: 3.0,
             mox_white_mv: None,
-            sensitivity_spread: 0.25,
+            sensitivity_spread: 0.1,
             drift_day: 0.03,
             column_offset_m: 0.03,
             shadow: None,
@@ -236,6 +246,7 @@ impl SimConfig {
             range("sim.emission.kappa", k, 1.0, 1e6)?;
         }
         range("sim.emission.kappa_plate", e.kappa_plate, 1.0, 1e6)?;
+        range("sim.emission.contrast", e.contrast, 0.0, 10.0)?;
         pair("sim.emission.phi", e.phi, 0.0, 0.95)?;
         range("sim.emission.burst_equiv_s", e.burst_equiv_s, 0.0, 3600.0)?;
         pair("sim.emission.burst_tau_s", e.burst_tau_s, 0.1, 600.0)?;

@@ -92,6 +92,24 @@ impl Species {
     }
 }
 
+impl Species {
+    /// The mean mixture with its differences from the other species scaled by `contrast`, in
+    /// log-ratio (Aitchison) geometry: `log v' = log g + contrast * (log v - log g)`, `g` the
+    /// classes' geometric means over the five species, renormalised. 1 is the table itself; the
+    /// order of the species' distances, hence the confusion structure, is kept, and every
+    /// fraction stays positive.
+    pub fn contrasted(&self, contrast: f64) -> [f64; K] {
+        let log_g: [f64; K] = std::array::from_fn(|k| {
+            SPECIES.iter().map(|s| libm::log(s.mixture[k])).sum::<f64>() / SPECIES.len() as f64
+        });
+        let v: [f64; K] = std::array::from_fn(|k| {
+            libm::exp(log_g[k] + contrast * (libm::log(self.mixture[k]) - log_g[k]))
+        });
+        let total: f64 = v.iter().sum();
+        v.map(|x| x / total)
+    }
+}
+
 /// L1 distance between two mixtures.
 pub fn l1(a: &[f64; K], b: &[f64; K]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum()
@@ -121,6 +139,28 @@ mod tests {
         assert!((l1(&p5, &x) - 0.10).abs() < 1e-9);
         assert!((l1(&pt, &x) - 0.16).abs() < 1e-9);
         assert!(l1(&pt, &p5) < l1(&pt, &b) && l1(&pt, &p5) < l1(&p5, &b));
+    }
+
+    #[test]
+    fn contrast_scales_log_ratio_differences_and_one_is_the_table() {
+        for s in &SPECIES {
+            let same = s.contrasted(1.0);
+            assert!(
+                same.iter()
+                    .zip(&s.mixture)
+                    .all(|(a, b)| (a - b).abs() < 1e-12)
+            );
+        }
+        let (p5, pt) = (&SPECIES[2], &SPECIES[1]);
+        let lr = |v: &[f64; K]| libm::log(v[ALC] / v[ARO]);
+        let (a1, b1) = (p5.contrasted(1.0), pt.contrasted(1.0));
+        let (a2, b2) = (p5.contrasted(2.0), pt.contrasted(2.0));
+        // Any log-ratio between two species doubles at contrast 2.
+        assert!(((lr(&a2) - lr(&b2)) - 2.0 * (lr(&a1) - lr(&b1))).abs() < 1e-9);
+        assert!(l1(&a2, &b2) > l1(&a1, &b1));
+        let flat = p5.contrasted(0.0);
+        assert!((flat.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        assert!(l1(&flat, &pt.contrasted(0.0)) < 1e-12);
     }
 
     #[test]

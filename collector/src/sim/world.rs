@@ -439,7 +439,7 @@ impl World {
         self.carrier = carrier;
         let e = &self.config.emission;
         let mut plate = Stream::new(self.seed, &[stream::PLATE, hash_name(sample_id)]);
-        let v_plate = plate.dirichlet(&sp.mixture, e.kappa_plate);
+        let v_plate = plate.dirichlet(&sp.contrasted(e.contrast), e.kappa_plate);
         let age = plate.between(0.6, 1.4);
         // Keyed by the trial id, not by how many trials ran before: a resumed campaign draws the
         // same culture for the same trial.
