@@ -1,10 +1,10 @@
 //! Physics sanity of the simulated testbed, each as a measurement on the twin of the example
-//! rig: fan decay, return to baseline, distance, board shadowing, mixture overlap, and the
-//! shortcut field evaluation against the exact one.
+//! rig: fan decay, return to baseline, distance, board shadowing, mixture overlap, species
+//! patterns on the MOx channels, and the shortcut field evaluation against the exact one.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
 use scensory_arm::Rig;
-use scensory_collector::sim::species::{K, l1};
+use scensory_collector::sim::species::{K, SPECIES, l1};
 use scensory_collector::sim::{ProbePoint, ProbeScript, SimConfig, World};
 use scensory_labeling::Timestamp;
 
@@ -252,4 +252,86 @@ fn merging_old_puffs_barely_moves_the_output() {
     );
     assert!(worst <= 0.05, "largest MOx difference {worst}");
     assert!(mean <= 0.005, "mean MOx difference {mean}");
+}
+
+/// Each array's MOx response pattern to one probe run: per channel, the mean rise over the
+/// baseline while the culture is in the box, as centred log-ratios (the magnitude divided out).
+fn patterns(script: &ProbeScript) -> Vec<[f64; 6]> {
+    let rows = script.collect(&rig()).unwrap();
+    let mean = |phase: &str, a: u8, c: usize| {
+        let v: Vec<f64> = rows
+            .iter()
+            .filter(|r| r.phase == phase && r.array_id == a)
+            .map(|r| r.values[c])
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    (0..6u8)
+        .map(|a| {
+            let rise: [f64; 6] =
+                std::array::from_fn(|c| mean("present", a, c) - mean("baseline", a, c));
+            let total: f64 = rise.iter().sum();
+            rise.map(|x| x / total)
+        })
+        .collect()
+}
+
+/// Leave-one-plate-out nearest-centroid species accuracy from single arrays' MOx patterns
+/// (five plates per species, each array scored against centroids of the same array).
+fn pattern_accuracy(config: &SimConfig) -> f64 {
+    let plates = 5;
+    let runs: Vec<Vec<Vec<[f64; 6]>>> = SPECIES
+        .iter()
+        .map(|s| {
+            (0..plates)
+                .map(|p| {
+                    // One rig (seed) throughout, as in a campaign; the plates differ.
+                    let mut probe = script(7, s.id, config.clone());
+                    probe.sample_id = format!("{}-plate-{p}", s.id);
+                    patterns(&probe)
+                })
+                .collect()
+        })
+        .collect();
+    let (mut right, mut total) = (0, 0);
+    for (truth, plates_of) in runs.iter().enumerate() {
+        for (held, arrays) in plates_of.iter().enumerate() {
+            for (a, x) in arrays.iter().enumerate() {
+                let distance = |s: usize| {
+                    let others: Vec<&[f64; 6]> = (0..plates as usize)
+                        .filter(|&p| !(s == truth && p == held))
+                        .map(|p| &runs[s][p][a])
+                        .collect();
+                    (0..6)
+                        .map(|c| {
+                            let centroid =
+                                others.iter().map(|o| o[c]).sum::<f64>() / others.len() as f64;
+                            (x[c] - centroid).powi(2)
+                        })
+                        .sum::<f64>()
+                };
+                let guess = (0..SPECIES.len())
+                    .min_by(|&i, &j| distance(i).total_cmp(&distance(j)))
+                    .unwrap();
+                right += usize::from(guess == truth);
+                total += 1;
+            }
+        }
+    }
+    right as f64 / total as f64
+}
+
+#[test]
+fn each_species_leaves_its_own_pattern_on_the_mox_channels() {
+    // The calibrated twin: a held-out plate's species is read off one array's pattern well above
+    // chance (20 %); with the species table's own contrast the sensors barely tell them apart.
+    let calibrated = pattern_accuracy(&SimConfig::default());
+    let mut table = SimConfig::default();
+    table.emission.contrast = 1.0;
+    let flat = pattern_accuracy(&table);
+    eprintln!(
+        "nearest-centroid species accuracy: {calibrated:.3} calibrated, {flat:.3} at contrast 1"
+    );
+    assert!(calibrated >= 0.5, "{calibrated}");
+    assert!(calibrated > flat + 0.1, "{calibrated} vs {flat}");
 }
