@@ -90,14 +90,12 @@ impl Species {
                 known: SPECIES.map(|s| s.id).join(", "),
             })
     }
-}
 
-impl Species {
     /// The mean mixture with its differences from the other species scaled by `contrast`, in
     /// log-ratio (Aitchison) geometry: `log v' = log g + contrast * (log v - log g)`, `g` the
-    /// classes' geometric means over the five species, renormalised. 1 is the table itself; the
-    /// order of the species' distances, hence the confusion structure, is kept, and every
-    /// fraction stays positive.
+    /// classes' geometric means over the five species, renormalised. 1 is the table itself.
+    /// Every Aitchison distance between two species scales by `contrast`, so which
+    /// species are close, hence the confusion structure, stays; every fraction stays positive.
     pub fn contrasted(&self, contrast: f64) -> [f64; K] {
         let log_g: [f64; K] = std::array::from_fn(|k| {
             SPECIES.iter().map(|s| libm::log(s.mixture[k])).sum::<f64>() / SPECIES.len() as f64
