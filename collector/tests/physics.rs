@@ -255,7 +255,7 @@ fn merging_old_puffs_barely_moves_the_output() {
 }
 
 /// Each array's MOx response pattern to one probe run: per channel, the mean rise over the
-/// baseline while the culture is in the box, as centred log-ratios (the magnitude divided out).
+/// baseline while the culture is in the box, as fractions of their sum (the magnitude divided out).
 fn patterns(script: &ProbeScript) -> Vec<[f64; 6]> {
     let rows = script.collect(&rig()).unwrap();
     let mean = |phase: &str, a: u8, c: usize| {
