@@ -75,6 +75,7 @@ fn burn_rate(model: &str, windows: usize, epochs: usize, compute: Compute) -> Ro
         patience: epochs + 2,
         plateau: false,
         class_weights: false,
+        shards: env_usize("SCENSORY_BENCH_SHARDS", 2),
         ..FitConfig::default()
     };
     let mut timed = Vec::new();

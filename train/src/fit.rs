@@ -4,24 +4,32 @@
 //! on validation accuracy, or the direction recipe of `recipe`) and regression
 //! ([`fit_regressor`]: MSE on validation MAE, the distance recipe).
 //!
+//! Each batch may be split into shards ([`FitConfig::shards`]) whose forward and backward
+//! passes run on parallel threads, each on a fork of the model, their gradients summed: the
+//! losses are shares of the batch's, so the update is the batch's own (up to float rounding).
+//!
 //! Determinism: the backend RNG (initialisation, dropout) is seeded with the run seed and the
 //! batch order comes from a ChaCha8 stream of the same seed, so on the CPU `flex` backend a seed
-//! gives the same weights and metrics every time. The backend RNG may be process-wide, so one
+//! gives the same weights and metrics every time. Each shard draws its dropout masks from a
+//! stream of its own, seeded in shard order from the backend RNG, and the shards' gradients are
+//! summed in shard order, so the result does not depend on the number of threads either. The backend RNG may be process-wide, so one
 //! [`fit`] runs at a time in a process (a lock held from seeding to the end); parallel test
 //! threads cannot interleave their draws. Not here: the test split (the caller evaluates it once,
 //! with [`predict`], after `fit` returns) and the random forest (`baselines::rf`).
 
-use crate::models::{Classifier, Regressor};
+use crate::models::{Classifier, Regressor, dropout};
 use crate::recipe::{self, Recipe};
 use crate::schedule::{EarlyStopping, Mode, ReduceLrOnPlateau, Verdict};
 use crate::{Result, TrainError};
 use burn::grad_clipping::GradientClippingConfig;
+use burn::module::{ModuleVisitor, Param};
 use burn::nn::loss::{CrossEntropyLoss, CrossEntropyLossConfig, MseLoss, Reduction};
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -57,6 +65,15 @@ pub struct FitConfig {
     /// The sampling and loss recipe (`standard` for runs recorded before recipes existed).
     #[serde(default)]
     pub recipe: Recipe,
+    /// Parts each batch is split into, trained on parallel threads (1 for runs recorded before
+    /// shards existed). Only for models whose samples do not interact within a batch: a
+    /// BatchNorm's statistics would be a shard's, not the batch's.
+    #[serde(default = "one")]
+    pub shards: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Default for FitConfig {
@@ -71,6 +88,7 @@ impl Default for FitConfig {
             plateau: true,
             class_weights: true,
             recipe: Recipe::Standard,
+            shards: 1,
         }
     }
 }
@@ -182,20 +200,28 @@ fn argmax_rows(logits: &[f32], classes: usize) -> Vec<usize> {
         .collect()
 }
 
-/// Predicted labels for every row of `s` (the model in validation mode, batches of 256).
+/// Rows scored at once when nothing is trained (validation, test, prediction).
+const EVAL_BATCH: usize = 256;
+
+/// `f` of every `EVAL_BATCH` rows of `0..n`, the batches on parallel threads, the results in
+/// row order.
+fn per_eval_batch<T: Send>(n: usize, f: impl Fn(&[usize]) -> Result<T> + Sync) -> Result<Vec<T>> {
+    let all: Vec<usize> = (0..n).collect();
+    all.par_chunks(EVAL_BATCH).map(&f).collect()
+}
+
+/// Predicted labels for every row of `s` (the model in validation mode).
 pub fn predict<M: Classifier>(
     model: &M,
     s: &Samples,
     classes: usize,
     device: &Device,
 ) -> Result<Vec<usize>> {
-    let mut out = Vec::with_capacity(s.len());
-    let all: Vec<usize> = (0..s.len()).collect();
-    for idx in all.chunks(256) {
+    let parts = per_eval_batch(s.len(), |idx| {
         let (x, _) = batch_tensors(s, idx, device);
-        out.extend(argmax_rows(&to_f32(model.logits(x), "predict")?, classes));
-    }
-    Ok(out)
+        Ok(argmax_rows(&to_f32(model.logits(x), "predict")?, classes))
+    })?;
+    Ok(parts.concat())
 }
 
 /// How the loop trains on a batch and scores the validation split: the classification objective
@@ -203,8 +229,15 @@ pub fn predict<M: Classifier>(
 trait Objective<M> {
     /// Fills `order` with the epoch's training samples, in batch order.
     fn order(&self, rng: &mut ChaCha8Rng, order: &mut Vec<usize>) -> Result<()>;
-    /// The batch loss (one element) and the factor its gradients are scaled by.
-    fn batch_loss(&self, model: &M, idx: &[usize], device: &Device) -> (Tensor<1>, f32);
+    /// The part of `batch`'s loss (one element) that its sub-slice `shard` makes up (the parts
+    /// of a batch's shards sum to its loss), and the batch's factor its gradients are scaled by.
+    fn shard_loss(
+        &self,
+        model: &M,
+        shard: &[usize],
+        batch: &[usize],
+        device: &Device,
+    ) -> (Tensor<1>, f32);
     /// Validation loss and the selection metric.
     fn validate(&self, model: &M, device: &Device) -> Result<(f64, f64)>;
 }
@@ -221,8 +254,37 @@ struct Classify<'a> {
     classes: usize,
     /// The standard loss (train and plain devices); unused by the direction recipe.
     ce: (CrossEntropyLoss, CrossEntropyLoss),
+    /// Its class weights, in label order (`None`: unweighted).
+    weights: Option<Vec<f32>>,
     /// The direction recipe's sampler weights (`Some` selects the recipe).
     sampler: Option<Vec<f64>>,
+}
+
+impl<'a> Classify<'a> {
+    fn new(
+        config: &FitConfig,
+        train: &'a Samples<'a>,
+        validation: &'a Samples<'a>,
+        classes: usize,
+        device: &Device,
+    ) -> Self {
+        let plain = device.clone().without_autodiff();
+        let weights = (config.class_weights && config.recipe == Recipe::Standard)
+            .then(|| class_weights(train.labels, classes));
+        let loss_config = CrossEntropyLossConfig::new().with_weights(weights.clone());
+        Self {
+            train,
+            validation,
+            classes,
+            ce: (
+                loss_config.init(&plain.clone().autodiff()),
+                loss_config.init(&plain),
+            ),
+            weights,
+            sampler: (config.recipe == Recipe::Direction)
+                .then(|| recipe::sampler_weights(train.labels)),
+        }
+    }
 }
 
 impl<M: Classifier> Objective<M> for Classify<'_> {
@@ -234,32 +296,57 @@ impl<M: Classifier> Objective<M> for Classify<'_> {
         Ok(())
     }
 
-    fn batch_loss(&self, model: &M, idx: &[usize], device: &Device) -> (Tensor<1>, f32) {
-        let (x, y) = batch_tensors(self.train, idx, device);
+    fn shard_loss(
+        &self,
+        model: &M,
+        shard: &[usize],
+        batch: &[usize],
+        device: &Device,
+    ) -> (Tensor<1>, f32) {
+        let (x, y) = batch_tensors(self.train, shard, device);
         let logits = model.logits(x);
+        let labels = |idx: &[usize]| -> Vec<u8> {
+            idx.iter()
+                .map(|&i| self.train.labels.get(i).copied().unwrap_or(0))
+                .collect()
+        };
         match self.sampler {
             Some(_) => {
-                let targets: Vec<u8> = idx
-                    .iter()
-                    .map(|&i| self.train.labels.get(i).copied().unwrap_or(0))
-                    .collect();
+                let (targets, all) = (labels(shard), labels(batch));
                 // The reference multiplies every gradient by this factor after backward and
                 // before clipping; scaling the loss before backward gives the same gradients.
                 (
-                    recipe::bin_specific_loss(logits, &targets),
-                    recipe::grad_multiplier(&targets),
+                    recipe::bin_specific_share(logits, &targets, &all),
+                    recipe::grad_multiplier(&all),
                 )
             }
-            None => (self.ce.0.forward(logits, y), 1.0),
+            None => {
+                // The weighted mean over the shard, times the shard's share of the batch's
+                // total weight, is its part of the batch's weighted mean.
+                let weight = |idx: &[usize]| -> f64 {
+                    labels(idx)
+                        .iter()
+                        .map(|&l| match &self.weights {
+                            Some(w) => f64::from(w.get(usize::from(l)).copied().unwrap_or(1.0)),
+                            None => 1.0,
+                        })
+                        .sum()
+                };
+                let loss = self.ce.0.forward(logits, y);
+                if shard.len() == batch.len() {
+                    (loss, 1.0)
+                } else {
+                    let share = weight(shard) / weight(batch).max(f64::MIN_POSITIVE);
+                    (loss.mul_scalar(share as f32), 1.0)
+                }
+            }
         }
     }
 
-    /// Validation loss and accuracy (both sample-weighted over batches of 256).
+    /// Validation loss and accuracy (both sample-weighted over the evaluation batches).
     fn validate(&self, model: &M, device: &Device) -> Result<(f64, f64)> {
         let s = self.validation;
-        let all: Vec<usize> = (0..s.len()).collect();
-        let (mut total, mut correct) = (0.0f64, 0usize);
-        for idx in all.chunks(256) {
+        let parts = per_eval_batch(s.len(), |idx| {
             let (x, y) = batch_tensors(s, idx, device);
             let logits = model.logits(x);
             let l: f32 = match self.sampler {
@@ -272,13 +359,19 @@ impl<M: Classifier> Objective<M> for Classify<'_> {
                 }
                 None => self.ce.1.forward(logits.clone(), y).into_scalar(),
             };
-            total += f64::from(l) * idx.len() as f64;
             let pred = argmax_rows(&to_f32(logits, "validation")?, self.classes);
-            correct += pred
+            let correct = pred
                 .iter()
                 .zip(idx)
                 .filter(|(p, i)| s.labels.get(**i).is_some_and(|&l| usize::from(l) == **p))
                 .count();
+            Ok((f64::from(l) * idx.len() as f64, correct))
+        })?;
+        // Summed in batch order, so the threads do not change the rounding.
+        let (mut total, mut correct) = (0.0f64, 0usize);
+        for (loss, right) in parts {
+            total += loss;
+            correct += right;
         }
         let n = s.len().max(1) as f64;
         Ok((total / n, correct as f64 / n))
@@ -306,7 +399,7 @@ pub fn blank<M>(init: impl FnOnce(&Device) -> M, device: &Device) -> M {
 /// The seeded loop shared by classification and regression: AdamW (with clipping), the plateau
 /// schedule and early stopping on the objective's metric (both in `mode`), the best weights kept.
 #[allow(clippy::too_many_arguments)]
-fn train_loop<M: Module + 'static, O: Objective<M>>(
+fn train_loop<M: Module + Sync + 'static, O: Objective<M> + Sync>(
     init: impl FnOnce(&Device) -> M,
     config: &FitConfig,
     objective: &O,
@@ -339,8 +432,7 @@ fn train_loop<M: Module + 'static, O: Objective<M>>(
         let mut loss_sum = 0.0f64;
         let mut batches = 0usize;
         for idx in order.chunks(config.batch) {
-            let (loss, factor) = objective.batch_loss(&model, idx, &ad);
-            let value: f32 = loss.clone().into_scalar();
+            let (value, grads) = batch_step(&model, objective, idx, config.shards, &ad);
             if !value.is_finite() {
                 return Err(TrainError::Model {
                     model: "fit".into(),
@@ -349,12 +441,6 @@ fn train_loop<M: Module + 'static, O: Objective<M>>(
             }
             loss_sum += f64::from(value);
             batches += 1;
-            let loss = if factor == 1.0 {
-                loss
-            } else {
-                loss.mul_scalar(factor)
-            };
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = optim.step(lr, model, grads);
         }
         let seconds = started.elapsed().as_secs_f64();
@@ -381,6 +467,68 @@ fn train_loop<M: Module + 'static, O: Objective<M>>(
         Some((epoch, m)) => (m, epoch),
         None => (model.valid(), 0),
     })
+}
+
+/// One batch's loss and gradients: `batch` split into `shards` parts (as even as can be), each
+/// part's forward and backward pass run in parallel on a fork of `model` (fresh autodiff
+/// leaves, so the graphs stay apart) with a dropout stream of its own, the gradients summed in
+/// shard order.
+fn batch_step<M: Module + Sync, O: Objective<M> + Sync>(
+    model: &M,
+    objective: &O,
+    batch: &[usize],
+    shards: usize,
+    device: &Device,
+) -> (f32, GradientsParams) {
+    let size = batch.len().div_ceil(shards.max(1)).max(1);
+    let parts: Vec<(&[usize], u64)> = batch
+        .chunks(size)
+        .map(|shard| (shard, dropout::backend_seed(device)))
+        .collect();
+    let results: Vec<(f32, GradientsParams)> = parts
+        .into_par_iter()
+        .map(|(shard, seed)| {
+            dropout::with_stream(seed, || {
+                let fork = model.clone().fork(device);
+                let (loss, factor) = objective.shard_loss(&fork, shard, batch, device);
+                let value: f32 = loss.clone().into_scalar();
+                let loss = if factor == 1.0 {
+                    loss
+                } else {
+                    loss.mul_scalar(factor)
+                };
+                (value, GradientsParams::from_grads(loss.backward(), &fork))
+            })
+        })
+        .collect();
+    let mut total = 0.0f32;
+    let mut sum = GradientsParams::new();
+    for (value, mut grads) in results {
+        total += value;
+        model.visit(&mut AddGrads {
+            into: &mut sum,
+            from: &mut grads,
+        });
+    }
+    (total, sum)
+}
+
+/// Adds `from`'s gradient of each parameter visited into `into`.
+struct AddGrads<'a> {
+    into: &'a mut GradientsParams,
+    from: &'a mut GradientsParams,
+}
+
+impl ModuleVisitor for AddGrads<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.from.remove::<D>(param.id) {
+            let g = match self.into.remove::<D>(param.id) {
+                Some(sum) => sum + g,
+                None => g,
+            };
+            self.into.register(param.id, g);
+        }
+    }
 }
 
 fn check_sizes(config: &FitConfig, n_train: usize, n_val: usize) -> Result<()> {
@@ -415,21 +563,7 @@ pub fn fit<M: Classifier + 'static>(
     mut on_epoch: impl FnMut(&Epoch),
 ) -> Result<Fitted<M>> {
     check_sizes(config, train.len(), validation.len())?;
-    let plain = device.clone().without_autodiff();
-    let weights = (config.class_weights && config.recipe == Recipe::Standard)
-        .then(|| class_weights(train.labels, classes));
-    let loss_config = CrossEntropyLossConfig::new().with_weights(weights);
-    let objective = Classify {
-        train,
-        validation,
-        classes,
-        ce: (
-            loss_config.init(&plain.clone().autodiff()),
-            loss_config.init(&plain),
-        ),
-        sampler: (config.recipe == Recipe::Direction)
-            .then(|| recipe::sampler_weights(train.labels)),
-    };
+    let objective = Classify::new(config, train, validation, classes, device);
     let mut history = Vec::new();
     let (model, best_epoch) = train_loop(
         init,
@@ -528,10 +662,22 @@ impl<M: Regressor> Objective<M> for Regress<'_> {
         Ok(())
     }
 
-    fn batch_loss(&self, model: &M, idx: &[usize], device: &Device) -> (Tensor<1>, f32) {
-        let (x, y) = self.train.batch(idx, device);
+    fn shard_loss(
+        &self,
+        model: &M,
+        shard: &[usize],
+        batch: &[usize],
+        device: &Device,
+    ) -> (Tensor<1>, f32) {
+        let (x, y) = self.train.batch(shard, device);
+        let mse = MseLoss::new().forward(model.predict(x), y, Reduction::Mean);
+        let share = shard.len() as f32 / batch.len().max(1) as f32;
         (
-            MseLoss::new().forward(model.predict(x), y, Reduction::Mean),
+            if share == 1.0 {
+                mse
+            } else {
+                mse.mul_scalar(share)
+            },
             1.0,
         )
     }
@@ -549,24 +695,20 @@ impl<M: Regressor> Objective<M> for Regress<'_> {
     }
 }
 
-/// Predictions for every row of `s` (the model in validation mode, batches of 256).
+/// Predictions for every row of `s` (the model in validation mode).
 pub fn regress<M: Regressor>(model: &M, s: &Targets, device: &Device) -> Result<Vec<f32>> {
-    let n = s.y.len();
-    let mut out = Vec::with_capacity(n);
-    let all: Vec<usize> = (0..n).collect();
-    for idx in all.chunks(256) {
+    let parts = per_eval_batch(s.y.len(), |idx| {
         let (x, _) = s.batch(idx, device);
-        let p = model
+        model
             .predict(x)
             .into_data()
             .try_into_vec::<f32>()
             .map_err(|e| TrainError::Model {
                 model: "regress".into(),
                 message: format!("reading predictions: {e:?}"),
-            })?;
-        out.extend(p);
-    }
-    Ok(out)
+            })
+    })?;
+    Ok(parts.concat())
 }
 
 /// Trains the regressor `init` builds on `train` with MSE, the plateau schedule (mode min, factor
@@ -630,5 +772,123 @@ mod tests {
     #[test]
     fn argmax_takes_the_first_maximum() {
         assert_eq!(argmax_rows(&[0.1, 0.9, 0.5, 2.0, 2.0, 1.0], 3), vec![1, 0]);
+    }
+
+    /// Every parameter's gradient, in visiting order.
+    struct Collect<'a>(&'a GradientsParams, Vec<Vec<f32>>);
+
+    impl ModuleVisitor for Collect<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let g = self
+                .0
+                .get::<D>(param.id)
+                .map(|g| g.into_data().try_to_vec::<f32>());
+            self.1.push(g.and_then(|g| g.ok()).unwrap_or_default());
+        }
+    }
+
+    #[test]
+    fn shards_of_a_batch_give_the_batch_loss_and_gradient() {
+        use crate::models::species::SpeciesConfig;
+        let _rng = backend_rng();
+        let ad = Device::flex().autodiff();
+        ad.seed(5);
+        // No dropout, so that both ways run the same network. 11 windows of 30 x 9 with uneven
+        // class counts (3, 4, 4: unequal class weights), four of them in bin 1; three shards of
+        // 4, 4 and 3 windows.
+        let n = 11;
+        let x: Vec<f32> = (0..n * 270)
+            .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+            .collect();
+        let labels: Vec<u8> = vec![0, 1, 2, 1, 2, 0, 1, 2, 0, 1, 2];
+        let train = Samples {
+            x: &x,
+            dim: 270,
+            labels: &labels,
+        };
+        let model = SpeciesConfig::new(4)
+            .with_hidden(8)
+            .with_heads(2)
+            .with_dropout(0.0)
+            .with_encoding_dropout(0.0)
+            .init(&ad);
+        let batch: Vec<usize> = (0..n).collect();
+        for recipe in [Recipe::Standard, Recipe::Direction] {
+            let config = FitConfig {
+                recipe,
+                ..FitConfig::default()
+            };
+            let objective = Classify::new(&config, &train, &train, 4, &ad);
+            let (whole, g1) = batch_step(&model, &objective, &batch, 1, &ad);
+            let (sharded, g3) = batch_step(&model, &objective, &batch, 3, &ad);
+            assert!(
+                (whole - sharded).abs() < 1e-5,
+                "{recipe:?}: {whole} vs {sharded}"
+            );
+            let (mut a, mut b) = (Collect(&g1, Vec::new()), Collect(&g3, Vec::new()));
+            model.visit(&mut a);
+            model.visit(&mut b);
+            assert_eq!(a.1.len(), b.1.len());
+            let mut compared = 0;
+            for (p, q) in a.1.iter().zip(&b.1) {
+                assert_eq!(p.len(), q.len());
+                for (u, v) in p.iter().zip(q) {
+                    assert!(
+                        (u - v).abs() < 1e-5 * (1.0 + u.abs()),
+                        "{recipe:?}: {u} vs {v}"
+                    );
+                    compared += 1;
+                }
+            }
+            assert!(compared > 1000, "{compared} gradient values");
+            assert!(a.1.iter().flatten().any(|g| g.abs() > 1e-4));
+        }
+    }
+
+    #[test]
+    fn shards_of_a_regression_batch_give_its_mse_and_gradient() {
+        use crate::models::distance::DistanceConfig;
+        let _rng = backend_rng();
+        let ad = Device::flex().autodiff();
+        ad.seed(6);
+        let n = 7;
+        let x: Vec<f32> = (0..n * 270)
+            .map(|i| ((i * 53 % 97) as f32 / 48.0) - 1.0)
+            .collect();
+        let y: Vec<f32> = (0..n).map(|i| 0.1 + 0.03 * i as f32).collect();
+        let train = Targets {
+            x: &x,
+            dim: 270,
+            y: &y,
+        };
+        let model = DistanceConfig::new()
+            .with_hidden(8)
+            .with_layers(1)
+            .with_heads(2)
+            .with_heads2(2)
+            .with_dropout(0.0)
+            .with_input_dropout(0.0)
+            .init(&ad);
+        let objective = Regress {
+            train: &train,
+            validation: &train,
+        };
+        let batch: Vec<usize> = (0..n).collect();
+        let (whole, g1) = batch_step(&model, &objective, &batch, 1, &ad);
+        let (sharded, g2) = batch_step(&model, &objective, &batch, 2, &ad);
+        assert!((whole - sharded).abs() < 1e-6, "{whole} vs {sharded}");
+        let (mut a, mut b) = (Collect(&g1, Vec::new()), Collect(&g2, Vec::new()));
+        model.visit(&mut a);
+        model.visit(&mut b);
+        let (a, b): (Vec<f32>, Vec<f32>) = (a.1.concat(), b.1.concat());
+        assert!(
+            a.len() > 1000 && a.len() == b.len(),
+            "{} vs {}",
+            a.len(),
+            b.len()
+        );
+        for (u, v) in a.iter().zip(&b) {
+            assert!((u - v).abs() < 1e-5 * (1.0 + u.abs()), "{u} vs {v}");
+        }
     }
 }

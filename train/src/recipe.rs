@@ -85,6 +85,13 @@ pub fn grad_multiplier(targets: &[u8]) -> f32 {
 /// logit rows whose target is bin 1 (the term is absent when the batch has none). Returns a
 /// one-element tensor.
 pub fn bin_specific_loss(logits: Tensor<2>, targets: &[u8]) -> Tensor<1> {
+    bin_specific_share(logits, targets, targets)
+}
+
+/// The part of `batch`'s [`bin_specific_loss`] that the shard `targets` (with its logits) makes
+/// up: both means are taken over the whole batch, so the shares of a batch's shards sum to its
+/// loss.
+pub fn bin_specific_share(logits: Tensor<2>, targets: &[u8], batch: &[u8]) -> Tensor<1> {
     let device = logits.device();
     let n = targets.len();
     let y: Vec<i64> = targets.iter().map(|&t| i64::from(t)).collect();
@@ -93,7 +100,7 @@ pub fn bin_specific_loss(logits: Tensor<2>, targets: &[u8]) -> Tensor<1> {
     let w = Tensor::<1>::from_data(TensorData::new(w, [n]), &device);
     let log_p = burn::tensor::activation::log_softmax(logits.clone(), 1);
     let ce: Tensor<1> = log_p.gather(1, y).squeeze_dim(1).neg();
-    let loss = (ce * w).mean();
+    let loss = (ce * w).sum().div_scalar(batch.len().max(1) as f32);
     let bin1: Vec<i64> = targets
         .iter()
         .enumerate()
@@ -103,6 +110,7 @@ pub fn bin_specific_loss(logits: Tensor<2>, targets: &[u8]) -> Tensor<1> {
     if bin1.is_empty() {
         return loss;
     }
+    let batch_bin1 = batch.iter().filter(|t| **t == 1).count().max(1);
     let rows = bin1.len();
     let idx = Tensor::<1, Int>::from_data(TensorData::new(bin1, [rows]), &device);
     let norms: Tensor<1> = logits
@@ -111,7 +119,7 @@ pub fn bin_specific_loss(logits: Tensor<2>, targets: &[u8]) -> Tensor<1> {
         .sum_dim(1)
         .sqrt()
         .squeeze_dim(1);
-    loss + norms.mean().mul_scalar(BIN1_LOGIT_NORM)
+    loss + norms.sum().mul_scalar(BIN1_LOGIT_NORM / batch_bin1 as f32)
 }
 
 #[cfg(test)]
@@ -197,6 +205,19 @@ mod tests {
         );
         let v: f32 = bin_specific_loss(logits.clone(), &[0, 1, 2]).into_scalar();
         assert!((v - 1.433947).abs() < 1e-4, "{v}");
+        // Shards keep the batch's means: rows 0-1 make up (1.386294 + 0.407627) / 3 + 0.1 * 5 / 1
+        // = 1.097974 of it, row 2 1.007920 / 3 = 0.335973; together 1.433947.
+        let rows = |r: Vec<i64>| {
+            let k = r.len();
+            logits.clone().select(
+                0,
+                Tensor::<1, Int>::from_data(TensorData::new(r, [k]), &device),
+            )
+        };
+        let a: f32 = bin_specific_share(rows(vec![0, 1]), &[0, 1], &[0, 1, 2]).into_scalar();
+        let b: f32 = bin_specific_share(rows(vec![2]), &[2], &[0, 1, 2]).into_scalar();
+        assert!((a - 1.097974).abs() < 1e-4, "{a}");
+        assert!((b - 0.335973).abs() < 1e-4, "{b}");
         // Without a bin-1 target the norm term is absent: rows 0 and 2 with targets 0 and 2
         // give (1.386294 + 1.007920) / 2 = 1.197107.
         let two = logits.select(

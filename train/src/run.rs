@@ -198,6 +198,12 @@ impl RunConfig {
                 Task::Species | Task::MultiSpecies => 32,
                 Task::Direction | Task::Distance | Task::MultiDirection => 64,
             },
+            // Two shards per batch train on two threads (fit::FitConfig::shards); the
+            // multi-array models' BatchNorm needs the whole batch.
+            shards: match task {
+                Task::MultiSpecies | Task::MultiDirection => 1,
+                Task::Species | Task::Direction | Task::Distance => 2,
+            },
             ..FitConfig::default()
         };
         if matches!(model, ModelKind::Mlp | ModelKind::Drosophila) || task == Task::Distance {

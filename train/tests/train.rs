@@ -174,22 +174,30 @@ fn the_species_model_trains_deterministically_and_its_weights_load_back() {
     let tmp = tempfile::tempdir().unwrap();
     synthetic_store(tmp.path());
     let config = quick(Task::Species, ModelKind::Scensory, 2);
-    let (_, a) = run::train(
-        tmp.path(),
-        &synth(),
-        &config,
-        &tmp.path().join("a"),
-        &mut Silent,
-    )
-    .unwrap();
-    let (_, b) = run::train(
-        tmp.path(),
-        &synth(),
-        &config,
-        &tmp.path().join("b"),
-        &mut Silent,
-    )
-    .unwrap();
+    assert_eq!(
+        config.fit.shards, 2,
+        "the paper's species recipe trains two shards a batch"
+    );
+    // Once on one thread and once on two: the shards' masks and the order their gradients
+    // are summed in do not depend on the threads.
+    let on_threads = |threads: usize, dir: &str| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                run::train(
+                    tmp.path(),
+                    &synth(),
+                    &config,
+                    &tmp.path().join(dir),
+                    &mut Silent,
+                )
+            })
+            .unwrap()
+            .1
+    };
+    let (a, b) = (on_threads(2, "a"), on_threads(1, "b"));
     assert_eq!(a.seeds[0].test, b.seeds[0].test);
     let ha = std::fs::read_to_string(tmp.path().join("a/seed-860/history.csv")).unwrap();
     let hb = std::fs::read_to_string(tmp.path().join("b/seed-860/history.csv")).unwrap();
@@ -263,6 +271,8 @@ fn the_direction_recipe_is_recorded_and_trains_deterministically() {
 
 fn quick_distance(model: ModelKind, epochs: usize) -> RunConfig {
     let mut c = quick(Task::Distance, model, epochs);
+    // The paper's distance rate: quick's 3e-3 makes the small regressor's steps erratic.
+    c.fit.lr = 1e-3;
     c.fit.batch = 8;
     c.sizes.heads = 2;
     c

@@ -6,13 +6,21 @@
 //! through the backend's generic sampler, which profiled at a fifth of the species model's
 //! training time, and it multiplies twice (mask, then scale). Here the mask, already scaled, is
 //! drawn on the host from a ChaCha8 stream seeded by the backend RNG (so a run seed still fixes
-//! every mask), and applied with one multiplication.
+//! every mask), and applied with one multiplication. Inside [`with_stream`] the seeds come from
+//! a stream of the caller's instead, so the shards of a batch that train on parallel threads
+//! draw the same masks however the threads interleave.
 
 use burn::module::{Flag, Param};
 use burn::prelude::*;
 use burn::tensor::Distribution;
-use rand::{Rng, SeedableRng};
+use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::cell::RefCell;
+
+thread_local! {
+    /// Where this thread's mask seeds come from inside [`with_stream`]; `None`: the backend RNG.
+    static STREAM: RefCell<Option<ChaCha8Rng>> = const { RefCell::new(None) };
+}
 
 /// A dropout layer; build it with [`Dropout::new`].
 #[derive(Module, Debug)]
@@ -49,8 +57,31 @@ impl Dropout {
     }
 }
 
-/// A seed for one mask, drawn from the backend RNG (which the run seed fixes).
+/// Runs `f` with this thread's mask seeds drawn from a ChaCha8 stream seeded with `seed`
+/// rather than from the process-wide backend RNG. The previous stream is restored afterwards:
+/// rayon may run another shard on this thread while `f` waits on a parallel kernel.
+pub fn with_stream<R>(seed: u64, f: impl FnOnce() -> R) -> R {
+    struct Restore(Option<ChaCha8Rng>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            let previous = self.0.take();
+            STREAM.with_borrow_mut(|s| *s = previous);
+        }
+    }
+    let previous = STREAM.with_borrow_mut(|s| s.replace(ChaCha8Rng::seed_from_u64(seed)));
+    let _restore = Restore(previous);
+    f()
+}
+
+/// A seed for one mask: the next of [`with_stream`]'s stream, else from the backend RNG.
 fn stream_seed(device: &Device) -> u64 {
+    STREAM
+        .with_borrow_mut(|s| s.as_mut().map(RngCore::next_u64))
+        .unwrap_or_else(|| backend_seed(device))
+}
+
+/// A seed drawn from `device`'s backend RNG (which the run seed fixes).
+pub fn backend_seed(device: &Device) -> u64 {
     let draws = Tensor::<1>::random([2], Distribution::Default, device)
         .into_data()
         .try_to_vec::<f32>()
@@ -127,6 +158,39 @@ mod tests {
             values(layer.forward(Tensor::<2>::ones([50, 40], &Device::flex()))),
             ones
         );
+    }
+
+    #[test]
+    fn a_stream_fixes_the_masks_and_restores_the_one_before() {
+        let _rng = crate::fit::backend_rng();
+        let device = Device::flex().autodiff();
+        let layer = Dropout::new(0.5);
+        let x = || Tensor::<2>::ones([8, 32], &device);
+        let twice = |seed| {
+            with_stream(seed, || {
+                (values(layer.forward(x())), values(layer.forward(x())))
+            })
+        };
+        let (a1, a2) = twice(21);
+        // The same stream seed gives the same masks whatever the backend RNG holds; each mask
+        // draws the stream's next seed; another stream seed gives others.
+        device.seed(1);
+        assert_eq!(twice(21), (a1.clone(), a2.clone()));
+        assert_ne!(a1, a2);
+        assert_ne!(twice(22).0, a1);
+        // Nested: the inner stream is the inner one's alone, and the outer stream goes on where
+        // it was once the inner one ends.
+        let (outer, inner, after) = with_stream(21, || {
+            let first = values(layer.forward(x()));
+            let inner = with_stream(22, || values(layer.forward(x())));
+            (first, inner, values(layer.forward(x())))
+        });
+        assert_eq!((outer, inner, after), (a1, twice(22).0, a2));
+        // Outside every stream the backend RNG decides again.
+        device.seed(4);
+        let b = values(layer.forward(x()));
+        device.seed(4);
+        assert_eq!(values(layer.forward(x())), b);
     }
 
     #[test]

@@ -22,8 +22,9 @@ pub mod species;
 use burn::nn::Initializer;
 use burn::prelude::*;
 
-/// A model that maps flattened inputs `[batch, dim]` to class logits `[batch, classes]`.
-pub trait Classifier: Module {
+/// A model that maps flattened inputs `[batch, dim]` to class logits `[batch, classes]` (`Sync`:
+/// the shards of a batch read it from parallel threads).
+pub trait Classifier: Module + Sync {
     /// Values per input row.
     fn input_dim(&self) -> usize;
     /// Logits for a batch.
@@ -31,7 +32,7 @@ pub trait Classifier: Module {
 }
 
 /// A model that maps flattened inputs `[batch, dim]` to one value per row `[batch]`.
-pub trait Regressor: Module {
+pub trait Regressor: Module + Sync {
     /// Predictions for a batch.
     fn predict(&self, x: Tensor<2>) -> Tensor<1>;
 }
