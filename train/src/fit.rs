@@ -12,9 +12,9 @@
 //! batch order comes from a ChaCha8 stream of the same seed, so on the CPU `flex` backend a seed
 //! gives the same weights and metrics every time. Each shard draws its dropout masks from a
 //! stream of its own, seeded in shard order from the backend RNG, and the shards' gradients are
-//! summed in shard order, so the result does not depend on the number of threads either. The backend RNG may be process-wide, so one
-//! [`fit`] runs at a time in a process (a lock held from seeding to the end); parallel test
-//! threads cannot interleave their draws. Not here: the test split (the caller evaluates it once,
+//! summed in shard order, so the result does not depend on the number of threads either. The
+//! backend RNG may be process-wide, so one [`fit`] runs at a time in a process (a lock held from
+//! seeding to the end); parallel test threads cannot interleave their draws. Not here: the test split (the caller evaluates it once,
 //! with [`predict`], after `fit` returns) and the random forest (`baselines::rf`).
 
 use crate::models::{Classifier, Regressor, dropout};
@@ -333,12 +333,13 @@ impl<M: Classifier> Objective<M> for Classify<'_> {
                         .sum()
                 };
                 let loss = self.ce.0.forward(logits, y);
-                if shard.len() == batch.len() {
-                    (loss, 1.0)
+                let share = (weight(shard) / weight(batch).max(f64::MIN_POSITIVE)) as f32;
+                let part = if share == 1.0 {
+                    loss
                 } else {
-                    let share = weight(shard) / weight(batch).max(f64::MIN_POSITIVE);
-                    (loss.mul_scalar(share as f32), 1.0)
-                }
+                    loss.mul_scalar(share)
+                };
+                (part, 1.0)
             }
         }
     }
