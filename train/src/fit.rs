@@ -778,6 +778,29 @@ mod tests {
     /// Every parameter's gradient, in visiting order.
     struct Collect<'a>(&'a GradientsParams, Vec<Vec<f32>>);
 
+    /// Asserts that `a` and `b` hold the same gradient for every parameter of `model` (more than
+    /// 1000 values, within 1e-5 relative); returns `a`'s, flattened.
+    fn assert_same_gradients<M: Module>(
+        model: &M,
+        a: &GradientsParams,
+        b: &GradientsParams,
+        what: &str,
+    ) -> Vec<f32> {
+        let (mut ca, mut cb) = (Collect(a, Vec::new()), Collect(b, Vec::new()));
+        model.visit(&mut ca);
+        model.visit(&mut cb);
+        assert_eq!(ca.1.len(), cb.1.len());
+        for (p, q) in ca.1.iter().zip(&cb.1) {
+            assert_eq!(p.len(), q.len());
+        }
+        let (a, b) = (ca.1.concat(), cb.1.concat());
+        assert!(a.len() > 1000, "{what}: {} gradient values", a.len());
+        for (u, v) in a.iter().zip(&b) {
+            assert!((u - v).abs() < 1e-5 * (1.0 + u.abs()), "{what}: {u} vs {v}");
+        }
+        a
+    }
+
     impl ModuleVisitor for Collect<'_> {
         fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
             let g = self
@@ -826,23 +849,8 @@ mod tests {
                 (whole - sharded).abs() < 1e-5,
                 "{recipe:?}: {whole} vs {sharded}"
             );
-            let (mut a, mut b) = (Collect(&g1, Vec::new()), Collect(&g3, Vec::new()));
-            model.visit(&mut a);
-            model.visit(&mut b);
-            assert_eq!(a.1.len(), b.1.len());
-            let mut compared = 0;
-            for (p, q) in a.1.iter().zip(&b.1) {
-                assert_eq!(p.len(), q.len());
-                for (u, v) in p.iter().zip(q) {
-                    assert!(
-                        (u - v).abs() < 1e-5 * (1.0 + u.abs()),
-                        "{recipe:?}: {u} vs {v}"
-                    );
-                    compared += 1;
-                }
-            }
-            assert!(compared > 1000, "{compared} gradient values");
-            assert!(a.1.iter().flatten().any(|g| g.abs() > 1e-4));
+            let a = assert_same_gradients(&model, &g1, &g3, &format!("{recipe:?}"));
+            assert!(a.iter().any(|g| g.abs() > 1e-4));
         }
     }
 
@@ -878,18 +886,6 @@ mod tests {
         let (whole, g1) = batch_step(&model, &objective, &batch, 1, &ad);
         let (sharded, g2) = batch_step(&model, &objective, &batch, 2, &ad);
         assert!((whole - sharded).abs() < 1e-6, "{whole} vs {sharded}");
-        let (mut a, mut b) = (Collect(&g1, Vec::new()), Collect(&g2, Vec::new()));
-        model.visit(&mut a);
-        model.visit(&mut b);
-        let (a, b): (Vec<f32>, Vec<f32>) = (a.1.concat(), b.1.concat());
-        assert!(
-            a.len() > 1000 && a.len() == b.len(),
-            "{} vs {}",
-            a.len(),
-            b.len()
-        );
-        for (u, v) in a.iter().zip(&b) {
-            assert!((u - v).abs() < 1e-5 * (1.0 + u.abs()), "{u} vs {v}");
-        }
+        assert_same_gradients(&model, &g1, &g2, "regression");
     }
 }
