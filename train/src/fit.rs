@@ -201,7 +201,7 @@ fn argmax_rows(logits: &[f32], classes: usize) -> Vec<usize> {
 }
 
 /// Rows scored at once when nothing is trained (validation, test, prediction).
-const EVAL_BATCH: usize = 256;
+pub(crate) const EVAL_BATCH: usize = 256;
 
 /// `f` of every `EVAL_BATCH` rows of `0..n`, the batches on parallel threads, the results in
 /// row order.

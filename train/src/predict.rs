@@ -20,6 +20,7 @@ use crate::models::Classifier;
 use crate::run::{self, RunRecord, Task, WithClassifier};
 use crate::{Result, TrainError};
 use burn::prelude::*;
+use rayon::prelude::*;
 use scensory_dataset::build::finish::Scaler;
 use scensory_dataset::build::trial::{Settings, preprocess};
 use scensory_dataset::build::windows::{FEATURES, WindowSettings, unlabelled_windows};
@@ -160,7 +161,8 @@ fn softmax(logits: &[f32]) -> Vec<f64> {
 /// A window's predicted label, its probability and the top two (class, probability).
 type Called = (usize, Option<f64>, Vec<(String, f64)>);
 
-/// Softmax probabilities per row of `x` (`dim` values per row).
+/// Softmax probabilities per row of `x` (`dim` values per row), [`fit::EVAL_BATCH`] rows at a
+/// time on parallel threads, in row order.
 fn probabilities<M: Classifier>(
     model: &M,
     x: &[f32],
@@ -168,21 +170,23 @@ fn probabilities<M: Classifier>(
     classes: usize,
     device: &Device,
 ) -> Result<Vec<Vec<f64>>> {
-    let mut out = Vec::new();
-    for chunk in x.chunks(256 * dim.max(1)) {
-        let rows = chunk.len() / dim.max(1);
-        let t = Tensor::<2>::from_data(TensorData::new(chunk.to_vec(), [rows, dim]), device);
-        let logits = model
-            .logits(t)
-            .into_data()
-            .try_into_vec::<f32>()
-            .map_err(|e| TrainError::Model {
-                model: "predict".into(),
-                message: format!("reading logits: {e:?}"),
-            })?;
-        out.extend(logits.chunks_exact(classes.max(1)).map(softmax));
-    }
-    Ok(out)
+    let parts = x
+        .par_chunks(fit::EVAL_BATCH * dim.max(1))
+        .map(|chunk| {
+            let rows = chunk.len() / dim.max(1);
+            let t = Tensor::<2>::from_data(TensorData::new(chunk.to_vec(), [rows, dim]), device);
+            let logits = model
+                .logits(t)
+                .into_data()
+                .try_into_vec::<f32>()
+                .map_err(|e| TrainError::Model {
+                    model: "predict".into(),
+                    message: format!("reading logits: {e:?}"),
+                })?;
+            Ok(logits.chunks_exact(classes.max(1)).map(softmax).collect())
+        })
+        .collect::<Result<Vec<Vec<_>>>>()?;
+    Ok(parts.concat())
 }
 
 /// Loads a seed's weights into the visited classifier and gives the probabilities of `x`.
@@ -441,5 +445,24 @@ mod tests {
         // By hand: e^0 / (e^-2 + e^0 + e^-1) for the largest.
         let want = 1.0 / ((-2.0f64).exp() + 1.0 + (-1.0f64).exp());
         assert!((p[1] - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn probabilities_come_back_in_row_order_across_parallel_batches() {
+        // 600 rows make three batches (256, 256, 88), scored on whichever threads; each row's
+        // probabilities equal those of the row scored alone.
+        let device = Device::flex();
+        let model = crate::models::mlp::MlpConfig::new(3, 4).init(&device);
+        let x: Vec<f32> = (0..600 * 3)
+            .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
+            .collect();
+        let all = probabilities(&model, &x, 3, 4, &device).unwrap();
+        assert_eq!(all.len(), 600);
+        for row in [0, 255, 256, 511, 512, 599] {
+            let alone = probabilities(&model, &x[row * 3..row * 3 + 3], 3, 4, &device).unwrap();
+            for (a, b) in all[row].iter().zip(&alone[0]) {
+                assert!((a - b).abs() < 1e-6, "row {row}: {a} vs {b}");
+            }
+        }
     }
 }
