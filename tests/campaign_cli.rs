@@ -321,7 +321,10 @@ fn demo_twice_gives_byte_identical_recordings() {
         );
         // The closing quick training: four runs and their table.
         assert!(
-            s.contains("test acc") && s.contains("Random Forest") && s.contains("Scensory"),
+            s.contains("test acc")
+                && s.contains("majority")
+                && s.contains("Random Forest")
+                && s.contains("Scensory"),
             "{s}"
         );
         runs.push(out);

@@ -137,19 +137,22 @@ fn quick_training(store: &Path, dataset: &DatasetRef, runs: &Path, epochs: usize
         rows.push((task, model, metrics));
     }
     println!();
+    // Two floors: guessing uniformly, and always guessing the test split's largest class.
     println!(
-        "{:<10} {:<14} {:>9} {:>9} {:>7}",
-        "task", "model", "test acc", "macro F1", "chance"
+        "{:<10} {:<14} {:>9} {:>9} {:>7} {:>9}",
+        "task", "model", "test acc", "macro F1", "chance", "majority"
     );
     for (task, model, m) in &rows {
-        let classes = m.summary.confusion.counts.len().max(1);
+        let confusion = &m.summary.confusion;
+        let majority = confusion.majority().map_or(0.0, |(_, share)| share);
         println!(
-            "{:<10} {:<14} {:>8.1}% {:>8.1}% {:>6.1}%",
+            "{:<10} {:<14} {:>8.1}% {:>8.1}% {:>6.1}% {:>8.1}%",
             task.name(),
             model.label(),
             m.summary.accuracy.mean * 100.0,
             m.summary.macro_f1.mean * 100.0,
-            100.0 / classes as f64
+            100.0 / confusion.classes().max(1) as f64,
+            majority * 100.0
         );
     }
     Ok(())

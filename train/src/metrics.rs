@@ -85,6 +85,20 @@ impl Confusion {
         ratio(correct, self.total() as f64)
     }
 
+    /// The most common true class and its share of the windows: the accuracy of always
+    /// guessing it, the floor a model must beat on an unbalanced split (`None` when empty).
+    /// Ties go to the first class.
+    pub fn majority(&self) -> Option<(usize, f64)> {
+        (0..self.classes())
+            .map(|c| (c, self.row_sum(c)))
+            .fold(None, |best: Option<(usize, f64)>, (c, n)| match best {
+                Some((_, m)) if m >= n => best,
+                _ => Some((c, n)),
+            })
+            .filter(|_| self.total() > 0)
+            .map(|(c, n)| (c, ratio(n, self.total() as f64)))
+    }
+
     /// Precision of class `c`: TP / (TP + FP), the diagonal over the column.
     pub fn precision(&self, c: usize) -> f64 {
         ratio(self.diagonal(c), self.column_sum(c))
@@ -296,6 +310,19 @@ mod tests {
         close(m.macro_precision(), 25.0 / 36.0);
         close(m.macro_recall(), 0.75);
         close(m.macro_f1(), 297.0 / 420.0);
+    }
+
+    #[test]
+    fn the_majority_class_is_the_largest_row_and_ties_go_first() {
+        // Rows sum to 4, 4, 2: classes 0 and 1 tie, so class 0, with 4 of 10.
+        let (c, share) = three().majority().unwrap();
+        assert_eq!(c, 0);
+        close(share, 0.4);
+        // Truth 2, 2, 2, 0: class 2 with 3 of 4, whatever was predicted.
+        let m = Confusion::from_labels(3, &[2, 2, 2, 0], &[0, 0, 1, 1]);
+        assert_eq!(m.majority().map(|(c, _)| c), Some(2));
+        close(m.majority().unwrap().1, 0.75);
+        assert_eq!(Confusion::new(3).majority(), None);
     }
 
     #[test]

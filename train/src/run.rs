@@ -825,6 +825,16 @@ pub fn report(record: &RunRecord, metrics: &RunMetrics) -> String {
         s.macro_recall,
         s.macro_f1
     );
+    if let Some((c, share)) = s.confusion.majority() {
+        let name = record.classes.get(c).map_or("?", String::as_str);
+        let _ = writeln!(
+            out,
+            "Always guessing the test split's largest class (`{name}`) scores {:.2} %; \
+             guessing uniformly, {:.2} %.\n",
+            share * 100.0,
+            100.0 / s.confusion.classes() as f64
+        );
+    }
     let _ = writeln!(out, "## Per seed\n");
     let _ = writeln!(
         out,

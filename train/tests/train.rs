@@ -143,6 +143,8 @@ fn the_baselines_beat_chance_and_write_their_reports() {
             "## Per class",
             "## Confusion matrix",
             "| alpha |",
+            // 16 test windows per class: the floors are a third each way.
+            "largest class (`alpha`) scores 33.33 %; guessing uniformly, 33.33 %.",
         ] {
             assert!(report.contains(section), "{section} missing from\n{report}");
         }
