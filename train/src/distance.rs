@@ -395,15 +395,18 @@ pub fn report(record: &RunRecord, metrics: &DistanceMetrics) -> String {
         let t = &r.test;
         let _ = writeln!(
             out,
-            "| {} | {} | {:.4} | {:.4} | {:.4} | {:.2} | {} | {} | {}/{}/{} |",
+            "| {} | {} | {:.4} | {:.4} | {:.4} | {:.2} | {} | {}/{}/{} |",
             r.species,
             r.seed,
             t.mae,
             t.mse,
             t.rmse,
             t.resolution_ratio,
-            r.best_epoch + 1,
-            r.epochs,
+            // A forest has no epochs: dashes.
+            match r.epochs {
+                0 => "– | –".to_string(),
+                n => format!("{} | {n}", r.best_epoch + 1),
+            },
             r.windows[0],
             r.windows[1],
             r.windows[2]

@@ -793,6 +793,16 @@ fn summarise(results: &[SeedResult], k: usize) -> Summary {
     }
 }
 
+/// The best-epoch (counted from 1), epochs and training-rate cells of a seed's row; dashes for
+/// a forest, which has no epochs.
+pub(crate) fn epoch_cells(best_epoch: usize, epochs: usize, samples_per_s: f64) -> String {
+    if epochs == 0 {
+        "– | – | –".into()
+    } else {
+        format!("{} | {epochs} | {samples_per_s:.0}", best_epoch + 1)
+    }
+}
+
 /// `report.md`: the paper's Table 1 layout (model | accuracy | macro P/R/F1, mean ± std in %),
 /// then per seed, per class and the row-normalised confusion matrix summed over seeds.
 pub fn report(record: &RunRecord, metrics: &RunMetrics) -> String {
@@ -845,15 +855,13 @@ pub fn report(record: &RunRecord, metrics: &RunMetrics) -> String {
         let t = &r.test;
         let _ = writeln!(
             out,
-            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {:.0} |",
+            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
             r.seed,
             t.accuracy * 100.0,
             t.macro_precision * 100.0,
             t.macro_recall * 100.0,
             t.macro_f1 * 100.0,
-            r.best_epoch + 1,
-            r.epochs,
-            r.samples_per_s
+            epoch_cells(r.best_epoch, r.epochs, r.samples_per_s)
         );
     }
     let _ = writeln!(out, "\n## Per class (%, mean ± std)\n");

@@ -148,6 +148,9 @@ fn the_baselines_beat_chance_and_write_their_reports() {
         ] {
             assert!(report.contains(section), "{section} missing from\n{report}");
         }
+        // A forest has no epochs: its seed rows say so instead of "best epoch 1 of 0".
+        let epochless = report.contains("| – | – | – |");
+        assert_eq!(epochless, model == ModelKind::Rf, "{report}");
         if model == ModelKind::Mlp {
             let history = std::fs::read_to_string(out.join("seed-860/history.csv")).unwrap();
             assert!(history.starts_with("epoch,train_loss,val_loss,val_accuracy,lr"));
@@ -378,6 +381,14 @@ fn the_distance_forest_beats_the_mean_predictor_and_the_mlp_runs() {
                 s.mae.mean
             );
         }
+        let report =
+            std::fs::read_to_string(tmp.path().join(format!("{model:?}/report.md"))).unwrap();
+        // The forest's seed rows have no epochs to show.
+        assert_eq!(
+            report.contains("| – | – |"),
+            model == ModelKind::Rf,
+            "{report}"
+        );
     }
 }
 
