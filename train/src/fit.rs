@@ -177,7 +177,8 @@ fn batch_tensors(s: &Samples, idx: &[usize], device: &Device) -> (Tensor<2>, Ten
     (x, y)
 }
 
-fn to_f32(t: Tensor<2>, model: &str) -> Result<Vec<f32>> {
+/// A `[rows, classes]` tensor's values, row-major; `model` names the caller in the error.
+pub(crate) fn to_f32(t: Tensor<2>, model: &str) -> Result<Vec<f32>> {
     t.into_data()
         .try_into_vec::<f32>()
         .map_err(|e| TrainError::Model {

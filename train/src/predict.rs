@@ -175,14 +175,7 @@ fn probabilities<M: Classifier>(
         .map(|chunk| {
             let rows = chunk.len() / dim.max(1);
             let t = Tensor::<2>::from_data(TensorData::new(chunk.to_vec(), [rows, dim]), device);
-            let logits = model
-                .logits(t)
-                .into_data()
-                .try_into_vec::<f32>()
-                .map_err(|e| TrainError::Model {
-                    model: "predict".into(),
-                    message: format!("reading logits: {e:?}"),
-                })?;
+            let logits = fit::to_f32(model.logits(t), "predict")?;
             Ok(logits.chunks_exact(classes.max(1)).map(softmax).collect())
         })
         .collect::<Result<Vec<Vec<_>>>>()?;
