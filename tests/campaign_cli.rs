@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use scensory_collector::journal::{self, Record};
-use scensory_dataset::recording::Recording;
+use scensory_dataset::recording::{Phase, Recording};
 use serde_json::Value;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -211,7 +211,10 @@ fn collect_survives_a_sigkill_mid_trial_and_resume_completes_it() {
     assert!(!salvage.complete);
     let r = &salvage.recording;
     assert!(r.samples.len() > 6 * 10 * 30, "{} samples", r.samples.len());
-    assert_eq!(r.trial["trial_id"], victim.as_str());
+    assert_eq!(
+        r.trial.as_ref().map(|t| t.trial_id.as_str()),
+        Some(victim.as_str())
+    );
     assert_eq!(r.events[0].1.kind, "phase_start");
 
     let status = scensory(&["campaign", "status", out_s, "--json"]);
@@ -435,7 +438,7 @@ fn demo_twice_gives_byte_identical_recordings() {
         );
         assert!(a.baseline.iter().all(|b| b.is_finite()));
         let s = &a.segments[0];
-        assert!(s.phase.contains(&Some(3)) && s.source_m.iter().all(Option::is_some));
+        assert!(s.phase.contains(&Some(Phase::Present)) && s.source_m.iter().all(Option::is_some));
     }
     // Its single-array windows keep only what the paper keeps, checked against the recorded
     // poses themselves: still for 7 s, in the band, clear of the axes.

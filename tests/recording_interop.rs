@@ -8,7 +8,7 @@ use scensory_arm::{JOINT_NAMES, Planner, Rig};
 use scensory_collector::clock::{Clock, SimClock};
 use scensory_collector::rig::{Arm, ArrayLink, Fan, LoadRequest, Operator};
 use scensory_collector::sim::{SimConfig, SimRig};
-use scensory_dataset::recording::{AttachmentFile, Recorder, Recording, msg, topic};
+use scensory_dataset::recording::{AttachmentFile, Recorder, Recording, TrialInfo, msg, topic};
 use scensory_labeling::Timestamp;
 use std::path::Path;
 use std::process::Command;
@@ -25,7 +25,11 @@ fn record_trial(path: &Path) -> f64 {
     let (mut arm, mut fan, mut op) = (sim.arm(), sim.fan(), sim.operator());
     let mut links = sim.arrays().unwrap();
     let mut planner = Planner::new(&rig).unwrap();
-    let trial = serde_json::json!({"campaign": "interop", "trial_id": "d0-t000", "species": "p513", "simulated": true});
+    let trial = TrialInfo {
+        campaign: Some("interop".into()),
+        simulated: Some(true),
+        ..TrialInfo::new("d0-t000", "p513", "", 0)
+    };
     let attachments = vec![
         AttachmentFile {
             name: "rig.toml".into(),

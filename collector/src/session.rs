@@ -22,7 +22,10 @@ use crate::rig::ArrayLink;
 use crate::sim::SimRig;
 use crate::{CollectorError, Result};
 use scensory_arm::Rig;
-use scensory_dataset::recording::{ArrayInfo, AttachmentFile, PoseInfo, Recorder, RigInfo};
+use scensory_dataset::recording::{
+    ArrayInfo, AttachmentFile, OperatorKind, PlannedWaypoint, PoseInfo, Recorder, RigInfo,
+    TrialInfo, TrialSeeds,
+};
 use scensory_labeling::Timestamp;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -272,26 +275,40 @@ fn move_aside(from: &Path, to: &Path) -> Result<()> {
     Ok(())
 }
 
-fn trial_json(campaign: &Campaign, trial: &PlannedTrial, simulated: bool) -> serde_json::Value {
-    serde_json::json!({
-        "campaign": campaign.name,
-        "trial_id": trial.id,
-        "day": trial.day,
-        "slot": trial.slot,
-        "species": trial.species,
-        "species_name": trial.species_name,
-        "sample_id": trial.sample,
-        "culture_age_days": trial.culture_age_days,
-        "operator": if simulated { "simulated" } else { "person" },
-        "waypoints": trial.plan.waypoints.iter().zip(&trial.dwell_s).map(|(w, d)| serde_json::json!({
-            "p_in_bed_m": w.p_in_bed_m,
-            "joints_rad": w.joints.0,
-            "dwell_s": d,
-        })).collect::<Vec<_>>(),
-        "seeds": { "campaign": campaign.seed, "trial": trial.seed },
-        "software": concat!("scensory ", env!("CARGO_PKG_VERSION")),
-        "simulated": simulated,
-    })
+/// The trial as its recording describes it (`scensory.trial`).
+fn trial_info(campaign: &Campaign, trial: &PlannedTrial, simulated: bool) -> TrialInfo {
+    TrialInfo {
+        campaign: Some(campaign.name.clone()),
+        culture_age_days: trial.culture_age_days,
+        day: trial.day,
+        operator: Some(if simulated {
+            OperatorKind::Simulated
+        } else {
+            OperatorKind::Person
+        }),
+        sample_id: trial.sample.clone(),
+        seeds: Some(TrialSeeds {
+            campaign: campaign.seed,
+            trial: trial.seed,
+        }),
+        simulated: Some(simulated),
+        slot: Some(trial.slot),
+        software: Some(concat!("scensory ", env!("CARGO_PKG_VERSION")).into()),
+        species: trial.species.clone(),
+        species_name: Some(trial.species_name.clone()),
+        trial_id: trial.id.clone(),
+        waypoints: trial
+            .plan
+            .waypoints
+            .iter()
+            .zip(&trial.dwell_s)
+            .map(|(w, d)| PlannedWaypoint {
+                dwell_s: *d,
+                joints_rad: w.joints.0.to_vec(),
+                p_in_bed_m: w.p_in_bed_m,
+            })
+            .collect(),
+    }
 }
 
 /// The twin for campaign day `day`, built at the clock's time: the day's climate and drift, the
@@ -532,7 +549,7 @@ pub fn collect(
         let mut rec = Recorder::create(
             &path,
             clock.now(),
-            &trial_json(campaign, trial, simulated),
+            &trial_info(campaign, trial, simulated),
             &info,
             &attachments,
         )?;

@@ -5,7 +5,9 @@
 //! Run: `cargo bench -p scensory-dataset --bench recording`.
 #![allow(clippy::print_stdout)]
 
-use scensory_dataset::recording::{ArrayInfo, PoseInfo, Recorder, RigInfo, msg, ros_time};
+use scensory_dataset::recording::{
+    ArrayInfo, EventKind, Phase, PoseInfo, Recorder, RigInfo, TrialInfo, msg,
+};
 use scensory_labeling::Timestamp;
 use std::time::Instant;
 
@@ -33,7 +35,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let seconds = 3600u64;
     let ticks = seconds * 10;
     let wall = Instant::now();
-    let mut rec = Recorder::create(&path, start, &serde_json::json!({"bench": true}), &rig, &[])?;
+    let mut rec = Recorder::create(
+        &path,
+        start,
+        &TrialInfo::new("bench", "bench", "", 0),
+        &rig,
+        &[],
+    )?;
     for n in 0..ticks {
         let t = start.plus_ns(n * 100_000_000);
         let x = n as f64 * 1e-3;
@@ -55,14 +63,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         rec.joint_state(t, &JOINTS, &q, &[0.0; 5])?;
         rec.source_pose(t, [0.9, 0.5 + 0.1 * x.sin(), 0.25])?;
         if n % 600 == 0 {
-            let e = msg::TrialEvent {
-                stamp: ros_time(t),
-                trial_id: "bench".into(),
-                kind: "phase_start".into(),
-                phase: "present".into(),
-                waypoint: -1,
-                detail: "{}".into(),
-            };
+            let e = msg::TrialEvent::new(
+                t,
+                "bench",
+                EventKind::PhaseStart,
+                Phase::Present,
+                None,
+                &serde_json::json!({}),
+            );
             rec.event(t, &e)?;
         }
     }

@@ -13,7 +13,10 @@
 //! schema, and a bag must have its own `[[files]]` entry. It reads bags through the same
 //! careful MCAP scan as [`Recording::read`], so a damaged file is an error, never a panic.
 
-use crate::recording::{self, Recording, RigInfo, ScannedMessage, Sink, msg, ros_time};
+use crate::recording::msg::{self, ros_time};
+use crate::recording::{
+    EventKind, Phase, Recording, RigInfo, ScannedMessage, Sink, TrialInfo, read_with,
+};
 use crate::{DatasetError, Result};
 use scensory_labeling::Timestamp;
 use serde::Deserialize;
@@ -475,18 +478,18 @@ impl Sink for Collect<'_> {
         let topic = m.channel.topic.as_str();
         match decode {
             Decode::Value(i) => {
-                let v: Float32 = recording::decode(m.data, m.file, topic, m.index, m.at)?;
+                let v: Float32 = msg::decode(m.data, m.file, topic, m.index, m.at)?;
                 if let Some(series) = self.values.get_mut(i) {
                     series.push((m.log_time, v.data));
                 }
             }
             Decode::Pose => {
-                let p: msg::PoseStamped = recording::decode(m.data, m.file, topic, m.index, m.at)?;
+                let p: msg::PoseStamped = msg::decode(m.data, m.file, topic, m.index, m.at)?;
                 self.poses
                     .push((m.log_time, [p.position.x, p.position.y, p.position.z]));
             }
             Decode::Point => {
-                let p: PointStamped = recording::decode(m.data, m.file, topic, m.index, m.at)?;
+                let p: PointStamped = msg::decode(m.data, m.file, topic, m.index, m.at)?;
                 self.poses
                     .push((m.log_time, [p.point.x, p.point.y, p.point.z]));
             }
@@ -537,7 +540,7 @@ pub fn read(path: &Path, map: &TopicMap, rig: &RigInfo) -> Result<Recording> {
     }
 
     let mut collect = Collect::new(path, map);
-    let scanned = recording::read_with(path, &mut collect)?;
+    let scanned = read_with(path, &mut collect)?;
 
     let missing: Vec<String> = map
         .topics
@@ -604,45 +607,43 @@ pub fn read(path: &Path, map: &TopicMap, rig: &RigInfo) -> Result<Recording> {
         (None, None) => Vec::new(),
     };
 
-    let event = |t: Timestamp, kind: &str, phase: &str, detail: serde_json::Value| {
+    let event = |t: Timestamp, kind: EventKind, phase: Phase, detail: serde_json::Value| {
         (
             t,
-            msg::TrialEvent {
-                stamp: ros_time(t),
-                trial_id: entry.trial_id.clone(),
-                kind: kind.to_string(),
-                phase: phase.to_string(),
-                waypoint: -1,
-                detail: detail.to_string(),
-            },
+            msg::TrialEvent::new(t, &entry.trial_id, kind, phase, None, &detail),
         )
     };
     let synthesized = serde_json::json!({ "legacy": true });
     let ended = |seconds: f64| serde_json::json!({ "seconds": seconds, "legacy": true });
     let events = vec![
-        event(first, "phase_start", "baseline", synthesized.clone()),
+        event(
+            first,
+            EventKind::PhaseStart,
+            Phase::Baseline,
+            synthesized.clone(),
+        ),
         event(
             present,
-            "phase_end",
-            "baseline",
+            EventKind::PhaseEnd,
+            Phase::Baseline,
             ended(present.seconds_since(first)),
         ),
-        event(present, "phase_start", "present", synthesized),
+        event(present, EventKind::PhaseStart, Phase::Present, synthesized),
         event(
             last,
-            "phase_end",
-            "present",
+            EventKind::PhaseEnd,
+            Phase::Present,
             ended(last.seconds_since(present)),
         ),
     ];
 
     Ok(Recording {
-        trial: serde_json::json!({
-            "trial_id": entry.trial_id,
-            "species": entry.species,
-            "sample_id": entry.sample,
-            "day": entry.day,
-        }),
+        trial: Some(TrialInfo::new(
+            &entry.trial_id,
+            &entry.species,
+            &entry.sample,
+            entry.day,
+        )),
         rig: Some(rig.clone()),
         attachments: scanned.attachments,
         samples,

@@ -10,7 +10,7 @@ use scensory_dataset::build::{
     Validation, splits::Origin,
 };
 use scensory_dataset::recording::{
-    ArrayInfo, PoseInfo, Recorder, Recording, RigInfo, msg, ros_time,
+    ArrayInfo, PoseInfo, Recorder, Recording, RigInfo, TrialInfo, msg, ros_time,
 };
 use scensory_dataset::store::{DatasetRef, Store};
 use scensory_labeling::Timestamp;
@@ -47,9 +47,7 @@ fn rig() -> RigInfo {
 fn write_trial(dir: &Path, id: &str, day: u32, species: &str, skip: Option<u8>) -> PathBuf {
     let path = dir.join(format!("{id}.mcap"));
     let rig = rig();
-    let trial = serde_json::json!({
-        "trial_id": id, "day": day, "species": species, "sample_id": format!("{species}-a"),
-    });
+    let trial = TrialInfo::new(id, species, &format!("{species}-a"), day);
     let start = Timestamp::from_ns(T0 + u64::from(day) * 86_400_000_000_000);
     let mut r = Recorder::create(&path, start, &trial, &rig, &[]).unwrap();
     let at = |s: f64| start.plus_ns((s * 1e9) as u64);

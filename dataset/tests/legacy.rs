@@ -3,7 +3,7 @@
 //! `legacy::read`, and checked as the dataset build would use them.
 
 use scensory_dataset::legacy::{self, TopicMap};
-use scensory_dataset::recording::{ArrayInfo, PoseInfo, RigInfo, msg, ros_time};
+use scensory_dataset::recording::{ArrayInfo, Phase, PoseInfo, RigInfo, TrialInfo, msg, ros_time};
 use scensory_dataset::{DatasetError, Result};
 use scensory_labeling::Timestamp;
 use std::collections::BTreeMap;
@@ -229,12 +229,7 @@ fn a_paper_bag_reads_as_a_recording_the_build_uses() -> Result<()> {
 
     assert_eq!(
         rec.trial,
-        serde_json::json!({
-            "trial_id": "legacy-black-03",
-            "species": "black",
-            "sample_id": "black-a",
-            "day": 1,
-        })
+        Some(TrialInfo::new("legacy-black-03", "black", "black-a", 1))
     );
     assert_eq!(rec.rig, Some(rig()));
     for topic in TOPICS {
@@ -303,11 +298,11 @@ fn a_paper_bag_reads_as_a_recording_the_build_uses() -> Result<()> {
     // Grid cells are floored to 100 ms: the first (50 ms before the first sample) precedes
     // the baseline, the next five are baseline (the build's baseline samples), the rest of the
     // bag is present.
-    let phases: Vec<Option<u8>> = a0.segments.iter().flat_map(|s| s.phase.clone()).collect();
+    let phases: Vec<Option<Phase>> = a0.segments.iter().flat_map(|s| s.phase.clone()).collect();
     assert_eq!(phases.len(), TICKS as usize - 1);
     assert_eq!(phases.first(), Some(&None));
-    assert_eq!(phases.get(1..6), Some(&[Some(1); 5][..]));
-    assert!(phases.iter().skip(6).all(|p| *p == Some(3)));
+    assert_eq!(phases.get(1..6), Some(&[Some(Phase::Baseline); 5][..]));
+    assert!(phases.iter().skip(6).all(|p| *p == Some(Phase::Present)));
     Ok(())
 }
 

@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use scensory_dataset::recording::{
-    ArrayInfo, AttachmentFile, PoseInfo, Recorder, Recording, RigInfo, msg, ros_time,
+    ArrayInfo, AttachmentFile, PoseInfo, Recorder, Recording, RigInfo, TrialInfo, msg, ros_time,
 };
 use scensory_labeling::Timestamp;
 use std::path::{Path, PathBuf};
@@ -49,8 +49,12 @@ fn attachments() -> Vec<AttachmentFile> {
     ]
 }
 
-fn trial() -> serde_json::Value {
-    serde_json::json!({"campaign": "salvage", "trial_id": "d0-t007", "simulated": true})
+fn trial() -> TrialInfo {
+    TrialInfo {
+        campaign: Some("salvage".into()),
+        simulated: Some(true),
+        ..TrialInfo::new("d0-t007", "p513", "", 0)
+    }
 }
 
 /// What the test wrote, to compare salvaged recordings against.
@@ -202,7 +206,7 @@ fn a_killed_recorder_loses_only_the_open_chunk() {
     assert_eq!(s.recording.events.len(), 6);
     assert_eq!(s.recording.events[5].1.phase, "purge");
     assert_eq!(s.recording.samples.len(), 6 * 500);
-    assert_eq!(s.recording.trial, trial());
+    assert_eq!(s.recording.trial, Some(trial()));
     assert_eq!(s.recording.rig, Some(rig()));
     assert_eq!(s.recording.attachments, ["campaign.toml", "rig.toml"]);
     // /tf_static is counted too, written once at create.

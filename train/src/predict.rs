@@ -263,10 +263,8 @@ fn read_recording(input: &Path, inputs: &Inputs, run_dir: &Path) -> Result<data:
     let signal = preprocess(&rec, input, &how.preprocess)?;
     let trial = rec
         .trial
-        .get("trial_id")
-        .and_then(|v| v.as_str())
-        .unwrap_or("recording")
-        .to_string();
+        .as_ref()
+        .map_or_else(|| "recording".to_string(), |t| t.trial_id.clone());
     let mut out = data::Unlabelled {
         shape: Shape {
             steps: how.windows.length,

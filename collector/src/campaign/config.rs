@@ -226,6 +226,23 @@ pub enum OnTimeout {
     Abort,
 }
 
+impl OnTimeout {
+    /// The word in campaign files and in the recorded `fault` event's `action`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            OnTimeout::ExtendPurge => "extend_purge",
+            OnTimeout::Skip => "skip",
+            OnTimeout::Abort => "abort",
+        }
+    }
+}
+
+impl std::fmt::Display for OnTimeout {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// One physical sample (a culture plate).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SampleSpec {

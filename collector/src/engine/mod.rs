@@ -21,7 +21,8 @@ use crate::{CollectorError, Result};
 use gate::{Gate, GateStatus, Reference};
 use qc::Qc;
 use scensory_arm::{JOINT_NAMES, Joints, Move, Planner};
-use scensory_dataset::recording::{Recorder, msg, ros_time};
+pub use scensory_dataset::recording::Phase;
+use scensory_dataset::recording::{EventKind, Recorder, msg};
 use scensory_labeling::Timestamp;
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -50,35 +51,6 @@ impl std::fmt::Debug for Devices {
         f.debug_struct("Devices")
             .field("arrays", &self.arrays.len())
             .finish_non_exhaustive()
-    }
-}
-
-/// A trial phase.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Phase {
-    /// Fan on, box emptied of the last trial's air.
-    Purge,
-    /// Fan off, waiting for the gate.
-    Baseline,
-    /// The operator mounts the sample.
-    Load,
-    /// The arm carries the dish through the waypoints.
-    Present,
-    /// The arm parks, the operator removes the sample.
-    Unload,
-}
-
-impl Phase {
-    /// The name recorded in events.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Phase::Purge => "purge",
-            Phase::Baseline => "baseline",
-            Phase::Load => "load",
-            Phase::Present => "present",
-            Phase::Unload => "unload",
-        }
     }
 }
 
@@ -237,19 +209,12 @@ impl std::fmt::Debug for Engine<'_> {
 fn event(
     stamp: Timestamp,
     trial: &str,
-    kind: &str,
+    kind: EventKind,
     phase: Phase,
-    waypoint: i32,
+    waypoint: Option<usize>,
     detail: serde_json::Value,
 ) -> msg::TrialEvent {
-    msg::TrialEvent {
-        stamp: ros_time(stamp),
-        trial_id: trial.to_string(),
-        kind: kind.to_string(),
-        phase: phase.as_str().to_string(),
-        waypoint,
-        detail: detail.to_string(),
-    }
+    msg::TrialEvent::new(stamp, trial, kind, phase, waypoint, &detail)
 }
 
 impl<'a> Engine<'a> {
@@ -384,8 +349,8 @@ impl<'a> Engine<'a> {
                 let set = reference.is_none();
                 self.record(
                     run,
-                    "baseline_reached",
-                    -1,
+                    EventKind::BaselineReached,
+                    None,
                     serde_json::json!({
                         "recovery_s": recovery_s,
                         "baseline_s": baseline_s,
@@ -413,9 +378,9 @@ impl<'a> Engine<'a> {
             let extend = rules.on_timeout == OnTimeout::ExtendPurge
                 && purged_s + purge.extend_s <= purge.max_s;
             let action = match (rules.on_timeout, extend) {
-                (OnTimeout::ExtendPurge, true) => "extend_purge",
-                (OnTimeout::Abort, _) => "abort",
-                _ => "skip",
+                (OnTimeout::ExtendPurge, true) => OnTimeout::ExtendPurge,
+                (OnTimeout::Abort, _) => OnTimeout::Abort,
+                _ => OnTimeout::Skip,
             };
             let why = if worst.is_empty() {
                 format!(
@@ -431,8 +396,8 @@ impl<'a> Engine<'a> {
             );
             self.record(
                 run,
-                "fault",
-                -1,
+                EventKind::Fault,
+                None,
                 serde_json::json!({ "reason": "baseline_timeout", "action": action, "arrays": worst }),
             )?;
             self.end(run)?;
@@ -441,12 +406,12 @@ impl<'a> Engine<'a> {
                 message: reason.clone(),
             });
             match action {
-                "extend_purge" => purge_s = purge.extend_s,
-                "abort" => {
+                OnTimeout::ExtendPurge => purge_s = purge.extend_s,
+                OnTimeout::Abort => {
                     self.set_fan(run, purge.fan_after_abort)?;
                     return Ok(TrialOutcome::Aborted { reason });
                 }
-                _ => {
+                OnTimeout::Skip => {
                     return Ok(TrialOutcome::Skipped {
                         reason,
                         qc: Qc::default(),
@@ -480,12 +445,11 @@ impl<'a> Engine<'a> {
         for (i, wp) in trial.plan.waypoints.iter().enumerate() {
             let legs = trial.plan.legs.get(i).map(Vec::as_slice).unwrap_or(&[]);
             self.move_along(run, legs)?;
-            let index = i32::try_from(i).unwrap_or(i32::MAX);
             let dwell = trial.dwell_s.get(i).copied().unwrap_or(0.0);
             self.record(
                 run,
-                "waypoint_arrive",
-                index,
+                EventKind::WaypointArrive,
+                Some(i),
                 serde_json::json!({ "p_in_bed_m": wp.p_in_bed_m, "dwell_s": dwell }),
             )?;
             (self.report)(Progress::Waypoint {
@@ -494,7 +458,12 @@ impl<'a> Engine<'a> {
                 of,
             });
             self.wait_s(run, dwell)?;
-            self.record(run, "waypoint_leave", index, serde_json::json!({}))?;
+            self.record(
+                run,
+                EventKind::WaypointLeave,
+                Some(i),
+                serde_json::json!({}),
+            )?;
         }
         self.end(run)?;
 
@@ -522,9 +491,9 @@ impl<'a> Engine<'a> {
                     let e = event(
                         s.stamp,
                         &run.id,
-                        "gap",
+                        EventKind::Gap,
                         run.phase,
-                        -1,
+                        None,
                         serde_json::json!({ "array": s.array_id, "lost": lost, "seq": s.seq }),
                     );
                     run.rec.event(s.stamp, &e)?;
@@ -544,7 +513,7 @@ impl<'a> Engine<'a> {
                         run.links_down.push((array, at));
                         (
                             at,
-                            "link_down",
+                            EventKind::LinkDown,
                             serde_json::json!({ "array": array, "reason": reason }),
                         )
                     }
@@ -552,13 +521,13 @@ impl<'a> Engine<'a> {
                         run.links_down.retain(|(id, _)| *id != array);
                         (
                             at,
-                            "link_up",
+                            EventKind::LinkUp,
                             serde_json::json!({ "array": array, "down_s": down_s }),
                         )
                     }
                 };
                 run.rec
-                    .event(at, &event(at, &run.id, kind, run.phase, -1, detail))?;
+                    .event(at, &event(at, &run.id, kind, run.phase, None, detail))?;
             }
         }
         self.apply_gap_policy(run)?;
@@ -655,8 +624,8 @@ impl<'a> Engine<'a> {
     fn record(
         &mut self,
         run: &mut TrialRun<'_>,
-        kind: &str,
-        waypoint: i32,
+        kind: EventKind,
+        waypoint: Option<usize>,
         detail: serde_json::Value,
     ) -> Step {
         let now = self.clock.now();
@@ -668,7 +637,7 @@ impl<'a> Engine<'a> {
     fn begin(&mut self, run: &mut TrialRun<'_>, phase: Phase, detail: serde_json::Value) -> Step {
         run.phase = phase;
         run.phase_start = self.clock.now();
-        self.record(run, "phase_start", -1, detail)?;
+        self.record(run, EventKind::PhaseStart, None, detail)?;
         (self.report)(Progress::Phase {
             trial: run.id.clone(),
             phase,
@@ -680,8 +649,8 @@ impl<'a> Engine<'a> {
         let seconds = self.clock.now().seconds_since(run.phase_start);
         self.record(
             run,
-            "phase_end",
-            -1,
+            EventKind::PhaseEnd,
+            None,
             serde_json::json!({ "seconds": seconds }),
         )
     }
@@ -712,8 +681,8 @@ impl<'a> Engine<'a> {
     fn ask(&mut self, run: &mut TrialRun<'_>, action: &str, prompt: &str) -> Step {
         self.record(
             run,
-            "operator",
-            -1,
+            EventKind::Operator,
+            None,
             serde_json::json!({ "action": action, "prompt": prompt }),
         )?;
         (self.report)(Progress::Operator {
@@ -773,8 +742,10 @@ impl<'a> Engine<'a> {
             "fan_on": fan_on,
             "problems": problems,
         });
-        run.rec
-            .event(now, &event(now, &run.id, "stop", run.phase, -1, detail))?;
+        run.rec.event(
+            now,
+            &event(now, &run.id, EventKind::Stop, run.phase, None, detail),
+        )?;
         Ok(())
     }
 

@@ -114,10 +114,6 @@ struct Read {
     classes: BTreeMap<&'static str, Vec<(String, u64)>>,
 }
 
-fn text(v: &serde_json::Value, key: &str) -> Option<String> {
-    v.get(key).and_then(|x| x.as_str()).map(str::to_string)
-}
-
 fn hash_file(path: &Path) -> Result<(String, u64)> {
     let bytes = std::fs::read(path).map_err(|error| DatasetError::Io {
         file: path.to_path_buf(),
@@ -142,23 +138,15 @@ fn read_one(
     inherited: &Inherited,
 ) -> std::result::Result<Read, String> {
     let rec = (req.reader)(file).map_err(|e| e.to_string())?;
-    let (Some(trial_id), Some(species), Some(rig)) = (
-        text(&rec.trial, "trial_id"),
-        text(&rec.trial, "species"),
-        rec.rig.clone(),
-    ) else {
+    let (Some(info), Some(rig)) = (rec.trial.clone(), rec.rig.clone()) else {
         return Err("no scensory.trial / scensory.rig metadata (trial_id, species, rig)".into());
     };
-    let day = rec
-        .trial
-        .get("day")
-        .and_then(serde_json::Value::as_u64)
-        .unwrap_or(0) as u32;
+    let (trial_id, species, day) = (info.trial_id, info.species, info.day);
     let keys = table::TrialKeys {
         trial_id: trial_id.clone(),
         day,
         species: species.clone(),
-        sample: text(&rec.trial, "sample_id").unwrap_or_default(),
+        sample: info.sample_id,
     };
     let config = req.config;
     let signal = trial::preprocess(&rec, file, &config.preprocess).map_err(|e| e.to_string())?;

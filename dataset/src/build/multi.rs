@@ -3,8 +3,9 @@
 //! only if the bearing of the mean source position clears the axes by the boundary margin.
 //! A trial with any array unusable gives none, and says which.
 
-use super::trial::{PHASES, Series, TrialSignal};
+use super::trial::{Series, TrialSignal};
 use super::windows::{FEATURES, WindowSettings};
+use crate::recording::Phase;
 use crate::recording::RigInfo;
 use scensory_labeling::{BedBins, DirectionBin, Vec3};
 use serde::{Deserialize, Serialize};
@@ -118,7 +119,6 @@ pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowSettings) ->
         let iv: Vec<(u64, u64)> = c.iter().map(|(a, b, _)| (*a, *b)).collect();
         common = intersect(&common, &iv);
     }
-    let present = PHASES.iter().position(|&p| p == "present").map(|i| i as u8);
     let bins = BedBins::testbed_centre(rig.testbed_m);
     let len = s.length as u64;
     for (lo, hi) in common {
@@ -140,7 +140,7 @@ pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowSettings) ->
             if lead.len() != rows.len()
                 || !lead
                     .iter()
-                    .all(|(s, i)| present.is_some() && s.phase[*i] == present)
+                    .all(|(s, i)| s.phase[*i] == Some(Phase::Present))
             {
                 continue;
             }
@@ -231,7 +231,7 @@ mod tests {
                 .collect(),
             interpolated: vec![false; n],
             source_m: vec![Some(p); n],
-            phase: vec![Some(3); n],
+            phase: vec![Some(Phase::Present); n],
         }
     }
 

@@ -4,8 +4,9 @@
 //! not a column, as hive-partitioned readers expect.
 
 use super::multi::MultiWindow;
-use super::trial::{PHASES, TrialSignal};
+use super::trial::TrialSignal;
 use super::windows::{FEATURES, SingleWindow};
+use crate::recording::Phase;
 use crate::{DatasetError, Result};
 use arrow::array::{
     ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, StringArray,
@@ -244,7 +245,7 @@ pub fn samples_batch(trial_id: &str, signal: &TrialSignal, file: &Path) -> Resul
                 array.push(a.array_id);
                 segment.push(k as u32);
                 time.push(i64::try_from(s.time(i).as_ns()).unwrap_or(i64::MAX));
-                phase.push(s.phase[i].and_then(|p| PHASES.get(usize::from(p)).copied()));
+                phase.push(s.phase[i].map(Phase::as_str));
                 interp.push(s.interpolated[i]);
                 raw.extend(s.raw[i].iter().map(|&v| v as f32));
                 gas.extend(s.gas[i].iter().map(|&v| v as f32));

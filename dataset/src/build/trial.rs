@@ -7,15 +7,12 @@
 //! with no segment long enough to filter) is reported unusable, not guessed.
 
 use super::preprocess::{GRID_NS, Segment, align, savgol, trailing_mean};
-use crate::recording::Recording;
+use crate::recording::{EventKind, Phase, Recording};
 use crate::{DatasetError, Result};
 use scensory_labeling::{GAS_CHANNELS, Timestamp};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
-
-/// The trial phases, in order; a sample's phase is its index here.
-pub const PHASES: [&str; 5] = ["purge", "baseline", "load", "present", "unload"];
 
 /// Preprocessing parameters (DESIGN section 7 defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -55,8 +52,8 @@ pub struct Series {
     pub interpolated: Vec<bool>,
     /// The dish centre in `bed` nearest in time (m), if the recording has poses.
     pub source_m: Vec<Option<[f64; 3]>>,
-    /// Index into [`PHASES`] of the phase in force, if any.
-    pub phase: Vec<Option<u8>>,
+    /// The phase in force, if any.
+    pub phase: Vec<Option<Phase>>,
 }
 
 impl Series {
@@ -90,23 +87,22 @@ pub struct TrialSignal {
     pub present: Timestamp,
 }
 
-/// Phase intervals from the recording's events: (start, end, phase index).
-fn phase_spans(rec: &Recording) -> Vec<(Timestamp, Timestamp, u8)> {
+/// Phase intervals from the recording's events: (start, end, phase).
+fn phase_spans(rec: &Recording) -> Vec<(Timestamp, Timestamp, Phase)> {
     let mut spans = Vec::new();
-    let mut open: Option<(Timestamp, u8)> = None;
+    let mut open: Option<(Timestamp, Phase)> = None;
     for (t, e) in &rec.events {
-        let Some(p) = PHASES.iter().position(|&p| p == e.phase) else {
+        let Some(p) = e.trial_phase() else {
             continue;
         };
-        let p = p as u8;
-        match e.kind.as_str() {
-            "phase_start" => {
+        match e.event_kind() {
+            Some(EventKind::PhaseStart) => {
                 if let Some((s, q)) = open.take() {
                     spans.push((s, *t, q));
                 }
                 open = Some((*t, p));
             }
-            "phase_end" => {
+            Some(EventKind::PhaseEnd) => {
                 if let Some((s, q)) = open.take() {
                     spans.push((s, *t, q));
                 }
@@ -120,7 +116,7 @@ fn phase_spans(rec: &Recording) -> Vec<(Timestamp, Timestamp, u8)> {
     spans
 }
 
-fn phase_at(spans: &[(Timestamp, Timestamp, u8)], t: Timestamp) -> Option<u8> {
+fn phase_at(spans: &[(Timestamp, Timestamp, Phase)], t: Timestamp) -> Option<Phase> {
     spans
         .iter()
         .rev()
@@ -148,7 +144,7 @@ pub fn preprocess(rec: &Recording, file: &Path, s: &Settings) -> Result<TrialSig
     let spans = phase_spans(rec);
     let present = spans
         .iter()
-        .find(|sp| PHASES[usize::from(sp.2)] == "present")
+        .find(|sp| sp.2 == Phase::Present)
         .map(|sp| sp.0)
         .ok_or_else(|| DatasetError::Format {
             file: file.to_path_buf(),
@@ -355,8 +351,8 @@ mod tests {
         assert_eq!(s.gas.len(), 400);
         assert!((s.gas[100][0] - (1.0 - want)).abs() < 1e-9);
         assert!((s.gas[350][0] - (3.0 - want)).abs() < 1e-9);
-        assert_eq!(s.phase[199], Some(1));
-        assert_eq!(s.phase[200], Some(3));
+        assert_eq!(s.phase[199], Some(Phase::Baseline));
+        assert_eq!(s.phase[200], Some(Phase::Present));
         assert_eq!(
             s.source_m[100],
             Some([0.9, 0.5, 0.2]),

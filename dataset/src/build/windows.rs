@@ -4,7 +4,8 @@
 //! distance lies in (0.1, 0.65) m and its bearing is more than 10 deg from the array's axes.
 //! Every drop is counted by reason, per array.
 
-use super::trial::{PHASES, Series, TrialSignal};
+use super::trial::{Series, TrialSignal};
+use crate::recording::Phase;
 use crate::recording::RigInfo;
 use scensory_labeling::{ArrayPose, DirectionBin, LabelRules, Vec3, WindowLabel};
 use serde::{Deserialize, Serialize};
@@ -72,10 +73,6 @@ pub struct FilterCounts {
     pub kept: u64,
 }
 
-fn present_index() -> Option<u8> {
-    PHASES.iter().position(|&p| p == "present").map(|i| i as u8)
-}
-
 /// Cuts, labels and filters the single-array windows of `signal`, using the array poses of
 /// `rig`. Arrays the rig does not name are skipped.
 pub fn single_windows(
@@ -83,7 +80,6 @@ pub fn single_windows(
     rig: &RigInfo,
     s: &WindowSettings,
 ) -> (Vec<SingleWindow>, BTreeMap<u8, FilterCounts>) {
-    let present = present_index();
     let mut out = Vec::new();
     let mut counts = BTreeMap::new();
     for a in &signal.arrays {
@@ -93,7 +89,7 @@ pub fn single_windows(
         let pose = ArrayPose::new(a.array_id, Vec3::from_array(info.position_m), info.yaw_rad);
         let c: &mut FilterCounts = counts.entry(a.array_id).or_default();
         for seg in &a.segments {
-            cut(seg, &pose, present, s, c, &mut out);
+            cut(seg, &pose, s, c, &mut out);
         }
     }
     (out, counts)
@@ -116,11 +112,10 @@ pub struct UnlabelledWindow {
 /// Every window of every usable array of `signal` cut as [`single_windows`] cuts them (length,
 /// stride, all rows presenting), without labelling or filtering them.
 pub fn unlabelled_windows(signal: &TrialSignal, s: &WindowSettings) -> Vec<UnlabelledWindow> {
-    let present = present_index();
     let mut out = Vec::new();
     for a in &signal.arrays {
         for seg in &a.segments {
-            for rows in presenting(seg, present, s) {
+            for rows in presenting(seg, s) {
                 out.push(UnlabelledWindow {
                     array_id: a.array_id,
                     start_ns: seg.time(*rows.start()).as_ns(),
@@ -137,7 +132,6 @@ pub fn unlabelled_windows(signal: &TrialSignal, s: &WindowSettings) -> Vec<Unlab
 /// the `present` phase.
 fn presenting<'a>(
     seg: &'a Series,
-    present: Option<u8>,
     s: &WindowSettings,
 ) -> impl Iterator<Item = std::ops::RangeInclusive<usize>> + 'a {
     let (n, length) = (seg.raw.len(), s.length);
@@ -152,7 +146,7 @@ fn presenting<'a>(
         .filter(move |rows| {
             seg.phase[rows.clone()]
                 .iter()
-                .all(|p| *p == present && p.is_some())
+                .all(|p| *p == Some(Phase::Present))
         })
 }
 
@@ -171,7 +165,6 @@ fn window_features(seg: &Series, rows: std::ops::RangeInclusive<usize>) -> Vec<f
 fn cut(
     seg: &Series,
     pose: &ArrayPose,
-    present: Option<u8>,
     s: &WindowSettings,
     c: &mut FilterCounts,
     out: &mut Vec<SingleWindow>,
@@ -183,7 +176,7 @@ fn cut(
         .iter()
         .map(|p| p.map_or(Vec3::new(f64::NAN, f64::NAN, f64::NAN), Vec3::from_array))
         .collect();
-    for rows in presenting(seg, present, s) {
+    for rows in presenting(seg, s) {
         let end = *rows.end();
         c.candidates += 1;
         // Also false where the series does not reach 7 s back or a pose is missing.
@@ -258,7 +251,15 @@ mod tests {
             gas: (0..n).map(|i| [i as f64 + 0.5; 7]).collect(),
             interpolated: vec![false; n],
             source_m: (0..n).map(|i| Some(if i < 150 { a } else { b })).collect(),
-            phase: (0..n).map(|i| Some(if i < 20 { 1 } else { 3 })).collect(),
+            phase: (0..n)
+                .map(|i| {
+                    Some(if i < 20 {
+                        Phase::Baseline
+                    } else {
+                        Phase::Present
+                    })
+                })
+                .collect(),
         };
         TrialSignal {
             arrays: vec![ArraySignal {

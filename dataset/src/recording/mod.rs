@@ -1,0 +1,83 @@
+//! The recording format of DESIGN section 6: one MCAP file per trial, profile `ros2`, schemas as
+//! `ros2msg` text (each message definition followed by its dependencies, as `ros2 bag record`
+//! writes them), messages in CDR with the 4-byte encapsulation header. Chunks are zstd and are
+//! closed at every phase boundary and at least every 10 s of log time, so a crash loses at most
+//! the open chunk; the file is written as `<name>.mcap.part` and renamed when finished.
+//! [`Recording::read`] reads finished files only; [`Recording::salvage`] also reads what a crash
+//! or a truncation left, up to the damage.
+//!
+//! Map: [`info`] is the shared vocabulary (phases, event kinds, the trial and rig metadata);
+//! [`msg`] the ROS 2 messages and their CDR; [`schema`] their `ros2msg` texts; `write` the
+//! [`Recorder`]; `read` the scan behind [`Recording::read`] and [`Recording::salvage`].
+
+pub mod info;
+pub mod msg;
+mod read;
+pub mod schema;
+mod write;
+
+pub use info::{
+    ArrayInfo, EventKind, OperatorKind, Phase, PlannedWaypoint, PoseInfo, RigInfo, TrialInfo,
+    TrialSeeds,
+};
+pub use msg::ros_time;
+pub(crate) use read::{ScannedMessage, Sink, read_with};
+pub use write::{AttachmentFile, Recorder};
+
+use scensory_labeling::Timestamp;
+use std::collections::BTreeMap;
+
+/// Topics.
+pub mod topic {
+    /// Array `i`'s samples.
+    pub fn array(id: u8) -> String {
+        format!("/scensory/array{id}/sample")
+    }
+    /// The prefix of every array's sample topic.
+    pub const ARRAY_PREFIX: &str = "/scensory/array";
+    /// Arm joint states.
+    pub const JOINT_STATES: &str = "/scensory/arm/joint_states";
+    /// Dish-centre pose in `bed`.
+    pub const SOURCE_POSE: &str = "/scensory/source/pose";
+    /// Fan on/off changes.
+    pub const FAN: &str = "/scensory/fan";
+    /// Trial events.
+    pub const EVENTS: &str = "/scensory/events";
+    /// Static transforms.
+    pub const TF_STATIC: &str = "/tf_static";
+}
+
+/// A recording read back.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Recording {
+    /// `scensory.trial` metadata, if the file has it.
+    pub trial: Option<TrialInfo>,
+    /// `scensory.rig` metadata, if the file has it.
+    pub rig: Option<RigInfo>,
+    /// Attachment names.
+    pub attachments: Vec<String>,
+    /// Array samples in file order.
+    pub samples: Vec<(Timestamp, msg::ArraySample)>,
+    /// Trial events in file order.
+    pub events: Vec<(Timestamp, msg::TrialEvent)>,
+    /// Source poses in file order.
+    pub poses: Vec<(Timestamp, [f64; 3])>,
+    /// Joint states in file order.
+    pub joints: Vec<(Timestamp, Vec<f64>)>,
+    /// Fan changes.
+    pub fan: Vec<(Timestamp, bool)>,
+    /// Messages per topic.
+    pub counts: BTreeMap<String, usize>,
+}
+
+/// A recording read as far as it is intact, by [`Recording::salvage`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Salvage {
+    /// Everything decodable before the damage (the whole recording when `complete`).
+    pub recording: Recording,
+    /// The file had its summary and end magic, i.e. was finished.
+    pub complete: bool,
+    /// Where reading stopped and why (e.g. `truncated at byte 123456: ...`); `None` when
+    /// `complete`.
+    pub damage: Option<String>,
+}

@@ -1,0 +1,392 @@
+//! Writing one trial's recording: [`Recorder`] creates `<name>.mcap.part` with the schemas,
+//! channels, `/tf_static`, the two metadata records and the attachments, writes the streams as
+//! they come, closes the open chunk at every phase boundary and at least every 10 s of log time
+//! (so a crash loses at most that chunk), and on [`Recorder::finish`] writes the summary, syncs
+//! and renames the file to `<name>.mcap`.
+
+use super::info::{RIG_METADATA, RigInfo, TRIAL_METADATA, TrialInfo};
+use super::msg::{self, encode, ros_time};
+use super::{schema, topic};
+use crate::{DatasetError, Result};
+use scensory_labeling::Timestamp;
+use serde::Serialize;
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// Chunks close at least this often (ns of log time).
+const FLUSH_EVERY_NS: u64 = 10 * Timestamp::SECOND_NS;
+
+/// A file attached to a recording.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AttachmentFile {
+    /// Name (e.g. `campaign.toml`).
+    pub name: String,
+    /// Media type (e.g. `application/toml`).
+    pub media_type: String,
+    /// Contents.
+    pub data: Vec<u8>,
+}
+
+struct Channels {
+    arrays: BTreeMap<u8, u16>,
+    joints: u16,
+    pose: u16,
+    fan: u16,
+    events: u16,
+}
+
+/// Writes one trial's recording.
+pub struct Recorder {
+    writer: mcap::Writer<BufWriter<File>>,
+    part: PathBuf,
+    path: PathBuf,
+    channels: Channels,
+    sequence: BTreeMap<u16, u32>,
+    last_flush: Option<Timestamp>,
+    messages: u64,
+    bytes: u64,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("path", &self.path)
+            .field("messages", &self.messages)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Recorder {
+    /// Starts `path` (written as `path` + `.part` until [`Recorder::finish`]): schemas, channels,
+    /// `/tf_static`, the `scensory.trial` and `scensory.rig` metadata and the attachments.
+    pub fn create(
+        path: &Path,
+        start: Timestamp,
+        trial: &TrialInfo,
+        rig: &RigInfo,
+        attachments: &[AttachmentFile],
+    ) -> Result<Self> {
+        let mut part = path.as_os_str().to_owned();
+        part.push(".part");
+        let part = PathBuf::from(part);
+        let mcap_err = |e: mcap::McapError| DatasetError::Mcap {
+            file: part.clone(),
+            message: e.to_string(),
+        };
+        let file = File::create(&part).map_err(|error| DatasetError::Io {
+            file: part.clone(),
+            error,
+        })?;
+        let mut writer = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(concat!("scensory-dataset ", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Zstd))
+            // Chunks close on our schedule (phase boundaries, 10 s) or at 4 MiB.
+            .chunk_size(Some(4 << 20))
+            .create(BufWriter::new(file))
+            .map_err(mcap_err)?;
+        let none = BTreeMap::new();
+        let channel = |w: &mut mcap::Writer<_>, name: &str, text: String, topic: &str| {
+            let s = w.add_schema(name, "ros2msg", text.as_bytes())?;
+            w.add_channel(s, topic, "cdr", &none)
+        };
+        let mut arrays = BTreeMap::new();
+        let sample_schema = writer
+            .add_schema(
+                "scensory_msgs/msg/ArraySample",
+                "ros2msg",
+                schema::array_sample().as_bytes(),
+            )
+            .map_err(mcap_err)?;
+        for a in &rig.arrays {
+            let id = writer
+                .add_channel(sample_schema, &topic::array(a.id), "cdr", &none)
+                .map_err(mcap_err)?;
+            arrays.insert(a.id, id);
+        }
+        let joints = channel(
+            &mut writer,
+            "sensor_msgs/msg/JointState",
+            schema::joint_state(),
+            topic::JOINT_STATES,
+        )
+        .map_err(mcap_err)?;
+        let pose = channel(
+            &mut writer,
+            "geometry_msgs/msg/PoseStamped",
+            schema::pose_stamped(),
+            topic::SOURCE_POSE,
+        )
+        .map_err(mcap_err)?;
+        let fan = channel(
+            &mut writer,
+            "scensory_msgs/msg/FanState",
+            schema::fan_state(),
+            topic::FAN,
+        )
+        .map_err(mcap_err)?;
+        let events = channel(
+            &mut writer,
+            "scensory_msgs/msg/TrialEvent",
+            schema::trial_event(),
+            topic::EVENTS,
+        )
+        .map_err(mcap_err)?;
+        let tf = channel(
+            &mut writer,
+            "tf2_msgs/msg/TFMessage",
+            schema::tf_message(),
+            topic::TF_STATIC,
+        )
+        .map_err(mcap_err)?;
+        let json = |name: &str, v: serde_json::Result<String>| {
+            v.map_err(|e| DatasetError::Format {
+                file: part.clone(),
+                message: format!("metadata {name}: {e}"),
+            })
+        };
+        let metadata = [
+            (
+                TRIAL_METADATA,
+                json(TRIAL_METADATA, serde_json::to_string(trial))?,
+            ),
+            (
+                RIG_METADATA,
+                json(RIG_METADATA, serde_json::to_string(rig))?,
+            ),
+        ];
+        for (name, value) in metadata {
+            writer
+                .write_metadata(&mcap::records::Metadata {
+                    name: name.into(),
+                    metadata: BTreeMap::from([("json".to_string(), value)]),
+                })
+                .map_err(mcap_err)?;
+        }
+        for a in attachments {
+            writer
+                .attach(&mcap::Attachment {
+                    log_time: start.as_ns(),
+                    create_time: start.as_ns(),
+                    name: a.name.clone(),
+                    media_type: a.media_type.clone(),
+                    data: Cow::Borrowed(&a.data),
+                })
+                .map_err(mcap_err)?;
+        }
+        let mut me = Self {
+            writer,
+            part,
+            path: path.to_path_buf(),
+            channels: Channels {
+                arrays,
+                joints,
+                pose,
+                fan,
+                events,
+            },
+            sequence: BTreeMap::new(),
+            last_flush: None,
+            messages: 0,
+            bytes: 0,
+        };
+        let stamp = ros_time(start);
+        let frame = |child: String, p: [f64; 3], yaw: f64| msg::TransformStamped {
+            header: msg::Header {
+                stamp,
+                frame_id: "bed".into(),
+            },
+            child_frame_id: child,
+            translation: msg::Xyz {
+                x: p[0],
+                y: p[1],
+                z: p[2],
+            },
+            rotation: msg::Quaternion::yaw(yaw),
+        };
+        let mut transforms: Vec<_> = rig
+            .arrays
+            .iter()
+            .map(|a| frame(format!("array{}", a.id), a.position_m, a.yaw_rad))
+            .collect();
+        transforms.push(frame(
+            "arm_base".into(),
+            rig.arm_base.position_m,
+            rig.arm_base.yaw_rad,
+        ));
+        me.write(tf, start, &msg::TfMessage { transforms }, topic::TF_STATIC)?;
+        Ok(me)
+    }
+
+    /// The final path (`.mcap`).
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Messages written so far.
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    /// Encoded message bytes written so far (before compression).
+    pub fn message_bytes(&self) -> u64 {
+        self.bytes
+    }
+
+    fn write<T: Serialize>(
+        &mut self,
+        channel: u16,
+        t: Timestamp,
+        value: &T,
+        topic: &str,
+    ) -> Result<()> {
+        let data = encode(value, &self.part, topic, self.messages)?;
+        let seq = self.sequence.entry(channel).or_insert(0);
+        *seq += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: *seq,
+            log_time: t.as_ns(),
+            publish_time: t.as_ns(),
+        };
+        self.writer
+            .write_to_known_channel(&header, &data)
+            .map_err(|e| DatasetError::Mcap {
+                file: self.part.clone(),
+                message: e.to_string(),
+            })?;
+        self.messages += 1;
+        self.bytes += data.len() as u64;
+        match self.last_flush {
+            None => self.last_flush = Some(t),
+            Some(last) if t.as_ns() >= last.as_ns() + FLUSH_EVERY_NS => self.flush(t)?,
+            Some(_) => {}
+        }
+        Ok(())
+    }
+
+    /// Closes the open chunk and flushes it to the file.
+    pub fn flush(&mut self, now: Timestamp) -> Result<()> {
+        // mcap's flush closes the chunk, then flushes the BufWriter, so the chunk and its
+        // message indexes are with the OS: a kill after this loses nothing before it.
+        self.writer.flush().map_err(|e| DatasetError::Mcap {
+            file: self.part.clone(),
+            message: e.to_string(),
+        })?;
+        self.last_flush = Some(now);
+        Ok(())
+    }
+
+    /// One array sample (values in channel order).
+    pub fn array_sample(
+        &mut self,
+        stamp: Timestamp,
+        array_id: u8,
+        seq: u32,
+        values: &[f64; 9],
+    ) -> Result<()> {
+        let channel = *self
+            .channels
+            .arrays
+            .get(&array_id)
+            .ok_or_else(|| DatasetError::Format {
+                file: self.part.clone(),
+                message: format!("array {array_id} is not in the rig"),
+            })?;
+        let m = msg::ArraySample {
+            stamp: ros_time(stamp),
+            array_id,
+            seq,
+            gas: std::array::from_fn(|i| values[i] as f32),
+            humidity: values[7] as f32,
+            temperature: values[8] as f32,
+        };
+        self.write(channel, stamp, &m, "array sample")
+    }
+
+    /// The arm's joint state.
+    pub fn joint_state(
+        &mut self,
+        stamp: Timestamp,
+        names: &[&str],
+        positions: &[f64],
+        velocities: &[f64],
+    ) -> Result<()> {
+        let m = msg::JointState {
+            header: msg::Header {
+                stamp: ros_time(stamp),
+                frame_id: String::new(),
+            },
+            name: names.iter().map(|s| s.to_string()).collect(),
+            position: positions.to_vec(),
+            velocity: velocities.to_vec(),
+            effort: Vec::new(),
+        };
+        self.write(self.channels.joints, stamp, &m, topic::JOINT_STATES)
+    }
+
+    /// The dish-centre position in `bed` (orientation: level).
+    pub fn source_pose(&mut self, stamp: Timestamp, p: [f64; 3]) -> Result<()> {
+        let m = msg::PoseStamped {
+            header: msg::Header {
+                stamp: ros_time(stamp),
+                frame_id: "bed".into(),
+            },
+            position: msg::Xyz {
+                x: p[0],
+                y: p[1],
+                z: p[2],
+            },
+            orientation: msg::Quaternion::yaw(0.0),
+        };
+        self.write(self.channels.pose, stamp, &m, topic::SOURCE_POSE)
+    }
+
+    /// A fan change.
+    pub fn fan(&mut self, stamp: Timestamp, on: bool) -> Result<()> {
+        let m = msg::FanState {
+            stamp: ros_time(stamp),
+            on,
+        };
+        self.write(self.channels.fan, stamp, &m, topic::FAN)
+    }
+
+    /// A trial event; phase boundaries close the open chunk so they are durable.
+    pub fn event(&mut self, stamp: Timestamp, event: &msg::TrialEvent) -> Result<()> {
+        self.write(self.channels.events, stamp, event, topic::EVENTS)?;
+        if event.event_kind().is_some_and(|k| k.is_boundary()) {
+            self.flush(stamp)?;
+        }
+        Ok(())
+    }
+
+    /// Writes the summary, syncs and renames `.part` to the final path.
+    pub fn finish(mut self) -> Result<PathBuf> {
+        let part = self.part.clone();
+        self.writer.finish().map_err(|e| DatasetError::Mcap {
+            file: part.clone(),
+            message: e.to_string(),
+        })?;
+        let io = |error| DatasetError::Io {
+            file: part.clone(),
+            error,
+        };
+        let file = self
+            .writer
+            .into_inner()
+            .into_inner()
+            .map_err(|e| io(e.into_error()))?;
+        file.sync_all().map_err(io)?;
+        std::fs::rename(&part, &self.path).map_err(io)?;
+        if let Some(dir) = self.path.parent().filter(|d| !d.as_os_str().is_empty())
+            && let Ok(d) = File::open(dir)
+        {
+            // Make the rename durable; a failure here leaves a complete file under either name.
+            let _ = d.sync_all();
+        }
+        Ok(self.path)
+    }
+}
