@@ -8,9 +8,11 @@
 //! the Python side (it needs numpy, pandas, scipy, pyarrow, mcap, mcap-ros2-support).
 //! Peak memory is the process's high-water mark (`VmHWM`, Linux).
 
-use scensory_dataset::build::{self, BuildConfig, BuildEvent, Parent, Request, Split};
 use scensory_dataset::recording::Recording;
 use scensory_dataset::store::Store;
+use scensory_dataset::{
+    BuildConfig, BuildEvent, BuildRequest as Request, Parent, Split, Table, build,
+};
 use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -73,10 +75,10 @@ fn main() -> Result<(), Box<dyn Error>> {
         reader: &Recording::read,
     };
     let t = Instant::now();
-    let (version, m) = build::build(&req, &Store::new(&store), &|_: BuildEvent| {})?;
+    let (version, m) = build(&req, &Store::new(&store), &|_: BuildEvent| {})?;
     let secs = t.elapsed().as_secs_f64();
-    let total = |table: &str| Split::ALL.iter().map(|s| m.rows_of(table, *s)).sum::<u64>();
-    let samples = total("samples");
+    let total = |table: Table| Split::ALL.iter().map(|s| m.rows_of(table, *s)).sum::<u64>();
+    let samples = total(Table::Samples);
     let arrays = m.sources.first().map_or(6, |s| s.filters.len().max(1)) as f64;
     println!(
         "input: {} trials, {:.1} trial-hours, {:.0} MB of MCAP",
@@ -95,8 +97,8 @@ fn main() -> Result<(), Box<dyn Error>> {
         samples as f64 / secs,
         bytes as f64 / 1e6 / secs,
         peak_rss_mb().unwrap_or(f64::NAN),
-        total("windows_single"),
-        total("windows_multi"),
+        total(Table::WindowsSingle),
+        total(Table::WindowsMulti),
     );
     if std::env::var_os("SCENSORY_BENCH_NO_REFERENCE").is_some() {
         return Ok(());

@@ -341,7 +341,9 @@ fn predict_applies_a_run_to_a_parquet_file_and_names_what_is_wrong() {
     assert_eq!(windows.len(), 48);
     let first = &windows[0];
     assert_eq!(first["trial_id"], "test-alpha");
-    assert_eq!(first["window_id"], "row 0");
+    // The synthetic version is written through the store's writer, so its rows carry the
+    // build's window ids (`<trial>/a<array>/<n>`).
+    assert_eq!(first["window_id"], "test-alpha/a0/00000");
     assert_eq!(first["top"].as_array().unwrap().len(), 2);
     let p = first["probability"].as_f64().unwrap();
     assert!(p > 1.0 / 3.0 && p <= 1.0, "{p}");

@@ -1,16 +1,31 @@
-//! Scensory's data: the recording format (`recording`: one MCAP file per trial, ROS 2 profile,
-//! readable by Foxglove and the stock `mcap`/`mcap-ros2-support` readers) and the dataset build
-//! (`build`: recordings -> preprocessed, labelled Parquet tables) into the versioned `store`.
+//! Scensory's data: the recording format ([`recording`]: one MCAP file per trial, ROS 2
+//! profile, readable by Foxglove and the stock `mcap`/`mcap-ros2-support` readers), the dataset
+//! build ([`pipeline`]: recordings -> preprocessed, labelled Parquet tables) and the versioned
+//! [`store`] it publishes into.
 //!
 //! The recording format is a data contract, so it lives here with the data: the collector
 //! writes through [`recording::Recorder`], and the dataset builder reads recordings without the
 //! run engine or any hardware. Older ROS 2 bags with one topic per channel come in through a
-//! topic map ([`legacy`]), as recordings the build uses unchanged.
+//! topic map ([`legacy`]), as recordings the build uses unchanged. The store is the contract
+//! with training: its tables, columns and manifest are spelt once, in [`store`], and training
+//! reads a version through [`store::read_windows`].
+//!
+//! Layers, each using only those above it: [`recording`] and [`legacy`]; [`split`] (the
+//! held-out split rules) and [`config`] (every build parameter); [`store`]; [`pipeline`].
 
-pub mod build;
+pub mod config;
 pub mod legacy;
+pub mod pipeline;
 pub mod recording;
+pub mod split;
 pub mod store;
+
+pub use config::{BuildConfig, PreprocessConfig, WindowConfig};
+pub use pipeline::{
+    BuildEvent, Parent, Reader, Request as BuildRequest, UnlabelledWindow, build, cut_recording,
+};
+pub use split::{Origin, Split, SplitRule, SplitsFile, TestSplit, Validation};
+pub use store::{DatasetRef, Manifest, Store, Table};
 
 use std::path::PathBuf;
 

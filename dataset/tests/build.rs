@@ -5,14 +5,14 @@
 //! byte-for-byte repeatable.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use scensory_dataset::build::{
-    self, BuildConfig, BuildEvent, Manifest, Parent, Request, Split, SplitsFile, TestSplit,
-    Validation, splits::Origin,
-};
 use scensory_dataset::recording::{
     ArrayInfo, PoseInfo, Recorder, Recording, RigInfo, TrialInfo, msg, ros_time,
 };
 use scensory_dataset::store::{DatasetRef, Store};
+use scensory_dataset::{
+    BuildConfig, BuildEvent, BuildRequest as Request, Manifest, Origin, Parent, Split, SplitsFile,
+    Table, TestSplit, Validation, build,
+};
 use scensory_labeling::Timestamp;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -128,7 +128,7 @@ fn build_in(
         created: "2026-12-13T00:00:00Z",
         reader: &Recording::read,
     };
-    build::build(&req, &Store::new(store), &|_: BuildEvent| {})
+    build(&req, &Store::new(store), &|_: BuildEvent| {})
 }
 
 /// Every file under `dir` with its bytes.
@@ -172,12 +172,12 @@ fn versions_keep_splits_never_change_and_diff_lists_the_new_trials() {
     assert_eq!(m1.parent, None);
     assert!(m1.sources.iter().all(|s| s.split_from == Origin::Rule));
     assert!(
-        m1.rows_of("windows_single", Split::Train) > 0,
+        m1.rows_of(Table::WindowsSingle, Split::Train) > 0,
         "{:?}",
         m1.rows
     );
     assert!(
-        m1.rows_of("windows_multi", Split::Train) > 0,
+        m1.rows_of(Table::WindowsMulti, Split::Train) > 0,
         "{:?}",
         m1.rows
     );
@@ -379,14 +379,14 @@ fn window_level_validation_is_stratified_and_builds_repeat_exactly() {
             );
         }
     }
-    let train = ma.rows_of("windows_single", Split::Train);
+    let train = ma.rows_of(Table::WindowsSingle, Split::Train);
     assert!(ma.sources.iter().all(|s| s.split != Split::Validation));
     // The same inputs and config in another store: the same bytes (manifest apart from
     // `created`, which is the same here too).
     let (vb, _) = build_in(&dir.path().join("b"), &files, &c, Parent::None, None, false).unwrap();
     assert_eq!(files_of(&va), files_of(&vb));
     // Scalers are fitted on exactly the training rows.
-    let sc = &ma.scalers["windows_single"];
+    let sc = &ma.scalers[&Table::WindowsSingle];
     assert_eq!(sc.count, train * 30);
     assert!(ma.shift.iter().all(|s| *s >= 0.0));
 }

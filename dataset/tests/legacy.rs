@@ -288,7 +288,7 @@ fn a_paper_bag_reads_as_a_recording_the_build_uses() -> Result<()> {
     }
 
     // The build's preprocessing takes it as it is.
-    let signal = scensory_dataset::build::trial::preprocess(&rec, &bag, &Default::default())?;
+    let signal = scensory_dataset::pipeline::signal::preprocess(&rec, &bag, &Default::default())?;
     assert_eq!(signal.present, present);
     assert!(signal.unusable.is_empty(), "{:?}", signal.unusable);
     let Some(a0) = signal.arrays.iter().find(|a| a.array_id == 0) else {
@@ -454,7 +454,7 @@ fn a_map_array_the_rig_lacks_is_refused() -> Result<()> {
 
 #[test]
 fn bags_build_into_a_dataset_and_a_bad_one_is_skipped_with_its_reason() -> Result<()> {
-    use scensory_dataset::build::{self, BuildConfig, Parent, Request, Split};
+    use scensory_dataset::{BuildConfig, BuildRequest as Request, Parent, Split, Table, build};
     let dir = tempdir()?;
     let (good, bad) = (dir.path().join("good.mcap"), dir.path().join("bad.mcap"));
     write_bag(&good, &Bag::default())?;
@@ -482,10 +482,10 @@ fn bags_build_into_a_dataset_and_a_bad_one_is_skipped_with_its_reason() -> Resul
     let rig = rig();
     let reader = |p: &Path| legacy::read(p, &map, &rig);
     let mut config = BuildConfig::default();
-    config.split.test = build::TestSplit::Trials {
+    config.split.test = scensory_dataset::TestSplit::Trials {
         trials: vec!["none".into()],
     };
-    config.split.validation = build::Validation::Trials { fraction: 0.0 };
+    config.split.validation = scensory_dataset::Validation::Trials { fraction: 0.0 };
     let req = Request {
         recordings: &[good, bad],
         name: "legacy",
@@ -496,7 +496,7 @@ fn bags_build_into_a_dataset_and_a_bad_one_is_skipped_with_its_reason() -> Resul
         created: "test",
         reader: &reader,
     };
-    let (_, m) = build::build(
+    let (_, m) = build(
         &req,
         &scensory_dataset::store::Store::new(&dir.path().join("store")),
         &|_| {},
@@ -504,11 +504,11 @@ fn bags_build_into_a_dataset_and_a_bad_one_is_skipped_with_its_reason() -> Resul
     assert_eq!(m.sources.len(), 1);
     assert_eq!(m.sources[0].trial_id, "legacy-black-03");
     assert!(
-        m.rows_of("windows_single", Split::Train) > 0,
+        m.rows_of(Table::WindowsSingle, Split::Train) > 0,
         "{:?}",
         m.sources[0].filters
     );
-    assert_eq!(m.rows_of("windows_multi", Split::Train), 0);
+    assert_eq!(m.rows_of(Table::WindowsMulti, Split::Train), 0);
     assert!(
         m.sources[0]
             .multi_missing

@@ -5,7 +5,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use scensory_dataset::build::preprocess::{savgol, subtract_baseline, trailing_mean};
+use scensory_dataset::pipeline::preprocess::{savgol, subtract_baseline, trailing_mean};
 use std::fmt::Write;
 use std::process::Command;
 

@@ -9,13 +9,13 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_collector::campaign::Date;
 use scensory_collector::session;
-use scensory_dataset::build::{
-    self, BuildConfig, BuildEvent, Manifest, Parent, Request, Split, SplitsFile, TestSplit,
-    Validation,
-};
 use scensory_dataset::legacy;
 use scensory_dataset::recording::Recording;
 use scensory_dataset::store::Store;
+use scensory_dataset::{
+    BuildConfig, BuildEvent, BuildRequest as Request, Manifest, Parent, Split, SplitsFile, Table,
+    TestSplit, Validation,
+};
 use std::path::{Path, PathBuf};
 
 pub fn run(cmd: DatasetCommand) -> Result<Outcome> {
@@ -73,7 +73,7 @@ pub(super) fn build_with_progress(req: &Request<'_>, store: &Path) -> Result<(Pa
     };
     let read = ProgressBar::new(req.recordings.len() as u64).with_style(style("read "));
     let write = ProgressBar::hidden().with_style(style("write"));
-    let out = build::build(req, &Store::new(store), &|e| match e {
+    let out = scensory_dataset::build(req, &Store::new(store), &|e| match e {
         BuildEvent::Read { file } => {
             read.inc(1);
             read.set_message(file.display().to_string());
@@ -120,16 +120,16 @@ pub(super) fn print_manifest(dir: &Path, m: &Manifest) {
         let trials = m.splits.values().filter(|s| **s == split).count();
         let bins = m
             .bins
-            .get("windows_single")
+            .get(&Table::WindowsSingle)
             .and_then(|b| b.get(&split))
             .copied()
             .unwrap_or_default();
         println!(
             "  {:<10} {trials:>6} {:>9} {:>8} {:>8}  {bins:?}",
             split.as_str(),
-            m.rows_of("samples", split),
-            m.rows_of("windows_single", split),
-            m.rows_of("windows_multi", split),
+            m.rows_of(Table::Samples, split),
+            m.rows_of(Table::WindowsSingle, split),
+            m.rows_of(Table::WindowsMulti, split),
         );
     }
     for s in &m.sources {
@@ -265,15 +265,15 @@ fn list(args: &StoreArgs) -> Result<Outcome> {
         "version", "created", "trials", "samples", "single", "multi"
     );
     for m in &rows {
-        let total = |t: &str| Split::ALL.iter().map(|s| m.rows_of(t, *s)).sum::<u64>();
+        let total = |t: Table| Split::ALL.iter().map(|s| m.rows_of(t, *s)).sum::<u64>();
         println!(
             "{:<20} {:<20} {:>6} {:>9} {:>9} {:>8}  {}",
             m.id(),
             m.created,
             m.sources.len(),
-            total("samples"),
-            total("windows_single"),
-            total("windows_multi"),
+            total(Table::Samples),
+            total(Table::WindowsSingle),
+            total(Table::WindowsMulti),
             m.parent.as_deref().unwrap_or("-")
         );
     }

@@ -59,16 +59,16 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
     }
     // The dataset: day 2 held out for test.
     let files = super::dataset::recordings_in(&args.out)?;
-    let mut config = scensory_dataset::build::BuildConfig::default();
-    config.split.test = scensory_dataset::build::TestSplit::Days { days: vec![2] };
+    let mut config = scensory_dataset::BuildConfig::default();
+    config.split.test = scensory_dataset::TestSplit::Days { days: vec![2] };
     // Too few trials to hold out whole ones for validation too: a stratified window draw.
-    config.split.validation = scensory_dataset::build::Validation::Windows { fraction: 0.2 };
+    config.split.validation = scensory_dataset::Validation::Windows { fraction: 0.2 };
     let created = super::dataset::now_utc();
-    let req = scensory_dataset::build::Request {
+    let req = scensory_dataset::BuildRequest {
         recordings: &files,
         name: "demo",
         config: &config,
-        parent: scensory_dataset::build::Parent::Latest,
+        parent: scensory_dataset::Parent::Latest,
         splits: None,
         strict: false,
         created: &created,

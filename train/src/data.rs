@@ -10,64 +10,12 @@
 //! any fitting of scalers (the build does that).
 
 use crate::{Result, TrainError};
-use arrow::array::{
-    Array, FixedSizeListArray, Float32Array, Float64Array, StringArray, UInt8Array,
+use scensory_dataset::store::{
+    DatasetRef, Manifest, ReadOptions, Scaler, Store, StoredWindows, read_windows,
 };
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use scensory_dataset::build::finish::Scaler;
-use scensory_dataset::build::{Manifest, Split};
-use scensory_dataset::store::{DatasetRef, Store};
+pub use scensory_dataset::store::{Shape, Table};
+use scensory_dataset::{Split, store};
 use std::path::{Path, PathBuf};
-
-/// The single-array window table.
-pub const WINDOWS_SINGLE: &str = "windows_single";
-
-/// The multi-array window table.
-pub const WINDOWS_MULTI: &str = "windows_multi";
-
-/// Which window table a task reads.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub enum Table {
-    /// One array's window per row (`steps x 9`), labelled in that array's frame.
-    #[serde(rename = "windows_single")]
-    Single,
-    /// Every array's synchronized window per row (`steps x arrays x 9`), labelled in `bed`.
-    #[serde(rename = "windows_multi")]
-    Multi,
-}
-
-impl Table {
-    /// The table's folder and manifest key.
-    pub fn name(self) -> &'static str {
-        match self {
-            Table::Single => WINDOWS_SINGLE,
-            Table::Multi => WINDOWS_MULTI,
-        }
-    }
-}
-
-/// The shape of one window: `steps x arrays x channels`, time-major, then array, then channel.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct Shape {
-    /// Time steps.
-    pub steps: usize,
-    /// Arrays per step (1 in the single-array table).
-    pub arrays: usize,
-    /// Channels per array.
-    pub channels: usize,
-}
-
-impl Shape {
-    /// Values per window.
-    pub fn values(self) -> usize {
-        self.steps * self.arrays * self.channels
-    }
-
-    /// Values per time step.
-    pub fn per_step(self) -> usize {
-        self.arrays * self.channels
-    }
-}
 
 /// How the features are scaled, with the manifest's per-channel scaler.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -150,7 +98,7 @@ impl Dataset {
         let manifest = store.manifest(r)?;
         let classes: Vec<String> = manifest
             .classes
-            .get(table.name())
+            .get(&table)
             .into_iter()
             .flat_map(|by_split| by_split.values())
             .flat_map(|by_species| by_species.keys().cloned())
@@ -221,12 +169,12 @@ impl Dataset {
 
     /// The manifest's scaler of the table read (fitted on its training rows).
     pub fn scaler(&self) -> Result<&Scaler> {
-        let table = self.table.name();
+        let table = self.table;
         self.manifest
             .scalers
-            .get(table)
+            .get(&table)
             .ok_or_else(|| TrainError::Format {
-                file: self.dir.join("manifest.json"),
+                file: self.dir.join(store::MANIFEST_FILE),
                 message: format!("no scaler for {table}"),
             })
     }
@@ -235,15 +183,12 @@ impl Dataset {
     /// table's features hold `steps x arrays x 9` values, so the split needs it; the
     /// single-array table's steps follow from its `9`-channel rows.
     fn steps(&self) -> Option<usize> {
-        (self.table == Table::Multi).then_some(self.manifest.config.windows.length)
+        (self.table == Table::WindowsMulti).then_some(self.manifest.config.windows.length)
     }
 
     /// Reads and scales every row of `split`.
     fn read(&self, split: Split) -> Result<Windows> {
-        let part = self
-            .dir
-            .join(self.table.name())
-            .join(format!("split={}", split.as_str()));
+        let part = self.table.split_dir(&self.dir, split);
         let Ok(entries) = std::fs::read_dir(&part) else {
             return Err(self.missing(split));
         };
@@ -270,7 +215,7 @@ impl Dataset {
         if self.scaling == Scaling::None {
             return Ok(());
         }
-        let manifest = self.dir.join("manifest.json");
+        let manifest = self.dir.join(store::MANIFEST_FILE);
         scale(
             &mut w.features,
             w.shape.channels,
@@ -360,191 +305,68 @@ fn bad(file: &Path, message: impl Into<String>) -> TrainError {
     }
 }
 
-fn column<'a, T: 'static>(
-    batch: &'a arrow::record_batch::RecordBatch,
-    name: &str,
-    file: &Path,
-) -> Result<&'a T> {
-    batch
-        .column_by_name(name)
-        .ok_or_else(|| bad(file, format!("no column `{name}`")))?
-        .as_any()
-        .downcast_ref::<T>()
-        .ok_or_else(|| bad(file, format!("column `{name}` has the wrong type")))
-}
-
-/// The record batches of one Parquet file; an unreadable file is an error naming it.
-fn batches(file: &Path) -> Result<parquet::arrow::arrow_reader::ParquetRecordBatchReader> {
-    let f = std::fs::File::open(file).map_err(|error| TrainError::Io {
-        file: file.to_path_buf(),
-        error,
-    })?;
-    ParquetRecordBatchReaderBuilder::try_new(f)
-        .and_then(|b| b.build())
-        .map_err(|e| bad(file, format!("not a readable Parquet file: {e}")))
-}
-
-/// The `features` column of a batch and the shape of its windows, checked to hold whole steps
-/// of the nine channels: `steps` given (the multi-array table), the rest is the array count;
-/// not given, one array. The shape must equal `known` once that is known (non-empty).
-fn features<'a>(
-    batch: &'a arrow::record_batch::RecordBatch,
-    file: &Path,
-    steps: Option<usize>,
-    known: Shape,
-) -> Result<(&'a FixedSizeListArray, Shape)> {
-    let channels = scensory_dataset::build::windows::FEATURES;
-    let features = column::<FixedSizeListArray>(batch, "features", file)?;
-    let len = usize::try_from(features.value_length()).unwrap_or(0);
-    let per_array = steps.unwrap_or(1) * channels;
-    if len == 0 || len % per_array != 0 {
-        let what = match steps {
-            Some(s) => format!("{s} steps x {channels} channels per array"),
-            None => format!("{channels} channels"),
-        };
-        return Err(bad(
-            file,
-            format!("`features` holds {len} values, not a multiple of {what}"),
-        ));
-    }
-    let found = match steps {
-        Some(steps) => Shape {
-            steps,
-            arrays: len / per_array,
-            channels,
-        },
-        None => Shape {
-            steps: len / channels,
-            arrays: 1,
-            channels,
-        },
-    };
-    if known != Shape::default() && known != found {
-        return Err(bad(
-            file,
-            format!(
-                "windows of {} steps x {} arrays where earlier files have {} x {}",
-                found.steps, found.arrays, known.steps, known.arrays
-            ),
-        ));
-    }
-    Ok((features, found))
-}
-
-/// Appends the values of row `row` of `features` to `out`.
-fn push_row(
-    features: &FixedSizeListArray,
-    row: usize,
-    file: &Path,
-    out: &mut Vec<f32>,
-) -> Result<()> {
-    let values = features.value(row);
-    let values = values
-        .as_any()
-        .downcast_ref::<Float32Array>()
-        .ok_or_else(|| bad(file, "`features` items are not float32"))?;
-    out.extend(values.values().iter().copied());
-    Ok(())
-}
-
-/// Appends the rows of one Parquet file of a window table to `out` (`steps`: see [`features`]).
+/// Appends the rows of one Parquet file of a window table to `out`, their species as indices
+/// into `classes` (`steps`: the multi-array table's, see [`ReadOptions::steps`]).
 fn read_file(
     file: &Path,
     classes: &[String],
     steps: Option<usize>,
     out: &mut Windows,
 ) -> Result<()> {
-    for batch in batches(file)? {
-        let batch = batch.map_err(|e| bad(file, format!("Parquet: {e}")))?;
-        let trial = column::<StringArray>(&batch, "trial_id", file)?;
-        let species = column::<StringArray>(&batch, "species", file)?;
-        let bin = column::<UInt8Array>(&batch, "bin", file)?;
-        let distance = column::<Float64Array>(&batch, "distance_m", file)?;
-        let (features, shape) = features(&batch, file, steps, out.shape)?;
-        out.shape = shape;
-        for row in 0..batch.num_rows() {
-            let name = species.value(row);
-            let label = classes
-                .iter()
-                .position(|c| c == name)
-                .and_then(|p| u8::try_from(p).ok())
-                .ok_or_else(|| {
-                    bad(
-                        file,
-                        format!("row {row}: species `{name}` is not in the manifest's classes"),
-                    )
-                })?;
-            let b = bin.value(row);
-            if b > 3 {
-                return Err(bad(file, format!("row {row}: bin {b} is not 0..=3")));
-            }
-            push_row(features, row, file, &mut out.features)?;
-            out.species.push(label);
-            out.bin.push(b);
-            out.distance_m.push(distance.value(row) as f32);
-            out.trial_id.push(trial.value(row).to_string());
+    let stored = read_windows(
+        file,
+        ReadOptions {
+            steps,
+            known: out.shape,
+            labels: true,
+        },
+    )?;
+    let labels = stored.labels.unwrap_or_default();
+    for (row, ((name, &b), &distance)) in labels
+        .species
+        .iter()
+        .zip(&labels.bin)
+        .zip(&labels.distance_m)
+        .enumerate()
+    {
+        let label = classes
+            .iter()
+            .position(|c| c == name)
+            .and_then(|p| u8::try_from(p).ok())
+            .ok_or_else(|| {
+                bad(
+                    file,
+                    format!("row {row}: species `{name}` is not in the manifest's classes"),
+                )
+            })?;
+        if b > 3 {
+            return Err(bad(file, format!("row {row}: bin {b} is not 0..=3")));
         }
+        out.species.push(label);
+        out.bin.push(b);
+        out.distance_m.push(distance as f32);
     }
+    out.shape = stored.shape;
+    out.features.extend(stored.features);
+    out.trial_id.extend(stored.trial_id);
     Ok(())
 }
 
 /// Windows read for prediction: the features as stored (not scaled) and what identifies each
 /// window; no labels are needed.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Unlabelled {
-    /// `len() * shape.values()` values, window after window.
-    pub features: Vec<f32>,
-    /// The shape of every window.
-    pub shape: Shape,
-    /// `window_id` (the row number, `row N`, where the file has no such column).
-    pub window_id: Vec<String>,
-    /// `trial_id`.
-    pub trial_id: Vec<String>,
-    /// `array_id`, where the file has the column.
-    pub array_id: Vec<Option<u8>>,
-}
-
-impl Unlabelled {
-    /// Number of windows.
-    pub fn len(&self) -> usize {
-        self.trial_id.len()
-    }
-
-    /// Whether there are none.
-    pub fn is_empty(&self) -> bool {
-        self.trial_id.is_empty()
-    }
-}
+pub type Unlabelled = StoredWindows;
 
 /// Reads every row of one Parquet file in a window table's layout (columns `trial_id`,
 /// `features`, and `window_id` and `array_id` where present), unscaled; `steps` as for
-/// [`features`] (given for the multi-array table).
+/// [`ReadOptions::steps`] (given for the multi-array table).
 pub fn read_unlabelled(file: &Path, steps: Option<usize>) -> Result<Unlabelled> {
-    let mut out = Unlabelled::default();
-    for batch in batches(file)? {
-        let batch = batch.map_err(|e| bad(file, format!("Parquet: {e}")))?;
-        let trial = column::<StringArray>(&batch, "trial_id", file)?;
-        let window = match batch.column_by_name("window_id") {
-            Some(_) => Some(column::<StringArray>(&batch, "window_id", file)?),
-            None => None,
-        };
-        let array = match batch.column_by_name("array_id") {
-            Some(_) => Some(column::<UInt8Array>(&batch, "array_id", file)?),
-            None => None,
-        };
-        let (features, shape) = features(&batch, file, steps, out.shape)?;
-        out.shape = shape;
-        for row in 0..batch.num_rows() {
-            push_row(features, row, file, &mut out.features)?;
-            out.window_id.push(match window {
-                Some(w) => w.value(row).to_string(),
-                None => format!("row {}", out.trial_id.len()),
-            });
-            out.trial_id.push(trial.value(row).to_string());
-            out.array_id.push(array.map(|a| a.value(row)));
-        }
-    }
-    Ok(out)
+    Ok(read_windows(
+        file,
+        ReadOptions {
+            steps,
+            ..ReadOptions::default()
+        },
+    )?)
 }
 
 #[cfg(test)]

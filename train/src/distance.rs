@@ -215,8 +215,8 @@ pub fn train(
         return Err(not_a_regressor());
     }
     check_run(config, out)?;
-    let data =
-        Dataset::open(root, r, Table::Single, Scaling::MinMax)?.without(config.drop_channel)?;
+    let data = Dataset::open(root, r, Table::WindowsSingle, Scaling::MinMax)?
+        .without(config.drop_channel)?;
     let classes = data.classes.clone();
     let (tr, va) = (data.train(), data.validation());
     let (tx, dim) = inputs(&tr.features, tr.shape, config.model);

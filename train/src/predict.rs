@@ -21,10 +21,9 @@ use crate::run::{self, RunRecord, Task, WithClassifier};
 use crate::{Result, TrainError};
 use burn::prelude::*;
 use rayon::prelude::*;
-use scensory_dataset::build::finish::Scaler;
-use scensory_dataset::build::trial::{Settings, preprocess};
-use scensory_dataset::build::windows::{FEATURES, WindowSettings, unlabelled_windows};
 use scensory_dataset::recording::Recording;
+use scensory_dataset::store::{FEATURES, Scaler};
+use scensory_dataset::{PreprocessConfig, WindowConfig, cut_recording};
 use scensory_labeling::GAS_CHANNELS;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -63,9 +62,9 @@ pub struct Inputs {
 #[serde(deny_unknown_fields)]
 pub struct FromRecording {
     /// The build's grid, smoothing and baseline settings.
-    pub preprocess: Settings,
+    pub preprocess: PreprocessConfig,
     /// The build's window length and stride (its label rules are not applied).
-    pub windows: WindowSettings,
+    pub windows: WindowConfig,
     /// The positive shift the build added to the seven gas channels (fitted on its training
     /// trials).
     pub shift: [f64; GAS_CHANNELS],
@@ -245,7 +244,7 @@ fn read_recording(input: &Path, inputs: &Inputs, run_dir: &Path) -> Result<data:
         file: input.to_path_buf(),
         message,
     };
-    if inputs.table == Table::Multi {
+    if inputs.table == Table::WindowsMulti {
         return Err(refuse(
             "a recording is applied to single-array runs only: build a dataset version from it \
              for a multi-array run"
@@ -260,7 +259,7 @@ fn read_recording(input: &Path, inputs: &Inputs, run_dir: &Path) -> Result<data:
         )));
     };
     let rec = Recording::read(input)?;
-    let signal = preprocess(&rec, input, &how.preprocess)?;
+    let (signal, windows) = cut_recording(&rec, input, &how.preprocess, &how.windows, &how.shift)?;
     let trial = rec
         .trial
         .as_ref()
@@ -273,19 +272,13 @@ fn read_recording(input: &Path, inputs: &Inputs, run_dir: &Path) -> Result<data:
         },
         ..data::Unlabelled::default()
     };
-    for w in unlabelled_windows(&signal, &how.windows) {
+    for w in windows {
         let after_s = w.start_ns.saturating_sub(signal.present.as_ns()) as f64 / 1e9;
         out.window_id
             .push(format!("{trial}/a{}/present+{after_s:.1}s", w.array_id));
         out.trial_id.push(trial.clone());
         out.array_id.push(Some(w.array_id));
-        out.features
-            .extend(w.features.iter().enumerate().map(
-                |(i, &v)| match how.shift.get(i % FEATURES) {
-                    Some(&s) => v + s as f32,
-                    None => v,
-                },
-            ));
+        out.features.extend(w.features);
     }
     Ok(out)
 }
@@ -318,7 +311,7 @@ pub fn predict(run_dir: &Path, input: &Path, seed: Option<u64>) -> Result<Predic
     let mut w = match kind(input)? {
         Kind::Mcap => read_recording(input, &inputs, run_dir)?,
         Kind::Parquet => {
-            let steps = (inputs.table == Table::Multi).then_some(expected.steps);
+            let steps = (inputs.table == Table::WindowsMulti).then_some(expected.steps);
             data::read_unlabelled(input, steps)?
         }
     };

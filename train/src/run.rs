@@ -104,8 +104,8 @@ impl Task {
     /// The window table the task reads.
     pub fn table(self) -> Table {
         match self {
-            Task::Species | Task::Direction | Task::Distance => Table::Single,
-            Task::MultiSpecies | Task::MultiDirection => Table::Multi,
+            Task::Species | Task::Direction | Task::Distance => Table::WindowsSingle,
+            Task::MultiSpecies | Task::MultiDirection => Table::WindowsMulti,
         }
     }
 

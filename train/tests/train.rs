@@ -7,7 +7,7 @@
 // Test helpers may panic: a failed fixture is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use scensory_dataset::build::Split;
+use scensory_dataset::Split;
 use scensory_dataset::store::DatasetRef;
 use scensory_train::data::{Dataset, Scaling, Table};
 use scensory_train::distance;
@@ -45,7 +45,13 @@ fn synth() -> DatasetRef {
 fn the_dataset_reads_splits_labels_and_scales_with_the_manifest() {
     let tmp = tempfile::tempdir().unwrap();
     synthetic_store(tmp.path());
-    let d = Dataset::open(tmp.path(), &synth(), Table::Single, Scaling::Standard).unwrap();
+    let d = Dataset::open(
+        tmp.path(),
+        &synth(),
+        Table::WindowsSingle,
+        Scaling::Standard,
+    )
+    .unwrap();
     assert_eq!(d.classes, vec!["alpha", "beta", "gamma"]);
     assert_eq!(d.train().len(), 120);
     assert_eq!(d.validation().len(), 36);
@@ -85,7 +91,7 @@ fn a_missing_version_or_table_is_a_clear_error() {
     let e = Dataset::open(
         tmp.path(),
         &"synth@v9".parse().unwrap(),
-        Table::Single,
+        Table::WindowsSingle,
         Scaling::Standard,
     )
     .unwrap_err();
@@ -94,14 +100,26 @@ fn a_missing_version_or_table_is_a_clear_error() {
         "{e}"
     );
     std::fs::remove_dir_all(dir.join("windows_single/split=validation")).unwrap();
-    let e = Dataset::open(tmp.path(), &synth(), Table::Single, Scaling::Standard).unwrap_err();
+    let e = Dataset::open(
+        tmp.path(),
+        &synth(),
+        Table::WindowsSingle,
+        Scaling::Standard,
+    )
+    .unwrap_err();
     assert_eq!(
         e.to_string(),
         "dataset synth@v1 has no windows_single rows in split validation"
     );
     let bad = dir.join("windows_single/split=train/part-train.parquet");
     std::fs::write(&bad, b"not parquet").unwrap();
-    let e = Dataset::open(tmp.path(), &synth(), Table::Single, Scaling::Standard).unwrap_err();
+    let e = Dataset::open(
+        tmp.path(),
+        &synth(),
+        Table::WindowsSingle,
+        Scaling::Standard,
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("part-train.parquet"), "{e}");
 }
 
@@ -443,7 +461,7 @@ fn a_species_without_windows_in_a_split_is_a_clear_error() {
 fn the_multi_array_tasks_read_windows_multi_and_learn() {
     let tmp = tempfile::tempdir().unwrap();
     synthetic_store(tmp.path());
-    let d = Dataset::open(tmp.path(), &synth(), Table::Multi, Scaling::Standard).unwrap();
+    let d = Dataset::open(tmp.path(), &synth(), Table::WindowsMulti, Scaling::Standard).unwrap();
     let s = d.train().shape;
     assert_eq!((s.steps, s.arrays, s.channels), (30, 6, 9));
     assert_eq!(d.train().features.len(), 120 * 30 * 6 * 9);

@@ -1,10 +1,12 @@
 //! The build's configuration (`--config dataset.toml`): every parameter of DESIGN section 7,
 //! the paper's values by default. The resolved configuration is written into the manifest in
-//! the same form, so a version's `config` can be saved as TOML and passed back.
+//! the same form, so a version's `config` can be saved as TOML and passed back, and `predict`
+//! cuts a recording with the configuration its run's dataset was built with.
+//!
+//! Not here: what the parameters do (the [`crate::pipeline`] stages) or the split rule's
+//! logic ([`crate::split`]).
 
-use super::splits::SplitRule;
-use super::trial::Settings;
-use super::windows::WindowSettings;
+use crate::split::SplitRule;
 use crate::{DatasetError, Result};
 use scensory_labeling::{DistanceBand, LabelRules, StablePose};
 use serde::{Deserialize, Serialize};
@@ -15,17 +17,64 @@ use std::path::Path;
 #[serde(deny_unknown_fields, default)]
 pub struct BuildConfig {
     /// Grid, smoothing and baseline.
-    pub preprocess: Settings,
+    pub preprocess: PreprocessConfig,
     /// Windows and filters.
-    pub windows: WindowSettings,
+    pub windows: WindowConfig,
     /// Held-out splits.
     pub split: SplitRule,
 }
 
-/// [`WindowSettings`] as written: plain numbers, degrees and seconds.
+/// Preprocessing parameters (DESIGN section 7 defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PreprocessConfig {
+    /// Longest gap filled by interpolation (s); longer gaps split segments.
+    pub max_gap_s: f64,
+    /// Trailing moving-average length (samples).
+    pub mean_samples: usize,
+    /// Savitzky-Golay window (samples, odd; order 2).
+    pub savgol_window: usize,
+    /// Filtered samples before `present` that make the baseline.
+    pub baseline_samples: usize,
+}
+
+impl Default for PreprocessConfig {
+    fn default() -> Self {
+        Self {
+            max_gap_s: 0.5,
+            mean_samples: 10,
+            savgol_window: 41,
+            baseline_samples: 5,
+        }
+    }
+}
+
+/// Window cutting parameters (written as plain numbers, degrees and seconds).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "WindowsFile", into = "WindowsFile")]
+pub struct WindowConfig {
+    /// Samples per window (3 s).
+    pub length: usize,
+    /// Samples between window starts.
+    pub stride: usize,
+    /// Boundary, distance band and stable-pose rules.
+    pub rules: LabelRules,
+}
+
+impl Default for WindowConfig {
+    fn default() -> Self {
+        Self {
+            length: 30,
+            stride: 10,
+            rules: LabelRules::default(),
+        }
+    }
+}
+
+/// [`WindowConfig`] as written: plain numbers, degrees and seconds.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct WindowsFile {
+struct WindowsFile {
     /// Samples per window.
     pub length: usize,
     /// Samples between window starts.
@@ -42,12 +91,12 @@ pub struct WindowsFile {
 
 impl Default for WindowsFile {
     fn default() -> Self {
-        WindowSettings::default().into()
+        WindowConfig::default().into()
     }
 }
 
-impl From<WindowSettings> for WindowsFile {
-    fn from(s: WindowSettings) -> Self {
+impl From<WindowConfig> for WindowsFile {
+    fn from(s: WindowConfig) -> Self {
         Self {
             length: s.length,
             stride: s.stride,
@@ -59,7 +108,7 @@ impl From<WindowSettings> for WindowsFile {
     }
 }
 
-impl TryFrom<WindowsFile> for WindowSettings {
+impl TryFrom<WindowsFile> for WindowConfig {
     type Error = String;
 
     fn try_from(f: WindowsFile) -> Result<Self, String> {
@@ -150,7 +199,7 @@ impl BuildConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::build::splits::{TestSplit, Validation};
+    use crate::split::{TestSplit, Validation};
 
     fn load(text: &str) -> Result<BuildConfig> {
         let dir = tempfile::tempdir().map_err(|error| DatasetError::Io {

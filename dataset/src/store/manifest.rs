@@ -12,11 +12,10 @@
 //! `scalers` (table -> [`Scaler`]), `schema` (table -> columns with Arrow types), `files`
 //! (every file with its blake3 and size).
 
-use super::config::BuildConfig;
-use super::finish::Scaler;
-use super::multi::MultiCounts;
-use super::splits::{Origin, Split};
-use super::windows::FilterCounts;
+use super::scaler::Scaler;
+use super::table::Table;
+use crate::config::BuildConfig;
+use crate::split::{Origin, Split};
 use crate::{DatasetError, Result};
 use scensory_labeling::GAS_CHANNELS;
 use serde::{Deserialize, Serialize};
@@ -26,8 +25,33 @@ use std::path::Path;
 /// Manifest format version.
 pub const MANIFEST_FORMAT: u32 = 1;
 
-/// The tables of a version.
-pub const TABLES: [&str; 3] = ["samples", "windows_single", "windows_multi"];
+/// What the filters did to one array's candidate windows.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FilterCounts {
+    /// Windows cut while presenting.
+    pub candidates: u64,
+    /// Dropped: the source moved 5 cm or more in the 7 s before the window's end.
+    pub unstable: u64,
+    /// Dropped: mean distance outside the band.
+    pub out_of_band: u64,
+    /// Dropped: bearing within the boundary margin of an axis.
+    pub boundary: u64,
+    /// Kept.
+    pub kept: u64,
+}
+
+/// What the filters did to a trial's candidate multi-array windows.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MultiCounts {
+    /// Windows cut while presenting.
+    pub candidates: u64,
+    /// Dropped: a sample without a source pose.
+    pub no_pose: u64,
+    /// Dropped: bearing within the boundary margin of a `bed` axis.
+    pub boundary: u64,
+    /// Kept.
+    pub kept: u64,
+}
 
 /// One trial recording that went into the version.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -110,18 +134,18 @@ pub struct Manifest {
     /// Trial id -> split.
     pub splits: BTreeMap<String, Split>,
     /// Rows per table and split.
-    pub rows: BTreeMap<String, BTreeMap<Split, u64>>,
+    pub rows: BTreeMap<Table, BTreeMap<Split, u64>>,
     /// Windows per table, split and species.
-    pub classes: BTreeMap<String, BTreeMap<Split, BTreeMap<String, u64>>>,
+    pub classes: BTreeMap<Table, BTreeMap<Split, BTreeMap<String, u64>>>,
     /// Windows per table, split and direction bin (0..=3).
-    pub bins: BTreeMap<String, BTreeMap<Split, [u64; 4]>>,
+    pub bins: BTreeMap<Table, BTreeMap<Split, [u64; 4]>>,
     /// Added to each gas channel of the window features: `max(0, -min)` over the training
     /// trials' samples.
     pub shift: [f64; GAS_CHANNELS],
     /// Scalers per window table, fitted on its training rows.
-    pub scalers: BTreeMap<String, Scaler>,
+    pub scalers: BTreeMap<Table, Scaler>,
     /// Table schemas (column, Arrow type).
-    pub schema: BTreeMap<String, Vec<(String, String)>>,
+    pub schema: BTreeMap<Table, Vec<(String, String)>>,
     /// Every file of the version (the manifest aside) with its hash.
     pub files: Vec<FileEntry>,
 }
@@ -155,9 +179,9 @@ impl Manifest {
     }
 
     /// Rows of `table` in `split`.
-    pub fn rows_of(&self, table: &str, split: Split) -> u64 {
+    pub fn rows_of(&self, table: Table, split: Split) -> u64 {
         self.rows
-            .get(table)
+            .get(&table)
             .and_then(|r| r.get(&split))
             .copied()
             .unwrap_or(0)
@@ -213,11 +237,11 @@ impl Manifest {
                 to: cb.get(k).cloned(),
             })
             .collect();
-        let rows = TABLES
-            .iter()
+        let rows = Table::ALL
+            .into_iter()
             .flat_map(|table| {
                 Split::ALL.into_iter().map(move |split| RowDelta {
-                    table: (*table).to_string(),
+                    table,
                     split,
                     from: self.rows_of(table, split),
                     to: other.rows_of(table, split),
@@ -281,7 +305,7 @@ pub struct ConfigChange {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RowDelta {
     /// Table.
-    pub table: String,
+    pub table: Table,
     /// Split.
     pub split: Split,
     /// Rows in the first version.

@@ -2,9 +2,27 @@
 //! written into a staging folder and published by one atomic rename, so a reader sees a whole
 //! version or none, and an interrupted build leaves no partial version. A lock file keeps two
 //! builders of one dataset apart; nothing rewrites a published version.
+//!
+//! This module is the store's contract with everyone who reads or writes a version: the tables,
+//! their partitions, columns and schemas ([`table`]), the rows the window tables hold
+//! ([`rows`]), the manifest ([`manifest`]) and its scalers ([`scaler`]), the typed reader of a
+//! window table ([`read`]), and the staging and publishing of a version ([`StagedVersion`]).
+//! How a version's rows are made from recordings is the [`crate::pipeline`]'s business.
 
-use crate::build::Manifest;
+pub mod manifest;
+pub mod read;
+pub mod rows;
+pub mod scaler;
+pub mod table;
+
+pub use manifest::{Diff, Manifest, Source};
+pub use read::{ReadOptions, Shape, StoredLabels, StoredWindows, read_windows};
+pub use rows::{MultiWindow, SingleWindow, TrialKeys};
+pub use scaler::{Scaler, Stats};
+pub use table::{FEATURES, Table, column};
+
 use crate::{DatasetError, Result};
+use manifest::FileEntry;
 use std::fs::OpenOptions;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -183,13 +201,13 @@ impl Store {
     /// The manifest of the version `r` names.
     pub fn manifest(&self, r: &DatasetRef) -> Result<Manifest> {
         let (_, dir) = self.resolve(r)?;
-        Manifest::load(&dir.join("manifest.json"))
+        Manifest::load(&dir.join(MANIFEST_FILE))
     }
 
     /// Re-hashes every file of the version against its manifest.
     pub fn verify(&self, r: &DatasetRef) -> Result<Verified> {
         let (_, dir) = self.resolve(r)?;
-        let m = Manifest::load(&dir.join("manifest.json"))?;
+        let m = Manifest::load(&dir.join(MANIFEST_FILE))?;
         let mut problems = Vec::new();
         for f in &m.files {
             let path = dir.join(&f.path);
@@ -216,7 +234,7 @@ impl Store {
         let mut present = Vec::new();
         list_files(&dir, &dir, &mut present)?;
         for p in present {
-            if p != "manifest.json" && !m.files.iter().any(|f| f.path == p) {
+            if p != MANIFEST_FILE && !m.files.iter().any(|f| f.path == p) {
                 problems.push(format!("{p}: not in the manifest"));
             }
         }
@@ -280,6 +298,107 @@ impl Store {
         }
         Ok(to)
     }
+}
+
+/// A version being written: its build lock, its staging folder and its number. Dropped
+/// unpublished (an error on the way), the staging folder is removed and nothing is published.
+#[derive(Debug)]
+pub struct StagedVersion<'s> {
+    store: &'s Store,
+    name: String,
+    lock: Lock,
+    dir: PathBuf,
+    version: u32,
+    published: bool,
+}
+
+impl Store {
+    /// Takes the build lock of `name` and stages its next version.
+    pub fn begin(&self, name: &str) -> Result<StagedVersion<'_>> {
+        let lock = self.lock(name)?;
+        let (dir, version) = self.stage(name, &lock)?;
+        Ok(StagedVersion {
+            store: self,
+            name: name.to_string(),
+            lock,
+            dir,
+            version,
+            published: false,
+        })
+    }
+}
+
+impl StagedVersion<'_> {
+    /// The staging folder, where the version's files are written.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The version number it will be published as.
+    pub fn version(&self) -> u32 {
+        self.version
+    }
+
+    /// The dataset's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Hashes every file written into `manifest.files` (in path order), writes
+    /// `manifest.json` and publishes the version by renaming it into place.
+    pub fn publish(mut self, manifest: &mut Manifest) -> Result<PathBuf> {
+        let mut files = Vec::new();
+        list_files(&self.dir, &self.dir, &mut files)?;
+        files.sort();
+        manifest.files.clear();
+        for rel in files {
+            let (blake3, bytes) = hash_file(&self.dir.join(&rel))?;
+            manifest.files.push(FileEntry {
+                path: rel,
+                blake3,
+                bytes,
+            });
+        }
+        write_json(&self.dir.join(MANIFEST_FILE), manifest)?;
+        let published = self
+            .store
+            .publish(&self.name, &self.dir, self.version, &self.lock)?;
+        self.published = true;
+        Ok(published)
+    }
+}
+
+impl Drop for StagedVersion<'_> {
+    fn drop(&mut self) {
+        if !self.published {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+/// The manifest's file name in a version folder.
+pub const MANIFEST_FILE: &str = "manifest.json";
+
+/// The splits file's name in a version folder.
+pub const SPLITS_FILE: &str = "splits.json";
+
+/// blake3 (hex) and size of a file.
+pub(crate) fn hash_file(path: &Path) -> Result<(String, u64)> {
+    let bytes = std::fs::read(path).map_err(io(path))?;
+    Ok((
+        blake3::hash(&bytes).to_hex().to_string(),
+        bytes.len() as u64,
+    ))
+}
+
+/// Writes `value` as pretty JSON with a final newline.
+pub(crate) fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
+    let mut json = serde_json::to_vec_pretty(value).map_err(|e| DatasetError::Format {
+        file: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    json.push(b'\n');
+    std::fs::write(path, json).map_err(io(path))
 }
 
 /// Every file under `dir`, relative to `root`, `/`-separated.

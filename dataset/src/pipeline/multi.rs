@@ -3,46 +3,13 @@
 //! only if the bearing of the mean source position clears the axes by the boundary margin.
 //! A trial with any array unusable gives none, and says which.
 
-use super::trial::{Series, TrialSignal};
-use super::windows::{FEATURES, WindowSettings};
-use crate::recording::Phase;
-use crate::recording::RigInfo;
+use super::signal::{Series, TrialSignal};
+use crate::config::WindowConfig;
+use crate::recording::{Phase, RigInfo};
+use crate::store::manifest::MultiCounts;
+use crate::store::rows::MultiWindow;
+use crate::store::table::FEATURES;
 use scensory_labeling::{BedBins, DirectionBin, Vec3};
-use serde::{Deserialize, Serialize};
-
-/// One kept multi-array window.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MultiWindow {
-    /// Grid time of the first sample (ns).
-    pub start_ns: u64,
-    /// Grid time of the last sample (ns).
-    pub end_ns: u64,
-    /// `length x arrays x 9` values: time, then array (rig order), then channel.
-    pub features: Vec<f32>,
-    /// Bin of the mean source position about the testbed centre.
-    pub bin: DirectionBin,
-    /// Its bearing (rad).
-    pub bearing_rad: f64,
-    /// Mean source position relative to the centre (m, `bed` axes).
-    pub mean_relative_m: [f64; 3],
-    /// Distance from the centre at the last sample (m).
-    pub distance_m: f64,
-    /// Source at the last sample, in `bed` (m).
-    pub source_bed_m: [f64; 3],
-}
-
-/// What the filters did to a trial's candidate multi-array windows.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct MultiCounts {
-    /// Windows cut while presenting.
-    pub candidates: u64,
-    /// Dropped: a sample without a source pose.
-    pub no_pose: u64,
-    /// Dropped: bearing within the boundary margin of a `bed` axis.
-    pub boundary: u64,
-    /// Kept.
-    pub kept: u64,
-}
 
 /// A trial's multi-array windows, or why there are none.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -89,7 +56,7 @@ fn row<'a>(cov: &[(u64, u64, &'a Series)], cell: u64) -> Option<(&'a Series, usi
 }
 
 /// Cuts, labels and filters the multi-array windows of `signal`, for the arrays of `rig`.
-pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowSettings) -> MultiWindows {
+pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowConfig) -> MultiWindows {
     let mut out = MultiWindows::default();
     if rig.arrays.len() < 2 {
         out.missing = Some(format!(
@@ -194,7 +161,7 @@ pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowSettings) ->
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::build::trial::ArraySignal;
+    use crate::pipeline::signal::ArraySignal;
     use crate::recording::{ArrayInfo, PoseInfo};
     use scensory_labeling::Timestamp;
 
@@ -265,7 +232,7 @@ mod tests {
                 vec![series(1, base + 10, 50, p), series(1, base + 70, 30, p)],
             ),
         ]);
-        let m = multi_windows(&sig, &rig(2), &WindowSettings::default());
+        let m = multi_windows(&sig, &rig(2), &WindowConfig::default());
         assert_eq!(m.missing, None);
         // Common runs: 10..=59 (50 cells: starts 10, 20, 30) and 70..=99 (30 cells: start 70).
         let starts: Vec<u64> = m
@@ -297,14 +264,14 @@ mod tests {
             (0, vec![series(0, base, 60, at)]),
             (1, vec![series(1, base, 60, at)]),
         ]);
-        let m = multi_windows(&sig, &rig(2), &WindowSettings::default());
+        let m = multi_windows(&sig, &rig(2), &WindowConfig::default());
         assert!(m.windows.is_empty());
         assert_eq!((m.counts.candidates, m.counts.boundary), (4, 4));
-        let m = multi_windows(&sig, &rig(1), &WindowSettings::default());
+        let m = multi_windows(&sig, &rig(1), &WindowConfig::default());
         assert!(m.missing.is_some_and(|w| w.contains("names 1 array")));
         let mut sig = signal(vec![(0, vec![series(0, base, 60, [1.0, 0.75, 0.2])])]);
         sig.unusable.push((1, "no samples in the recording".into()));
-        let m = multi_windows(&sig, &rig(2), &WindowSettings::default());
+        let m = multi_windows(&sig, &rig(2), &WindowConfig::default());
         assert!(m.windows.is_empty());
         assert_eq!(
             m.missing.as_deref(),

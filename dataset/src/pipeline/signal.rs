@@ -7,37 +7,20 @@
 //! with no segment long enough to filter) is reported unusable, not guessed.
 
 use super::preprocess::{GRID_NS, Segment, align, savgol, trailing_mean};
+use crate::config::PreprocessConfig;
 use crate::recording::{EventKind, Phase, Recording};
+use crate::store::rows::features;
+use crate::store::table::{arrow_err, samples_schema};
 use crate::{DatasetError, Result};
+use arrow::array::{
+    ArrayRef, BooleanArray, Float64Array, StringArray, TimestampNanosecondArray, UInt8Array,
+    UInt32Array,
+};
+use arrow::record_batch::RecordBatch;
 use scensory_labeling::{GAS_CHANNELS, Timestamp};
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
-
-/// Preprocessing parameters (DESIGN section 7 defaults).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Settings {
-    /// Longest gap filled by interpolation (s); longer gaps split segments.
-    pub max_gap_s: f64,
-    /// Trailing moving-average length (samples).
-    pub mean_samples: usize,
-    /// Savitzky-Golay window (samples, odd; order 2).
-    pub savgol_window: usize,
-    /// Filtered samples before `present` that make the baseline.
-    pub baseline_samples: usize,
-}
-
-impl Default for Settings {
-    fn default() -> Self {
-        Self {
-            max_gap_s: 0.5,
-            mean_samples: 10,
-            savgol_window: 41,
-            baseline_samples: 5,
-        }
-    }
-}
+use std::sync::Arc;
 
 /// One continuous run of an array's samples on the 100 ms grid.
 #[derive(Debug, Clone, PartialEq)]
@@ -140,7 +123,7 @@ fn nearest_pose(poses: &[(Timestamp, [f64; 3])], t: Timestamp) -> Option<[f64; 3
 }
 
 /// Preprocesses every array of `rec` (read from `file`, for errors).
-pub fn preprocess(rec: &Recording, file: &Path, s: &Settings) -> Result<TrialSignal> {
+pub fn preprocess(rec: &Recording, file: &Path, s: &PreprocessConfig) -> Result<TrialSignal> {
     let spans = phase_spans(rec);
     let present = spans
         .iter()
@@ -252,6 +235,50 @@ pub fn preprocess(rec: &Recording, file: &Path, s: &Settings) -> Result<TrialSig
     Ok(out)
 }
 
+/// The rows of `signal` as a batch of [`samples_schema`].
+pub(crate) fn samples_batch(
+    trial_id: &str,
+    signal: &TrialSignal,
+    file: &Path,
+) -> Result<RecordBatch> {
+    let (mut array, mut segment, mut time, mut phase, mut interp) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut raw, mut gas, mut xs, mut ys, mut zs) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for a in &signal.arrays {
+        for (k, s) in a.segments.iter().enumerate() {
+            for i in 0..s.raw.len() {
+                array.push(a.array_id);
+                segment.push(k as u32);
+                time.push(i64::try_from(s.time(i).as_ns()).unwrap_or(i64::MAX));
+                phase.push(s.phase[i].map(Phase::as_str));
+                interp.push(s.interpolated[i]);
+                raw.extend(s.raw[i].iter().map(|&v| v as f32));
+                gas.extend(s.gas[i].iter().map(|&v| v as f32));
+                let p = s.source_m[i];
+                xs.push(p.map(|p| p[0]));
+                ys.push(p.map(|p| p[1]));
+                zs.push(p.map(|p| p[2]));
+            }
+        }
+    }
+    let n = array.len();
+    let columns: Vec<ArrayRef> = vec![
+        Arc::new(StringArray::from(vec![trial_id; n])),
+        Arc::new(UInt8Array::from(array)),
+        Arc::new(UInt32Array::from(segment)),
+        Arc::new(TimestampNanosecondArray::from(time).with_timezone("UTC")),
+        Arc::new(StringArray::from(phase)),
+        Arc::new(BooleanArray::from(interp)),
+        features(raw, 9, file)?,
+        features(gas, 7, file)?,
+        Arc::new(Float64Array::from(xs)),
+        Arc::new(Float64Array::from(ys)),
+        Arc::new(Float64Array::from(zs)),
+    ];
+    RecordBatch::try_new(samples_schema(), columns).map_err(arrow_err(file))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -328,7 +355,11 @@ mod tests {
 
     #[test]
     fn baseline_phases_poses_and_gaps() -> Result<()> {
-        let out = preprocess(&recording(), Path::new("r.mcap"), &Settings::default())?;
+        let out = preprocess(
+            &recording(),
+            Path::new("r.mcap"),
+            &PreprocessConfig::default(),
+        )?;
         assert_eq!(out.present, t(20_000));
         assert_eq!(
             out.unusable,
@@ -373,7 +404,11 @@ mod tests {
     fn no_present_is_an_error_naming_the_file() {
         let mut rec = recording();
         rec.events.retain(|(_, e)| e.phase != "present");
-        let e = preprocess(&rec, Path::new("d01-s01.mcap"), &Settings::default());
+        let e = preprocess(
+            &rec,
+            Path::new("d01-s01.mcap"),
+            &PreprocessConfig::default(),
+        );
         let msg = e.err().map(|e| e.to_string()).unwrap_or_default();
         assert!(
             msg.contains("d01-s01.mcap") && msg.contains("present"),
@@ -386,7 +421,7 @@ mod tests {
         let mut rec = recording();
         rec.samples
             .retain(|(t0, m)| m.array_id != 0 || !(t(18_000)..t(20_000)).contains(t0));
-        let out = preprocess(&rec, Path::new("r.mcap"), &Settings::default())?;
+        let out = preprocess(&rec, Path::new("r.mcap"), &PreprocessConfig::default())?;
         assert!(
             out.unusable
                 .iter()

@@ -4,81 +4,21 @@
 //! distance lies in (0.1, 0.65) m and its bearing is more than 10 deg from the array's axes.
 //! Every drop is counted by reason, per array.
 
-use super::trial::{Series, TrialSignal};
-use crate::recording::Phase;
-use crate::recording::RigInfo;
-use scensory_labeling::{ArrayPose, DirectionBin, LabelRules, Vec3, WindowLabel};
-use serde::{Deserialize, Serialize};
+use super::signal::{Series, TrialSignal};
+use crate::config::WindowConfig;
+use crate::recording::{Phase, RigInfo};
+use crate::store::manifest::FilterCounts;
+use crate::store::rows::SingleWindow;
+use crate::store::table::FEATURES;
+use scensory_labeling::{ArrayPose, Vec3, WindowLabel};
 use std::collections::BTreeMap;
-
-/// Channels per window row: seven preprocessed gas channels, humidity, temperature.
-pub const FEATURES: usize = 9;
-
-/// Window cutting parameters (written as [`super::config::WindowsFile`]).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(
-    try_from = "super::config::WindowsFile",
-    into = "super::config::WindowsFile"
-)]
-pub struct WindowSettings {
-    /// Samples per window (3 s).
-    pub length: usize,
-    /// Samples between window starts.
-    pub stride: usize,
-    /// Boundary, distance band and stable-pose rules.
-    pub rules: LabelRules,
-}
-
-impl Default for WindowSettings {
-    fn default() -> Self {
-        Self {
-            length: 30,
-            stride: 10,
-            rules: LabelRules::default(),
-        }
-    }
-}
-
-/// One kept window.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SingleWindow {
-    /// Array id.
-    pub array_id: u8,
-    /// Grid time of the first and the last sample (ns).
-    pub start_ns: u64,
-    /// Grid time of the last sample (ns).
-    pub end_ns: u64,
-    /// `length x 9` values, time-major.
-    pub features: Vec<f32>,
-    /// The labels.
-    pub label: WindowLabel,
-    /// Its bin (the filters guarantee one).
-    pub bin: DirectionBin,
-    /// Source at the last sample, in `bed` (m).
-    pub source_bed_m: [f64; 3],
-}
-
-/// What the filters did to one array's candidate windows.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct FilterCounts {
-    /// Windows cut while presenting.
-    pub candidates: u64,
-    /// Dropped: the source moved 5 cm or more in the 7 s before the window's end.
-    pub unstable: u64,
-    /// Dropped: mean distance outside the band.
-    pub out_of_band: u64,
-    /// Dropped: bearing within the boundary margin of an axis.
-    pub boundary: u64,
-    /// Kept.
-    pub kept: u64,
-}
 
 /// Cuts, labels and filters the single-array windows of `signal`, using the array poses of
 /// `rig`. Arrays the rig does not name are skipped.
 pub fn single_windows(
     signal: &TrialSignal,
     rig: &RigInfo,
-    s: &WindowSettings,
+    s: &WindowConfig,
 ) -> (Vec<SingleWindow>, BTreeMap<u8, FilterCounts>) {
     let mut out = Vec::new();
     let mut counts = BTreeMap::new();
@@ -111,7 +51,7 @@ pub struct UnlabelledWindow {
 
 /// Every window of every usable array of `signal` cut as [`single_windows`] cuts them (length,
 /// stride, all rows presenting), without labelling or filtering them.
-pub fn unlabelled_windows(signal: &TrialSignal, s: &WindowSettings) -> Vec<UnlabelledWindow> {
+pub fn unlabelled_windows(signal: &TrialSignal, s: &WindowConfig) -> Vec<UnlabelledWindow> {
     let mut out = Vec::new();
     for a in &signal.arrays {
         for seg in &a.segments {
@@ -132,7 +72,7 @@ pub fn unlabelled_windows(signal: &TrialSignal, s: &WindowSettings) -> Vec<Unlab
 /// the `present` phase.
 fn presenting<'a>(
     seg: &'a Series,
-    s: &WindowSettings,
+    s: &WindowConfig,
 ) -> impl Iterator<Item = std::ops::RangeInclusive<usize>> + 'a {
     let (n, length) = (seg.raw.len(), s.length);
     let starts = if length == 0 || n < length {
@@ -165,7 +105,7 @@ fn window_features(seg: &Series, rows: std::ops::RangeInclusive<usize>) -> Vec<f
 fn cut(
     seg: &Series,
     pose: &ArrayPose,
-    s: &WindowSettings,
+    s: &WindowConfig,
     c: &mut FilterCounts,
     out: &mut Vec<SingleWindow>,
 ) {
@@ -221,8 +161,9 @@ fn cut(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::build::trial::{ArraySignal, TrialSignal};
+    use crate::pipeline::signal::{ArraySignal, TrialSignal};
     use crate::recording::{ArrayInfo, PoseInfo};
+    use scensory_labeling::DirectionBin;
     use scensory_labeling::Timestamp;
 
     fn rig() -> RigInfo {
@@ -278,7 +219,7 @@ mod tests {
         // At (0.85, 0.35, 0.2): local (0.30, 0.15, 0) (yaw 180: x' = -(dx), y' = -(dy)),
         // bearing atan2(0.15, 0.30) = 26.6 deg, bin 1 (front-left), distance sqrt(0.1125).
         let sig = signal([0.85, 0.35, 0.2], [0.85, 0.5, 0.2]);
-        let s = WindowSettings::default();
+        let s = WindowConfig::default();
         let (w, counts) = single_windows(&sig, &rig(), &s);
         let c = counts[&0];
         // Windows start every 10 samples; the first presenting one starts at 20.
@@ -314,7 +255,7 @@ mod tests {
     fn too_far_is_out_of_band() {
         // 0.7 m from the array.
         let sig = signal([0.45, 0.45, 0.2], [0.45, 0.45, 0.2]);
-        let (w, counts) = single_windows(&sig, &rig(), &WindowSettings::default());
+        let (w, counts) = single_windows(&sig, &rig(), &WindowConfig::default());
         assert!(w.is_empty());
         assert!(counts[&0].out_of_band > 0);
     }
@@ -322,7 +263,7 @@ mod tests {
     #[test]
     fn unlabelled_windows_are_every_candidate_and_hold_the_kept_ones() {
         let sig = signal([0.85, 0.35, 0.2], [0.85, 0.5, 0.2]);
-        let s = WindowSettings::default();
+        let s = WindowConfig::default();
         let (kept, counts) = single_windows(&sig, &rig(), &s);
         let all = unlabelled_windows(&sig, &s);
         // Every presenting window, filtered or not, with no poses needed.

@@ -1,0 +1,311 @@
+//! Reading a window table's Parquet files back, typed: the `features` column checked to hold
+//! whole windows of [`FEATURES`] channels and returned with its [`Shape`], the ids, and the
+//! labels when asked for. Training reads a version's files through this, `predict` reads any
+//! file in a window table's layout through it, so the column names and types are checked in
+//! one place.
+//!
+//! Not here: scaling, class indices or which files make a split (the caller's).
+
+use super::table::{FEATURES, column};
+use crate::{DatasetError, Result};
+use arrow::array::{
+    Array, FixedSizeListArray, Float32Array, Float64Array, StringArray, UInt8Array,
+};
+use arrow::record_batch::RecordBatch;
+use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The shape of one window: `steps x arrays x channels`, time-major, then array, then channel.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shape {
+    /// Time steps.
+    pub steps: usize,
+    /// Arrays per step (1 in the single-array table).
+    pub arrays: usize,
+    /// Channels per array.
+    pub channels: usize,
+}
+
+impl Shape {
+    /// Values per window.
+    pub fn values(self) -> usize {
+        self.steps * self.arrays * self.channels
+    }
+
+    /// Values per time step.
+    pub fn per_step(self) -> usize {
+        self.arrays * self.channels
+    }
+}
+
+/// The labels of a window table's rows, as stored.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StoredLabels {
+    /// `species`.
+    pub species: Vec<String>,
+    /// `bin` (not checked here).
+    pub bin: Vec<u8>,
+    /// `distance_m`.
+    pub distance_m: Vec<f64>,
+}
+
+/// The rows of one window-table file, column by column.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StoredWindows {
+    /// The shape of every window.
+    pub shape: Shape,
+    /// `len() * shape.values()` values as stored, window after window.
+    pub features: Vec<f32>,
+    /// `window_id` (`row N` where the file has no such column).
+    pub window_id: Vec<String>,
+    /// `trial_id`.
+    pub trial_id: Vec<String>,
+    /// `array_id`, where the file has the column.
+    pub array_id: Vec<Option<u8>>,
+    /// The labels, when asked for.
+    pub labels: Option<StoredLabels>,
+}
+
+impl StoredWindows {
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.trial_id.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.trial_id.is_empty()
+    }
+}
+
+/// What [`read_windows`] reads.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// The steps of a window (the multi-array table's `features` hold `steps x arrays x 9`
+    /// values, so its steps must be given; the single-array table's follow from its rows).
+    pub steps: Option<usize>,
+    /// The shape earlier files had (`Shape::default()` for none): another is an error.
+    pub known: Shape,
+    /// Read `species`, `bin` and `distance_m` too (an error if they are missing).
+    pub labels: bool,
+}
+
+fn bad(file: &Path, message: impl Into<String>) -> DatasetError {
+    DatasetError::Format {
+        file: file.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+fn typed<'a, T: 'static>(batch: &'a RecordBatch, name: &str, file: &Path) -> Result<&'a T> {
+    batch
+        .column_by_name(name)
+        .ok_or_else(|| bad(file, format!("no column `{name}`")))?
+        .as_any()
+        .downcast_ref::<T>()
+        .ok_or_else(|| bad(file, format!("column `{name}` has the wrong type")))
+}
+
+fn optional<'a, T: 'static>(
+    batch: &'a RecordBatch,
+    name: &str,
+    file: &Path,
+) -> Result<Option<&'a T>> {
+    match batch.column_by_name(name) {
+        Some(_) => typed::<T>(batch, name, file).map(Some),
+        None => Ok(None),
+    }
+}
+
+/// The record batches of one Parquet file; an unreadable file is an error naming it.
+fn batches(file: &Path) -> Result<ParquetRecordBatchReader> {
+    let f = std::fs::File::open(file).map_err(|error| DatasetError::Io {
+        file: file.to_path_buf(),
+        error,
+    })?;
+    ParquetRecordBatchReaderBuilder::try_new(f)
+        .and_then(|b| b.build())
+        .map_err(|e| bad(file, format!("not a readable Parquet file: {e}")))
+}
+
+/// The `features` column of a batch and the shape of its windows, checked to hold whole steps
+/// of the nine channels: `steps` given (the multi-array table), the rest is the array count;
+/// not given, one array. The shape must equal `known` once that is known (non-empty).
+fn features<'a>(
+    batch: &'a RecordBatch,
+    file: &Path,
+    steps: Option<usize>,
+    known: Shape,
+) -> Result<(&'a FixedSizeListArray, Shape)> {
+    let channels = FEATURES;
+    let features = typed::<FixedSizeListArray>(batch, column::FEATURES, file)?;
+    let len = usize::try_from(features.value_length()).unwrap_or(0);
+    let per_array = steps.unwrap_or(1) * channels;
+    if len == 0 || len % per_array != 0 {
+        let what = match steps {
+            Some(s) => format!("{s} steps x {channels} channels per array"),
+            None => format!("{channels} channels"),
+        };
+        return Err(bad(
+            file,
+            format!("`features` holds {len} values, not a multiple of {what}"),
+        ));
+    }
+    let found = match steps {
+        Some(steps) => Shape {
+            steps,
+            arrays: len / per_array,
+            channels,
+        },
+        None => Shape {
+            steps: len / channels,
+            arrays: 1,
+            channels,
+        },
+    };
+    if known != Shape::default() && known != found {
+        return Err(bad(
+            file,
+            format!(
+                "windows of {} steps x {} arrays where earlier files have {} x {}",
+                found.steps, found.arrays, known.steps, known.arrays
+            ),
+        ));
+    }
+    Ok((features, found))
+}
+
+/// Appends the values of row `row` of `features` to `out`.
+fn push_row(
+    features: &FixedSizeListArray,
+    row: usize,
+    file: &Path,
+    out: &mut Vec<f32>,
+) -> Result<()> {
+    let values = features.value(row);
+    let values = values
+        .as_any()
+        .downcast_ref::<Float32Array>()
+        .ok_or_else(|| bad(file, "`features` items are not float32"))?;
+    out.extend(values.values().iter().copied());
+    Ok(())
+}
+
+/// Reads every row of one Parquet file in a window table's layout (columns `trial_id` and
+/// `features`; `window_id` and `array_id` where present; the labels if `options.labels`).
+pub fn read_windows(file: &Path, options: ReadOptions) -> Result<StoredWindows> {
+    let mut out = StoredWindows {
+        shape: options.known,
+        labels: options.labels.then(StoredLabels::default),
+        ..StoredWindows::default()
+    };
+    for batch in batches(file)? {
+        let batch = batch.map_err(|e| bad(file, format!("Parquet: {e}")))?;
+        let trial = typed::<StringArray>(&batch, column::TRIAL_ID, file)?;
+        let labels = if options.labels {
+            Some((
+                typed::<StringArray>(&batch, column::SPECIES, file)?,
+                typed::<UInt8Array>(&batch, column::BIN, file)?,
+                typed::<Float64Array>(&batch, column::DISTANCE_M, file)?,
+            ))
+        } else {
+            None
+        };
+        let window = optional::<StringArray>(&batch, column::WINDOW_ID, file)?;
+        let array = optional::<UInt8Array>(&batch, column::ARRAY_ID, file)?;
+        let (features, shape) = features(&batch, file, options.steps, out.shape)?;
+        out.shape = shape;
+        for row in 0..batch.num_rows() {
+            push_row(features, row, file, &mut out.features)?;
+            out.window_id.push(match window {
+                Some(w) => w.value(row).to_string(),
+                None => format!("row {}", out.trial_id.len()),
+            });
+            out.trial_id.push(trial.value(row).to_string());
+            out.array_id.push(array.map(|a| a.value(row)));
+            if let (Some((species, bin, distance)), Some(l)) = (labels, out.labels.as_mut()) {
+                l.species.push(species.value(row).to_string());
+                l.bin.push(bin.value(row));
+                l.distance_m.push(distance.value(row));
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::table::{list, write_parquet};
+    use arrow::array::ArrayRef;
+    use arrow::datatypes::{DataType, Field, Schema};
+    use std::sync::Arc;
+
+    /// A file with only `trial_id` and `features` of `values` per row.
+    fn bare(dir: &Path, values: usize, rows: usize) -> Result<std::path::PathBuf> {
+        let file = dir.join("bare.parquet");
+        let features = FixedSizeListArray::try_new(
+            Arc::new(Field::new("item", DataType::Float32, false)),
+            values as i32,
+            Arc::new(Float32Array::from(vec![0.5f32; values * rows])),
+            None,
+        )
+        .map_err(|e| bad(&file, e.to_string()))?;
+        let schema = Arc::new(Schema::new(vec![
+            Field::new(column::TRIAL_ID, DataType::Utf8, false),
+            Field::new(column::FEATURES, list(values), false),
+        ]));
+        let columns: Vec<ArrayRef> = vec![
+            Arc::new(StringArray::from(vec!["t"; rows])),
+            Arc::new(features),
+        ];
+        let batch = RecordBatch::try_new(schema, columns).map_err(|e| bad(&file, e.to_string()))?;
+        write_parquet(&file, &batch)?;
+        Ok(file)
+    }
+
+    #[test]
+    fn rows_without_ids_are_numbered_and_shapes_are_checked() -> Result<()> {
+        let dir = tempfile::tempdir().map_err(|error| DatasetError::Io {
+            file: "tempdir".into(),
+            error,
+        })?;
+        let file = bare(dir.path(), 30 * FEATURES, 2)?;
+        let w = read_windows(&file, ReadOptions::default())?;
+        assert_eq!(w.window_id, ["row 0", "row 1"]);
+        assert_eq!(w.array_id, [None, None]);
+        assert_eq!(w.labels, None);
+        let want = Shape {
+            steps: 30,
+            arrays: 1,
+            channels: FEATURES,
+        };
+        assert_eq!((w.shape, w.features.len()), (want, 2 * want.values()));
+        // As multi-array rows of 5 steps: 6 arrays.
+        let multi = ReadOptions {
+            steps: Some(5),
+            ..ReadOptions::default()
+        };
+        assert_eq!(read_windows(&file, multi)?.shape.arrays, 6);
+        // Another shape than earlier files', labels that are not there, ragged values.
+        let known = ReadOptions {
+            known: Shape { steps: 10, ..want },
+            ..ReadOptions::default()
+        };
+        let e = read_windows(&file, known).err().map(|e| e.to_string());
+        assert!(e.is_some_and(|e| e.contains("where earlier files have 10 x 1")));
+        let labels = ReadOptions {
+            labels: true,
+            ..ReadOptions::default()
+        };
+        let e = read_windows(&file, labels).err().map(|e| e.to_string());
+        assert!(e.is_some_and(|e| e.contains("no column `species`")));
+        let ragged = bare(dir.path(), 40, 1)?;
+        let e = read_windows(&ragged, ReadOptions::default())
+            .err()
+            .map(|e| e.to_string());
+        assert!(e.is_some_and(|e| e.contains("not a multiple of 9 channels")));
+        Ok(())
+    }
+}
