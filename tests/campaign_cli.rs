@@ -426,7 +426,7 @@ fn demo_twice_gives_byte_identical_recordings() {
     // And they preprocess: all six arrays, each in one segment with its clean-air baseline.
     let rec = Recording::read(&first).unwrap();
     let signal =
-        scensory_dataset::pipeline::signal::preprocess(&rec, &first, &Default::default()).unwrap();
+        scensory_dataset::pipeline::trial_signal(&rec, &first, &Default::default()).unwrap();
     assert!(signal.unusable.is_empty(), "{:?}", signal.unusable);
     assert_eq!(signal.arrays.len(), 6);
     for a in &signal.arrays {
@@ -444,8 +444,7 @@ fn demo_twice_gives_byte_identical_recordings() {
     // poses themselves: still for 7 s, in the band, clear of the axes.
     let rig = rec.rig.clone().unwrap();
     let settings = scensory_dataset::WindowConfig::default();
-    let (windows, counts) =
-        scensory_dataset::pipeline::single::single_windows(&signal, &rig, &settings);
+    let (windows, counts) = scensory_dataset::pipeline::single_windows(&signal, &rig, &settings);
     assert!(!windows.is_empty(), "{counts:?}");
     for w in &windows {
         let span: Vec<[f64; 3]> = rec

@@ -29,8 +29,11 @@ pub use store::{DatasetRef, Manifest, Store, Table};
 
 use std::path::PathBuf;
 
-/// What can go wrong with recordings.
+/// What can go wrong with recordings, datasets and the store. Every variant names its file;
+/// wrapped errors are kept typed (in a field, not as a `source()`, since the CLI prints the
+/// whole chain and would say them twice).
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum DatasetError {
     /// A file operation failed.
     #[error("{}: {error}", file.display())]
@@ -40,16 +43,25 @@ pub enum DatasetError {
         /// The OS error.
         error: std::io::Error,
     },
-    /// The MCAP library failed (writing, or reading a damaged file).
-    #[error("{}: MCAP: {message}", file.display())]
+    /// The MCAP library failed while writing.
+    #[error("{}: MCAP: {error}", file.display())]
     Mcap {
         /// The file.
         file: PathBuf,
-        /// What went wrong.
-        message: String,
+        /// The library's error.
+        error: mcap::McapError,
+    },
+    /// A recording is damaged (truncated, or a record that is not MCAP).
+    #[error("{}: MCAP: {damage}", file.display())]
+    Damaged {
+        /// The file.
+        file: PathBuf,
+        /// Where and how.
+        damage: recording::Damage,
     },
     /// A message did not encode or decode.
-    #[error("{}: topic {topic}, message {index}: {message}", file.display())]
+    #[error("{}: topic {topic}, message {index}: {error}{}", file.display(),
+        at.map(|a| format!(" (in the record at byte {a})")).unwrap_or_default())]
     Message {
         /// The file.
         file: PathBuf,
@@ -57,8 +69,10 @@ pub enum DatasetError {
         topic: String,
         /// Index of the message in the file.
         index: usize,
-        /// What went wrong.
-        message: String,
+        /// Byte offset of the top-level record holding it (reading).
+        at: Option<usize>,
+        /// The CDR codec's error.
+        error: cdr::Error,
     },
     /// A TOML file did not parse, or a value has the wrong type.
     #[error("{}: {message}", file.display())]

@@ -64,9 +64,9 @@ struct Bag {
 }
 
 fn mcap_err(path: &Path) -> impl Fn(mcap::McapError) -> DatasetError + '_ {
-    move |e| DatasetError::Mcap {
+    move |error| DatasetError::Mcap {
         file: path.to_path_buf(),
-        message: e.to_string(),
+        error,
     }
 }
 
@@ -288,7 +288,7 @@ fn a_paper_bag_reads_as_a_recording_the_build_uses() -> Result<()> {
     }
 
     // The build's preprocessing takes it as it is.
-    let signal = scensory_dataset::pipeline::signal::preprocess(&rec, &bag, &Default::default())?;
+    let signal = scensory_dataset::pipeline::trial_signal(&rec, &bag, &Default::default())?;
     assert_eq!(signal.present, present);
     assert!(signal.unusable.is_empty(), "{:?}", signal.unusable);
     let Some(a0) = signal.arrays.iter().find(|a| a.array_id == 0) else {

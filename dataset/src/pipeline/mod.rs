@@ -3,12 +3,12 @@
 //! `splits.json` a user may edit, and a manifest that says where every row came from.
 //!
 //! Two passes, each parallel over trials (rayon) and bounded in memory by a trial:
-//! 1. read, preprocess ([`preprocess`], [`signal`]), cut and label windows ([`single`],
-//!    [`multi`]); write `samples` and spill the windows unshifted ([`spill`]); note each trial's
+//! 1. read, preprocess ([`preprocess`], [`trial_signal`]), cut and label windows ([`single_windows`],
+//!    `multi`); write `samples` and spill the windows unshifted (`spill`); note each trial's
 //!    gas minima;
 //! 2. with the positive shift fitted on the training trials and, for window-level validation,
 //!    the stratified draw over all training windows, write each trial's windows to their
-//!    split's partition ([`route`]) and fit the scalers.
+//!    split's partition (`route`) and fit the scalers.
 //!
 //! A file that cannot be used (truncated, not MCAP, never presented, a duplicate trial) is
 //! reported with its reason and skipped, unless the build is strict. Trials keep their split
@@ -17,11 +17,11 @@
 //!
 //! [`cut_recording`] is the same cut without labels, for a model applied to a recording.
 
-pub mod multi;
+mod multi;
 pub mod preprocess;
-pub mod route;
-pub mod signal;
-pub mod single;
+mod route;
+mod signal;
+mod single;
 mod spill;
 
 use crate::config::{BuildConfig, PreprocessConfig, WindowConfig};
@@ -37,7 +37,8 @@ use scensory_labeling::GAS_CHANNELS;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-pub use single::UnlabelledWindow;
+pub use signal::{ArraySignal, Series, TrialSignal, trial_signal};
+pub use single::{UnlabelledWindow, single_windows};
 
 /// Which version's splits a build inherits.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -220,11 +221,11 @@ fn prepare(
         sample: info.sample_id,
     };
     let config = req.config;
-    let signal = signal::preprocess(&rec, file, &config.preprocess).map_err(e)?;
+    let signal = trial_signal(&rec, file, &config.preprocess).map_err(e)?;
     drop(rec);
     let (split, split_from) = config.split.assign(&trial_id, day, inherited);
     let length = config.windows.length;
-    let (single, filters) = single::single_windows(&signal, &rig, &config.windows);
+    let (single, filters) = single_windows(&signal, &rig, &config.windows);
     let multi = multi::multi_windows(&signal, &rig, &config.windows);
     let samples = signal::samples_batch(&trial_id, &signal, file).map_err(e)?;
     table::write_parquet(&spill::path(staging, index, "samples.parquet"), &samples).map_err(e)?;
@@ -281,7 +282,7 @@ fn prepare(
 }
 
 /// The least value of each gas channel over a trial's preprocessed samples.
-fn gas_minima(signal: &signal::TrialSignal) -> [f64; GAS_CHANNELS] {
+fn gas_minima(signal: &TrialSignal) -> [f64; GAS_CHANNELS] {
     let mut gas_min = [f64::INFINITY; GAS_CHANNELS];
     for a in &signal.arrays {
         for seg in &a.segments {
@@ -577,8 +578,8 @@ pub fn cut_recording(
     preprocess: &PreprocessConfig,
     windows: &WindowConfig,
     shift: &[f64],
-) -> Result<(signal::TrialSignal, Vec<UnlabelledWindow>)> {
-    let signal = signal::preprocess(rec, file, preprocess)?;
+) -> Result<(TrialSignal, Vec<UnlabelledWindow>)> {
+    let signal = trial_signal(rec, file, preprocess)?;
     let mut windows = single::unlabelled_windows(&signal, windows);
     for w in &mut windows {
         for (i, v) in w.features.iter_mut().enumerate() {

@@ -123,7 +123,7 @@ fn nearest_pose(poses: &[(Timestamp, [f64; 3])], t: Timestamp) -> Option<[f64; 3
 }
 
 /// Preprocesses every array of `rec` (read from `file`, for errors).
-pub fn preprocess(rec: &Recording, file: &Path, s: &PreprocessConfig) -> Result<TrialSignal> {
+pub fn trial_signal(rec: &Recording, file: &Path, s: &PreprocessConfig) -> Result<TrialSignal> {
     let spans = phase_spans(rec);
     let present = spans
         .iter()
@@ -355,7 +355,7 @@ mod tests {
 
     #[test]
     fn baseline_phases_poses_and_gaps() -> Result<()> {
-        let out = preprocess(
+        let out = trial_signal(
             &recording(),
             Path::new("r.mcap"),
             &PreprocessConfig::default(),
@@ -404,7 +404,7 @@ mod tests {
     fn no_present_is_an_error_naming_the_file() {
         let mut rec = recording();
         rec.events.retain(|(_, e)| e.phase != "present");
-        let e = preprocess(
+        let e = trial_signal(
             &rec,
             Path::new("d01-s01.mcap"),
             &PreprocessConfig::default(),
@@ -421,7 +421,7 @@ mod tests {
         let mut rec = recording();
         rec.samples
             .retain(|(t0, m)| m.array_id != 0 || !(t(18_000)..t(20_000)).contains(t0));
-        let out = preprocess(&rec, Path::new("r.mcap"), &PreprocessConfig::default())?;
+        let out = trial_signal(&rec, Path::new("r.mcap"), &PreprocessConfig::default())?;
         assert!(
             out.unusable
                 .iter()

@@ -21,6 +21,7 @@ pub use info::{
     TrialSeeds,
 };
 pub use msg::ros_time;
+pub use read::Damage;
 pub(crate) use read::{ScannedMessage, Sink, read_with};
 pub use write::{AttachmentFile, Recorder};
 

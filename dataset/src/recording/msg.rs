@@ -203,11 +203,14 @@ pub(crate) fn encode<T: Serialize>(
     topic: &str,
     index: u64,
 ) -> Result<Vec<u8>> {
-    cdr::serialize::<_, _, cdr::CdrLe>(value, cdr::Infinite).map_err(|e| DatasetError::Message {
-        file: file.to_path_buf(),
-        topic: topic.to_string(),
-        index: index as usize,
-        message: e.to_string(),
+    cdr::serialize::<_, _, cdr::CdrLe>(value, cdr::Infinite).map_err(|error| {
+        DatasetError::Message {
+            file: file.to_path_buf(),
+            topic: topic.to_string(),
+            index: index as usize,
+            at: None,
+            error,
+        }
     })
 }
 
@@ -219,11 +222,12 @@ pub(crate) fn decode<'de, T: Deserialize<'de>>(
     index: usize,
     at: usize,
 ) -> Result<T> {
-    cdr::deserialize::<T>(data).map_err(|e| DatasetError::Message {
+    cdr::deserialize::<T>(data).map_err(|error| DatasetError::Message {
         file: file.to_path_buf(),
         topic: topic.to_string(),
         index,
-        message: format!("{e} (in the record at byte {at})"),
+        at: Some(at),
+        error,
     })
 }
 

@@ -19,14 +19,28 @@ const RECORD_HEAD: usize = 1 + 8;
 const MAX_CHUNK_BYTES: usize = 256 << 20;
 
 /// Where a scan stopped before the end of a finished file.
-#[derive(Debug)]
-enum Damage {
+#[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Damage {
     /// The file ends at byte `at`, inside a record or before the end of the file's structure.
-    Truncated { at: u64, what: String },
+    Truncated {
+        /// Byte offset: everything before it is intact.
+        at: u64,
+        /// What was cut short.
+        what: String,
+    },
     /// The record at byte `at` is not valid MCAP.
-    Broken { at: u64, what: String },
+    Broken {
+        /// Byte offset of the record.
+        at: u64,
+        /// What is wrong with it.
+        what: String,
+    },
     /// The file ends properly but its footer (at byte `at`) points at no summary section.
-    NoSummary { at: u64 },
+    NoSummary {
+        /// Byte offset of the footer.
+        at: u64,
+    },
 }
 
 impl std::fmt::Display for Damage {
@@ -441,9 +455,9 @@ pub(crate) fn read_with(path: &Path, sink: &mut dyn Sink) -> Result<Recording> {
             file: path.to_path_buf(),
             message: "no summary section (an unfinished recording?)".into(),
         }),
-        (_, Some(d)) => Err(DatasetError::Mcap {
+        (_, Some(damage)) => Err(DatasetError::Damaged {
             file: path.to_path_buf(),
-            message: d.to_string(),
+            damage,
         }),
     }
 }

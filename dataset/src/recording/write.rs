@@ -72,9 +72,9 @@ impl Recorder {
         let mut part = path.as_os_str().to_owned();
         part.push(".part");
         let part = PathBuf::from(part);
-        let mcap_err = |e: mcap::McapError| DatasetError::Mcap {
+        let mcap_err = |error: mcap::McapError| DatasetError::Mcap {
             file: part.clone(),
-            message: e.to_string(),
+            error,
         };
         let file = File::create(&part).map_err(|error| DatasetError::Io {
             file: part.clone(),
@@ -254,9 +254,9 @@ impl Recorder {
         };
         self.writer
             .write_to_known_channel(&header, &data)
-            .map_err(|e| DatasetError::Mcap {
+            .map_err(|error| DatasetError::Mcap {
                 file: self.part.clone(),
-                message: e.to_string(),
+                error,
             })?;
         self.messages += 1;
         self.bytes += data.len() as u64;
@@ -272,9 +272,9 @@ impl Recorder {
     pub fn flush(&mut self, now: Timestamp) -> Result<()> {
         // mcap's flush closes the chunk, then flushes the BufWriter, so the chunk and its
         // message indexes are with the OS: a kill after this loses nothing before it.
-        self.writer.flush().map_err(|e| DatasetError::Mcap {
+        self.writer.flush().map_err(|error| DatasetError::Mcap {
             file: self.part.clone(),
-            message: e.to_string(),
+            error,
         })?;
         self.last_flush = Some(now);
         Ok(())
@@ -366,9 +366,9 @@ impl Recorder {
     /// Writes the summary, syncs and renames `.part` to the final path.
     pub fn finish(mut self) -> Result<PathBuf> {
         let part = self.part.clone();
-        self.writer.finish().map_err(|e| DatasetError::Mcap {
+        self.writer.finish().map_err(|error| DatasetError::Mcap {
             file: part.clone(),
-            message: e.to_string(),
+            error,
         })?;
         let io = |error| DatasetError::Io {
             file: part.clone(),
