@@ -93,9 +93,10 @@ pub struct ServoReading {
     pub current_a: f64,
 }
 
-/// The arm's state from one sync read.
+/// The arm's state as the servo bus reports it, from one sync read. (Named for the bus: the
+/// collector's `ArmState` is the engine's view, stamped and with a `moving` flag.)
 #[derive(Debug, Clone, PartialEq)]
-pub struct ArmState {
+pub struct BusState {
     /// The five joint angles (rad).
     pub joints: Joints,
     /// Joint velocities (rad/s), in [`crate::JOINT_NAMES`] order.
@@ -487,7 +488,7 @@ impl WidowX {
     /// The arm's state from one sync read of Present Current/Velocity/Position of the five joint
     /// servos and the shadow. Fails naming the motor when one does not answer, answers badly,
     /// or reports a hardware error (then with the decoded Hardware Error Status).
-    pub fn state(&mut self) -> Result<ArmState> {
+    pub fn state(&mut self) -> Result<BusState> {
         let ids = state_ids();
         let replies = self.sync_read_all(&ids, addr::PRESENT_CURRENT, STATE_LEN, "state")?;
         let mut servos = Vec::with_capacity(ids.len());
@@ -495,7 +496,7 @@ impl WidowX {
             self.check_alert(id, alert)?;
             servos.push(reading(id, &data));
         }
-        let mut state = ArmState {
+        let mut state = BusState {
             joints: Joints([0.0; 5]),
             velocity_rad_s: [0.0; 5],
             current_a: [0.0; 5],

@@ -18,7 +18,7 @@ pub mod control;
 pub mod emulator;
 pub mod protocol;
 
-pub use bus::{ArmState, BusSettings, Identity, ServoReading, WidowX};
+pub use bus::{BusSettings, BusState, Identity, ServoReading, WidowX};
 pub use control::{HardwareErrors, Model, ServoTicks};
 pub use emulator::{Emulator, EmulatorHandle, Faults};
 
