@@ -143,7 +143,7 @@ impl std::fmt::Debug for ArmModel {
 
 fn node<'a>(tree: &'a k::Chain<f64>, name: &str) -> Result<&'a k::Node<f64>> {
     tree.find(name)
-        .ok_or_else(|| ArmError::Urdf(format!("joint `{name}` is missing")))
+        .ok_or_else(|| ArmError::urdf(format!("joint `{name}` is missing")))
 }
 
 impl ArmModel {
@@ -161,7 +161,10 @@ impl ArmModel {
                 reason: format!("must be finite, got {tool_offset_m:?}"),
             });
         }
-        let robot = urdf_rs::read_from_string(urdf).map_err(|e| ArmError::Urdf(e.to_string()))?;
+        let robot = urdf_rs::read_from_string(urdf).map_err(|e| ArmError::Urdf {
+            reason: e.to_string(),
+            parse_error: Some(e),
+        })?;
         let mut limits = [JointLimit {
             lower_rad: 0.0,
             upper_rad: 0.0,
@@ -172,10 +175,10 @@ impl ArmModel {
                 .joints
                 .iter()
                 .find(|j| j.name == name)
-                .ok_or_else(|| ArmError::Urdf(format!("joint `{name}` is missing")))?;
+                .ok_or_else(|| ArmError::urdf(format!("joint `{name}` is missing")))?;
             let l = &joint.limit;
             if !(l.lower < l.upper && l.velocity > 0.0) {
-                return Err(ArmError::Urdf(format!(
+                return Err(ArmError::urdf(format!(
                     "joint `{name}` needs lower < upper and velocity > 0"
                 )));
             }
@@ -195,7 +198,7 @@ impl ArmModel {
         dish.set_parent(&ee_node);
         let chain = k::SerialChain::from_end(&dish);
         if chain.dof() != 5 {
-            return Err(ArmError::Urdf(format!(
+            return Err(ArmError::urdf(format!(
                 "the chain to ee_gripper_link has {} movable joints, expected 5",
                 chain.dof()
             )));

@@ -14,7 +14,7 @@ use crate::ik::Unreachable;
 use crate::model::{ArmModel, Joints};
 use crate::motion::{MotionLimits, Move};
 use crate::rig::Rig;
-use crate::{ArmError, Result};
+use crate::{ArmError, PlanFailure, Result, RouteTarget};
 use k::nalgebra::{Isometry3, Point3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -446,11 +446,12 @@ impl Planner {
             chosen.push(wp);
         }
         if chosen.len() < count {
-            return Err(ArmError::Plan(format!(
-                "only {} of {count} waypoints could be placed {MIN_SEPARATION_M} m apart \
-                 (pool of {pool_size} candidates)",
-                chosen.len()
-            )));
+            return Err(ArmError::Plan(PlanFailure::TooFewWaypoints {
+                placed: chosen.len(),
+                requested: count,
+                min_separation_m: MIN_SEPARATION_M,
+                pool_size,
+            }));
         }
         Ok(StratifiedOutcome {
             waypoints: chosen,
@@ -470,11 +471,12 @@ impl Planner {
             .map(|w| (Some(w), w.joints))
             .chain(std::iter::once((None, self.park)));
         for (i, (wp, to)) in stops.enumerate() {
-            let leg = self.route(at, to).map_err(|e| {
-                let target = wp.map_or("the park pose".to_string(), |w| {
-                    format!("waypoint {i} at {:?}", w.p_in_bed_m)
+            let leg = self.route(at, to).map_err(|cause| {
+                let target = wp.map_or(RouteTarget::Park, |w| RouteTarget::Waypoint {
+                    index: i,
+                    p_in_bed_m: w.p_in_bed_m,
                 });
-                ArmError::Plan(format!("no clear route to {target}: {e}"))
+                ArmError::Plan(PlanFailure::NoRoute { target, cause })
             })?;
             legs.push(leg);
             at = to;

@@ -4,20 +4,20 @@
 // Test helpers panic on failure by design: a failed setup is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use scensory_arm::Joints;
 use scensory_arm::servo::control::addr;
 use scensory_arm::servo::emulator::SHADOW_MOUNT_OFFSET_TICKS;
 use scensory_arm::servo::protocol::StatusPacket;
 use scensory_arm::servo::{
-    BusSettings, Emulator, EmulatorHandle, Faults, ServoError, ServoTicks, WX200_SERVOS, WidowX,
+    BusSettings, Emulator, EmulatorHandle, Faults, ServoTicks, WX200_SERVOS, WidowX,
 };
+use scensory_arm::{ArmError, Joints};
 use serial2::SerialPort;
 use std::time::{Duration, Instant};
 
 /// One tick, in rad: the resolution of the position registers.
 const TICK_RAD: f64 = std::f64::consts::TAU / 4096.0;
 
-fn start(faults: Faults) -> (EmulatorHandle, Result<WidowX, ServoError>) {
+fn start(faults: Faults) -> (EmulatorHandle, Result<WidowX, ArmError>) {
     let (driver_end, servo_end) = SerialPort::pair().expect("a pseudo-terminal pair");
     let emulator = EmulatorHandle::spawn(Emulator::wx200().with_faults(faults), servo_end);
     // A generous reply timeout: the emulator thread shares a busy CI machine with other tests.
@@ -156,7 +156,7 @@ fn a_missing_motor_at_bring_up_is_named() {
     assert!(
         matches!(
             e,
-            ServoError::NoResponse {
+            ArmError::NoResponse {
                 id: 4,
                 joint: "elbow",
                 ..
@@ -213,7 +213,7 @@ fn a_motor_lost_after_bring_up_is_named_by_state() {
     assert!(
         matches!(
             e,
-            ServoError::NoResponse {
+            ArmError::NoResponse {
                 id: 2,
                 joint: "shoulder",
                 ..
@@ -233,7 +233,7 @@ fn an_overload_names_the_joint_and_clears_by_reboot() {
     assert!(
         matches!(
             e,
-            ServoError::Hardware {
+            ArmError::Hardware {
                 id: 4,
                 joint: "elbow",
                 ..
@@ -248,7 +248,7 @@ fn an_overload_names_the_joint_and_clears_by_reboot() {
     assert!(!arm.torque_on());
     assert!(matches!(
         arm.move_to(&Joints::SLEEP, 0.2, 0.05),
-        Err(ServoError::TorqueOff)
+        Err(ArmError::TorqueOff)
     ));
     arm.set_torque(true).expect("torque on");
     arm.state().expect("state after reboot");
@@ -263,7 +263,7 @@ fn a_bad_crc_is_an_error_naming_the_motor() {
     assert!(
         matches!(
             e,
-            ServoError::BadReply {
+            ArmError::BadReply {
                 id: 5,
                 joint: "wrist_angle",
                 ..
@@ -288,7 +288,7 @@ fn torque_off_only_at_the_sleep_pose() {
     arm.move_to(&Joints::HOME, 0.2, 0.05).expect("move home");
     wait_until_at(&mut arm, &Joints::HOME, t0, Duration::from_millis(500));
     let e = arm.set_torque(false).expect_err("torque off at home");
-    assert!(matches!(e, ServoError::NotAtSleep { .. }), "{e}");
+    assert!(matches!(e, ArmError::NotAtSleep { .. }), "{e}");
     assert!(arm.torque_on());
 
     let t0 = Instant::now();
@@ -402,7 +402,7 @@ fn a_reply_with_a_short_length_field_is_an_error_not_a_panic() {
     assert!(
         matches!(
             e,
-            ServoError::BadReply {
+            ArmError::BadReply {
                 id: 7,
                 joint: "gripper",
                 ..

@@ -41,8 +41,9 @@ use super::control::{
 use super::protocol::{
     BROADCAST_ID, PacketError, StatusPacket, instruction, status_error, take_frame,
 };
-use super::{Result, ServoError, ServoSpec, WX200_SERVOS, joint_name, servo_spec};
+use super::{ServoSpec, WX200_SERVOS, joint_name, servo_spec};
 use crate::model::{ArmModel, JointLimit, Joints};
+use crate::{ArmError, ReplyProblem, Result};
 use dynamixel2::Bus;
 use dynamixel2::instructions::SyncWriteData;
 use serial2::SerialPort;
@@ -181,7 +182,7 @@ impl WidowX {
     /// Opens the port at `path` at 1 Mbps and brings the arm up.
     pub fn open(path: impl AsRef<Path>, settings: BusSettings) -> Result<WidowX> {
         let path = path.as_ref();
-        let port = SerialPort::open(path, Self::BAUD_RATE).map_err(|error| ServoError::Port {
+        let port = SerialPort::open(path, Self::BAUD_RATE).map_err(|error| ArmError::Port {
             port: path.display().to_string(),
             error,
         })?;
@@ -196,7 +197,7 @@ impl WidowX {
 
     /// The bus over `port` at 1 Mbps, and the clone every reply is read from.
     fn bus_of(mut port: SerialPort) -> Result<(DxlBus, SerialPort)> {
-        let port_error = |error| ServoError::Port {
+        let port_error = |error| ArmError::Port {
             port: "serial port".into(),
             error,
         };
@@ -204,7 +205,7 @@ impl WidowX {
         config.set_baud_rate(Self::BAUD_RATE).map_err(port_error)?;
         port.set_configuration(&config).map_err(port_error)?;
         let raw = port.try_clone().map_err(port_error)?;
-        let bus = Bus::new(port).map_err(|e| ServoError::Port {
+        let bus = Bus::new(port).map_err(|e| ArmError::Port {
             port: "serial port".into(),
             error: std::io::Error::other(e.to_string()),
         })?;
@@ -216,7 +217,7 @@ impl WidowX {
     /// each servo's own problem is in its [`Identity::found`].
     pub fn identify(path: impl AsRef<Path>, settings: BusSettings) -> Result<Vec<Identity>> {
         let path = path.as_ref();
-        let port = SerialPort::open(path, Self::BAUD_RATE).map_err(|error| ServoError::Port {
+        let port = SerialPort::open(path, Self::BAUD_RATE).map_err(|error| ArmError::Port {
             port: path.display().to_string(),
             error,
         })?;
@@ -294,7 +295,7 @@ impl WidowX {
         for _ in 0..self.settings.ping_attempts.max(1) {
             match self.ping(spec.id, "ping at bring-up") {
                 Ok(model) if model != spec.model.number() => {
-                    return Err(ServoError::WrongModel {
+                    return Err(ArmError::WrongModel {
                         id: spec.id,
                         joint: spec.name,
                         expected: spec.model,
@@ -304,11 +305,11 @@ impl WidowX {
                 }
                 Ok(_) => return Ok(()),
                 // A hardware error is not cured by asking again.
-                Err(e @ ServoError::Hardware { .. }) => return Err(e),
+                Err(e @ ArmError::Hardware { .. }) => return Err(e),
                 Err(e) => last = Some(e),
             }
         }
-        Err(last.unwrap_or(ServoError::NoResponse {
+        Err(last.unwrap_or(ArmError::NoResponse {
             id: spec.id,
             joint: spec.name,
             during: "ping at bring-up".into(),
@@ -416,7 +417,7 @@ impl WidowX {
     /// waiting (poll [`WidowX::state`]).
     pub fn move_to(&mut self, joints: &Joints, duration_s: f64, accel_s: f64) -> Result<()> {
         if !self.torque_on {
-            return Err(ServoError::TorqueOff);
+            return Err(ArmError::TorqueOff);
         }
         let (duration_ms, accel_ms) = profile_ms(duration_s, accel_s)?;
         let goals = self.goal_ticks(joints)?;
@@ -444,15 +445,15 @@ impl WidowX {
         }
         self.bus
             .sync_write(addr::PROFILE_ACCELERATION, 8, &profile)
-            .map_err(|e| ServoError::Write {
+            .map_err(|e| ArmError::Write {
                 during: "sync write of profiles".into(),
-                error: e.to_string(),
+                error: Box::new(e),
             })?;
         self.bus
             .sync_write(addr::GOAL_POSITION, 4, &goal)
-            .map_err(|e| ServoError::Write {
+            .map_err(|e| ArmError::Write {
                 during: "sync write of goal positions".into(),
-                error: e.to_string(),
+                error: Box::new(e),
             })
     }
 
@@ -469,7 +470,7 @@ impl WidowX {
         {
             let name = crate::JOINT_NAMES.get(i).copied().unwrap_or("joint");
             if !(q.is_finite() && limit.contains(q)) {
-                return Err(ServoError::InvalidValue {
+                return Err(ArmError::InvalidValue {
                     field: format!("joints.{name}"),
                     reason: format!(
                         "{q} rad is outside [{:.5}, {:.5}]",
@@ -532,7 +533,7 @@ impl WidowX {
                 .enumerate()
                 .fold((0, 0.0), |acc, (i, d)| if d > acc.1 { (i, d) } else { acc });
             if deviation > self.settings.sleep_tolerance_rad {
-                return Err(ServoError::NotAtSleep {
+                return Err(ArmError::NotAtSleep {
                     joint: crate::JOINT_NAMES.get(worst).copied().unwrap_or("joint"),
                     deviation_rad: deviation,
                     tolerance_rad: self.settings.sleep_tolerance_rad,
@@ -555,7 +556,7 @@ impl WidowX {
     /// are written again; its torque stays off, and [`WidowX::torque_on`] becomes false until
     /// [`WidowX::set_torque`]`(true)`.
     pub fn reboot(&mut self, id: u8) -> Result<()> {
-        let spec = servo_spec(id).ok_or_else(|| ServoError::InvalidValue {
+        let spec = servo_spec(id).ok_or_else(|| ArmError::InvalidValue {
             field: "id".into(),
             reason: format!("the WidowX 200 has no motor {id} (IDs 1-7)"),
         })?;
@@ -564,7 +565,7 @@ impl WidowX {
         self.transact(id, instruction::REBOOT, &[], 0, "reboot")?;
         self.torque_on = false;
         // The servo restarts after replying; wait until it answers again.
-        let mut answered = Err(ServoError::NoResponse {
+        let mut answered = Err(ArmError::NoResponse {
             id,
             joint: spec.name,
             during: "ping after reboot".into(),
@@ -600,7 +601,7 @@ impl WidowX {
         let params = read_params(addr::HARDWARE_ERROR_STATUS, 1);
         let (_, data) =
             self.transact(id, instruction::READ, &params, 1, "hardware error status")?;
-        Err(ServoError::Hardware {
+        Err(ArmError::Hardware {
             id,
             joint: joint_name(id),
             errors: HardwareErrors(data.first().copied().unwrap_or(0)),
@@ -618,14 +619,14 @@ impl WidowX {
         during: &str,
     ) -> Result<(bool, Vec<u8>)> {
         self.send(id, code, params, during)?;
-        let slots = self.read_replies(1).map_err(|error| ServoError::Port {
-            port: "serial port".into(),
-            error,
+        let slots = self.read_replies(1).map_err(|error| ArmError::Read {
+            during: during.to_string(),
+            error: Box::new(error),
         })?;
         let mut replies = match_slots(&[id], slots, expect, during)?;
         match replies.pop() {
             Some((_, alert, data)) => Ok((alert, data)),
-            None => Err(ServoError::NoResponse {
+            None => Err(ArmError::NoResponse {
                 id,
                 joint: joint_name(id),
                 during: during.to_string(),
@@ -654,9 +655,9 @@ impl WidowX {
                     *d = *s;
                 }
             })
-            .map_err(|e| ServoError::Write {
+            .map_err(|e| ArmError::Write {
                 during: during.to_string(),
-                error: e.to_string(),
+                error: Box::new(e),
             })
     }
 
@@ -713,9 +714,9 @@ impl WidowX {
         )?;
         let slots = self
             .read_replies(ids.len())
-            .map_err(|error| ServoError::Port {
-                port: "serial port".into(),
-                error,
+            .map_err(|error| ArmError::Read {
+                during: format!("sync read ({during})"),
+                error: Box::new(error),
             })?;
         let during = format!("sync read ({during}) of IDs {ids:?}");
         match_slots(ids, slots, count, &during)
@@ -766,7 +767,7 @@ fn match_slots(
 ) -> Result<Vec<(u8, bool, Vec<u8>)>> {
     let mut next = 0usize;
     let mut out = Vec::with_capacity(ids.len());
-    let missing = |id: u8| ServoError::NoResponse {
+    let missing = |id: u8| ArmError::NoResponse {
         id,
         joint: joint_name(id),
         during: during.to_string(),
@@ -778,18 +779,18 @@ fn match_slots(
                 let (id, alert) = (reply.id, reply.alert());
                 let Some(skip) = pending.iter().position(|&p| p == id) else {
                     let expected = pending.first().copied().unwrap_or(id);
-                    return Err(ServoError::BadReply {
+                    return Err(ArmError::BadReply {
                         id: expected,
                         joint: joint_name(expected),
                         during: during.to_string(),
-                        reason: format!("a reply from ID {id} came in its place"),
+                        reason: ReplyProblem::OtherId { got: id },
                     });
                 };
                 if let Some(&silent) = pending.get(..skip).and_then(<[u8]>::first) {
                     return Err(missing(silent));
                 }
                 if reply.error_number() != 0 {
-                    return Err(ServoError::Refused {
+                    return Err(ArmError::Refused {
                         id,
                         joint: joint_name(id),
                         during: during.to_string(),
@@ -799,11 +800,14 @@ fn match_slots(
                 }
                 let data = reply.params;
                 if data.len() != usize::from(count) {
-                    return Err(ServoError::BadReply {
+                    return Err(ArmError::BadReply {
                         id,
                         joint: joint_name(id),
                         during: during.to_string(),
-                        reason: format!("{} data bytes, expected {count}", data.len()),
+                        reason: ReplyProblem::DataLength {
+                            got: data.len(),
+                            expected: count,
+                        },
                     });
                 }
                 out.push((id, alert, data));
@@ -812,11 +816,11 @@ fn match_slots(
             Slot::Failed(e) => {
                 // A reply that does not decode has no trustworthy ID: it is the next one due.
                 let id = pending.first().copied().unwrap_or(0);
-                return Err(ServoError::BadReply {
+                return Err(ArmError::BadReply {
                     id,
                     joint: joint_name(id),
                     during: during.to_string(),
-                    reason: e.to_string(),
+                    reason: ReplyProblem::Packet(e),
                 });
             }
         }
@@ -853,7 +857,7 @@ fn reading(id: u8, data: &[u8]) -> ServoReading {
 
 /// Checks and converts a move's timing to the profile registers (ms).
 fn profile_ms(duration_s: f64, accel_s: f64) -> Result<(u32, u32)> {
-    let bad = |field: &str, reason: String| ServoError::InvalidValue {
+    let bad = |field: &str, reason: String| ArmError::InvalidValue {
         field: field.into(),
         reason,
     };
@@ -901,7 +905,7 @@ mod tests {
         assert!(
             matches!(
                 e,
-                ServoError::NoResponse {
+                ArmError::NoResponse {
                     id: 2,
                     joint: "shoulder",
                     ..
@@ -913,7 +917,7 @@ mod tests {
         assert!(
             matches!(
                 e,
-                ServoError::NoResponse {
+                ArmError::NoResponse {
                     id: 4,
                     joint: "elbow",
                     ..

@@ -78,120 +78,10 @@ pub fn joint_name(id: u8) -> &'static str {
     servo_spec(id).map_or("unknown", |s| s.name)
 }
 
-/// Errors of the servo bus. Every variant about one motor names its ID and joint.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum ServoError {
-    /// The port could not be opened or configured.
-    #[error("serial port {port}: {error}")]
-    Port {
-        /// The port path (or `pty` for a test pair).
-        port: String,
-        /// The OS error.
-        error: std::io::Error,
-    },
-    /// Writing an instruction to the bus failed.
-    #[error("bus write ({during}): {error}")]
-    Write {
-        /// What the driver was doing.
-        during: String,
-        /// The cause.
-        error: String,
-    },
-    /// A motor did not answer (missing, unpowered, or wrong baud rate).
-    #[error("motor {id} ({joint}) did not answer ({during})")]
-    NoResponse {
-        /// Motor ID.
-        id: u8,
-        /// Joint name.
-        joint: &'static str,
-        /// What the driver was doing.
-        during: String,
-    },
-    /// A motor's reply could not be used (bad CRC, wrong length, wrong ID...).
-    #[error("motor {id} ({joint}): bad reply ({during}): {reason}")]
-    BadReply {
-        /// Motor ID.
-        id: u8,
-        /// Joint name.
-        joint: &'static str,
-        /// What the driver was doing.
-        during: String,
-        /// What is wrong with the reply.
-        reason: String,
-    },
-    /// A motor refused an instruction (status ERR byte error number).
-    #[error("motor {id} ({joint}) refused ({during}): {name} (error {number})")]
-    Refused {
-        /// Motor ID.
-        id: u8,
-        /// Joint name.
-        joint: &'static str,
-        /// What the driver was doing.
-        during: String,
-        /// Error number (ERR bits 0-6).
-        number: u8,
-        /// Its e-manual name.
-        name: &'static str,
-    },
-    /// A motor has a different model than the WidowX 200 puts at its ID.
-    #[error("motor {id} ({joint}) is model {found}, expected {expected} ({expected_number})")]
-    WrongModel {
-        /// Motor ID.
-        id: u8,
-        /// Joint name.
-        joint: &'static str,
-        /// Model expected.
-        expected: Model,
-        /// Its model number.
-        expected_number: u16,
-        /// Model number found.
-        found: u16,
-    },
-    /// A motor reports a hardware error (status alert bit, then Hardware Error Status).
-    #[error(
-        "motor {id} ({joint}) has a hardware error: {errors} (status 0x{:02X}); reboot it",
-        errors.0
-    )]
-    Hardware {
-        /// Motor ID.
-        id: u8,
-        /// Joint name.
-        joint: &'static str,
-        /// The decoded Hardware Error Status.
-        errors: HardwareErrors,
-    },
-    /// A command argument is out of its domain.
-    #[error("{field}: {reason}")]
-    InvalidValue {
-        /// The argument.
-        field: String,
-        /// What is wrong.
-        reason: String,
-    },
-    /// Torque off was asked away from the sleep pose (the arm would collapse).
-    #[error(
-        "torque off refused: joint {joint} is {deviation_rad:.3} rad from the sleep pose \
-         (tolerance {tolerance_rad} rad); move to sleep first"
-    )]
-    NotAtSleep {
-        /// The joint furthest from sleep.
-        joint: &'static str,
-        /// Its distance from sleep (rad).
-        deviation_rad: f64,
-        /// The tolerance (rad).
-        tolerance_rad: f64,
-    },
-    /// A move was asked while torque is off.
-    #[error("torque is off: switch it on before moving")]
-    TorqueOff,
-    /// The arm model (URDF limits) could not be loaded.
-    #[error("arm model: {0}")]
-    Model(#[from] crate::ArmError),
-}
-
-/// Result alias for the servo bus.
-pub type Result<T> = std::result::Result<T, ServoError>;
+/// The servo bus fails with the crate's one error type, [`ArmError`](crate::ArmError), whose
+/// servo variants name the motor ID and joint. This alias keeps `ServoError::…` paths and
+/// patterns (the collector's) compiling; new code should name `ArmError`.
+pub type ServoError = crate::ArmError;
 
 /// `unwrap` for this module's tests, saying what failed.
 #[cfg(test)]
@@ -200,7 +90,7 @@ pub(crate) trait OrPanic<T> {
 }
 
 #[cfg(test)]
-impl<T, E: std::fmt::Debug> OrPanic<T> for std::result::Result<T, E> {
+impl<T, E: std::fmt::Debug> OrPanic<T> for Result<T, E> {
     #[track_caller]
     fn or_panic(self) -> T {
         self.unwrap_or_else(|e| panic!("{e:?}"))

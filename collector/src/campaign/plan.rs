@@ -322,10 +322,11 @@ fn array_poses(rig: &Rig) -> Vec<ArrayPose> {
         .collect()
 }
 
-/// An arm error as a problem message (a plan error without its `plan:` prefix).
+/// An arm error as a problem message (a plan failure says what failed, without the error's
+/// `plan:` prefix).
 fn arm_message(e: ArmError) -> String {
     match e {
-        ArmError::Plan(m) => m,
+        ArmError::Plan(failure) => failure.to_string(),
         e => e.to_string(),
     }
 }
