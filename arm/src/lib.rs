@@ -17,7 +17,8 @@
 //!   ([`Planner`], [`Plan`]).
 //!
 //! - [`servo`]: the servo bus: Protocol 2.0 packets, the X-series control table, a byte-level
-//!   emulated WidowX bus, and the real driver over `dynamixel2` ([`servo::WidowX`]).
+//!   emulated WidowX bus, and the driver ([`servo::WidowX`]) over a byte-level transport (the
+//!   serial line, or the emulator in process).
 //!
 //! It does not compute labels (that is `scensory-labeling`'s; the stratified generator takes the
 //! coverage cells as a function).

@@ -1,12 +1,16 @@
 //! The real WidowX driver end to end against the emulated servo bus, over a pseudo-terminal
-//! pair (`serial2::SerialPort::pair()`), with the emulator serving the other end in a thread.
+//! pair (`serial2::SerialPort::pair()`), with the emulator serving the other end in a thread:
+//! the real serial path ([`scensory_arm::servo::SerialTransport`]). Also checked here against
+//! the outside world: our instruction frames against `dynamixel2`'s bytes, and its traps.
 
 // Test helpers panic on failure by design: a failed setup is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use scensory_arm::servo::control::addr;
 use scensory_arm::servo::emulator::SHADOW_MOUNT_OFFSET_TICKS;
-use scensory_arm::servo::protocol::StatusPacket;
+use scensory_arm::servo::protocol::{
+    BROADCAST_ID, Instruction, InstructionPacket, StatusPacket, SyncWriteEntry, frame_len,
+};
 use scensory_arm::servo::{
     BusSettings, Emulator, EmulatorHandle, Faults, ServoTicks, WX200_SERVOS, WidowX,
 };
@@ -343,8 +347,8 @@ fn state_survives_replies_that_need_unusual_unstuffing() {
 
 #[test]
 fn dynamixel2_trap_ff_ff_ff_fd_is_not_unstuffed() {
-    // Documents the trap the driver works around; if a dynamixel2 upgrade fixes it, this fails
-    // and the workaround in `WidowX::state` can go.
+    // Documents one reason the driver frames and parses packets itself (servo/bus.rs); if a
+    // dynamixel2 upgrade fixes it, this fails.
     let (driver_end, servo_end) = SerialPort::pair().unwrap();
     let data = [0x00, 0x00, 0xFD, 0xFF, 0xFF, 0xFF, 0xFD, 0x07, 0x00, 0x00];
     let reply = StatusPacket {
@@ -416,4 +420,113 @@ fn a_reply_with_a_short_length_field_is_an_error_not_a_panic() {
     emu.with(|e| e.faults_mut().short_length.insert(1));
     let e = arm.state().expect_err("state with a garbled waist reply");
     assert!(e.to_string().contains("motor 1 (waist)"), "{e}");
+}
+
+/// What `dynamixel2` 0.9.1 writes for `packet`: its `Bus::write_instruction` on one end of a
+/// pseudo-terminal pair, read back from the other end up to the frame's length field.
+fn dynamixel2_frame(
+    bus: &mut dynamixel2::Bus<Vec<u8>, Vec<u8>>,
+    far: &mut SerialPort,
+    packet: &InstructionPacket,
+) -> Vec<u8> {
+    let params = packet.instruction.params();
+    bus.write_instruction(packet.id, packet.instruction.code(), params.len(), |b| {
+        b.copy_from_slice(&params)
+    })
+    .unwrap();
+    let mut got = Vec::new();
+    let mut chunk = [0u8; 256];
+    while frame_len(&got).is_none_or(|n| got.len() < n) {
+        let n = far.read(&mut chunk).expect("dynamixel2's bytes");
+        got.extend_from_slice(&chunk[..n]);
+    }
+    got
+}
+
+#[test]
+fn instruction_frames_match_dynamixel2s() {
+    // The driver frames its instructions itself; here each kind it sends is checked, byte for
+    // byte, against what dynamixel2 (the reference implementation the design first named)
+    // writes for the same ID, code and parameters.
+    let (driver_end, mut far) = SerialPort::pair().unwrap();
+    far.set_read_timeout(Duration::from_secs(2)).unwrap();
+    let mut bus = dynamixel2::Bus::new(driver_end).unwrap();
+    let packet = |id, instruction| InstructionPacket { id, instruction };
+    let entry = |id, data: &[u8]| SyncWriteEntry {
+        id,
+        data: data.to_vec(),
+    };
+    let same = [
+        packet(1, Instruction::Ping),
+        packet(
+            4,
+            Instruction::Read {
+                address: 126,
+                length: 10,
+            },
+        ),
+        packet(
+            3,
+            Instruction::Write {
+                address: 20,
+                data: (-6i32).to_le_bytes().to_vec(),
+            },
+        ),
+        packet(
+            7,
+            Instruction::Write {
+                address: 64,
+                data: vec![1],
+            },
+        ),
+        packet(2, Instruction::Reboot),
+        packet(
+            BROADCAST_ID,
+            Instruction::SyncRead {
+                address: 126,
+                length: 10,
+                ids: vec![1, 2, 3, 4, 5, 6],
+            },
+        ),
+        packet(
+            BROADCAST_ID,
+            Instruction::SyncWrite {
+                address: 108,
+                length: 8,
+                entries: vec![
+                    entry(1, &[100, 0, 0, 0, 0x90, 1, 0, 0]),
+                    entry(2, &[100, 0, 0, 0, 0x90, 1, 0, 0]),
+                ],
+            },
+        ),
+        // A parameter run holding a header, `FF FF FD`: both stuff it.
+        packet(
+            1,
+            Instruction::Write {
+                address: 116,
+                data: vec![0xFF, 0xFF, 0xFD, 0x00],
+            },
+        ),
+    ];
+    for p in &same {
+        assert_eq!(dynamixel2_frame(&mut bus, &mut far, p), p.encode(), "{p:?}");
+    }
+    // `FF FF FF FD`: the protocol stuffs an FD after it; dynamixel2 0.9.1 does not (the trap the
+    // module docs of servo/bus.rs name), so its frame is one byte shorter.
+    let trap = packet(
+        1,
+        Instruction::Write {
+            address: 116,
+            data: vec![0xFF, 0xFF, 0xFF, 0xFD],
+        },
+    );
+    let ours = trap.encode();
+    assert!(
+        ours.windows(5).any(|w| w == [0xFF, 0xFF, 0xFF, 0xFD, 0xFD]),
+        "{ours:02X?}"
+    );
+    assert_eq!(
+        dynamixel2_frame(&mut bus, &mut far, &trap).len(),
+        ours.len() - 1
+    );
 }

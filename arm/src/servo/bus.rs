@@ -1,54 +1,49 @@
-//! The real WidowX 200 driver over the `dynamixel2` crate (Protocol 2.0, 1 Mbps).
+//! The WidowX 200 driver (Protocol 2.0, 1 Mbps), over any byte-level [`Transport`].
 //!
-//! [`WidowX`] owns a `dynamixel2::Bus` and brings the arm up the way the Interbotix driver does
+//! [`WidowX`] brings the arm up the way the Interbotix driver does
 //! (`ref/widowx200-dynamixel.md`, "Startup sequence"): ping IDs 1-7 and check their models,
 //! torque off, write the EEPROM settings (return delay 0, drive modes with the reversed shadow
 //! and its Secondary ID, position limits from the URDF), calibrate the shadow's homing offset,
 //! set operating modes and time-based profiles (after the mode, which resets them), torque on.
-//! A [`WidowX`] only exists brought up: the constructors do it.
+//! A [`WidowX`] only exists brought up: the constructors do it. It runs over the serial line
+//! ([`SerialTransport`], the default) or any other [`Transport`], such as the in-process
+//! emulator ([`super::EmulatorTransport`]) its tests use.
 //!
-//! Traps of `dynamixel2` 0.9.1 that this module works around (each one checked on a PTY; the
-//! tests in `arm/tests/servo_bus.rs` pin them down):
-//! - `sync_read*` (non-callback) silently drops motors that do not answer, and once one motor is
-//!   silent the following replies fail the per-slot ID check and are dropped too.
-//! - Its byte unstuffing (and stuffing) misses `FF FF FD` when a third `FF` comes before it: a
-//!   reply holding `FF FF FF FD` (a small negative Present Velocity followed by a Present
-//!   Position whose low byte is `FD`, e.g. 2045) comes back one byte long, stuffing byte included,
-//!   and is refused. A single 1-, 2- or 4-byte register cannot hold that pattern; the 10-byte
-//!   state read can.
-//! - Its reader computes `LEN - 2` unchecked: a status reply whose length field is 0 or 1 (line
-//!   noise that spares the header) panics with "attempt to subtract with overflow" (bus.rs:251)
-//!   wherever overflow checks are on, our test and dev builds included.
-//! - A status error (`ReadError::MotorError`) and a CRC error carry no motor ID.
-//! - The alert bit is not an error there.
-//! - `sync_write` asserts (panics) when an entry's length differs from the count.
+//! Every instruction is framed (stuffed, checksummed) by this crate's [`super::protocol`]
+//! encoder and every status reply read with its decoder: correct stuffing, no panics, the ID of
+//! every reply. Before each instruction stale input is thrown away. Sync-read replies are
+//! matched to the motors asked in bus order and every motor that is missing or answers badly is
+//! named; the alert bit of every reply is checked and Hardware Error Status read.
 //!
-//! So `dynamixel2` frames, stuffs, checksums and sends every instruction (sync writes included;
-//! every entry is built with the count it is sent with, and no value this driver sends holds
-//! `FF FF FF FD`), but this module reads every status reply itself, from a clone of the port,
-//! with this crate's [`super::protocol`] decoder (correct unstuffing, no panics, the ID of every
-//! reply). Sync-read replies are matched to the motors asked in bus order and every motor that
-//! is missing or answers badly is named; the alert bit of every reply is checked and Hardware
-//! Error Status read.
+//! Why not the `dynamixel2` crate, which the design first named: its 0.9.1 `Bus` is tied to a
+//! `serial2::SerialPort` (no transport seam; the seam is only in its unreleased redesign), and
+//! its byte stuffing and unstuffing both miss `FF FF FD` when a third `FF` comes before it. A
+//! state reply holding `FF FF FF FD` (a small negative Present Velocity followed by a Present
+//! Position whose low byte is `FD`, e.g. 2045) comes back one byte long there, and is refused.
+//! It has other traps too, each checked on a PTY (`arm/tests/servo_bus.rs` pins the first down):
+//! its reader computes `LEN - 2` unchecked and panics on a reply whose length field is 0 or 1;
+//! `sync_read*` silently drops motors that do not answer, and the ones after them; status and
+//! CRC errors carry no motor ID; and `sync_write` panics when an entry's length differs from
+//! the count. Only the tests still use it, to check our instruction frames against its bytes.
 //!
-//! What it is not: motion planning (see [`crate::motion`] for timing a move) or a simulator
-//! (see [`super::emulator`], which this driver is tested against).
+//! What it is not: motion planning (see [`crate::Move`] for timing a move) or a simulator
+//! (see [`super::Emulator`], which this driver is tested against).
 
 use super::control::{
     self, HardwareErrors, ServoTicks, addr, amps_from_current, drive_mode, operating_mode,
     position_limit_ticks, rad_s_from_velocity,
 };
 use super::protocol::{
-    BROADCAST_ID, PacketError, StatusPacket, instruction, status_error, take_frame,
+    BROADCAST_ID, Instruction, InstructionPacket, PacketError, StatusPacket, SyncWriteEntry,
+    status_error, take_frame,
 };
+use super::transport::{SerialTransport, Transport};
 use super::{ServoSpec, WX200_SERVOS, joint_name, servo_spec};
 use crate::model::{ArmModel, JointLimit, Joints};
 use crate::{ArmError, ReplyProblem, Result};
-use dynamixel2::Bus;
-use dynamixel2::instructions::SyncWriteData;
 use serial2::SerialPort;
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// How the bus is run; the defaults are Interbotix's (modes.yaml, wx200.yaml).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -127,13 +122,6 @@ const STATE_LEN: u16 = 10;
 /// Velocity Limit written to every servo (131 × 0.229 rpm ≈ π rad/s).
 const VELOCITY_LIMIT: u32 = 131;
 
-fn is_timeout(e: &std::io::Error) -> bool {
-    matches!(
-        e.kind(),
-        std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
-    )
-}
-
 /// One slot of a sync read: a decoded reply, or one that did not decode.
 #[derive(Debug)]
 enum Slot {
@@ -145,9 +133,6 @@ enum Slot {
 /// dynamixel2's 34 ms margin (two USB latency timers and some) plus a reply's transfer time at
 /// 1 Mbps, rounded up.
 pub const REPLY_TIMEOUT: Duration = Duration::from_millis(35);
-
-/// `dynamixel2`'s bus with its read and write buffers.
-type DxlBus = Bus<Vec<u8>, Vec<u8>>;
 
 /// One servo as a ping found it ([`WidowX::identify`]).
 #[derive(Debug)]
@@ -162,12 +147,11 @@ pub struct Identity {
     pub found: Result<u16>,
 }
 
-/// The WidowX 200 on its servo bus, brought up and ready to move.
+/// The WidowX 200 on its servo bus, brought up and ready to move. `T` is the bus: the serial
+/// line by default ([`WidowX::open`]), or any [`Transport`] ([`WidowX::with_transport`]).
 #[derive(Debug)]
-pub struct WidowX {
-    bus: DxlBus,
-    /// A clone of the bus's port: every status reply is read from it (see the module docs).
-    raw: SerialPort,
+pub struct WidowX<T: Transport = SerialTransport> {
+    transport: T,
     limits: [JointLimit; 5],
     /// Register position limits per joint (ticks), from the URDF.
     tick_limits: [(u32, u32); 5],
@@ -175,59 +159,49 @@ pub struct WidowX {
     torque_on: bool,
 }
 
-impl WidowX {
+impl WidowX<SerialTransport> {
     /// The bus speed of the WidowX 200.
-    pub const BAUD_RATE: u32 = 1_000_000;
+    pub const BAUD_RATE: u32 = SerialTransport::BAUD_RATE;
 
     /// Opens the port at `path` at 1 Mbps and brings the arm up.
     pub fn open(path: impl AsRef<Path>, settings: BusSettings) -> Result<WidowX> {
-        let path = path.as_ref();
-        let port = SerialPort::open(path, Self::BAUD_RATE).map_err(|error| ArmError::Port {
-            port: path.display().to_string(),
-            error,
-        })?;
-        Self::from_port(port, settings)
+        Self::with_transport(SerialTransport::open(path)?, settings)
     }
 
     /// Brings the arm up on an opened port (set to 1 Mbps first; a pseudo-terminal in tests).
     pub fn from_port(port: SerialPort, settings: BusSettings) -> Result<WidowX> {
-        let (bus, raw) = Self::bus_of(port)?;
-        Self::bring_up(bus, raw, settings)
-    }
-
-    /// The bus over `port` at 1 Mbps, and the clone every reply is read from.
-    fn bus_of(mut port: SerialPort) -> Result<(DxlBus, SerialPort)> {
-        let port_error = |error| ArmError::Port {
-            port: "serial port".into(),
-            error,
-        };
-        let mut config = port.get_configuration().map_err(port_error)?;
-        config.set_baud_rate(Self::BAUD_RATE).map_err(port_error)?;
-        port.set_configuration(&config).map_err(port_error)?;
-        let raw = port.try_clone().map_err(port_error)?;
-        let bus = Bus::new(port).map_err(|e| ArmError::Port {
-            port: "serial port".into(),
-            error: std::io::Error::other(e.to_string()),
-        })?;
-        Ok((bus, raw))
+        Self::with_transport(SerialTransport::from_port(port)?, settings)
     }
 
     /// Pings every servo of the WidowX 200 on the port at `path` and checks its model, writing
     /// nothing: the first step of a technician's bring-up check. Only opening the port can fail;
     /// each servo's own problem is in its [`Identity::found`].
     pub fn identify(path: impl AsRef<Path>, settings: BusSettings) -> Result<Vec<Identity>> {
-        let path = path.as_ref();
-        let port = SerialPort::open(path, Self::BAUD_RATE).map_err(|error| ArmError::Port {
-            port: path.display().to_string(),
-            error,
-        })?;
-        Self::identify_on(port, settings)
+        Self::identify_with(SerialTransport::open(path)?, settings)
     }
 
     /// [`WidowX::identify`] on an opened port (set to 1 Mbps first).
     pub fn identify_on(port: SerialPort, settings: BusSettings) -> Result<Vec<Identity>> {
-        let (bus, raw) = Self::bus_of(port)?;
-        let mut arm = Self::unconfigured(bus, raw, settings)?;
+        Self::identify_with(SerialTransport::from_port(port)?, settings)
+    }
+
+    /// Hands back the serial port.
+    pub fn into_serial_port(self) -> SerialPort {
+        self.transport.into_serial_port()
+    }
+}
+
+impl<T: Transport> WidowX<T> {
+    /// Brings the arm up over `transport` (see the module docs for the steps).
+    pub fn with_transport(transport: T, settings: BusSettings) -> Result<WidowX<T>> {
+        let mut arm = Self::unconfigured(transport, settings)?;
+        arm.bring_up()?;
+        Ok(arm)
+    }
+
+    /// [`WidowX::identify`] over `transport` (pass `&mut transport` to keep it).
+    pub fn identify_with(transport: T, settings: BusSettings) -> Result<Vec<Identity>> {
+        let mut arm = Self::unconfigured(transport, settings)?;
         Ok(WX200_SERVOS
             .iter()
             .map(|spec| Identity {
@@ -244,36 +218,45 @@ impl WidowX {
         self.torque_on
     }
 
-    /// Hands back the serial port.
-    pub fn into_serial_port(self) -> SerialPort {
-        self.bus.into_serial_port()
+    /// The transport.
+    pub fn transport(&self) -> &T {
+        &self.transport
+    }
+
+    /// The transport, to reach past the driver (an emulator's faults, say). Bytes written or
+    /// read through it between the driver's calls are the caller's business.
+    pub fn transport_mut(&mut self) -> &mut T {
+        &mut self.transport
+    }
+
+    /// Hands back the transport.
+    pub fn into_transport(self) -> T {
+        self.transport
     }
 
     // --------------------------------------------------------------------------------------
     // Bring-up
     // --------------------------------------------------------------------------------------
 
-    fn bring_up(bus: DxlBus, raw: SerialPort, settings: BusSettings) -> Result<WidowX> {
-        let mut arm = Self::unconfigured(bus, raw, settings)?;
+    fn bring_up(&mut self) -> Result<()> {
         for spec in &WX200_SERVOS {
-            arm.ping_checked(spec)?;
+            self.ping_checked(spec)?;
         }
         for spec in &WX200_SERVOS {
-            arm.write_u8(spec.id, addr::TORQUE_ENABLE, 0, "torque off for EEPROM")?;
+            self.write_u8(spec.id, addr::TORQUE_ENABLE, 0, "torque off for EEPROM")?;
         }
         for spec in &WX200_SERVOS {
-            arm.write_eeprom(spec)?;
+            self.write_eeprom(spec)?;
         }
-        arm.calibrate_shadow()?;
+        self.calibrate_shadow()?;
         for spec in &WX200_SERVOS {
-            arm.set_mode_and_profiles(spec)?;
+            self.set_mode_and_profiles(spec)?;
         }
-        arm.set_torque_all(true)?;
-        Ok(arm)
+        self.set_torque_all(true)
     }
 
     /// The driver on a bus nothing has been written to yet.
-    fn unconfigured(bus: DxlBus, raw: SerialPort, settings: BusSettings) -> Result<WidowX> {
+    fn unconfigured(transport: T, settings: BusSettings) -> Result<WidowX<T>> {
         let model = ArmModel::wx200([0.0; 3])?;
         let limits = *model.limits();
         let mut tick_limits = [(0, 4095); 5];
@@ -281,8 +264,7 @@ impl WidowX {
             *t = position_limit_ticks(l);
         }
         Ok(WidowX {
-            bus,
-            raw,
+            transport,
             limits,
             tick_limits,
             settings,
@@ -316,22 +298,6 @@ impl WidowX {
         }))
     }
 
-    /// Drive Mode as the Interbotix driver leaves it: reverse bit from the mounting, plus the
-    /// time-based profile bit for the position-controlled arm servos (not the PWM gripper).
-    fn drive_mode_of(spec: &ServoSpec) -> u8 {
-        let reverse = if spec.reverse { drive_mode::REVERSE } else { 0 };
-        let time = if Self::is_gripper(spec) {
-            0
-        } else {
-            drive_mode::TIME_BASED
-        };
-        reverse | time
-    }
-
-    fn is_gripper(spec: &ServoSpec) -> bool {
-        spec.joint.is_none() && spec.follows.is_none()
-    }
-
     /// Register position limits of a servo: its joint's (the shadow takes its master's); the
     /// gripper turns freely.
     fn tick_limits_of(&self, spec: &ServoSpec) -> (u32, u32) {
@@ -348,7 +314,7 @@ impl WidowX {
         let id = spec.id;
         let during = "EEPROM settings";
         self.write_u8(id, addr::RETURN_DELAY_TIME, 0, during)?;
-        self.write_u8(id, addr::DRIVE_MODE, Self::drive_mode_of(spec), during)?;
+        self.write_u8(id, addr::DRIVE_MODE, drive_mode_of(spec), during)?;
         let secondary = spec.follows.unwrap_or(control::SECONDARY_ID_OFF);
         self.write_u8(id, addr::SECONDARY_ID, secondary, during)?;
         self.write_u32(id, addr::VELOCITY_LIMIT, VELOCITY_LIMIT, during)?;
@@ -382,7 +348,7 @@ impl WidowX {
     fn set_mode_and_profiles(&mut self, spec: &ServoSpec) -> Result<()> {
         let id = spec.id;
         let during = "operating mode";
-        let mode = if Self::is_gripper(spec) {
+        let mode = if is_gripper(spec) {
             operating_mode::PWM
         } else {
             operating_mode::POSITION
@@ -425,36 +391,27 @@ impl WidowX {
         let mut goal = Vec::new();
         for (spec, &ticks) in joint_servos().zip(&goals) {
             // Profile Acceleration (108) and Profile Velocity (112) are adjacent: one write.
-            let mut data = [0u8; 8];
-            for (d, s) in data.iter_mut().zip(
-                accel_ms
-                    .to_le_bytes()
-                    .into_iter()
-                    .chain(duration_ms.to_le_bytes()),
-            ) {
-                *d = s;
-            }
-            profile.push(SyncWriteData {
-                motor_id: spec.id,
-                data,
-            });
-            goal.push(SyncWriteData {
-                motor_id: spec.id,
-                data: ticks.to_le_bytes(),
+            let mut data = accel_ms.to_le_bytes().to_vec();
+            data.extend_from_slice(&duration_ms.to_le_bytes());
+            profile.push(SyncWriteEntry { id: spec.id, data });
+            goal.push(SyncWriteEntry {
+                id: spec.id,
+                data: ticks.to_le_bytes().to_vec(),
             });
         }
-        self.bus
-            .sync_write(addr::PROFILE_ACCELERATION, 8, &profile)
-            .map_err(|e| ArmError::Write {
-                during: "sync write of profiles".into(),
-                error: Box::new(e),
-            })?;
-        self.bus
-            .sync_write(addr::GOAL_POSITION, 4, &goal)
-            .map_err(|e| ArmError::Write {
-                during: "sync write of goal positions".into(),
-                error: Box::new(e),
-            })
+        // Every entry is as long as its sync write's length: the packets say so.
+        let profiles = Instruction::SyncWrite {
+            address: addr::PROFILE_ACCELERATION,
+            length: 8,
+            entries: profile,
+        };
+        self.send(BROADCAST_ID, profiles, "sync write of profiles")?;
+        let goals = Instruction::SyncWrite {
+            address: addr::GOAL_POSITION,
+            length: 4,
+            entries: goal,
+        };
+        self.send(BROADCAST_ID, goals, "sync write of goal positions")
     }
 
     /// Goal ticks of the joints, in [`joint_servos`] order, checked against the URDF limits and
@@ -562,7 +519,7 @@ impl WidowX {
         })?;
         // The status reply comes before the restart and may still carry the alert bit: the
         // error it reports is the one being cleared.
-        self.transact(id, instruction::REBOOT, &[], 0, "reboot")?;
+        self.transact(id, Instruction::Reboot, 0, "reboot")?;
         self.torque_on = false;
         // The servo restarts after replying; wait until it answers again.
         let mut answered = Err(ArmError::NoResponse {
@@ -577,7 +534,7 @@ impl WidowX {
             }
         }
         answered?;
-        if !Self::is_gripper(spec) {
+        if !is_gripper(spec) {
             self.write_profiles(id)?;
         }
         Ok(())
@@ -598,9 +555,12 @@ impl WidowX {
             return Ok(());
         }
         // Read the register without the alert check (its reply carries the alert bit too).
-        let params = read_params(addr::HARDWARE_ERROR_STATUS, 1);
-        let (_, data) =
-            self.transact(id, instruction::READ, &params, 1, "hardware error status")?;
+        let (_, data) = self.transact(
+            id,
+            read(addr::HARDWARE_ERROR_STATUS, 1),
+            1,
+            "hardware error status",
+        )?;
         Err(ArmError::Hardware {
             id,
             joint: joint_name(id),
@@ -608,17 +568,16 @@ impl WidowX {
         })
     }
 
-    /// Sends one instruction to `id` (framed by dynamixel2) and reads its status reply here:
-    /// `(alert, params)`, the params `expect` bytes long. No alert check.
+    /// Sends one instruction to `id` and reads its status reply: `(alert, params)`, the params
+    /// `expect` bytes long. No alert check.
     fn transact(
         &mut self,
         id: u8,
-        code: u8,
-        params: &[u8],
+        instruction: Instruction,
         expect: u16,
         during: &str,
     ) -> Result<(bool, Vec<u8>)> {
-        self.send(id, code, params, during)?;
+        self.send(id, instruction, during)?;
         let slots = self.read_replies(1).map_err(|error| ArmError::Read {
             during: during.to_string(),
             error: Box::new(error),
@@ -638,57 +597,53 @@ impl WidowX {
     fn request(
         &mut self,
         id: u8,
-        code: u8,
-        params: &[u8],
+        instruction: Instruction,
         expect: u16,
         during: &str,
     ) -> Result<Vec<u8>> {
-        let (alert, data) = self.transact(id, code, params, expect, during)?;
+        let (alert, data) = self.transact(id, instruction, expect, during)?;
         self.check_alert(id, alert)?;
         Ok(data)
     }
 
-    fn send(&mut self, id: u8, code: u8, params: &[u8], during: &str) -> Result<()> {
-        self.bus
-            .write_instruction(id, code, params.len(), |buffer| {
-                for (d, s) in buffer.iter_mut().zip(params) {
-                    *d = *s;
-                }
-            })
-            .map_err(|e| ArmError::Write {
-                during: during.to_string(),
-                error: Box::new(e),
-            })
+    /// Frames `instruction` for `id` and writes it, after throwing away any stale input (a late
+    /// reply to an earlier instruction must not pass for this one's).
+    fn send(&mut self, id: u8, instruction: Instruction, during: &str) -> Result<()> {
+        let bytes = InstructionPacket { id, instruction }.encode();
+        let write_error = |error: T::Error| ArmError::Write {
+            during: during.to_string(),
+            error: Box::new(error),
+        };
+        self.transport.discard_input().map_err(write_error)?;
+        self.transport.write_all(&bytes).map_err(write_error)
     }
 
     /// Pings `id`: its model number.
     fn ping(&mut self, id: u8, during: &str) -> Result<u16> {
-        let data = self.request(id, instruction::PING, &[], 3, during)?;
+        let data = self.request(id, Instruction::Ping, 3, during)?;
         let at = |i: usize| data.get(i).copied().unwrap_or(0);
         Ok(u16::from_le_bytes([at(0), at(1)]))
     }
 
     fn write_u8(&mut self, id: u8, address: u16, value: u8, during: &str) -> Result<()> {
-        let mut params = address.to_le_bytes().to_vec();
-        params.push(value);
-        self.request(id, instruction::WRITE, &params, 0, during)
+        let data = vec![value];
+        self.request(id, Instruction::Write { address, data }, 0, during)
             .map(|_| ())
     }
 
     fn write_u32(&mut self, id: u8, address: u16, value: u32, during: &str) -> Result<()> {
-        let mut params = address.to_le_bytes().to_vec();
-        params.extend_from_slice(&value.to_le_bytes());
-        self.request(id, instruction::WRITE, &params, 0, during)
+        let data = value.to_le_bytes().to_vec();
+        self.request(id, Instruction::Write { address, data }, 0, during)
             .map(|_| ())
     }
 
     fn read_u8(&mut self, id: u8, address: u16, during: &str) -> Result<u8> {
-        let data = self.request(id, instruction::READ, &read_params(address, 1), 1, during)?;
+        let data = self.request(id, read(address, 1), 1, during)?;
         Ok(data.first().copied().unwrap_or(0))
     }
 
     fn read_u32(&mut self, id: u8, address: u16, during: &str) -> Result<u32> {
-        let data = self.request(id, instruction::READ, &read_params(address, 4), 4, during)?;
+        let data = self.request(id, read(address, 4), 4, during)?;
         let at = |i: usize| data.get(i).copied().unwrap_or(0);
         Ok(u32::from_le_bytes([at(0), at(1), at(2), at(3)]))
     }
@@ -702,59 +657,65 @@ impl WidowX {
         count: u16,
         during: &str,
     ) -> Result<Vec<(u8, bool, Vec<u8>)>> {
-        let mut params = Vec::with_capacity(4 + ids.len());
-        params.extend_from_slice(&address.to_le_bytes());
-        params.extend_from_slice(&count.to_le_bytes());
-        params.extend_from_slice(ids);
-        self.send(
-            BROADCAST_ID,
-            instruction::SYNC_READ,
-            &params,
-            &format!("sync read ({during})"),
-        )?;
+        let sync_read = Instruction::SyncRead {
+            address,
+            length: count,
+            ids: ids.to_vec(),
+        };
+        let during = format!("sync read ({during})");
+        self.send(BROADCAST_ID, sync_read, &during)?;
         let slots = self
             .read_replies(ids.len())
             .map_err(|error| ArmError::Read {
-                during: format!("sync read ({during})"),
+                during: during.clone(),
                 error: Box::new(error),
             })?;
-        let during = format!("sync read ({during}) of IDs {ids:?}");
+        let during = format!("{during} of IDs {ids:?}");
         match_slots(ids, slots, count, &during)
     }
-}
 
-impl WidowX {
-    /// Reads up to `n` status packets off the port, each within the reply timeout of the one
+    /// Reads up to `n` status packets off the bus, each within the reply timeout of the one
     /// before; stops early at silence (the missing motors are named by [`match_slots`]).
-    fn read_replies(&mut self, n: usize) -> std::io::Result<Vec<Slot>> {
+    fn read_replies(&mut self, n: usize) -> std::result::Result<Vec<Slot>, T::Error> {
         let mut slots = Vec::with_capacity(n);
         let mut buffer = Vec::new();
         let mut chunk = [0u8; 256];
         let timeout = self.settings.reply_timeout;
-        let mut deadline = Instant::now() + timeout;
+        let mut deadline = self.transport.make_deadline(timeout);
         while slots.len() < n {
             if let Some(frame) = take_frame(&mut buffer) {
                 slots.push(match StatusPacket::decode(&frame) {
                     Ok((p, _)) => Slot::Reply(p),
                     Err(e) => Slot::Failed(e),
                 });
-                deadline = Instant::now() + timeout;
+                deadline = self.transport.make_deadline(timeout);
                 continue;
             }
-            let Some(left) = deadline.checked_duration_since(Instant::now()) else {
-                break;
-            };
-            // Poll timeouts are whole ms: round up so a short remainder still waits.
-            self.raw
-                .set_read_timeout(left.max(Duration::from_millis(1)))?;
-            match self.raw.read(&mut chunk) {
+            match self.transport.read(&mut chunk, &deadline) {
                 Ok(k) => buffer.extend_from_slice(chunk.get(..k).unwrap_or_default()),
-                Err(e) if is_timeout(&e) => break,
+                Err(e) if T::is_timeout_error(&e) => break,
                 Err(e) => return Err(e),
             }
         }
         Ok(slots)
     }
+}
+
+/// Drive Mode as the Interbotix driver leaves it: reverse bit from the mounting, plus the
+/// time-based profile bit for the position-controlled arm servos (not the PWM gripper).
+fn drive_mode_of(spec: &ServoSpec) -> u8 {
+    let reverse = if spec.reverse { drive_mode::REVERSE } else { 0 };
+    let time = if is_gripper(spec) {
+        0
+    } else {
+        drive_mode::TIME_BASED
+    };
+    reverse | time
+}
+
+/// The gripper: neither a joint nor a shadow (PWM mode, no profiles).
+fn is_gripper(spec: &ServoSpec) -> bool {
+    spec.joint.is_none() && spec.follows.is_none()
 }
 
 /// Attributes sync-read replies to the motors asked, in order: a motor skipped by a later ID's
@@ -831,11 +792,9 @@ fn match_slots(
     }
 }
 
-/// Parameters of a read: address and length, little-endian.
-fn read_params(address: u16, length: u16) -> [u8; 4] {
-    let [a0, a1] = address.to_le_bytes();
-    let [l0, l1] = length.to_le_bytes();
-    [a0, a1, l0, l1]
+/// A read of `length` bytes at `address`.
+fn read(address: u16, length: u16) -> Instruction {
+    Instruction::Read { address, length }
 }
 
 /// Decodes one state reply (Present Current, Velocity, Position from address 126).
@@ -953,7 +912,7 @@ mod tests {
 
     #[test]
     fn drive_modes_match_the_interbotix_effective_values() {
-        let modes: Vec<u8> = WX200_SERVOS.iter().map(WidowX::drive_mode_of).collect();
+        let modes: Vec<u8> = WX200_SERVOS.iter().map(drive_mode_of).collect();
         assert_eq!(modes, vec![4, 4, 5, 5, 5, 4, 0]);
     }
 }

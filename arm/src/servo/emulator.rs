@@ -5,12 +5,14 @@
 //! rate, which Interbotix ships at 1 Mbps). It answers ping, read, write, sync read, sync write
 //! and reboot; packets for absent IDs get no answer, as on a real bus. The core,
 //! [`Emulator::handle`], takes one packet's bytes and returns the reply bytes, so it is
-//! transport-agnostic; [`Emulator::serve`] runs it on a `serial2::SerialPort` (tests use one end
-//! of `SerialPort::pair()`), and [`EmulatorHandle::spawn`] does that in a thread.
+//! transport-agnostic: [`Emulator::serve`] runs it on a `serial2::SerialPort` (tests use one end
+//! of `SerialPort::pair()`, the collector a pty), [`EmulatorHandle::spawn`] does that in a
+//! thread, and [`super::EmulatorTransport`] puts it straight behind the driver, in process.
 //!
-//! **Time.** The emulator stands in for a real-time device on a real-time line, so it reads
-//! `std::time::Instant` (passed into [`Emulator::handle`] by the serve loop); it is not meant to run
-//! under a simulated clock. The simulated rig uses `crate::motion` timing directly instead.
+//! **Time.** The emulator stands in for a real-time device on a real-time line: it takes a
+//! `std::time::Instant` with every packet. The serve loop passes `Instant::now()`;
+//! [`super::EmulatorTransport`] passes its virtual clock. The simulated rig uses
+//! `crate::motion` timing directly instead.
 //!
 //! **What is modelled.**
 //! - Position: each servo has a shaft angle in raw encoder ticks. Present/Goal Position are

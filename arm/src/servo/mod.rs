@@ -1,11 +1,14 @@
 //! The WidowX 200 servo bus: seven Dynamixel X-series servos on one Protocol 2.0 line at 1 Mbps.
 //!
 //! - [`protocol`]: packets by hand (CRC, stuffing, instruction and status packets), for the
-//!   emulator and for byte-level tests.
+//!   driver, the emulator and byte-level tests.
 //! - [`control`]: control table addresses, models, units, Hardware Error Status.
-//! - [`emulator`]: a byte-level emulated WidowX bus that runs on a pseudo-terminal, so the real
-//!   driver can be tested without hardware.
-//! - [`bus`]: the real driver, [`WidowX`], over the `dynamixel2` crate: bring-up, moves, state.
+//! - [`transport`]: the byte-level seam, [`Transport`] (read with a deadline, write, discard
+//!   input), over the serial line ([`SerialTransport`]) or the emulator in process
+//!   ([`EmulatorTransport`]).
+//! - [`emulator`]: a byte-level emulated WidowX bus that runs on a pseudo-terminal or in
+//!   process, so the real driver can be tested without hardware.
+//! - [`bus`]: the driver, [`WidowX`], over any transport: bring-up, moves, state.
 //!
 //! What it is not: kinematics or planning (see [`crate::model`], [`crate::motion`]), and not the
 //! gripper's finger geometry (the gripper servo is configured, but only the five arm joints move).
@@ -17,10 +20,15 @@ pub mod bus;
 pub mod control;
 pub mod emulator;
 pub mod protocol;
+pub mod transport;
 
 pub use bus::{BusSettings, BusState, Identity, ServoReading, WidowX};
 pub use control::{HardwareErrors, Model, ServoTicks};
-pub use emulator::{Emulator, EmulatorHandle, Faults};
+pub use emulator::{
+    Emulator, EmulatorHandle, FIGHT_CURRENT_PER_TICK, FIRMWARE_VERSION, Faults,
+    SHADOW_MOUNT_OFFSET_TICKS,
+};
+pub use transport::{EmulatorTimeout, EmulatorTransport, SerialTransport, Transport};
 
 /// One servo of the arm, as the Interbotix motor config sets it up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

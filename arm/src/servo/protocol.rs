@@ -1,9 +1,10 @@
 //! Dynamixel Protocol 2.0 packets, written by hand: CRC-16, byte stuffing, and the instruction
 //! and status packets this crate speaks (ping, read, write, sync read, sync write, reboot).
 //!
-//! The real bus goes through the `dynamixel2` crate; this module exists for the emulator (which
-//! must parse what the driver sends and answer in kind) and for tests that check bytes against
-//! the protocol manual. It is not a driver: it never touches a port.
+//! Both ends of the bus use it: the driver ([`super::WidowX`]) frames its instructions and
+//! parses the replies with it, the emulator parses what the driver sends and answers in kind,
+//! and tests check its bytes against the protocol manual and against `dynamixel2`'s. It is not
+//! a driver: it never touches a port.
 //!
 //! Wire format (ROBOTIS e-manual, `protocol2.md`):
 //! `FF FF FD 00 | ID | LEN_L LEN_H | INST | PARAM… | CRC_L CRC_H`, where a status packet's PARAM
@@ -404,7 +405,8 @@ impl Instruction {
         }
     }
 
-    fn params(&self) -> Vec<u8> {
+    /// The parameter bytes, as they are before stuffing.
+    pub fn params(&self) -> Vec<u8> {
         let mut p = Vec::new();
         match self {
             Instruction::Ping | Instruction::Reboot => {}
