@@ -328,7 +328,8 @@ impl Planner {
     ///
     /// A seeded pool of reachable, collision-free candidates is drawn uniformly over the arm's
     /// workspace; then, greedily, the candidate whose cells are rarest so far is taken, keeping
-    /// waypoints [`MIN_SEPARATION_M`] apart and only those the arm can reach from its park pose.
+    /// waypoints `MIN_SEPARATION_M` (0.04 m) apart and only those the arm can reach from its
+    /// park pose.
     pub fn stratified(
         &mut self,
         count: usize,

@@ -6,8 +6,8 @@
 // Test helpers panic on failure by design: a failed setup is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use scensory_arm::servo::SHADOW_MOUNT_OFFSET_TICKS;
 use scensory_arm::servo::control::addr;
-use scensory_arm::servo::emulator::SHADOW_MOUNT_OFFSET_TICKS;
 use scensory_arm::servo::protocol::{
     BROADCAST_ID, Instruction, InstructionPacket, StatusPacket, SyncWriteEntry, frame_len,
 };

@@ -1,28 +1,37 @@
 //! The WidowX 200 servo bus: seven Dynamixel X-series servos on one Protocol 2.0 line at 1 Mbps.
 //!
+//! Its API is the items re-exported here, plus two public modules for byte- and register-level
+//! work (tests, tools, reading an emulator's registers):
+//!
+//! - The driver, [`WidowX`] ([`BusSettings`], [`BusState`], [`Identity`]): bring-up, moves,
+//!   state, torque, reboot, over any [`Transport`].
+//! - The byte-level seam, [`Transport`] (read with a deadline, write, discard input), over the
+//!   serial line ([`SerialTransport`], the default) or the emulator in process
+//!   ([`EmulatorTransport`], on a virtual clock).
+//! - A byte-level emulated WidowX bus, [`Emulator`] ([`Faults`]), that runs on a pseudo-terminal
+//!   ([`EmulatorHandle`]) or in process, so the real driver can be tested without hardware.
 //! - [`protocol`]: packets by hand (CRC, stuffing, instruction and status packets), for the
 //!   driver, the emulator and byte-level tests.
-//! - [`control`]: control table addresses, models, units, Hardware Error Status.
-//! - [`transport`]: the byte-level seam, [`Transport`] (read with a deadline, write, discard
-//!   input), over the serial line ([`SerialTransport`]) or the emulator in process
-//!   ([`EmulatorTransport`]).
-//! - [`emulator`]: a byte-level emulated WidowX bus that runs on a pseudo-terminal or in
-//!   process, so the real driver can be tested without hardware.
-//! - [`bus`]: the driver, [`WidowX`], over any transport: bring-up, moves, state.
+//! - [`control`]: control table addresses, models, units, Hardware Error Status
+//!   ([`ServoTicks`], [`HardwareErrors`], [`Model`]).
 //!
-//! What it is not: kinematics or planning (see [`crate::model`], [`crate::motion`]), and not the
-//! gripper's finger geometry (the gripper servo is configured, but only the five arm joints move).
+//! It fails with the crate's [`ArmError`](crate::ArmError), whose servo variants name the motor
+//! ID and joint.
+//!
+//! What it is not: kinematics or planning (see [`crate::ArmModel`], [`crate::Move`]), and not
+//! the gripper's finger geometry (the gripper servo is configured, but only the five arm joints
+//! move).
 //!
 //! The servo layout, from `ref/widowx200-dynamixel.md` §2, is [`WX200_SERVOS`]: the shoulder is
 //! doubled (ID 2, and its shadow ID 3 mounted mirrored, which follows ID 2 through Secondary ID).
 
-pub mod bus;
+mod bus;
 pub mod control;
-pub mod emulator;
+mod emulator;
 pub mod protocol;
-pub mod transport;
+mod transport;
 
-pub use bus::{BusSettings, BusState, Identity, ServoReading, WidowX};
+pub use bus::{BusSettings, BusState, Identity, REPLY_TIMEOUT, ServoReading, WidowX};
 pub use control::{HardwareErrors, Model, ServoTicks};
 pub use emulator::{
     Emulator, EmulatorHandle, FIGHT_CURRENT_PER_TICK, FIRMWARE_VERSION, Faults,
