@@ -5,11 +5,11 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use scensory_arm::{JOINT_NAMES, Planner, Rig};
-use scensory_collector::clock::{Clock, SimClock};
-use scensory_collector::rig::{Arm, ArrayLink, Fan, LoadRequest, Operator};
-use scensory_collector::sim::{SimConfig, SimRig};
 use scensory_dataset::recording::{AttachmentFile, Recorder, Recording, TrialInfo, msg, topic};
 use scensory_labeling::Timestamp;
+use scensory_rig::clock::{Clock, SimClock};
+use scensory_rig::{Arm, ArrayLink, Fan, LoadRequest, Operator};
+use scensory_sim::{SimConfig, SimRig};
 use std::path::Path;
 use std::process::Command;
 

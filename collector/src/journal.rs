@@ -7,9 +7,9 @@
 //! the line.
 
 use crate::engine::gate::Reference;
-use crate::engine::qc::Qc;
 use crate::{CollectorError, Result};
 use scensory_labeling::Timestamp;
+use scensory_rig::Qc;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};

@@ -1,24 +1,26 @@
-//! Collection for the Scensory testbed: the hardware seams the run engine talks to
-//! ([`rig`]: arm, array links, fan, operator; [`clock`]: real and simulated time) and the
-//! simulated testbed behind them ([`sim`]).
+//! Collection for the Scensory testbed: campaigns and their plans ([`campaign`]), the run
+//! engine that takes one trial through its phases over the rig seams ([`engine`]), the
+//! crash-safe journal ([`journal`]) and the collect session that runs a campaign's remaining
+//! trials into a campaign folder and resumes it exactly ([`session`]).
 //!
-//! The run engine knows only the traits in [`rig`] and a [`clock::Clock`]; the simulated backends
-//! implement the same traits on a [`clock::SimClock`], so a campaign runs unchanged on the real
-//! rig, on the twin, and in CI. This crate does not parse the command line or print: the CLI
-//! renders what it returns.
+//! The run engine knows only the seams of `scensory-rig` (arm, array links, fan, operator) and
+//! an injected clock; the twin of `scensory-sim` implements the same seams on a simulated clock,
+//! so a campaign runs unchanged on the real rig, on the twin, and in CI. Recordings are written
+//! through `scensory_dataset::recording`. This crate does not parse the command line or print:
+//! the CLI renders what it returns.
 
 pub mod campaign;
-pub mod clock;
 pub mod engine;
 pub mod journal;
-pub mod rig;
 pub mod session;
-pub mod sim;
+
+pub use scensory_rig::Problem;
 
 use std::path::{Path, PathBuf};
 
 /// What can go wrong in collection.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum CollectorError {
     /// A config value is out of range or inconsistent; `field` is its path (e.g.
     /// `sim.emission.kappa`).
@@ -54,14 +56,9 @@ pub enum CollectorError {
         /// The OS error.
         error: std::io::Error,
     },
-    /// A species id the simulator has no emission profile for.
-    #[error("unknown species `{id}` (known: {known})")]
-    UnknownSpecies {
-        /// The id given.
-        id: String,
-        /// The ids the simulator knows, comma-separated.
-        known: String,
-    },
+    /// The simulated testbed failed (a bad `[sim]` table, an unknown species).
+    #[error(transparent)]
+    Sim(#[from] scensory_sim::SimError),
     /// A campaign with problems; every one found is listed, each naming its field.
     #[error("{}: {} problem{}:{}", file.display(), problems.len(),
         if problems.len() == 1 { "" } else { "s" },
@@ -72,9 +69,9 @@ pub enum CollectorError {
         /// What is wrong, in the order found.
         problems: Vec<Problem>,
     },
-    /// The rig refused or failed a command.
+    /// The rig refused or failed a command, or its `[hardware]` section is wrong.
     #[error(transparent)]
-    Rig(#[from] rig::RigError),
+    Rig(#[from] scensory_rig::RigError),
     /// Writing or reading a recording failed.
     #[error(transparent)]
     Recording(#[from] scensory_dataset::DatasetError),
@@ -89,32 +86,6 @@ pub enum CollectorError {
     /// The arm model failed (URDF, kinematics, timing).
     #[error(transparent)]
     Arm(#[from] scensory_arm::ArmError),
-}
-
-/// One thing wrong with a campaign: the field path (e.g. `trial.dwell_s`, `species[1].samples[0].id`)
-/// and what is wrong with it.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct Problem {
-    /// Dotted field path, or a short name of the check (e.g. `rig`, `day 2 slot 3 waypoint 4`).
-    pub field: String,
-    /// What is wrong.
-    pub message: String,
-}
-
-impl Problem {
-    /// A problem at `field`.
-    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
-        Self {
-            field: field.into(),
-            message: message.into(),
-        }
-    }
-}
-
-impl std::fmt::Display for Problem {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}: {}", self.field, self.message)
-    }
 }
 
 impl CollectorError {
@@ -137,12 +108,3 @@ impl CollectorError {
 
 /// Result with [`CollectorError`].
 pub type Result<T, E = CollectorError> = std::result::Result<T, E>;
-
-/// Reads `path` and parses it with `parse`; every error names the file.
-pub(crate) fn load_file<T>(path: &Path, parse: impl FnOnce(&str) -> Result<T>) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|error| CollectorError::Io {
-        file: path.to_path_buf(),
-        error,
-    })?;
-    parse(&text).map_err(|e| e.in_file(path))
-}

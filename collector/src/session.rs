@@ -14,12 +14,9 @@
 //! at the resume point (clean air, the day's drift): the trials before it are not replayed.
 
 use crate::campaign::{Campaign, CampaignPlan, PlannedTrial};
-use crate::clock::{Clock, PacedClock, SimClock};
 use crate::engine::gate::Reference;
-use crate::engine::{Devices, Engine, Progress, TrialOutcome};
+use crate::engine::{Engine, Progress, TrialOutcome};
 use crate::journal::{self, Journal, Record};
-use crate::rig::ArrayLink;
-use crate::sim::SimRig;
 use crate::{CollectorError, Result};
 use scensory_arm::Rig;
 use scensory_dataset::recording::{
@@ -27,6 +24,8 @@ use scensory_dataset::recording::{
     TrialInfo, TrialSeeds,
 };
 use scensory_labeling::Timestamp;
+use scensory_rig::{ArrayLink, Clock, Devices, PacedClock, Qc, SimClock};
+use scensory_sim::SimRig;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -701,7 +700,7 @@ pub struct TrialStatus {
     pub file: Option<String>,
     /// QC (completed).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub qc: Option<crate::engine::qc::Qc>,
+    pub qc: Option<Qc>,
     /// Why it was skipped, stopped or aborted.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,

@@ -365,23 +365,21 @@ fn a_stop_parks_the_arm_and_a_resume_runs_the_trial_again() {
 /// A simulated array link that goes away for 2 s after `after` polls and then comes back,
 /// the way `SerialArrayLink` reports a Bluetooth drop.
 struct Flaky {
-    inner: Box<dyn scensory_collector::rig::ArrayLink>,
+    inner: Box<dyn scensory_rig::ArrayLink>,
     polls: u32,
     after: u32,
-    events: Vec<scensory_collector::rig::LinkEvent>,
-    clock: scensory_collector::clock::SimClock,
+    events: Vec<scensory_rig::LinkEvent>,
+    clock: scensory_rig::clock::SimClock,
 }
 
-impl scensory_collector::rig::ArrayLink for Flaky {
+impl scensory_rig::ArrayLink for Flaky {
     fn array_id(&self) -> u8 {
         self.inner.array_id()
     }
 
-    fn poll(
-        &mut self,
-    ) -> Result<Vec<scensory_collector::rig::Sample>, scensory_collector::rig::RigError> {
-        use scensory_collector::clock::Clock;
-        use scensory_collector::rig::LinkEvent;
+    fn poll(&mut self) -> Result<Vec<scensory_rig::Sample>, scensory_rig::RigError> {
+        use scensory_rig::LinkEvent;
+        use scensory_rig::clock::Clock;
         self.polls += 1;
         let samples = self.inner.poll()?;
         let now = self.clock.now();
@@ -402,17 +400,17 @@ impl scensory_collector::rig::ArrayLink for Flaky {
         Ok(if away { Vec::new() } else { samples })
     }
 
-    fn take_events(&mut self) -> Vec<scensory_collector::rig::LinkEvent> {
+    fn take_events(&mut self) -> Vec<scensory_rig::LinkEvent> {
         std::mem::take(&mut self.events)
     }
 }
 
 /// Runs one trial of `c` with array 2's link dropping for 2 s during the purge.
 fn run_with_a_dropped_link(c: &Campaign, out: &Path) -> (CampaignPlan, Summary) {
-    use scensory_collector::clock::SimClock;
-    use scensory_collector::engine::Devices;
-    use scensory_collector::rig::ArrayLink;
-    use scensory_collector::sim::SimRig;
+    use scensory_rig::ArrayLink;
+    use scensory_rig::Devices;
+    use scensory_rig::clock::SimClock;
+    use scensory_sim::SimRig;
     let plan = campaign::plan(c).unwrap();
     let clock = SimClock::new(plan.days[0].start);
     let sim = SimRig::new(&c.rig, c.sim.clone(), c.seed, clock.clone()).unwrap();

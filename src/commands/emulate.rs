@@ -8,8 +8,8 @@ use crate::cli::{
 };
 use anyhow::Result;
 use scensory_arm::servo::{Emulator, Faults};
-use scensory_collector::clock::{Clock, SystemClock};
-use scensory_collector::rig::emulate::{
+use scensory_rig::clock::{Clock, SystemClock};
+use scensory_sim::emulate::{
     ArrayEmulator, ArrayEmulatorConfig, RigEmulator, RigEmulatorConfig, ServoEmulator,
 };
 use std::path::PathBuf;

@@ -6,9 +6,9 @@ use crate::cli::{RigCheckArgs, RigCommand};
 use crate::output::json;
 use anyhow::{Context, Result};
 use scensory_arm::Rig;
-use scensory_collector::clock::SystemClock;
-use scensory_collector::rig::Hardware;
-use scensory_collector::rig::check::{self, CheckSettings};
+use scensory_rig::Hardware;
+use scensory_rig::check::{self, CheckSettings};
+use scensory_rig::clock::SystemClock;
 use std::sync::Arc;
 
 pub fn run(cmd: RigCommand) -> Result<Outcome> {

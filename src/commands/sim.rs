@@ -5,8 +5,8 @@ use crate::Outcome;
 use crate::cli::{ProbeArgs, SimCommand};
 use crate::output::json;
 use anyhow::{Context, Result, bail};
-use scensory_collector::sim::{ProbePoint, ProbeRow, ProbeScript, SimConfig};
 use scensory_labeling::{CHANNELS, GAS_CHANNELS, HUMIDITY, TEMPERATURE};
+use scensory_sim::{ProbePoint, ProbeRow, ProbeScript, SimConfig};
 use serde::Serialize;
 use std::io::Write;
 

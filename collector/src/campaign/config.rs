@@ -8,10 +8,10 @@
 
 use super::date::{Date, TimeOfDay};
 use super::plan::{PlannedTrial, TrialSlot, assign};
-use crate::sim::SimConfig;
 use crate::{CollectorError, Problem, Result};
 use scensory_arm::rig::MotionSettings;
 use scensory_arm::{Planner, Rig};
+use scensory_sim::SimConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -594,7 +594,9 @@ impl Campaign {
             Some(sim) => {
                 match sim.validate() {
                     Ok(()) => {}
-                    Err(CollectorError::InvalidValue { field, reason }) => c.add(field, reason),
+                    Err(scensory_sim::SimError::InvalidValue { field, reason }) => {
+                        c.add(field, reason)
+                    }
                     Err(e) => c.add("sim", e.to_string()),
                 }
                 sim

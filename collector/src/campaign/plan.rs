@@ -11,10 +11,10 @@
 use super::config::{Campaign, Generator, Schedule, SpeciesSpec, TrialOverride};
 use super::date::Date;
 use super::schedule::{choose, day_order};
-use crate::sim::random::{Stream, derive};
 use crate::{CollectorError, Problem, Result};
 use scensory_arm::{ArmError, Plan, Planner, Rig, Waypoint};
 use scensory_labeling::{ArrayPose, Coverage, Timestamp, Vec3};
+use scensory_sim::random::{Stream, derive};
 use serde::{Serialize, Serializer};
 
 /// Key of the dwell-time stream under a trial's seed.

@@ -105,7 +105,7 @@ pub fn day_order(
             let mut out: Vec<usize> = (0..n)
                 .flat_map(|s| std::iter::repeat_n(s, count(s)))
                 .collect();
-            let key = crate::sim::random::derive(seed, &[ORDER_STREAM, day as u64]);
+            let key = scensory_sim::random::derive(seed, &[ORDER_STREAM, day as u64]);
             shuffle(&mut out, key);
             out
         }

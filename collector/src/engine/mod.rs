@@ -10,20 +10,15 @@
 //! ([`crate::session`]).
 
 pub mod gate;
-pub mod qc;
 
 use crate::campaign::{Campaign, OnTimeout, PlannedTrial};
-use crate::clock::Clock;
-use crate::rig::{
-    Arm, ArmState, ArrayLink, Fan, LinkCounters, LinkEvent, LoadRequest, Operator, RigError,
-};
 use crate::{CollectorError, Result};
 use gate::{Gate, GateStatus, Reference};
-use qc::Qc;
 use scensory_arm::{JOINT_NAMES, Joints, Move, Planner};
 pub use scensory_dataset::recording::Phase;
 use scensory_dataset::recording::{EventKind, Recorder, msg};
 use scensory_labeling::Timestamp;
+use scensory_rig::{ArmState, Clock, Devices, LinkCounters, LinkEvent, LoadRequest, Qc, RigError};
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -33,26 +28,6 @@ const TICK_NS: u64 = 100_000_000;
 const MOVE_GRACE_S: f64 = 5.0;
 /// How far from its target an arrived arm may be (rad).
 const ARRIVAL_TOLERANCE_RAD: f64 = 0.02;
-
-/// The rig's devices, as the engine sees them.
-pub struct Devices {
-    /// The arm.
-    pub arm: Box<dyn Arm>,
-    /// One link per array, in rig order.
-    pub arrays: Vec<Box<dyn ArrayLink>>,
-    /// The exhaust fan.
-    pub fan: Box<dyn Fan>,
-    /// Whoever mounts the samples.
-    pub operator: Box<dyn Operator>,
-}
-
-impl std::fmt::Debug for Devices {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Devices")
-            .field("arrays", &self.arrays.len())
-            .finish_non_exhaustive()
-    }
-}
 
 /// What the engine reports while it runs.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -163,6 +163,17 @@ mod tests {
     #[test]
     fn a_stream_fixes_the_masks_and_restores_the_one_before() {
         let _rng = crate::fit::backend_rng();
+        // A thread pool of its own: in the global one, a task of another test that rayon steals
+        // onto this thread while it waits on a kernel would draw a mask seed from this test's
+        // stream (a stream is per thread).
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build();
+        let Ok(pool) = pool else {
+            panic!("no thread pool");
+        };
+        pool.install(stream_fixes_the_masks);
+    }
+
+    fn stream_fixes_the_masks() {
         let device = Device::flex().autodiff();
         let layer = Dropout::new(0.5);
         let x = || Tensor::<2>::ones([8, 32], &device);

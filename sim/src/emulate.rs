@@ -1,12 +1,12 @@
 //! Byte-level emulators to rehearse with (DESIGN section 4): a fake array streaming `$SCN`
 //! sentences, a fake fan relay and a fake WidowX 200 servo bus, each on a pseudo-terminal
-//! ([`super::pty`]), so the real backends ([`super::SerialArrayLink`], [`super::SerialRelayFan`],
+//! ([`scensory_rig::pty`]), so the real backends ([`scensory_rig::SerialArrayLink`], [`scensory_rig::SerialRelayFan`],
 //! [`scensory_arm::servo::WidowX`]) run unchanged against them; [`RigEmulator`] starts a whole
 //! rig's worth under one folder of stable names.
 //! A lab points its rig config at the emulator's device path and sees what it would see on the
 //! bench, Bluetooth drops and line noise included.
 //!
-//! [`ArrayEmulator`] takes its readings from the simulated testbed ([`crate::sim::World`]):
+//! [`ArrayEmulator`] takes its readings from the simulated testbed ([`crate::World`]):
 //! one array of a rig, in clean air or with a culture on a stand, stepped 0.1 s per line and
 //! paced by the injected clock (a wall clock, for real time). It can drop off the way an HC-06
 //! does ([`ArrayEmulatorConfig::drop_after`]) and corrupt lines
@@ -17,16 +17,16 @@
 //! Each emulator runs in its own thread until stopped (or dropped). These are rehearsal tools,
 //! not models of a particular firmware's timing.
 
-use super::line::{checksum, encode_scn};
-use super::pty::Pty;
-use crate::clock::Clock;
-use crate::sim::{SimConfig, World};
-use crate::{CollectorError, Result};
+use crate::{Result, SimError};
+use crate::{SimConfig, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use scensory_arm::Rig;
 use scensory_arm::servo::{Emulator, EmulatorHandle, Faults};
 use scensory_labeling::Timestamp;
+use scensory_rig::Clock;
+use scensory_rig::line::{checksum, encode_scn};
+use scensory_rig::pty::Pty;
 use std::io::{ErrorKind, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -116,7 +116,7 @@ impl ArrayEmulatorConfig {
     }
 
     fn validate(&self) -> Result<()> {
-        let invalid = |field: &str, reason: &str| CollectorError::InvalidValue {
+        let invalid = |field: &str, reason: &str| SimError::InvalidValue {
             field: field.into(),
             reason: reason.into(),
         };
@@ -172,7 +172,7 @@ impl ArrayEmulator {
             .array_ids()
             .iter()
             .position(|id| *id == config.array_id)
-            .ok_or_else(|| CollectorError::InvalidValue {
+            .ok_or_else(|| SimError::InvalidValue {
                 field: "array_id".into(),
                 reason: format!(
                     "the rig has no array {} (it has {:?})",
@@ -200,7 +200,7 @@ impl ArrayEmulator {
         let thread = std::thread::Builder::new()
             .name("array-emulator".into())
             .spawn(move || streamer.run(pty))
-            .map_err(|error| CollectorError::Io {
+            .map_err(|error| SimError::Io {
                 file: path.clone(),
                 error,
             })?;
@@ -232,9 +232,8 @@ impl ArrayEmulator {
     pub fn stop(mut self) -> Result<ArrayEmulatorStats> {
         self.stop.stop();
         if let Some(t) = self.thread.take() {
-            t.join().map_err(|_| CollectorError::InvalidValue {
-                field: "array emulator".into(),
-                reason: "its thread panicked".into(),
+            t.join().map_err(|_| SimError::ThreadPanicked {
+                thread: "array emulator",
             })??;
         }
         Ok(self.stats())
@@ -319,7 +318,7 @@ impl Streamer {
                 // write leaves a fragment, which is garbage on the wire, as it would be).
                 Err(e) if e.kind() == ErrorKind::WouldBlock => self.count(|s| s.unsent += 1),
                 Err(error) => {
-                    return Err(CollectorError::Io {
+                    return Err(SimError::Io {
                         file: self.config.link.clone(),
                         error,
                     });
@@ -445,7 +444,7 @@ impl FanRelayEmulator {
         let thread = std::thread::Builder::new()
             .name("relay-emulator".into())
             .spawn(move || relay(pty, silent, clock, thread_stop, thread_state))
-            .map_err(|error| CollectorError::Io {
+            .map_err(|error| SimError::Io {
                 file: path.clone(),
                 error,
             })?;
@@ -481,9 +480,8 @@ impl FanRelayEmulator {
     pub fn stop(mut self) -> Result<RelayState> {
         self.stop.stop();
         if let Some(t) = self.thread.take() {
-            t.join().map_err(|_| CollectorError::InvalidValue {
-                field: "relay emulator".into(),
-                reason: "its thread panicked".into(),
+            t.join().map_err(|_| SimError::ThreadPanicked {
+                thread: "relay emulator",
             })??;
         }
         Ok(self.state())
@@ -518,7 +516,7 @@ fn relay(
                 continue;
             }
             Err(error) => {
-                return Err(CollectorError::Io {
+                return Err(SimError::Io {
                     file: pty.path().to_path_buf(),
                     error,
                 });
@@ -573,7 +571,7 @@ impl ServoEmulator {
     /// Opens a pty (published at `link`, if given) and serves `emulator` on it.
     pub fn start(emulator: Emulator, link: Option<&Path>) -> Result<Self> {
         let pty = Pty::open(link)?;
-        let io = |error| CollectorError::Io {
+        let io = |error| SimError::Io {
             file: pty.path().to_path_buf(),
             error,
         };
@@ -642,7 +640,7 @@ impl RigEmulator {
     /// Creates `config.links` if needed and starts every device. `clock` paces the arrays and
     /// the relay (a wall clock, for real time).
     pub fn start(rig: &Rig, config: &RigEmulatorConfig, clock: Arc<dyn Clock>) -> Result<Self> {
-        std::fs::create_dir_all(&config.links).map_err(|error| CollectorError::Io {
+        std::fs::create_dir_all(&config.links).map_err(|error| SimError::Io {
             file: config.links.clone(),
             error,
         })?;

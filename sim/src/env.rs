@@ -5,7 +5,7 @@
 //! temperature through the Magnus formula and the two channels are anti-correlated, as in a
 //! sealed, heated box.
 
-use super::random::{Ou, Stream};
+use crate::random::{Ou, Stream};
 
 /// The walls and boards warm up with this time constant (s).
 const WARM_TAU_S: f64 = 45.0 * 60.0;

@@ -5,14 +5,14 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use scensory_arm::Rig;
-use scensory_collector::clock::{Clock, SystemClock};
-use scensory_collector::rig::emulate::{
-    ArrayEmulator, ArrayEmulatorConfig, EmulatedSource, FanRelayConfig, FanRelayEmulator,
-};
-use scensory_collector::rig::pty::Pty;
-use scensory_collector::rig::{
+use scensory_rig::clock::{Clock, SystemClock};
+use scensory_rig::pty::Pty;
+use scensory_rig::{
     ArrayLink, Backoff, Fan, Framing, LinkEvent, RigError, Sample, SerialArrayLink,
     SerialArrayOptions, SerialRelayFan,
+};
+use scensory_sim::emulate::{
+    ArrayEmulator, ArrayEmulatorConfig, EmulatedSource, FanRelayConfig, FanRelayEmulator,
 };
 use std::io::Write;
 use std::sync::Arc;

@@ -1,34 +1,8 @@
-//! The rig's hardware seams (DESIGN section 4): the run engine drives an [`Arm`], reads
-//! [`ArrayLink`]s, switches a [`Fan`] and asks an [`Operator`] to mount and remove the sample,
-//! and knows nothing else of hardware. Each trait has a real backend (servo bus, serial links,
-//! relay, a person at a prompt) and a simulated one ([`crate::sim`]).
-//!
-//! Calls never block for long: a move is started and then watched through [`Arm::state`];
-//! samples arrive in the background and are drained by [`ArrayLink::poll`]. Waiting is the
-//! engine's business, through its clock.
-//!
-//! The real backends live in the submodules: [`line`] (the arrays' line protocol),
-//! [`serial_array`] (a link over a serial device), [`fan`] (GPIO and serial-relay fans),
-//! [`servo_arm`] (the WidowX on its servo bus), [`hardware`] (the rig file's ports, opened into
-//! the engine's devices) and [`check`] (the technician's bring-up check); for rehearsing without
-//! hardware, [`pty`] (pseudo-terminals) and [`emulate`] (byte-level emulators of an array, a fan
-//! relay, the servo bus and a whole rig, that the real backends can be pointed at).
+//! The seams themselves: the [`Arm`], [`ArrayLink`], [`Fan`] and [`Operator`] traits with
+//! their written contract, what they exchange ([`Sample`], [`ArmState`], [`LoadRequest`],
+//! [`LinkEvent`], [`LinkCounters`]), and the [`Devices`] bundle the run engine is driven with.
 
-pub mod check;
-pub mod emulate;
-pub mod fan;
-pub mod hardware;
-pub mod line;
-pub mod pty;
-pub mod serial_array;
-pub mod servo_arm;
-
-pub use fan::{GpioFan, Polarity, SerialRelayFan};
-pub use hardware::Hardware;
-pub use line::{Framing, LineError, Parsed};
-pub use serial_array::{Backoff, SerialArrayLink, SerialArrayOptions};
-pub use servo_arm::ServoArm;
-
+use crate::RigError;
 use scensory_arm::Joints;
 use scensory_labeling::Timestamp;
 
@@ -71,20 +45,6 @@ pub struct LoadRequest {
     pub sample_id: String,
     /// Culture age (days), if known.
     pub culture_age_days: Option<f64>,
-}
-
-/// A rig command that was refused or failed.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum RigError {
-    /// The command would be unsafe in the rig's current state.
-    #[error("refused: {0}")]
-    Unsafe(String),
-    /// The command is invalid (bad target, bad duration, unknown sample).
-    #[error("invalid command: {0}")]
-    Invalid(String),
-    /// The device did not answer or reported a fault.
-    #[error("device fault: {0}")]
-    Fault(String),
 }
 
 /// A WidowX-style arm driven by time-based joint moves.
@@ -141,7 +101,7 @@ pub struct LinkCounters {
     /// Backward jumps in the sequence number (the firmware restarted).
     pub seq_resets: u64,
     /// Samples thrown away because nobody drained the queue (see
-    /// [`SerialArrayOptions::queue_limit`]).
+    /// [`crate::SerialArrayOptions::queue_limit`]).
     pub overflow: u64,
     /// Times the device went away.
     pub disconnects: u64,
@@ -203,5 +163,25 @@ impl Operator for PromptedOperator {
 
     fn unload(&mut self) -> Result<(), RigError> {
         Ok(())
+    }
+}
+
+/// The rig's devices, as the engine sees them.
+pub struct Devices {
+    /// The arm.
+    pub arm: Box<dyn Arm>,
+    /// One link per array, in rig order.
+    pub arrays: Vec<Box<dyn ArrayLink>>,
+    /// The exhaust fan.
+    pub fan: Box<dyn Fan>,
+    /// Whoever mounts the samples.
+    pub operator: Box<dyn Operator>,
+}
+
+impl std::fmt::Debug for Devices {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Devices")
+            .field("arrays", &self.arrays.len())
+            .finish_non_exhaustive()
     }
 }

@@ -5,10 +5,10 @@
 //!
 //! What it is not: a calibration, or a test of the arrays' sensitivity (clean air only).
 
-use super::hardware::Hardware;
-use super::{ArrayLink, SerialArrayLink, SerialArrayOptions, ServoArm};
 use crate::clock::Clock;
-use crate::engine::qc::{Qc, SAMPLE_HZ};
+use crate::hardware::Hardware;
+use crate::qc::{Qc, SAMPLE_HZ};
+use crate::{ArrayLink, SerialArrayLink, SerialArrayOptions, ServoArm};
 use scensory_arm::JOINT_NAMES;
 use scensory_arm::servo::WidowX;
 use serde::Serialize;
@@ -107,7 +107,7 @@ fn check_servos(hw: &Hardware, clock: &Arc<dyn Clock>, report: &mut CheckReport)
         return;
     }
     let read = ServoArm::open(port, hw.servos.settings, Arc::clone(clock)).and_then(|mut arm| {
-        use super::Arm;
+        use crate::Arm;
         arm.state()
     });
     match read {

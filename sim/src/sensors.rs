@@ -7,9 +7,9 @@
 //! Every unit's latents (baseline resistance, gains, time constants, offsets) are drawn once from
 //! its own seed stream, so a unit is the same unit in every trial of a campaign.
 
-use super::random::{Ou, Stream};
-use super::species::{ALD, K, MOLAR_MASS};
-use super::transport::{BoardField, GAS_SENSORS};
+use crate::random::{Ou, Stream};
+use crate::species::{ALD, K, MOLAR_MASS};
+use crate::transport::{BoardField, GAS_SENSORS};
 
 /// Number of MOx sensors on a board.
 pub const MOX: usize = 6;

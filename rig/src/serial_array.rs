@@ -2,7 +2,7 @@
 //! HC-06 Bluetooth module shows up as `/dev/rfcommN` (or a USB adapter as `/dev/ttyUSBn`), read
 //! with `serialport`.
 //!
-//! A background thread reads the port, splits lines, parses them ([`super::line`]), stamps each
+//! A background thread reads the port, splits lines, parses them ([`crate::line`]), stamps each
 //! sample with the injected clock the moment its bytes arrive, and queues it for
 //! [`ArrayLink::poll`]. Bad lines are counted ([`LinkCounters`]), never fatal. When the device
 //! goes away (a read error, end of file, or its path vanishing as an rfcomm node does when the
@@ -14,9 +14,9 @@
 //! and waits out its backoff through it. This module does not open the port inside the run
 //! engine: the caller opens the link and hands it in.
 
-use super::line::{self, Framing, LineError};
-use super::{ArrayLink, LinkCounters, LinkEvent, RigError, Sample};
 use crate::clock::Clock;
+use crate::line::{self, Framing, LineError};
+use crate::{ArrayLink, LinkCounters, LinkEvent, RigError, Sample};
 use scensory_labeling::Timestamp;
 use serialport::{ClearBuffer, SerialPort};
 use std::collections::VecDeque;
@@ -147,7 +147,7 @@ impl SerialArrayLink {
         if options.max_line == 0 || options.queue_limit == 0 {
             return Err(invalid("max_line and queue_limit", "must be positive"));
         }
-        let port = open_port(&path, baud, options.read_timeout).map_err(RigError::Fault)?;
+        let port = open_port(&path, baud, options.read_timeout)?;
         let shared = Arc::new(Shared::default());
         if let Ok(mut s) = shared.state.lock() {
             s.connected = true;
@@ -167,11 +167,10 @@ impl SerialArrayLink {
         let thread = std::thread::Builder::new()
             .name(format!("array-{}", framing.array_id()))
             .spawn(move || reader.run(port))
-            .map_err(|e| {
-                RigError::Fault(format!(
-                    "array link {}: cannot start its reader thread: {e}",
-                    path.display()
-                ))
+            .map_err(|e| RigError::Device {
+                device: format!("array link {}", path.display()),
+                what: "cannot start its reader thread".into(),
+                error: Box::new(e),
             })?;
         Ok(Self {
             array_id: framing.array_id(),
@@ -244,14 +243,21 @@ impl ArrayLink for SerialArrayLink {
 }
 
 /// Opens the port; the error names it.
-fn open_port(path: &Path, baud: u32, timeout: Duration) -> Result<Box<dyn SerialPort>, String> {
-    let name = path
-        .to_str()
-        .ok_or_else(|| format!("array link {}: the path is not UTF-8", path.display()))?;
+fn open_port(path: &Path, baud: u32, timeout: Duration) -> Result<Box<dyn SerialPort>, RigError> {
+    let name = path.to_str().ok_or_else(|| {
+        RigError::Invalid(format!(
+            "array link {}: the path is not UTF-8",
+            path.display()
+        ))
+    })?;
     let port = serialport::new(name, baud)
         .timeout(timeout)
         .open()
-        .map_err(|e| format!("array link {name}: cannot open at {baud} baud: {e}"))?;
+        .map_err(|e| RigError::Device {
+            device: format!("array link {name}"),
+            what: format!("cannot open at {baud} baud"),
+            error: Box::new(e),
+        })?;
     // Bytes queued before the open were not received now; stamping them now would lie about
     // when they were measured.
     port.clear(ClearBuffer::Input).ok();
@@ -496,7 +502,9 @@ mod tests {
             Arc::new(crate::clock::SystemClock),
         );
         match e {
-            Err(RigError::Fault(m)) => assert!(m.contains("/nonexistent/rfcomm9"), "{m}"),
+            Err(e @ RigError::Device { .. }) => {
+                assert!(e.to_string().contains("/nonexistent/rfcomm9"), "{e}")
+            }
             other => panic!("{other:?}"),
         }
     }

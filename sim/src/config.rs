@@ -7,7 +7,7 @@
 //!
 //! A config file holds a `[sim]` table (or is one); unknown keys are errors naming their path.
 
-use crate::{CollectorError, Result};
+use crate::{Result, SimError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -209,7 +209,7 @@ impl SimConfig {
 
     /// Parses and validates a TOML text: either a `[sim]` table or the table itself.
     pub fn from_toml(text: &str) -> Result<Self> {
-        let value: toml::Table = toml::from_str(text).map_err(|e| CollectorError::Parse {
+        let value: toml::Table = toml::from_str(text).map_err(|e| SimError::Parse {
             file: "<sim config>".into(),
             message: e.to_string(),
         })?;
@@ -217,13 +217,12 @@ impl SimConfig {
             Some(toml::Value::Table(t)) if value.len() == 1 => t.clone(),
             _ => value,
         };
-        let config: SimConfig =
-            table
-                .try_into()
-                .map_err(|e: toml::de::Error| CollectorError::Parse {
-                    file: "<sim config>".into(),
-                    message: format!("sim: {}", e.message()),
-                })?;
+        let config: SimConfig = table
+            .try_into()
+            .map_err(|e: toml::de::Error| SimError::Parse {
+                file: "<sim config>".into(),
+                message: format!("sim: {}", e.message()),
+            })?;
         config.validate()?;
         Ok(config)
     }
@@ -330,7 +329,7 @@ fn range(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
     } else {
-        Err(CollectorError::InvalidValue {
+        Err(SimError::InvalidValue {
             field: field.into(),
             reason: format!("must be a number in [{lo}, {hi}], got {v}"),
         })
@@ -341,7 +340,7 @@ fn pair(field: &str, v: [f64; 2], lo: f64, hi: f64) -> Result<()> {
     range(&format!("{field}[0]"), v[0], lo, hi)?;
     range(&format!("{field}[1]"), v[1], lo, hi)?;
     if v[0] > v[1] {
-        return Err(CollectorError::InvalidValue {
+        return Err(SimError::InvalidValue {
             field: field.into(),
             reason: format!("low end {} is above high end {}", v[0], v[1]),
         });

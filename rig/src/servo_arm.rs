@@ -5,10 +5,11 @@
 //! The bus has no "move finished" bit in the state read, so a move counts as running until its
 //! profile time has passed on the injected clock and every joint has come to rest.
 
-use super::{Arm, ArmState, RigError};
 use crate::clock::Clock;
+use crate::{Arm, ArmState, RigError};
+use scensory_arm::ArmError;
 use scensory_arm::Joints;
-use scensory_arm::servo::{BusSettings, ServoError, WidowX};
+use scensory_arm::servo::{BusSettings, WidowX};
 use scensory_labeling::Timestamp;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -33,7 +34,7 @@ impl ServoArm {
         settings: BusSettings,
         clock: Arc<dyn Clock>,
     ) -> Result<Self, RigError> {
-        let arm = WidowX::open(port, settings).map_err(|e| rig_error(&e, port))?;
+        let arm = WidowX::open(port, settings).map_err(|e| rig_error(e, port))?;
         Ok(Self::new(arm, port, clock))
     }
 
@@ -62,13 +63,11 @@ impl std::fmt::Debug for ServoArm {
     }
 }
 
-/// A servo error as the engine's kind of rig error, its message naming the motor.
-fn rig_error(e: &ServoError, port: &Path) -> RigError {
-    let message = format!("servo bus {}: {e}", port.display());
-    match e {
-        ServoError::InvalidValue { .. } => RigError::Invalid(message),
-        ServoError::NotAtSleep { .. } | ServoError::TorqueOff => RigError::Unsafe(message),
-        _ => RigError::Fault(message),
+/// A servo bus error as a rig error naming the bus's port (the driver's error names the motor).
+fn rig_error(error: ArmError, port: &Path) -> RigError {
+    RigError::Servo {
+        port: port.to_path_buf(),
+        error: Box::new(error),
     }
 }
 
@@ -76,14 +75,14 @@ impl Arm for ServoArm {
     fn move_to(&mut self, target: Joints, duration_s: f64, accel_s: f64) -> Result<(), RigError> {
         self.arm
             .move_to(&target, duration_s, accel_s)
-            .map_err(|e| rig_error(&e, &self.port))?;
+            .map_err(|e| rig_error(e, &self.port))?;
         let ns = (duration_s.max(0.0) * 1e9) as u64;
         self.move_end = Some(self.clock.now().plus_ns(ns));
         Ok(())
     }
 
     fn state(&mut self) -> Result<ArmState, RigError> {
-        let s = self.arm.state().map_err(|e| rig_error(&e, &self.port))?;
+        let s = self.arm.state().map_err(|e| rig_error(e, &self.port))?;
         let stamp = self.clock.now();
         let profiled = self.move_end.is_some_and(|end| stamp < end);
         let turning = s.velocity_rad_s.iter().any(|v| v.abs() > REST_RAD_S);
@@ -99,6 +98,6 @@ impl Arm for ServoArm {
     fn set_torque(&mut self, on: bool) -> Result<(), RigError> {
         self.arm
             .set_torque(on)
-            .map_err(|e| rig_error(&e, &self.port))
+            .map_err(|e| rig_error(e, &self.port))
     }
 }

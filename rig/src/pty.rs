@@ -6,7 +6,7 @@
 //! [`Pty`] can publish a stable name: a symlink to the slave, replacing a stale one left by an
 //! earlier run, and removed again when the `Pty` is dropped. Unix only; not for production IO.
 
-use crate::{CollectorError, Result};
+use crate::{Result, RigError};
 use nix::fcntl::{FcntlArg, OFlag, fcntl};
 use nix::sys::termios::{SetArg, cfmakeraw, tcgetattr, tcsetattr};
 use std::fs::File;
@@ -24,8 +24,8 @@ pub struct Pty {
     link: Option<PathBuf>,
 }
 
-fn io_error(file: &Path, error: impl Into<std::io::Error>) -> CollectorError {
-    CollectorError::Io {
+fn io_error(file: &Path, error: impl Into<std::io::Error>) -> RigError {
+    RigError::Io {
         file: file.to_path_buf(),
         error: error.into(),
     }

@@ -1,34 +1,16 @@
-//! The simulated testbed: a deterministic twin of the rig (`../shared/ref/sim-physics.md`) behind
-//! the same [`crate::rig`] traits as the hardware.
-//!
-//! [`SimRig`] owns one [`World`] and hands out an arm, one link per array, a fan and an operator
-//! that all share it and a [`SimClock`]. Every call first steps the physics up to the clock's
-//! time, then acts, so a command lands at the simulated instant it was given; nothing advances
-//! the clock but the caller's waiting. [`probe`] runs a scripted source presentation without an
-//! arm, for comparing the twin with a real rig.
-//!
-//! The model (puffs + well-mixed background + first-order loss, board shadowing, MOx/HCHO/SHT31
-//! dynamics, drift, noise) and its defaults are documented in the submodules; [`SimConfig`]
-//! holds the knobs, with one `difficulty` on top.
-
-pub mod config;
-pub mod env;
-pub mod probe;
-pub mod random;
-pub mod sensors;
-pub mod species;
-pub mod transport;
-pub mod world;
-
-pub use config::SimConfig;
-pub use probe::{ProbePoint, ProbeRow, ProbeScript};
-pub use species::{SPECIES, Species};
-pub use world::World;
+//! The twin's devices: [`SimRig`] owns one [`World`] and hands out an arm, one link per array,
+//! a fan and an operator that implement the rig seams of `scensory-rig`, all sharing it and a
+//! [`SimClock`]. Every call first steps the physics up to the clock's time, then acts, so a
+//! command lands at the simulated instant it was given; nothing advances the clock but the
+//! caller's waiting.
 
 use crate::Result;
-use crate::clock::{Clock, SimClock};
-use crate::rig::{Arm, ArmState, ArrayLink, Fan, LoadRequest, Operator, RigError, Sample};
+use crate::config::SimConfig;
+use crate::world::World;
 use scensory_arm::{Joints, Rig};
+use scensory_rig::{
+    Arm, ArmState, ArrayLink, Clock, Fan, LoadRequest, Operator, RigError, Sample, SimClock,
+};
 use std::sync::{Arc, Mutex};
 
 /// The twin: one shared world and clock.

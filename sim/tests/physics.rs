@@ -4,9 +4,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
 use scensory_arm::Rig;
-use scensory_collector::sim::species::{K, SPECIES, l1};
-use scensory_collector::sim::{ProbePoint, ProbeScript, SimConfig, World};
 use scensory_labeling::Timestamp;
+use scensory_sim::species::{K, SPECIES, l1};
+use scensory_sim::{ProbePoint, ProbeScript, SimConfig, World};
 
 fn rig() -> Rig {
     Rig::from_toml(include_str!("../../examples/rig.toml")).unwrap()

@@ -14,8 +14,8 @@
 //! Each puff's meander comes from its own counter-keyed normals, so merging one pair of puffs
 //! leaves every other puff's path unchanged.
 
-use super::random::{Ou, Stream, derive, splitmix64};
-use super::species::{ARO, K, KET, TER};
+use crate::random::{Ou, Stream, derive, splitmix64};
+use crate::species::{ARO, K, KET, TER};
 
 /// Puffs are released every 0.1 s.
 pub const PUFF_DT_S: f64 = 0.1;

@@ -8,8 +8,8 @@
 #![allow(clippy::print_stdout)]
 
 use scensory_arm::Rig;
-use scensory_collector::sim::{SimConfig, World};
 use scensory_labeling::Timestamp;
+use scensory_sim::{SimConfig, World};
 use std::time::Instant;
 
 const POINTS: [[f64; 3]; 6] = [

@@ -4,8 +4,8 @@
 //!
 //! The arm crate reads the rig file's geometry and leaves this section alone; it is checked
 //! here, against the rig's array list, with every problem named by its field path. What this
-//! module is not: the drivers themselves ([`super::serial_array`], [`super::fan`],
-//! [`super::servo_arm`]) or the check a technician runs ([`super::check`]).
+//! module is not: the drivers themselves ([`crate::serial_array`], [`crate::fan`],
+//! [`crate::servo_arm`]) or the check a technician runs ([`crate::check`]).
 //!
 //! ```toml
 //! [hardware.servos]
@@ -24,13 +24,12 @@
 //! # backend = "gpio", chip = "/dev/gpiochip0", line = 17, active = "low"
 //! ```
 
-use super::{
+use crate::clock::Clock;
+use crate::{
     Arm, ArrayLink, Fan, Framing, GpioFan, Operator, Polarity, SerialArrayLink, SerialArrayOptions,
     SerialRelayFan, servo_arm::ServoArm,
 };
-use crate::clock::Clock;
-use crate::engine::Devices;
-use crate::{CollectorError, Problem, Result};
+use crate::{Devices, Problem, Result, RigError};
 use scensory_arm::Rig;
 use scensory_arm::servo::BusSettings;
 use serde::Deserialize;
@@ -144,14 +143,14 @@ pub const RELAY_BAUD: u32 = 9_600;
 impl Hardware {
     /// Reads the `[hardware]` section of the rig file `file` (its text `text`), checked against
     /// `rig`'s arrays: every rig array needs exactly one port. A missing section, and every
-    /// problem in it, is one [`CollectorError::Campaign`] naming the rig file and each field.
+    /// problem in it, is one [`RigError::Config`] naming the rig file and each field.
     pub fn from_rig_toml(text: &str, file: &Path, rig: &Rig) -> Result<Hardware> {
-        let raw: RawFile = toml::from_str(text).map_err(|e| CollectorError::Parse {
+        let raw: RawFile = toml::from_str(text).map_err(|e| RigError::Parse {
             file: file.to_path_buf(),
             message: e.to_string(),
         })?;
         let mut problems = Vec::new();
-        let fail = |problems: Vec<Problem>| CollectorError::Campaign {
+        let fail = |problems: Vec<Problem>| RigError::Config {
             file: file.to_path_buf(),
             problems,
         };
@@ -404,11 +403,11 @@ fn check_fan(problems: &mut Vec<Problem>, f: RawFan) -> Option<FanPort> {
 mod tests {
     use super::*;
 
-    const RIG: &str = include_str!("../../../examples/rig.toml");
+    const RIG: &str = include_str!("../../examples/rig.toml");
 
     fn hardware(section: &str) -> Result<Hardware> {
         let text = format!("{RIG}\n{section}");
-        let rig = Rig::from_toml(&text).map_err(CollectorError::from)?;
+        let rig = Rig::from_toml(&text)?;
         Hardware::from_rig_toml(&text, Path::new("rig.toml"), &rig)
     }
 
@@ -420,7 +419,7 @@ mod tests {
 
     fn problems(r: Result<Hardware>) -> Vec<String> {
         match r {
-            Err(CollectorError::Campaign { problems, .. }) => problems
+            Err(RigError::Config { problems, .. }) => problems
                 .into_iter()
                 .map(|p| format!("{}: {}", p.field, p.message))
                 .collect(),
@@ -491,7 +490,7 @@ mod tests {
     #[test]
     fn unknown_keys_are_refused_with_their_line() {
         let r = hardware("[hardware.servos]\nport = \"/dev/x\"\nbaud = 57600\n");
-        let Err(CollectorError::Parse { message, .. }) = r else {
+        let Err(RigError::Parse { message, .. }) = r else {
             panic!("expected a parse error, got {r:?}");
         };
         assert!(message.contains("unknown field `baud`"), "{message}");

@@ -3,7 +3,7 @@
 //! estimates informed by the literature; they place the two Penicillia and Xylaria close
 //! together and Trichoderma and B. adusta apart, which is the confusion the paper reports.
 
-use crate::{CollectorError, Result};
+use crate::{Result, SimError};
 
 /// Compound classes, in the order of every 6-vector in the simulator.
 pub const CLASSES: [&str; 6] = ["ALC", "KET", "SUL", "ALD", "ARO", "TER"];
@@ -85,7 +85,7 @@ impl Species {
         SPECIES
             .iter()
             .find(|s| s.id == id)
-            .ok_or_else(|| CollectorError::UnknownSpecies {
+            .ok_or_else(|| SimError::UnknownSpecies {
                 id: id.to_string(),
                 known: SPECIES.map(|s| s.id).join(", "),
             })

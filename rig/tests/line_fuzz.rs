@@ -6,7 +6,7 @@
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use scensory_collector::rig::line::{Framing, LineError, encode_scn, parse_line};
+use scensory_rig::line::{Framing, LineError, encode_scn, parse_line};
 
 const SCN: Framing = Framing::Scn { array_id: 3 };
 const CSV: Framing = Framing::Csv { array_id: 3 };

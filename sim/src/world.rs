@@ -4,17 +4,17 @@
 //! array links drain. All iteration is over fixed-order vectors, every random draw comes from
 //! its own keyed stream, so one config and seed give bit-identical samples.
 
-use super::config::SimConfig;
-use super::env::{Climate, DayClimate, saturation_hpa};
-use super::random::{Stream, derive, hash_name};
-use super::sensors::{Board, BoardSettings};
-use super::species::{ALC, ALD, K, KET, PRIMARY, Species, TER};
-use super::transport::{Air, BoardGeometry, GAS_SENSORS, PUFF_DT_S};
-use crate::rig::{ArmState, LoadRequest, RigError, Sample};
-use crate::{CollectorError, Result};
+use crate::config::SimConfig;
+use crate::env::{Climate, DayClimate, saturation_hpa};
+use crate::random::{Stream, derive, hash_name};
+use crate::sensors::{Board, BoardSettings};
+use crate::species::{ALC, ALD, K, KET, PRIMARY, Species, TER};
+use crate::transport::{Air, BoardGeometry, GAS_SENSORS, PUFF_DT_S};
+use crate::{Result, SimError};
 use scensory_arm::nalgebra::{Isometry3, Point3};
 use scensory_arm::{ArmModel, Joints, Move, NamedPose, Rig, Workcell};
 use scensory_labeling::Timestamp;
+use scensory_rig::{ArmState, LoadRequest, RigError, Sample};
 use std::collections::VecDeque;
 
 /// Physics step (s).
@@ -381,7 +381,7 @@ impl World {
                 duration_s: 0.0,
             },
         )
-        .map_err(CollectorError::Rig)
+        .map_err(SimError::Rig)
     }
 
     /// Moves the stand-held culture in a straight line to `to` at `speed_m_s`; returns the
@@ -412,7 +412,7 @@ impl World {
     pub fn check_inside(&self, p: [f64; 3]) -> Result<()> {
         for (i, (x, l)) in p.iter().zip(&self.size_m).enumerate() {
             if !(x.is_finite() && *x > 0.0 && x < l) {
-                return Err(CollectorError::InvalidValue {
+                return Err(SimError::InvalidValue {
                     field: format!("at[{i}]"),
                     reason: format!(
                         "{x} m is outside the testbed (0 .. {l} m along {})",

@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
 use scensory_arm::Rig;
-use scensory_collector::sim::{ProbeRow, ProbeScript, SPECIES};
+use scensory_sim::{ProbeRow, ProbeScript, SPECIES};
 
 fn rig() -> Rig {
     Rig::from_toml(include_str!("../../examples/rig.toml")).unwrap()

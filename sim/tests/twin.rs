@@ -3,10 +3,10 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
 use scensory_arm::{Joints, Move, NamedPose, Planner, Rig};
-use scensory_collector::clock::{Clock, SimClock};
-use scensory_collector::rig::{Arm, ArrayLink, Fan, LoadRequest, Operator, RigError, Sample};
-use scensory_collector::sim::{ProbePoint, ProbeScript, SimConfig, SimRig};
 use scensory_labeling::Timestamp;
+use scensory_rig::clock::{Clock, SimClock};
+use scensory_rig::{Arm, ArrayLink, Fan, LoadRequest, Operator, RigError, Sample};
+use scensory_sim::{ProbePoint, ProbeScript, SimConfig, SimRig};
 
 fn rig() -> Rig {
     Rig::from_toml(include_str!("../../examples/rig.toml")).unwrap()
@@ -36,7 +36,7 @@ fn trial(seed: u64) -> Vec<Sample> {
     let mut wait = |s: f64, links: &mut Vec<_>| {
         clock.sleep_until(clock.now().plus_s(s));
         for l in links.iter_mut() {
-            let l: &mut scensory_collector::sim::SimArrayLink = l;
+            let l: &mut scensory_sim::SimArrayLink = l;
             samples.extend(l.poll().unwrap());
         }
     };

@@ -3,9 +3,9 @@
 //! and clean, then presents the culture on a stand at each point for its dwell, moving between
 //! points in straight lines; no arm is involved.
 
-use super::config::SimConfig;
-use super::world::World;
-use crate::{CollectorError, Result};
+use crate::config::SimConfig;
+use crate::world::World;
+use crate::{Result, SimError};
 use scensory_arm::Rig;
 use scensory_labeling::Timestamp;
 use serde::Deserialize;
@@ -77,7 +77,7 @@ pub struct ProbeRow {
 impl ProbeScript {
     /// A script from TOML text.
     pub fn from_toml(text: &str) -> Result<Self> {
-        let s: ProbeScript = toml::from_str(text).map_err(|e| CollectorError::Parse {
+        let s: ProbeScript = toml::from_str(text).map_err(|e| SimError::Parse {
             file: "<probe script>".into(),
             message: e.to_string(),
         })?;
@@ -92,7 +92,7 @@ impl ProbeScript {
 
     /// Checks durations, speed and the config (points are checked against the rig when run).
     pub fn validate(&self) -> Result<()> {
-        let bad = |field: String, v: f64| CollectorError::InvalidValue {
+        let bad = |field: String, v: f64| SimError::InvalidValue {
             field,
             reason: format!("must be a finite number of seconds >= 0 (at most a week), got {v}"),
         };
@@ -107,13 +107,13 @@ impl ProbeScript {
             }
         }
         if !(self.speed_m_s.is_finite() && self.speed_m_s > 0.0 && self.speed_m_s <= 2.0) {
-            return Err(CollectorError::InvalidValue {
+            return Err(SimError::InvalidValue {
                 field: "speed_m_s".into(),
                 reason: format!("must be in (0, 2] m/s, got {}", self.speed_m_s),
             });
         }
         if self.species.is_some() && self.points.is_empty() {
-            return Err(CollectorError::InvalidValue {
+            return Err(SimError::InvalidValue {
                 field: "point".into(),
                 reason: "a source needs at least one point".into(),
             });
@@ -132,15 +132,13 @@ impl ProbeScript {
         self.validate()?;
         let mut world = World::new(rig, self.sim.clone(), self.seed, Timestamp::from_ns(0))?;
         if let Some(species) = self.source() {
-            super::species::Species::by_id(species)?;
+            crate::species::Species::by_id(species)?;
             for (i, p) in self.points.iter().enumerate() {
                 world.check_inside(p.at).map_err(|e| match e {
-                    CollectorError::InvalidValue { field, reason } => {
-                        CollectorError::InvalidValue {
-                            field: format!("point[{i}].{field}"),
-                            reason,
-                        }
-                    }
+                    SimError::InvalidValue { field, reason } => SimError::InvalidValue {
+                        field: format!("point[{i}].{field}"),
+                        reason,
+                    },
                     e => e,
                 })?;
             }

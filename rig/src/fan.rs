@@ -5,8 +5,8 @@
 //! Both start with the fan off and report the state they last switched to successfully. What
 //! state is safe on a stop is the run engine's decision, not the backend's.
 
-use super::{Fan, RigError};
 use crate::clock::Clock;
+use crate::{Fan, RigError};
 use gpiocdev::line::Value;
 use serialport::{ClearBuffer, SerialPort};
 use std::io::{ErrorKind, Read, Write};
@@ -50,12 +50,15 @@ impl GpioFan {
             Polarity::ActiveHigh => builder.as_active_high(),
             Polarity::ActiveLow => builder.as_active_low(),
         };
-        let request = builder.as_output(Value::Inactive).request().map_err(|e| {
-            RigError::Fault(format!(
-                "fan on {} line {offset}: cannot request it as an output: {e}",
-                chip.display()
-            ))
-        })?;
+        let request =
+            builder
+                .as_output(Value::Inactive)
+                .request()
+                .map_err(|e| RigError::Device {
+                    device: format!("fan on {} line {offset}", chip.display()),
+                    what: "cannot request it as an output".into(),
+                    error: Box::new(e),
+                })?;
         Ok(Self {
             request,
             chip,
@@ -68,14 +71,13 @@ impl GpioFan {
 impl Fan for GpioFan {
     fn set(&mut self, on: bool) -> Result<(), RigError> {
         let value = if on { Value::Active } else { Value::Inactive };
-        self.request.set_value(self.offset, value).map_err(|e| {
-            RigError::Fault(format!(
-                "fan on {} line {}: cannot switch it {}: {e}",
-                self.chip.display(),
-                self.offset,
-                if on { "on" } else { "off" }
-            ))
-        })?;
+        self.request
+            .set_value(self.offset, value)
+            .map_err(|e| RigError::Device {
+                device: format!("fan on {} line {}", self.chip.display(), self.offset),
+                what: format!("cannot switch it {}", if on { "on" } else { "off" }),
+                error: Box::new(e),
+            })?;
         self.on = on;
         Ok(())
     }
@@ -133,8 +135,10 @@ impl SerialRelayFan {
         let port = serialport::new(&name, baud)
             .timeout(READ_SLICE)
             .open()
-            .map_err(|e| {
-                RigError::Fault(format!("fan relay {name}: cannot open at {baud} baud: {e}"))
+            .map_err(|e| RigError::Device {
+                device: format!("fan relay {name}"),
+                what: format!("cannot open at {baud} baud"),
+                error: Box::new(e),
             })?;
         Ok(Self {
             port,
@@ -223,8 +227,11 @@ mod tests {
     #[test]
     fn a_missing_gpio_chip_is_named() {
         match GpioFan::open("/nonexistent/gpiochip7", 17, Polarity::ActiveLow) {
-            Err(RigError::Fault(m)) => {
-                assert!(m.contains("/nonexistent/gpiochip7 line 17"), "{m}")
+            Err(e @ RigError::Device { .. }) => {
+                assert!(
+                    e.to_string().contains("/nonexistent/gpiochip7 line 17"),
+                    "{e}"
+                )
             }
             other => panic!("{other:?}"),
         }
@@ -234,7 +241,9 @@ mod tests {
     fn a_missing_relay_port_is_named() {
         let clock = Arc::new(crate::clock::SystemClock);
         match SerialRelayFan::open("/nonexistent/ttyUSB3", 9_600, Duration::from_secs(1), clock) {
-            Err(RigError::Fault(m)) => assert!(m.contains("/nonexistent/ttyUSB3"), "{m}"),
+            Err(e @ RigError::Device { .. }) => {
+                assert!(e.to_string().contains("/nonexistent/ttyUSB3"), "{e}")
+            }
             other => panic!("{other:?}"),
         }
     }
