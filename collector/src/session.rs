@@ -278,24 +278,24 @@ fn move_aside(from: &Path, to: &Path) -> Result<()> {
 fn trial_info(campaign: &Campaign, trial: &PlannedTrial, simulated: bool) -> TrialInfo {
     TrialInfo {
         campaign: Some(campaign.name.clone()),
-        culture_age_days: trial.culture_age_days,
-        day: trial.day,
+        culture_age_days: trial.slot.culture_age_days,
+        day: trial.slot.day,
         operator: Some(if simulated {
             OperatorKind::Simulated
         } else {
             OperatorKind::Person
         }),
-        sample_id: trial.sample.clone(),
+        sample_id: trial.slot.sample.clone(),
         seeds: Some(TrialSeeds {
             campaign: campaign.seed,
-            trial: trial.seed,
+            trial: trial.slot.seed,
         }),
         simulated: Some(simulated),
-        slot: Some(trial.slot),
+        slot: Some(trial.slot.slot),
         software: Some(concat!("scensory ", env!("CARGO_PKG_VERSION")).into()),
-        species: trial.species.clone(),
-        species_name: Some(trial.species_name.clone()),
-        trial_id: trial.id.clone(),
+        species: trial.slot.species.clone(),
+        species_name: Some(trial.slot.species_name.clone()),
+        trial_id: trial.slot.id.clone(),
         waypoints: trial
             .plan
             .waypoints
@@ -384,25 +384,29 @@ pub fn collect(
     std::fs::create_dir_all(layout.recordings()).map_err(io_err(dir))?;
 
     let mut states = journal::trial_states(&entries);
-    let day_of: BTreeMap<&str, u32> = plan.trials.iter().map(|t| (t.id.as_str(), t.day)).collect();
+    let day_of: BTreeMap<&str, u32> = plan
+        .trials
+        .iter()
+        .map(|t| (t.slot.id.as_str(), t.slot.day))
+        .collect();
     let mut references = journal::day_references(&entries, |id| day_of.get(id).copied());
     let last_t = entries.last().map(|e| Timestamp::from_ns(e.t_ns));
 
     let to_run: Vec<&PlannedTrial> = plan
         .trials
         .iter()
-        .filter(|t| !states.get(&t.id).is_some_and(|s| s.is_done()))
-        .filter(|t| options.day.is_none_or(|d| d == t.day))
+        .filter(|t| !states.get(&t.slot.id).is_some_and(|s| s.is_done()))
+        .filter(|t| options.day.is_none_or(|d| d == t.slot.day))
         .collect();
     let done = plan.trials.len()
         - plan
             .trials
             .iter()
-            .filter(|t| !states.get(&t.id).is_some_and(|s| s.is_done()))
+            .filter(|t| !states.get(&t.slot.id).is_some_and(|s| s.is_done()))
             .count();
     let start = to_run
         .first()
-        .and_then(|t| plan.days.iter().find(|d| d.day == t.day))
+        .and_then(|t| plan.days.iter().find(|d| d.day == t.slot.day))
         .map(|d| d.start)
         .unwrap_or(Timestamp::from_ns(0));
     let t0 = last_t.map_or(start, |l| l.max(start));
@@ -437,7 +441,7 @@ pub fn collect(
 
     // Trials the last process left open: their partial recordings go aside, never mixed in.
     for t in &plan.trials {
-        let Some(s) = states.get_mut(&t.id) else {
+        let Some(s) = states.get_mut(&t.slot.id) else {
             continue;
         };
         if s.state != "running" {
@@ -445,15 +449,18 @@ pub fn collect(
         }
         let mut moved_to = None;
         for (path, part) in [
-            (layout.recording(&t.id).with_extension("mcap.part"), true),
-            (layout.recording(&t.id), false),
+            (
+                layout.recording(&t.slot.id).with_extension("mcap.part"),
+                true,
+            ),
+            (layout.recording(&t.slot.id), false),
         ] {
             if path.exists() {
-                let to = layout.aborted(&t.id, s.attempts, part);
+                let to = layout.aborted(&t.slot.id, s.attempts, part);
                 move_aside(&path, &to)?;
                 let rel = layout.relative(&to);
                 report(SessionEvent::Moved {
-                    trial: t.id.clone(),
+                    trial: t.slot.id.clone(),
                     to: rel.clone(),
                     why: "the process ended during this trial".into(),
                 });
@@ -463,7 +470,7 @@ pub fn collect(
         journal.append(
             clock.now(),
             Record::Interrupted {
-                trial: t.id.clone(),
+                trial: t.slot.id.clone(),
                 attempt: s.attempts,
                 moved_to,
             },
@@ -513,13 +520,13 @@ pub fn collect(
             summary.reason = Some("stopped by the user".into());
             break;
         }
-        if current_day != Some(trial.day) {
-            current_day = Some(trial.day);
+        if current_day != Some(trial.slot.day) {
+            current_day = Some(trial.slot.day);
             if simulated {
-                if let Some(d) = plan.days.iter().find(|d| d.day == trial.day) {
+                if let Some(d) = plan.days.iter().find(|d| d.day == trial.slot.day) {
                     sim_clock.advance_to(d.start);
                 }
-                devices = Some(simulated_day(campaign, &sim_clock, trial.day)?);
+                devices = Some(simulated_day(campaign, &sim_clock, trial.slot.day)?);
             }
         }
         let Some(devices) = devices.as_mut() else {
@@ -528,23 +535,23 @@ pub fn collect(
                 reason: "no devices to run on".into(),
             });
         };
-        let attempt = states.get(&trial.id).map_or(0, |s| s.attempts) + 1;
+        let attempt = states.get(&trial.slot.id).map_or(0, |s| s.attempts) + 1;
         journal.append(
             clock.now(),
             Record::Started {
-                trial: trial.id.clone(),
+                trial: trial.slot.id.clone(),
                 attempt,
             },
         )?;
         report(SessionEvent::TrialStart {
-            trial: trial.id.clone(),
+            trial: trial.slot.id.clone(),
             index: n + 1,
             of: to_run.len(),
-            species: trial.species.clone(),
-            sample: trial.sample.clone(),
+            species: trial.slot.species.clone(),
+            sample: trial.slot.sample.clone(),
             attempt,
         });
-        let path = layout.recording(&trial.id);
+        let path = layout.recording(&trial.slot.id);
         let mut rec = Recorder::create(
             &path,
             clock.now(),
@@ -552,7 +559,7 @@ pub fn collect(
             &info,
             &attachments,
         )?;
-        let reference: Option<Reference> = references.get(&trial.day).cloned();
+        let reference: Option<Reference> = references.get(&trial.slot.day).cloned();
         let outcome = {
             let mut forward = |p: Progress| report(SessionEvent::Engine(p));
             let mut engine = Engine::new(campaign, devices, clock, stop, &mut forward)?;
@@ -564,12 +571,12 @@ pub fn collect(
             TrialOutcome::Completed { qc, reference } => {
                 let blake3 = file_hash(&finished)?;
                 if let Some(r) = &reference {
-                    references.insert(trial.day, r.clone());
+                    references.insert(trial.slot.day, r.clone());
                 }
                 journal.append(
                     now,
                     Record::Completed {
-                        trial: trial.id.clone(),
+                        trial: trial.slot.id.clone(),
                         file: layout.relative(&finished),
                         blake3,
                         qc,
@@ -577,47 +584,47 @@ pub fn collect(
                     },
                 )?;
                 report(SessionEvent::TrialEnd {
-                    trial: trial.id.clone(),
+                    trial: trial.slot.id.clone(),
                     state: "completed",
                     detail: layout.relative(&finished),
                 });
-                summary.completed.push(trial.id.clone());
+                summary.completed.push(trial.slot.id.clone());
             }
             TrialOutcome::Skipped { reason, .. } => {
-                let to = layout.skipped(&trial.id, attempt);
+                let to = layout.skipped(&trial.slot.id, attempt);
                 move_aside(&finished, &to)?;
                 journal.append(
                     now,
                     Record::Skipped {
-                        trial: trial.id.clone(),
+                        trial: trial.slot.id.clone(),
                         reason: reason.clone(),
                         file: layout.relative(&to),
                     },
                 )?;
                 report(SessionEvent::TrialEnd {
-                    trial: trial.id.clone(),
+                    trial: trial.slot.id.clone(),
                     state: "skipped",
                     detail: reason,
                 });
-                summary.skipped.push(trial.id.clone());
+                summary.skipped.push(trial.slot.id.clone());
             }
             TrialOutcome::Stopped {
                 reason,
                 sample_mounted,
             } => {
-                let to = layout.aborted(&trial.id, attempt, false);
+                let to = layout.aborted(&trial.slot.id, attempt, false);
                 move_aside(&finished, &to)?;
                 journal.append(
                     now,
                     Record::Stopped {
-                        trial: trial.id.clone(),
+                        trial: trial.slot.id.clone(),
                         reason: reason.clone(),
                         moved_to: layout.relative(&to),
                         sample_mounted,
                     },
                 )?;
                 report(SessionEvent::TrialEnd {
-                    trial: trial.id.clone(),
+                    trial: trial.slot.id.clone(),
                     state: "stopped",
                     detail: reason.clone(),
                 });
@@ -626,18 +633,18 @@ pub fn collect(
                 break;
             }
             TrialOutcome::Aborted { reason } => {
-                let to = layout.aborted(&trial.id, attempt, false);
+                let to = layout.aborted(&trial.slot.id, attempt, false);
                 move_aside(&finished, &to)?;
                 journal.append(
                     now,
                     Record::Aborted {
-                        trial: trial.id.clone(),
+                        trial: trial.slot.id.clone(),
                         reason: reason.clone(),
                         moved_to: layout.relative(&to),
                     },
                 )?;
                 report(SessionEvent::TrialEnd {
-                    trial: trial.id.clone(),
+                    trial: trial.slot.id.clone(),
                     state: "aborted",
                     detail: reason.clone(),
                 });
@@ -652,7 +659,7 @@ pub fn collect(
     summary.remaining = plan
         .trials
         .iter()
-        .filter(|t| !final_states.get(&t.id).is_some_and(|s| s.is_done()))
+        .filter(|t| !final_states.get(&t.slot.id).is_some_and(|s| s.is_done()))
         .count();
     if summary.ended == Ended::Finished && summary.remaining > 0 {
         summary.ended = Ended::DayDone;

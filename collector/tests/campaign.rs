@@ -164,8 +164,8 @@ fn the_sim_example_loads_and_plans() {
     let p = plan(&c).unwrap();
     assert_eq!(p.trials.len(), 6);
     for t in &p.trials {
-        assert_eq!(t.plan.waypoints.len(), 4, "{}", t.id);
-        assert_eq!(t.plan.legs.len(), 5, "{}", t.id);
+        assert_eq!(t.plan.waypoints.len(), 4, "{}", t.slot.id);
+        assert_eq!(t.plan.legs.len(), 5, "{}", t.slot.id);
         assert_eq!(t.dwell_s.len(), 4);
         assert!(t.dwell_s.iter().all(|d| (10.0..=20.0).contains(d)));
         let e = t.estimate;
@@ -175,9 +175,9 @@ fn the_sim_example_loads_and_plans() {
         assert!(
             (e.present_s + e.unload_s - moves - t.dwell_s.iter().sum::<f64>() - 30.0).abs() < 1e-9
         );
-        let prompt = c.operator.load_text(t);
+        let prompt = c.operator.load_text(&t.slot);
         assert!(
-            prompt.contains(&t.sample) && prompt.contains(&t.species_name),
+            prompt.contains(&t.slot.sample) && prompt.contains(&t.slot.species_name),
             "{prompt}"
         );
     }
@@ -223,7 +223,11 @@ fn the_rig_example_loads_and_plans() {
     assert_eq!(p.balance.by_day, vec![vec![2; 5]; 5]);
     assert_eq!(p.balance.by_slot, vec![vec![1; 10]; 5]);
     // Two plates each, used in turn.
-    let a = p.trials.iter().filter(|t| t.sample == "x510-a").count();
+    let a = p
+        .trials
+        .iter()
+        .filter(|t| t.slot.sample == "x510-a")
+        .count();
     assert_eq!(a, 5);
 }
 

@@ -103,7 +103,8 @@ fn every_phase_is_recorded_and_present_waits_for_the_gate_on_all_arrays() {
     assert_eq!(s.completed, ["d01-s01", "d01-s02"]);
 
     for t in &plan.trials {
-        let r = Recording::read(&out.join("recordings").join(format!("{}.mcap", t.id))).unwrap();
+        let r =
+            Recording::read(&out.join("recordings").join(format!("{}.mcap", t.slot.id))).unwrap();
         // Purge and baseline (repeated while the gate times out and the purge is extended),
         // then the presentation.
         let phases = phase_starts(&r);
@@ -163,7 +164,7 @@ fn every_phase_is_recorded_and_present_waits_for_the_gate_on_all_arrays() {
         }
         assert_eq!(
             r.trial.as_ref().map(|t| t.trial_id.as_str()),
-            Some(t.id.as_str())
+            Some(t.slot.id.as_str())
         );
         assert_eq!(r.attachments.len(), 3);
     }
@@ -462,7 +463,7 @@ fn a_dropped_link_is_recorded_with_the_gap_it_left() {
     assert_eq!(summary.completed.len(), 1, "{summary:?}");
     let file = out
         .join("recordings")
-        .join(format!("{}.mcap", plan.trials[0].id));
+        .join(format!("{}.mcap", plan.trials[0].slot.id));
     let rec = Recording::read(&file).unwrap();
     let kinds: Vec<(&str, String)> = rec
         .events
@@ -507,7 +508,7 @@ fn the_gap_policy_stops_a_trial_whose_link_stays_down_too_long() {
     );
     // The trial is left to run again on resume, its partial recording kept aside.
     let status = session::status(&out).unwrap();
-    assert_eq!(status.trials[0].id, plan.trials[0].id);
+    assert_eq!(status.trials[0].id, plan.trials[0].slot.id);
     assert_ne!(
         status.trials[0].state, "completed",
         "{:?}",

@@ -68,13 +68,13 @@ pub fn run(args: PlanArgs) -> Result<Outcome> {
             "  {:<4} {:<9} {:<14} {:<12} {:>5} {:>9} {:>8}",
             "slot", "trial", "species", "sample", "wpts", "present", "total"
         );
-        for t in plan.trials.iter().filter(|t| t.day == day.day) {
+        for t in plan.trials.iter().filter(|t| t.slot.day == day.day) {
             println!(
                 "  {:<4} {:<9} {:<14} {:<12} {:>5} {:>9} {:>8}",
-                t.slot,
-                t.id,
-                t.species,
-                t.sample,
+                t.slot.slot,
+                t.slot.id,
+                t.slot.species,
+                t.slot.sample,
                 t.plan.waypoints.len(),
                 duration(t.estimate.present_s),
                 duration(t.estimate.total_s)

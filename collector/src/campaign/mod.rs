@@ -2,12 +2,18 @@
 //! schedule, a trial template (waypoint generator, dwell range, move timing), purge and
 //! baseline-gate rules and the operator's prompts, plus the rig file it points to.
 //!
-//! - [`Campaign::load`] parses and validates the file and its rig; every problem is reported
-//!   at once, each naming its field path.
-//! - [`schedule`] orders species within and across days (Williams squares, rotating blocks or
-//!   seeded shuffles) so day drift and time of day cannot stand in for the label.
+//! - [`Campaign::load`] (`file`) parses and validates the file and its rig; every problem is
+//!   reported at once, each naming its field path. Each section's raw table, typed form and
+//!   checks live together: `species`, `schedule` (days, slots, pins), `trial` (generator,
+//!   dwells, move timing), `rules` (purge, baseline gate), `operator` (prompts); `checks` holds
+//!   what they share.
+//! - [`order`] orders species within and across days (Williams squares, rotating blocks or
+//!   seeded shuffles) so day drift and time of day cannot stand in for the label; `slots` gives
+//!   every slot its species and plate.
 //! - [`plan()`] expands the campaign into concrete, seeded trials and checks every waypoint and
 //!   every leg with the arm planner; the same file gives byte-identical plans.
+//!
+//! The modules depend one way: `checks`, `date`; the sections; `order`, `slots`; `file`; `plan`.
 //!
 //! This module runs nothing: the run engine executes a [`CampaignPlan`], and the CLI renders it.
 //!
@@ -16,19 +22,30 @@
 //! let campaign = Campaign::load("examples/campaign-sim.toml".as_ref())?;
 //! let planned = plan(&campaign)?;
 //! for t in &planned.trials {
-//!     println!("{} {} {}: {}", t.id, t.species, t.sample, campaign.operator.load_text(t));
+//!     let s = &t.slot;
+//!     println!("{} {} {}: {}", s.id, s.species, s.sample, campaign.operator.load_text(s));
 //! }
 //! # Ok::<(), scensory_collector::CollectorError>(())
 //! ```
 
-mod config;
+mod checks;
 mod date;
+mod file;
+mod operator;
+pub mod order;
 mod plan;
-pub mod schedule;
+mod rules;
+mod schedule;
+mod slots;
+mod species;
+mod trial;
 
-pub use config::{
-    Bounds, Campaign, GateRules, Generator, ListPoint, OnTimeout, OperatorSpec, Order,
-    PLACEHOLDERS, PurgeRules, SampleSpec, Schedule, SpeciesSpec, TrialOverride, TrialTemplate,
-};
 pub use date::{Date, TimeOfDay};
-pub use plan::{Balance, CampaignPlan, DayPlan, Estimate, PlannedTrial, TrialSlot, plan};
+pub use file::Campaign;
+pub use operator::{OperatorSpec, PLACEHOLDERS};
+pub use plan::{Balance, CampaignPlan, DayPlan, Estimate, PlannedTrial, plan};
+pub use rules::{Bounds, GateRules, OnTimeout, PurgeRules};
+pub use schedule::{Order, Schedule, TrialOverride};
+pub use slots::TrialSlot;
+pub use species::{SampleSpec, SpeciesSpec};
+pub use trial::{Generator, ListPoint, TrialTemplate};

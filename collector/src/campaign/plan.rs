@@ -1,6 +1,6 @@
 //! Expanding a campaign into concrete trials: the species and plate of every slot
-//! ([`Campaign::slots`]), then each trial's waypoints, routed legs, dwells and time estimate
-//! ([`plan()`]).
+//! ([`Campaign::slots`], [`super::slots`]), then each trial's waypoints, routed legs, dwells and
+//! time estimate ([`plan()`]).
 //!
 //! Every waypoint goes through the arm [`Planner`]: reachable with the dish level and within the
 //! joint limits, clear of the testbed, the arrays and the base, and every leg from park, between
@@ -8,9 +8,10 @@
 //! draws from its own seed), so they are planned on all cores and the result does not depend on
 //! how many there are. Nothing here runs a trial or reads a clock.
 
-use super::config::{Campaign, Generator, Schedule, SpeciesSpec, TrialOverride};
-use super::date::Date;
-use super::schedule::{choose, day_order};
+use super::file::Campaign;
+use super::order::choose;
+use super::slots::TrialSlot;
+use super::trial::Generator;
 use crate::{CollectorError, Problem, Result};
 use scensory_arm::{ArmError, Plan, Planner, Rig, Waypoint};
 use scensory_labeling::{ArrayPose, Coverage, Timestamp, Vec3};
@@ -21,31 +22,6 @@ use serde::{Serialize, Serializer};
 const DWELL_STREAM: u64 = 0x0064_7765_6c6c; // "dwell"
 /// Key of the grid-subset stream under a trial's seed.
 const GRID_STREAM: u64 = 0x6772_6964; // "grid"
-
-/// One slot of the schedule: who is presented when (no waypoints yet).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct TrialSlot {
-    /// Trial id, `dDD-sSS` (e.g. `d01-s02`).
-    pub id: String,
-    /// Position in campaign order, from 0.
-    pub index: usize,
-    /// Day, 1-based.
-    pub day: u32,
-    /// Slot in the day, 1-based.
-    pub slot: u32,
-    /// The day's date.
-    pub date: Date,
-    /// Species id.
-    pub species: String,
-    /// Species display name.
-    pub species_name: String,
-    /// Sample (plate) id.
-    pub sample: String,
-    /// Whole days from the sample's culture date to the trial's date, if it has one.
-    pub culture_age_days: Option<f64>,
-    /// The trial's seed (waypoints and dwells), derived from `trial.seed` and `index`.
-    pub seed: u64,
-}
 
 /// How long a trial is expected to take, phase by phase (s).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -64,29 +40,13 @@ pub struct Estimate {
     pub total_s: f64,
 }
 
-/// A trial with its waypoints.
+/// A trial with its waypoints: its slot, then what the planner made of it (in `plan.json`
+/// the slot's fields come first, at the trial's top level).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PlannedTrial {
-    /// Trial id, `dDD-sSS`.
-    pub id: String,
-    /// Position in campaign order, from 0.
-    pub index: usize,
-    /// Day, 1-based.
-    pub day: u32,
-    /// Slot in the day, 1-based.
-    pub slot: u32,
-    /// The day's date.
-    pub date: Date,
-    /// Species id.
-    pub species: String,
-    /// Species display name.
-    pub species_name: String,
-    /// Sample (plate) id.
-    pub sample: String,
-    /// Whole days from the sample's culture date to the trial's date, if it has one.
-    pub culture_age_days: Option<f64>,
-    /// The trial's seed.
-    pub seed: u64,
+    /// Who is presented when.
+    #[serde(flatten)]
+    pub slot: TrialSlot,
     /// Waypoints in visiting order and the routed legs; the last leg returns to park.
     pub plan: Plan,
     /// Dwell at each waypoint (s), in visiting order.
@@ -143,158 +103,6 @@ pub struct CampaignPlan {
 
 fn as_ns<S: Serializer>(t: &Timestamp, s: S) -> Result<S::Ok, S::Error> {
     s.serialize_u64(t.as_ns())
-}
-
-/// Assigns a species and a plate to every slot, in campaign order.
-///
-/// Unpinned slots take the species the schedule's order gives; each species' plates are used in
-/// turn (the least-used first, ties in the order listed), so pinned plates count too. Problems
-/// (a culture date after the first trial that uses the plate, or parts that do not fit, which a
-/// validated campaign never has) are returned all together.
-pub(crate) fn assign(
-    species: &[SpeciesSpec],
-    schedule: &Schedule,
-    overrides: &[TrialOverride],
-    start: Date,
-    order_seed: u64,
-    trial_seed: u64,
-) -> std::result::Result<Vec<TrialSlot>, Vec<Problem>> {
-    let mut problems = Vec::new();
-    let mut scheduled = Vec::with_capacity(schedule.species.len());
-    for (i, id) in schedule.species.iter().enumerate() {
-        match species.iter().position(|s| &s.id == id) {
-            Some(k) => scheduled.push(k),
-            None => problems.push(Problem::new(
-                format!("schedule.species[{i}]"),
-                format!("unknown species `{id}`"),
-            )),
-        }
-    }
-    if scheduled.is_empty() {
-        problems.push(Problem::new("schedule.species", "no species to schedule"));
-    }
-    let days = schedule.days as usize;
-    if schedule.start_times.len() != days {
-        problems.push(Problem::new(
-            "schedule.start_times",
-            format!("{} start times for {days} days", schedule.start_times.len()),
-        ));
-    }
-    if !problems.is_empty() {
-        return Err(problems);
-    }
-
-    let n = scheduled.len();
-    let per_day = schedule.trials_per_day as usize;
-    let mut used: Vec<Vec<usize>> = species.iter().map(|s| vec![0; s.samples.len()]).collect();
-    let mut flagged: Vec<Vec<bool>> = species
-        .iter()
-        .map(|s| vec![false; s.samples.len()])
-        .collect();
-    let mut out = Vec::with_capacity(days * per_day);
-    for d in 0..days {
-        let Some(date) = start.plus_days(d as i64) else {
-            problems.push(Problem::new(
-                "schedule.days",
-                format!("day {} would fall after 9999-12-31", d + 1),
-            ));
-            break;
-        };
-        let order = day_order(schedule.order, n, per_day, d, order_seed);
-        for s in 0..per_day {
-            let (day, slot) = ((d + 1) as u32, (s + 1) as u32);
-            let pinned = overrides
-                .iter()
-                .enumerate()
-                .find(|(_, o)| o.day == day && o.slot == slot);
-            let (sp, pinned_sample) = match pinned {
-                Some((i, o)) => {
-                    let Some(sp) = species.iter().position(|x| x.id == o.species) else {
-                        problems.push(Problem::new(
-                            format!("trials[{i}].species"),
-                            format!("unknown species `{}`", o.species),
-                        ));
-                        continue;
-                    };
-                    let sample = match &o.sample {
-                        None => None,
-                        Some(id) => {
-                            let k = species
-                                .get(sp)
-                                .and_then(|x| x.samples.iter().position(|p| &p.id == id));
-                            if k.is_none() {
-                                problems.push(Problem::new(
-                                    format!("trials[{i}].sample"),
-                                    format!("unknown sample `{id}` of species `{}`", o.species),
-                                ));
-                                continue;
-                            }
-                            k
-                        }
-                    };
-                    (sp, sample)
-                }
-                None => match order.get(s).and_then(|&k| scheduled.get(k)) {
-                    Some(&sp) => (sp, None),
-                    None => continue,
-                },
-            };
-            let (Some(spec), Some(counts)) = (species.get(sp), used.get_mut(sp)) else {
-                continue;
-            };
-            // Least used first; `min_by_key` keeps the first of equals, the order listed.
-            let least = counts
-                .iter()
-                .enumerate()
-                .min_by_key(|(_, c)| **c)
-                .map(|(k, _)| k);
-            let Some(k) = pinned_sample.or(least) else {
-                problems.push(Problem::new(
-                    format!("species[{sp}].samples"),
-                    "no sample to present",
-                ));
-                continue;
-            };
-            let Some(sample) = spec.samples.get(k) else {
-                continue;
-            };
-            if let Some(c) = counts.get_mut(k) {
-                *c += 1;
-            }
-            let index = out.len();
-            let id = format!("d{day:02}-s{slot:02}");
-            let age = sample.cultured.map(|c| date.days_since(&c));
-            if let (Some(age), Some(cultured)) = (age, sample.cultured) {
-                let flag = flagged.get_mut(sp).and_then(|f| f.get_mut(k));
-                if age < 0 && flag.as_ref().is_some_and(|f| !**f) {
-                    problems.push(Problem::new(
-                        format!("species[{sp}].samples[{k}].cultured"),
-                        format!("{cultured} is after the plate's first trial, {id} on {date}"),
-                    ));
-                    if let Some(f) = flag {
-                        *f = true;
-                    }
-                }
-            }
-            out.push(TrialSlot {
-                id,
-                index,
-                day,
-                slot,
-                date,
-                species: spec.id.clone(),
-                species_name: spec.name.clone(),
-                sample: sample.id.clone(),
-                culture_age_days: age.map(|a| a as f64),
-                seed: derive(trial_seed, &[index as u64]),
-            });
-        }
-    }
-    if problems.is_empty() {
-        Ok(out)
-    } else {
-        Err(problems)
-    }
 }
 
 /// What the generator needs per trial, prepared once.
@@ -511,16 +319,7 @@ fn finish(c: &Campaign, prepared: &Prepared, slot: TrialSlot, plan: Plan) -> Pla
     let load_s = c.operator.load_s;
     let unload_s = plan.leg_duration_s(n) + c.operator.unload_s;
     PlannedTrial {
-        id: slot.id,
-        index: slot.index,
-        day: slot.day,
-        slot: slot.slot,
-        date: slot.date,
-        species: slot.species,
-        species_name: slot.species_name,
-        sample: slot.sample,
-        culture_age_days: slot.culture_age_days,
-        seed: slot.seed,
+        slot,
         plan,
         dwell_s,
         estimate: Estimate {
@@ -562,11 +361,26 @@ pub fn plan(c: &Campaign) -> Result<CampaignPlan> {
         return Err(fail(problems));
     }
 
-    let days: Vec<DayPlan> = (1..=c.schedule.days)
+    let days = day_plans(c, &trials);
+    let balance = balance(c, &trials);
+    Ok(CampaignPlan {
+        campaign: c.name.clone(),
+        seed: c.seed,
+        generator: c.trial.generator.name().to_string(),
+        total_s: trials.iter().map(|t| t.estimate.total_s).sum(),
+        trials,
+        days,
+        balance,
+    })
+}
+
+/// Every day of the campaign: its date, its first trial's start and its trials' estimate.
+fn day_plans(c: &Campaign, trials: &[PlannedTrial]) -> Vec<DayPlan> {
+    (1..=c.schedule.days)
         .filter_map(|day| {
             let date = c.start_date.plus_days(i64::from(day) - 1)?;
             let start = c.schedule.start_time(day)?.on(&date);
-            let of_day = trials.iter().filter(|t| t.day == day);
+            let of_day = trials.iter().filter(|t| t.slot.day == day);
             Some(DayPlan {
                 day,
                 date: date.to_string(),
@@ -575,18 +389,22 @@ pub fn plan(c: &Campaign) -> Result<CampaignPlan> {
                 estimate_s: of_day.map(|t| t.estimate.total_s).sum(),
             })
         })
-        .collect();
+        .collect()
+}
 
+/// How often each species falls on each day and in each slot (the schedule's species first,
+/// then any only pinned by `[[trials]]`).
+fn balance(c: &Campaign, trials: &[PlannedTrial]) -> Balance {
     let mut species = c.schedule.species.clone();
-    for t in &trials {
-        if !species.contains(&t.species) {
-            species.push(t.species.clone());
+    for t in trials {
+        if !species.contains(&t.slot.species) {
+            species.push(t.slot.species.clone());
         }
     }
     let mut by_day = vec![vec![0; c.schedule.days as usize]; species.len()];
     let mut by_slot = vec![vec![0; c.schedule.trials_per_day as usize]; species.len()];
-    for t in &trials {
-        let Some(s) = species.iter().position(|x| *x == t.species) else {
+    for t in trials {
+        let Some(s) = species.iter().position(|x| *x == t.slot.species) else {
             continue;
         };
         let cell = |table: &mut Vec<Vec<usize>>, i: u32| {
@@ -597,21 +415,12 @@ pub fn plan(c: &Campaign) -> Result<CampaignPlan> {
                 *v += 1;
             }
         };
-        cell(&mut by_day, t.day);
-        cell(&mut by_slot, t.slot);
+        cell(&mut by_day, t.slot.day);
+        cell(&mut by_slot, t.slot.slot);
     }
-
-    Ok(CampaignPlan {
-        campaign: c.name.clone(),
-        seed: c.seed,
-        generator: c.trial.generator.name().to_string(),
-        total_s: trials.iter().map(|t| t.estimate.total_s).sum(),
-        trials,
-        days,
-        balance: Balance {
-            species,
-            by_day,
-            by_slot,
-        },
-    })
+    Balance {
+        species,
+        by_day,
+        by_slot,
+    }
 }

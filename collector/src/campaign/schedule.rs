@@ -1,267 +1,250 @@
-//! Which species goes in which slot of which day: Williams-square counterbalancing, rotating
-//! blocks, or a seeded shuffle, so that day drift and time of day cannot stand in for the label
-//! (DESIGN section 5). Pure functions over species indices; samples, dates and waypoints are the
-//! planner's business.
-//!
-//! Every order deals the same multiset to a day: `trials_per_day / S` of each of the `S`
-//! species, plus `trials_per_day % S` extra slots that go round the species in turn from day to
-//! day ([`extras`]), so at the end of every day each species' running total is within one of every
-//! other's.
+//! The campaign's days and slots (`[schedule]`) and the slots pinned by `[[trials]]`: the raw
+//! tables, the typed [`Schedule`] and [`TrialOverride`], and their checks. How species are
+//! ordered into the slots is [`super::order`]'s; who ends up in each slot, [`super::slots`]'s.
 
-use super::config::Order;
-use rand::{RngCore, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use super::checks::Checks;
+use super::date::TimeOfDay;
+use super::species::{SpeciesSpec, known_list};
+use serde::{Deserialize, Serialize};
 
-/// Key of the seed stream for `order = "random"` under the campaign seed.
-const ORDER_STREAM: u64 = 0x006f_7264_6572; // "order"
+/// Most days in a campaign (guards against typos that would plan for hours).
+const MAX_DAYS: u32 = 366;
 
-/// The rows of a Williams design over `n` treatments: each row is an order of `0..n`.
-///
-/// The first row is `0, 1, n-1, 2, n-2, ...` and row `r` adds `r` (mod `n`). Every treatment
-/// takes every position once over `n` rows (a Latin square). For even `n` every ordered pair
-/// `a -> b` of different treatments also follows each other exactly once (first-order carry-over
-/// balance). For odd `n` one square cannot do that, so the `n` rows are followed by the same rows
-/// reversed: every block of `n` rows is still a Latin square, and over all `2n` rows every ordered
-/// pair follows each other exactly twice.
-pub fn williams_square(n: usize) -> Vec<Vec<usize>> {
-    if n == 0 {
-        return Vec::new();
-    }
-    let first: Vec<usize> = (0..n)
-        .map(|j| {
-            // Position j takes 0, 1, n-1, 2, n-2, ...: the odd positions count up from the
-            // front, the even ones down from the back.
-            if j % 2 == 1 {
-                j.div_ceil(2)
-            } else {
-                (n - j / 2) % n
-            }
-        })
-        .collect();
-    let mut rows: Vec<Vec<usize>> = (0..n)
-        .map(|r| first.iter().map(|&v| (v + r) % n).collect())
-        .collect();
-    if n % 2 == 1 {
-        let reversed: Vec<Vec<usize>> = rows
-            .iter()
-            .map(|row| row.iter().rev().copied().collect())
-            .collect();
-        rows.extend(reversed);
-    }
-    rows
-}
+/// Most trials in a day.
+const MAX_TRIALS_PER_DAY: u32 = 96;
 
-/// The species that get day `day`'s (0-based) `trials_per_day % n` extra slots, in ascending
-/// order: the extras are dealt round the species in turn, continuing from the previous day, so
-/// after every day the totals differ by at most one.
-pub fn extras(n: usize, trials_per_day: usize, day: usize) -> Vec<usize> {
-    if n == 0 {
-        return Vec::new();
-    }
-    let r = trials_per_day % n;
-    let mut out: Vec<usize> = (0..r).map(|k| (day * r + k) % n).collect();
-    out.sort_unstable();
-    out
-}
+/// Default start time of every day.
+const START_TIME: &str = "09:00";
 
-/// The species index of each slot of day `day` (0-based) for `n` species.
-///
-/// - `Counterbalanced`: day `d` uses Williams row `d mod rows` and its slots cycle through it; the
-///   last, partial cycle keeps the row's order but holds only the day's [`extras`].
-/// - `Blocked`: contiguous blocks, one per species, in the species order rotated by `d`.
-/// - `Random`: the day's balanced multiset shuffled with a stream of `seed` keyed by the day.
-pub fn day_order(
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawSchedule {
+    pub(super) days: u32,
+    pub(super) trials_per_day: u32,
+    start_times: Option<Vec<String>>,
+    #[serde(default)]
     order: Order,
-    n: usize,
-    trials_per_day: usize,
-    day: usize,
-    seed: u64,
-) -> Vec<usize> {
-    if n == 0 {
-        return Vec::new();
+    species: Option<Vec<String>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawOverride {
+    day: u32,
+    slot: u32,
+    species: String,
+    sample: Option<String>,
+}
+
+/// How species are ordered within and across days ([`super::schedule`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Order {
+    /// Rows of a Williams square, one per day; balanced for position and carry-over.
+    #[default]
+    Counterbalanced,
+    /// Contiguous blocks per species, the block order rotating from day to day.
+    Blocked,
+    /// A seeded shuffle per day of the balanced multiset.
+    Random,
+}
+
+/// The days and slots of the campaign.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Schedule {
+    /// Number of days.
+    pub days: u32,
+    /// Trials in each day.
+    pub trials_per_day: u32,
+    /// The start time of each day (UTC), one per day.
+    pub start_times: Vec<TimeOfDay>,
+    /// Species order.
+    pub order: Order,
+    /// The scheduled species' ids, in the order the design uses them.
+    pub species: Vec<String>,
+}
+
+impl Schedule {
+    /// The start time of day `day` (1-based).
+    pub fn start_time(&self, day: u32) -> Option<TimeOfDay> {
+        let i = usize::try_from(day.checked_sub(1)?).ok()?;
+        self.start_times.get(i).copied()
     }
-    let full = trials_per_day / n;
-    let extra = extras(n, trials_per_day, day);
-    let count = |s: usize| full + usize::from(extra.contains(&s));
-    match order {
-        Order::Counterbalanced => {
-            let rows = williams_square(n);
-            let row = rows
-                .get(day % rows.len().max(1))
-                .cloned()
-                .unwrap_or_default();
-            let mut out = Vec::with_capacity(trials_per_day);
-            for _ in 0..full {
-                out.extend_from_slice(&row);
-            }
-            out.extend(row.iter().filter(|s| extra.contains(s)));
-            out
-        }
-        Order::Blocked => (0..n)
-            .map(|k| (k + day) % n)
-            .flat_map(|s| std::iter::repeat_n(s, count(s)))
-            .collect(),
-        Order::Random => {
-            let mut out: Vec<usize> = (0..n)
-                .flat_map(|s| std::iter::repeat_n(s, count(s)))
-                .collect();
-            let key = scensory_sim::random::derive(seed, &[ORDER_STREAM, day as u64]);
-            shuffle(&mut out, key);
-            out
-        }
+
+    /// Number of trials in the campaign.
+    pub fn trial_count(&self) -> usize {
+        self.days as usize * self.trials_per_day as usize
     }
 }
 
-/// Fisher-Yates with a ChaCha8 stream. The index draw is written here (multiply-shift on 64 bits)
-/// rather than taken from `rand`'s distributions, so the order cannot change with its version.
-fn shuffle<T>(items: &mut [T], seed: u64) {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    for i in (1..items.len()).rev() {
-        let bound = (i + 1) as u128;
-        let j = ((u128::from(rng.next_u64()) * bound) >> 64) as usize;
-        items.swap(i, j);
+/// A slot pinned to a species (and optionally a sample) by a `[[trials]]` entry.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrialOverride {
+    /// Day, 1-based.
+    pub day: u32,
+    /// Slot in the day, 1-based.
+    pub slot: u32,
+    /// Species id.
+    pub species: String,
+    /// Sample id; `None` takes the species' next plate in turn.
+    pub sample: Option<String>,
+}
+
+pub(super) fn check_schedule(
+    c: &mut Checks,
+    raw: &RawSchedule,
+    species: &[SpeciesSpec],
+) -> Schedule {
+    if !(1..=MAX_DAYS).contains(&raw.days) {
+        c.add(
+            "schedule.days",
+            format!("must be 1 to {MAX_DAYS}, got {}", raw.days),
+        );
+    }
+    if !(1..=MAX_TRIALS_PER_DAY).contains(&raw.trials_per_day) {
+        c.add(
+            "schedule.trials_per_day",
+            format!(
+                "must be 1 to {MAX_TRIALS_PER_DAY}, got {}",
+                raw.trials_per_day
+            ),
+        );
+    }
+    let written: Vec<String> = raw
+        .start_times
+        .clone()
+        .unwrap_or_else(|| vec![START_TIME.to_string()]);
+    let mut times = Vec::with_capacity(written.len());
+    for (i, t) in written.iter().enumerate() {
+        match TimeOfDay::parse(t) {
+            Some(v) => times.push(v),
+            None => c.add(
+                format!("schedule.start_times[{i}]"),
+                format!("`{t}` is not a time of day: use HH:MM (UTC, 00:00 to 23:59)"),
+            ),
+        }
+    }
+    let days = raw.days as usize;
+    let start_times = match written.len() {
+        1 => times.first().map_or_else(Vec::new, |t| vec![*t; days]),
+        n if n == days => times,
+        n => {
+            c.add(
+                "schedule.start_times",
+                format!(
+                    "give one start time for every day or one per day: {n} given for {days} days"
+                ),
+            );
+            Vec::new()
+        }
+    };
+
+    let ids: Vec<String> = match &raw.species {
+        None => species.iter().map(|s| s.id.clone()).collect(),
+        Some(list) => {
+            if list.is_empty() {
+                c.add(
+                    "schedule.species",
+                    "must name at least one species (or leave it out to use all)",
+                );
+            }
+            for (i, id) in list.iter().enumerate() {
+                let f = format!("schedule.species[{i}]");
+                if !species.iter().any(|s| &s.id == id) {
+                    c.add(
+                        &f,
+                        format!("unknown species `{id}` (known: {})", known_list(species)),
+                    );
+                }
+                if let Some(j) = list.get(..i).and_then(|l| l.iter().position(|o| o == id)) {
+                    c.add(
+                        &f,
+                        format!("`{id}` is already listed at schedule.species[{j}]"),
+                    );
+                }
+            }
+            list.clone()
+        }
+    };
+    Schedule {
+        days: raw.days,
+        trials_per_day: raw.trials_per_day,
+        start_times,
+        order: raw.order,
+        species: ids,
     }
 }
 
-/// A seeded choice of `k` of `0..n` (a partial Fisher-Yates), in the order drawn.
-pub(crate) fn choose(n: usize, k: usize, seed: u64) -> Vec<usize> {
-    let mut idx: Vec<usize> = (0..n).collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let k = k.min(n);
-    for i in 0..k {
-        let bound = (n - i) as u128;
-        let j = i + ((u128::from(rng.next_u64()) * bound) >> 64) as usize;
-        idx.swap(i, j);
-    }
-    idx.truncate(k);
-    idx
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn counts(days: &[Vec<usize>], n: usize) -> Vec<usize> {
-        let mut c = vec![0; n];
-        for d in days {
-            for &s in d {
-                c[s] += 1;
-            }
+pub(super) fn check_overrides(
+    c: &mut Checks,
+    raw: &[RawOverride],
+    schedule: &RawSchedule,
+    species: &[SpeciesSpec],
+) -> Vec<TrialOverride> {
+    let mut out = Vec::with_capacity(raw.len());
+    for (i, o) in raw.iter().enumerate() {
+        let f = format!("trials[{i}]");
+        if !(1..=schedule.days).contains(&o.day) {
+            c.add(
+                format!("{f}.day"),
+                format!(
+                    "day {} is outside the schedule's days 1 to {}",
+                    o.day, schedule.days
+                ),
+            );
         }
-        c
-    }
-
-    #[test]
-    fn williams_rows_for_four_by_hand() {
-        assert_eq!(
-            williams_square(4),
-            vec![
-                vec![0, 1, 3, 2],
-                vec![1, 2, 0, 3],
-                vec![2, 3, 1, 0],
-                vec![3, 0, 2, 1],
-            ]
-        );
-    }
-
-    #[test]
-    fn williams_squares_are_balanced() {
-        for n in 1..=9 {
-            let rows = williams_square(n);
-            let blocks = if n % 2 == 0 { 1 } else { 2 };
-            assert_eq!(rows.len(), n * blocks);
-            // Latin in every block of n rows.
-            for block in rows.chunks(n) {
-                for pos in 0..n {
-                    let mut seen: Vec<usize> = block.iter().map(|r| r[pos]).collect();
-                    seen.sort_unstable();
-                    assert_eq!(seen, (0..n).collect::<Vec<_>>(), "n={n} pos={pos}");
-                }
-            }
-            // Every ordered pair follows once (even n) or twice (odd n).
-            let mut pairs = vec![0; n * n];
-            for r in &rows {
-                for w in r.windows(2) {
-                    pairs[w[0] * n + w[1]] += 1;
-                }
-            }
-            for a in 0..n {
-                for b in 0..n {
-                    let want = if a == b { 0 } else { blocks };
-                    assert_eq!(pairs[a * n + b], want, "n={n} {a}->{b}");
+        if !(1..=schedule.trials_per_day).contains(&o.slot) {
+            c.add(
+                format!("{f}.slot"),
+                format!(
+                    "slot {} is outside the schedule's slots 1 to {}",
+                    o.slot, schedule.trials_per_day
+                ),
+            );
+        }
+        if let Some(j) = raw
+            .get(..i)
+            .and_then(|r| r.iter().position(|p| p.day == o.day && p.slot == o.slot))
+        {
+            c.add(
+                &f,
+                format!(
+                    "day {} slot {} is already pinned by trials[{j}]",
+                    o.day, o.slot
+                ),
+            );
+        }
+        match species.iter().find(|s| s.id == o.species) {
+            None => c.add(
+                format!("{f}.species"),
+                format!(
+                    "unknown species `{}` (known: {})",
+                    o.species,
+                    known_list(species)
+                ),
+            ),
+            Some(s) => {
+                if let Some(sample) = &o.sample
+                    && !s.samples.iter().any(|p| &p.id == sample)
+                {
+                    let own: Vec<&str> = s.samples.iter().map(|p| p.id.as_str()).collect();
+                    c.add(
+                        format!("{f}.sample"),
+                        format!(
+                            "unknown sample `{sample}` of species `{}` (its samples: {})",
+                            s.id,
+                            own.join(", ")
+                        ),
+                    );
                 }
             }
         }
+        out.push(TrialOverride {
+            day: o.day,
+            slot: o.slot,
+            species: o.species.clone(),
+            sample: o.sample.clone(),
+        });
     }
-
-    #[test]
-    fn extras_rotate_and_totals_stay_within_one() {
-        for order in [Order::Counterbalanced, Order::Blocked, Order::Random] {
-            for n in 1..=6 {
-                for t in 1..=8 {
-                    let mut days = Vec::new();
-                    for d in 0..10 {
-                        let day = day_order(order, n, t, d, 3);
-                        assert_eq!(day.len(), t);
-                        days.push(day);
-                        let c = counts(&days, n);
-                        let (Some(lo), Some(hi)) = (c.iter().min(), c.iter().max()) else {
-                            panic!("no species")
-                        };
-                        assert!(hi - lo <= 1, "{order:?} n={n} t={t} after day {d}: {c:?}");
-                    }
-                }
-            }
-        }
-        assert_eq!(extras(4, 6, 0), vec![0, 1]);
-        assert_eq!(extras(4, 6, 1), vec![2, 3]);
-        assert_eq!(extras(5, 3, 1), vec![0, 3, 4]);
-    }
-
-    #[test]
-    fn blocked_days_are_contiguous_and_rotate() {
-        assert_eq!(
-            day_order(Order::Blocked, 3, 6, 0, 0),
-            vec![0, 0, 1, 1, 2, 2]
-        );
-        assert_eq!(
-            day_order(Order::Blocked, 3, 6, 1, 0),
-            vec![1, 1, 2, 2, 0, 0]
-        );
-        assert_eq!(day_order(Order::Blocked, 3, 4, 1, 0), vec![1, 1, 2, 0]);
-    }
-
-    #[test]
-    fn random_days_are_seeded_shuffles_of_the_balanced_multiset() {
-        let a = day_order(Order::Random, 4, 8, 2, 11);
-        assert_eq!(a, day_order(Order::Random, 4, 8, 2, 11));
-        let mut sorted = a.clone();
-        sorted.sort_unstable();
-        assert_eq!(sorted, vec![0, 0, 1, 1, 2, 2, 3, 3]);
-        // Other days and seeds give other orders (these two happen to differ).
-        assert_ne!(a, day_order(Order::Random, 4, 8, 3, 11));
-        assert_ne!(a, day_order(Order::Random, 4, 8, 2, 12));
-    }
-
-    #[test]
-    fn counterbalanced_partial_cycle_keeps_the_row_order() {
-        // Row 1 of the 4-square is 1 2 0 3; day 1's extras are {2, 3}.
-        assert_eq!(
-            day_order(Order::Counterbalanced, 4, 6, 1, 0),
-            vec![1, 2, 0, 3, 2, 3]
-        );
-    }
-
-    #[test]
-    fn choose_is_a_seeded_subset() {
-        let c = choose(10, 4, 5);
-        assert_eq!(c, choose(10, 4, 5));
-        assert_eq!(c.len(), 4);
-        let mut s = c.clone();
-        s.sort_unstable();
-        s.dedup();
-        assert_eq!(s.len(), 4);
-        assert!(c.iter().all(|&i| i < 10));
-        assert_eq!(choose(3, 5, 1).len(), 3);
-    }
+    out
 }

@@ -232,7 +232,7 @@ impl<'a> Engine<'a> {
         let now = self.clock.now();
         let mut run = TrialRun {
             rec,
-            id: trial.id.clone(),
+            id: trial.slot.id.clone(),
             qc: Qc::new(&self.ids),
             gate: None,
             next_tick: now.plus_ns(TICK_NS),
@@ -398,15 +398,15 @@ impl<'a> Engine<'a> {
         self.begin(
             run,
             Phase::Load,
-            serde_json::json!({ "sample": trial.sample }),
+            serde_json::json!({ "sample": trial.slot.sample }),
         )?;
-        let prompt = self.campaign.operator.load_text(trial);
+        let prompt = self.campaign.operator.load_text(&trial.slot);
         self.ask(run, "load", &prompt)?;
         self.devices.operator.load(&LoadRequest {
-            trial_id: trial.id.clone(),
-            species: trial.species.clone(),
-            sample_id: trial.sample.clone(),
-            culture_age_days: trial.culture_age_days,
+            trial_id: trial.slot.id.clone(),
+            species: trial.slot.species.clone(),
+            sample_id: trial.slot.sample.clone(),
+            culture_age_days: trial.slot.culture_age_days,
         })?;
         run.mounted = true;
         self.end(run)?;
@@ -445,7 +445,7 @@ impl<'a> Engine<'a> {
         self.begin(run, Phase::Unload, serde_json::json!({}))?;
         let back = trial.plan.legs.get(of).map(Vec::as_slice).unwrap_or(&[]);
         self.move_along(run, back)?;
-        let prompt = self.campaign.operator.unload_text(trial);
+        let prompt = self.campaign.operator.unload_text(&trial.slot);
         self.ask(run, "unload", &prompt)?;
         self.devices.operator.unload()?;
         run.mounted = false;
