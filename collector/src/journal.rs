@@ -105,9 +105,82 @@ pub enum Record {
     },
     /// A collect session ended.
     Closed {
-        /// `finished`, `day_done`, `stopped` or `aborted`.
-        reason: String,
+        /// How.
+        reason: Ended,
     },
+}
+
+/// How a collect session ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Ended {
+    /// Every trial of the campaign is done.
+    Finished,
+    /// The requested day is done; other days remain.
+    DayDone,
+    /// Stopped by the user or a device fault; `--resume` continues.
+    Stopped,
+    /// The baseline policy aborted the campaign.
+    Aborted,
+}
+
+impl Ended {
+    /// The word in the journal and in `collect --json`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Ended::Finished => "finished",
+            Ended::DayDone => "day_done",
+            Ended::Stopped => "stopped",
+            Ended::Aborted => "aborted",
+        }
+    }
+}
+
+/// Where a trial stands: `planned` until the journal says otherwise, then the state of its
+/// latest record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Standing {
+    /// Never started.
+    Planned,
+    /// Started and never ended (the process died, or it runs now).
+    Running,
+    /// Every phase ran; its recording is final.
+    Completed,
+    /// The baseline policy skipped it.
+    Skipped,
+    /// Found running at a resume: the process had died during it.
+    Interrupted,
+    /// Stopped by the user or a device fault; it runs again.
+    Stopped,
+    /// The baseline policy aborted the campaign at it.
+    Aborted,
+}
+
+impl Standing {
+    /// The word shown in `campaign status` and its JSON.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Standing::Planned => "planned",
+            Standing::Running => "running",
+            Standing::Completed => "completed",
+            Standing::Skipped => "skipped",
+            Standing::Interrupted => "interrupted",
+            Standing::Stopped => "stopped",
+            Standing::Aborted => "aborted",
+        }
+    }
+
+    /// Whether the trial needs no more running.
+    pub fn is_done(self) -> bool {
+        matches!(self, Standing::Completed | Standing::Skipped)
+    }
+}
+
+impl std::fmt::Display for Standing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.as_str())
+    }
 }
 
 impl Record {
@@ -249,9 +322,8 @@ pub(crate) fn sync_dir(path: &Path) {
 pub struct TrialState {
     /// Attempts started.
     pub attempts: u32,
-    /// `completed`, `skipped`, `running` (started, never ended: the process died),
-    /// `interrupted`, `stopped` or `aborted`.
-    pub state: &'static str,
+    /// Its latest state (never [`Standing::Planned`]: it has a record).
+    pub state: Standing,
     /// The recording (completed or skipped trials).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub file: Option<String>,
@@ -269,7 +341,7 @@ pub struct TrialState {
 impl TrialState {
     /// Whether the trial needs no more running.
     pub fn is_done(&self) -> bool {
-        matches!(self.state, "completed" | "skipped")
+        self.state.is_done()
     }
 }
 
@@ -280,7 +352,7 @@ pub fn trial_states(entries: &[Entry]) -> BTreeMap<String, TrialState> {
         let Some(id) = e.record.trial() else { continue };
         let s = out.entry(id.to_string()).or_insert(TrialState {
             attempts: 0,
-            state: "running",
+            state: Standing::Running,
             file: None,
             blake3: None,
             qc: None,
@@ -289,29 +361,29 @@ pub fn trial_states(entries: &[Entry]) -> BTreeMap<String, TrialState> {
         match &e.record {
             Record::Started { attempt, .. } => {
                 s.attempts = s.attempts.max(*attempt);
-                s.state = "running";
+                s.state = Standing::Running;
                 s.reason = None;
             }
             Record::Completed {
                 file, blake3, qc, ..
             } => {
-                s.state = "completed";
+                s.state = Standing::Completed;
                 s.file = Some(file.clone());
                 s.blake3 = Some(blake3.clone());
                 s.qc = Some(qc.clone());
             }
             Record::Skipped { reason, file, .. } => {
-                s.state = "skipped";
+                s.state = Standing::Skipped;
                 s.file = Some(file.clone());
                 s.reason = Some(reason.clone());
             }
-            Record::Interrupted { .. } => s.state = "interrupted",
+            Record::Interrupted { .. } => s.state = Standing::Interrupted,
             Record::Stopped { reason, .. } => {
-                s.state = "stopped";
+                s.state = Standing::Stopped;
                 s.reason = Some(reason.clone());
             }
             Record::Aborted { reason, .. } => {
-                s.state = "aborted";
+                s.state = Standing::Aborted;
                 s.reason = Some(reason.clone());
             }
             Record::Opened { .. } | Record::Closed { .. } => {}
@@ -364,7 +436,7 @@ mod tests {
         j.append(
             Timestamp::from_ns(9),
             Record::Closed {
-                reason: "stopped".into(),
+                reason: Ended::Stopped,
             },
         )?;
         drop(j);
@@ -392,7 +464,7 @@ mod tests {
         assert_eq!(entries.len(), 3);
         assert_eq!(entries[2].seq, 2);
         let states = trial_states(&entries);
-        assert_eq!(states["d01-s01"].state, "running");
+        assert_eq!(states["d01-s01"].state, Standing::Running);
         assert!(!states["d01-s02"].is_done());
         Ok(())
     }
@@ -458,7 +530,7 @@ mod tests {
             ),
         ];
         let s = trial_states(&entries);
-        assert_eq!((s["a"].state, s["a"].attempts), ("completed", 2));
+        assert_eq!((s["a"].state, s["a"].attempts), (Standing::Completed, 2));
         assert!(s["a"].is_done());
     }
 }

@@ -5,8 +5,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use scensory_collector::campaign::{self, Campaign, CampaignPlan};
-use scensory_collector::engine::{Phase, Progress};
-use scensory_collector::journal::{self, Record};
+use scensory_collector::engine::{EngineEvent, Phase};
+use scensory_collector::journal::{self, Record, Standing};
 use scensory_collector::session::{self, Backend, Ended, Options, SessionEvent, Summary};
 use scensory_dataset::recording::Recording;
 use std::path::{Path, PathBuf};
@@ -173,7 +173,7 @@ fn every_phase_is_recorded_and_present_waits_for_the_gate_on_all_arrays() {
     assert!(
         states
             .values()
-            .all(|s| s.state == "completed" && s.attempts == 1)
+            .all(|s| s.state == Standing::Completed && s.attempts == 1)
     );
     let st = session::status(&out).unwrap();
     assert_eq!((st.completed, st.remaining, st.resume_at), (2, 0, None));
@@ -292,7 +292,7 @@ fn a_stop_parks_the_arm_and_a_resume_runs_the_trial_again() {
     let stop = AtomicBool::new(false);
     // Stop as the arm reaches the second trial's first waypoint.
     let s = run(&c, &plan, &out, Options::default(), &stop, |e| {
-        if let SessionEvent::Engine(Progress::Waypoint {
+        if let SessionEvent::Engine(EngineEvent::Waypoint {
             trial, index: 0, ..
         }) = e
             && trial == "d01-s02"
@@ -338,7 +338,7 @@ fn a_stop_parks_the_arm_and_a_resume_runs_the_trial_again() {
         },
         &stop,
         |e| {
-            if let SessionEvent::Engine(Progress::Phase { trial, phase }) = e {
+            if let SessionEvent::Engine(EngineEvent::Phase { trial, phase }) = e {
                 phases.push((trial.clone(), *phase));
             }
         },
@@ -359,7 +359,7 @@ fn a_stop_parks_the_arm_and_a_resume_runs_the_trial_again() {
     let states = journal::trial_states(&entries);
     assert_eq!(states["d01-s02"].attempts, 2);
     // The journal's hash is the file's.
-    let hash = session::file_hash(&out.join("recordings/d01-s02.mcap")).unwrap();
+    let hash = session::layout::file_hash(&out.join("recordings/d01-s02.mcap")).unwrap();
     assert_eq!(states["d01-s02"].blake3.as_deref(), Some(hash.as_str()));
 }
 
@@ -510,7 +510,8 @@ fn the_gap_policy_stops_a_trial_whose_link_stays_down_too_long() {
     let status = session::status(&out).unwrap();
     assert_eq!(status.trials[0].id, plan.trials[0].slot.id);
     assert_ne!(
-        status.trials[0].state, "completed",
+        status.trials[0].state,
+        Standing::Completed,
         "{:?}",
         status.trials[0]
     );

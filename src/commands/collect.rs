@@ -8,7 +8,7 @@ use crate::output::json;
 use anyhow::{Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use scensory_collector::campaign::{Campaign, CampaignPlan};
-use scensory_collector::engine::Progress;
+use scensory_collector::engine::EngineEvent;
 use scensory_collector::session::{self, Backend, Ended, Options, SessionEvent, Summary};
 use scensory_rig::clock::SystemClock;
 use scensory_rig::{Hardware, PromptedOperator};
@@ -116,16 +116,16 @@ impl View {
         }
     }
 
-    fn on_engine(&mut self, p: Progress) {
+    fn on_engine(&mut self, p: EngineEvent) {
         match p {
-            Progress::Phase { phase, .. } => {
+            EngineEvent::Phase { phase, .. } => {
                 self.trial
                     .set_message(format!("{}  {}", self.current, phase.as_str()));
                 if phase.as_str() != "baseline" {
                     self.gate.set_message("");
                 }
             }
-            Progress::Tick { phase, phase_s, .. } => {
+            EngineEvent::Tick { phase, phase_s, .. } => {
                 self.trial.set_message(format!(
                     "{}  {} {}",
                     self.current,
@@ -134,7 +134,7 @@ impl View {
                 ));
                 self.trial.tick();
             }
-            Progress::Gate { status, .. } => {
+            EngineEvent::Gate { status, .. } => {
                 let arrays: Vec<String> = status
                     .arrays
                     .iter()
@@ -154,14 +154,14 @@ impl View {
                     status.held_s
                 ));
             }
-            Progress::Waypoint { index, of, .. } => {
+            EngineEvent::Waypoint { index, of, .. } => {
                 self.trial.set_message(format!(
                     "{}  present: waypoint {}/{of}",
                     self.current,
                     index + 1
                 ));
             }
-            Progress::Operator { trial, prompt } => {
+            EngineEvent::Operator { trial, prompt } => {
                 if self.attended {
                     self.multi.suspend(|| {
                         eprintln!("{trial}: {prompt}\n  press Enter when done");
@@ -170,7 +170,7 @@ impl View {
                     });
                 }
             }
-            Progress::Warning { trial, message } => {
+            EngineEvent::Warning { trial, message } => {
                 self.line(&format!("{trial}: warning: {message}"));
             }
         }

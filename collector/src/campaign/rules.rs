@@ -66,7 +66,7 @@ impl OnTimeout {
 
 impl std::fmt::Display for OnTimeout {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
+        f.pad(self.as_str())
     }
 }
 

@@ -32,7 +32,7 @@ const ARRIVAL_TOLERANCE_RAD: f64 = 0.02;
 /// What the engine reports while it runs.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Progress {
+pub enum EngineEvent {
     /// A phase began.
     Phase {
         /// Trial id.
@@ -170,7 +170,7 @@ pub struct Engine<'a> {
     campaign: &'a Campaign,
     ids: Vec<u8>,
     stop: &'a AtomicBool,
-    report: &'a mut dyn FnMut(Progress),
+    report: &'a mut dyn FnMut(EngineEvent),
 }
 
 impl std::fmt::Debug for Engine<'_> {
@@ -200,7 +200,7 @@ impl<'a> Engine<'a> {
         devices: &'a mut Devices,
         clock: &'a dyn Clock,
         stop: &'a AtomicBool,
-        report: &'a mut dyn FnMut(Progress),
+        report: &'a mut dyn FnMut(EngineEvent),
     ) -> Result<Self> {
         let planner = Planner::new(&campaign.rig)?;
         let ids = devices.arrays.iter().map(|a| a.array_id()).collect();
@@ -376,7 +376,7 @@ impl<'a> Engine<'a> {
                 serde_json::json!({ "reason": "baseline_timeout", "action": action, "arrays": worst }),
             )?;
             self.end(run)?;
-            (self.report)(Progress::Warning {
+            (self.report)(EngineEvent::Warning {
                 trial: run.id.clone(),
                 message: reason.clone(),
             });
@@ -427,7 +427,7 @@ impl<'a> Engine<'a> {
                 Some(i),
                 serde_json::json!({ "p_in_bed_m": wp.p_in_bed_m, "dwell_s": dwell }),
             )?;
-            (self.report)(Progress::Waypoint {
+            (self.report)(EngineEvent::Waypoint {
                 trial: run.id.clone(),
                 index: i,
                 of,
@@ -523,14 +523,14 @@ impl<'a> Engine<'a> {
         if let Some(g) = run.gate.as_mut()
             && let Some(status) = g.evaluate(now)
         {
-            (self.report)(Progress::Gate {
+            (self.report)(EngineEvent::Gate {
                 trial: run.id.clone(),
                 status: status.clone(),
             });
         }
         if now >= run.next_report {
             run.next_report = run.next_report.plus_ns(Timestamp::SECOND_NS);
-            (self.report)(Progress::Tick {
+            (self.report)(EngineEvent::Tick {
                 trial: run.id.clone(),
                 phase: run.phase,
                 phase_s: now.seconds_since(run.phase_start),
@@ -613,7 +613,7 @@ impl<'a> Engine<'a> {
         run.phase = phase;
         run.phase_start = self.clock.now();
         self.record(run, EventKind::PhaseStart, None, detail)?;
-        (self.report)(Progress::Phase {
+        (self.report)(EngineEvent::Phase {
             trial: run.id.clone(),
             phase,
         });
@@ -660,7 +660,7 @@ impl<'a> Engine<'a> {
             None,
             serde_json::json!({ "action": action, "prompt": prompt }),
         )?;
-        (self.report)(Progress::Operator {
+        (self.report)(EngineEvent::Operator {
             trial: run.id.clone(),
             prompt: prompt.to_string(),
         });
@@ -705,7 +705,7 @@ impl<'a> Engine<'a> {
             run.rec.fan(self.clock.now(), fan_on)?;
         }
         for p in &problems {
-            (self.report)(Progress::Warning {
+            (self.report)(EngineEvent::Warning {
                 trial: run.id.clone(),
                 message: p.clone(),
             });
