@@ -144,6 +144,24 @@ impl From<scensory_dataset::DatasetError> for Halt {
 
 type Step<T = ()> = std::result::Result<T, Halt>;
 
+/// Time a trial has spent getting back to baseline.
+struct Spent {
+    /// The start of its first purge (the end of the previous exposure).
+    since: Timestamp,
+    /// Purging, extensions included (s).
+    purge_s: f64,
+    /// Waiting at the gate (s).
+    baseline_s: f64,
+}
+
+/// What a baseline timeout leads to.
+enum AfterTimeout {
+    /// Purge again for this long (s), then gate again.
+    Purge(f64),
+    /// The trial ends here.
+    End(TrialOutcome),
+}
+
 /// One running trial's state.
 struct TrialRun<'r> {
     rec: &'r mut Recorder,
@@ -290,133 +308,202 @@ impl<'a> Engine<'a> {
         })
     }
 
+    /// The trial's phases in order; a baseline gate that never passes ends it early, skipped or
+    /// aborted by the campaign's policy.
     fn phases(
         &mut self,
         run: &mut TrialRun<'_>,
         trial: &PlannedTrial,
         reference: Option<&Reference>,
     ) -> Step<TrialOutcome> {
-        let rules = self.campaign.baseline.clone();
-        let purge = self.campaign.purge.clone();
-        let trial_start = self.clock.now();
-        let mut purged_s = 0.0;
-        let mut baseline_s = 0.0;
-        let mut purge_s = purge.min_s;
-        let new_reference = loop {
-            self.begin(run, Phase::Purge, serde_json::json!({ "seconds": purge_s }))?;
-            self.set_fan(run, true)?;
-            self.wait_s(run, purge_s)?;
-            purged_s += purge_s;
-            self.end(run)?;
-
-            self.set_fan(run, false)?;
-            self.begin(run, Phase::Baseline, serde_json::json!({}))?;
-            let b_start = self.clock.now();
-            run.gate = Some(Gate::new(rules.clone(), &self.ids, reference.cloned()));
-            let passed = self.await_gate(run, rules.timeout_s)?;
-            baseline_s += self.clock.now().seconds_since(b_start);
-            let gate = run.gate.take();
-            if passed {
-                let recovery_s = self.clock.now().seconds_since(trial_start);
-                run.qc.recovery_s = Some(recovery_s);
-                run.qc.baseline_s = Some(baseline_s);
-                let means = gate.map(|g| g.means());
-                let set = reference.is_none();
-                self.record(
-                    run,
-                    EventKind::BaselineReached,
-                    None,
-                    serde_json::json!({
-                        "recovery_s": recovery_s,
-                        "baseline_s": baseline_s,
-                        "purge_s": purged_s,
-                        "sets_day_reference": set,
-                        "means": means.as_ref().map(|m| &m.means),
-                    }),
-                )?;
-                self.end(run)?;
-                break if set { means } else { None };
-            }
-            let worst = gate
-                .map(|g| {
-                    g.status()
-                        .arrays
-                        .iter()
-                        .filter(|a| !a.pass)
-                        .map(|a| {
-                            format!("array {} {} x{:.1}", a.id, a.worst_channel, a.worst_ratio)
-                        })
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                })
-                .unwrap_or_default();
-            let extend = rules.on_timeout == OnTimeout::ExtendPurge
-                && purged_s + purge.extend_s <= purge.max_s;
-            let action = match (rules.on_timeout, extend) {
-                (OnTimeout::ExtendPurge, true) => OnTimeout::ExtendPurge,
-                (OnTimeout::Abort, _) => OnTimeout::Abort,
-                _ => OnTimeout::Skip,
-            };
-            let why = if worst.is_empty() {
-                format!(
-                    "every array within bounds, but not yet for {:.0} s",
-                    rules.hold_s
-                )
-            } else {
-                worst.clone()
-            };
-            let reason = format!(
-                "baseline not reached in {:.0} s ({why}); {action}",
-                rules.timeout_s
-            );
-            self.record(
-                run,
-                EventKind::Fault,
-                None,
-                serde_json::json!({ "reason": "baseline_timeout", "action": action, "arrays": worst }),
-            )?;
-            self.end(run)?;
-            (self.report)(EngineEvent::Warning {
-                trial: run.id.clone(),
-                message: reason.clone(),
-            });
-            match action {
-                OnTimeout::ExtendPurge => purge_s = purge.extend_s,
-                OnTimeout::Abort => {
-                    self.set_fan(run, purge.fan_after_abort)?;
-                    return Ok(TrialOutcome::Aborted { reason });
-                }
-                OnTimeout::Skip => {
-                    return Ok(TrialOutcome::Skipped {
-                        reason,
-                        qc: Qc::default(),
-                    });
-                }
-            }
+        let new_reference = match self.purge_until_baseline(run, reference)? {
+            Ok(new_reference) => new_reference,
+            Err(gave_up) => return Ok(gave_up),
         };
+        self.load(run, trial)?;
+        self.present(run, trial)?;
+        self.unload(run, trial)?;
+        Ok(TrialOutcome::Completed {
+            qc: Qc::default(),
+            reference: new_reference,
+        })
+    }
 
+    /// `purge` then `baseline`, again with a purge extension while the policy allows, until
+    /// the gate passes: the day's clean-air reference if this gate set it (`Ok`), or the
+    /// outcome of a gate that never passed (`Err`: skipped or aborted).
+    fn purge_until_baseline(
+        &mut self,
+        run: &mut TrialRun<'_>,
+        reference: Option<&Reference>,
+    ) -> Step<Result<Option<Reference>, TrialOutcome>> {
+        let mut spent = Spent {
+            since: self.clock.now(),
+            purge_s: 0.0,
+            baseline_s: 0.0,
+        };
+        let mut purge_s = self.campaign.purge.min_s;
+        loop {
+            self.purge(run, purge_s)?;
+            spent.purge_s += purge_s;
+            let (passed, gate) = self.baseline(run, reference, &mut spent)?;
+            if passed {
+                return self
+                    .baseline_reached(run, gate, reference.is_none(), &spent)
+                    .map(Ok);
+            }
+            match self.gate_timed_out(run, gate, spent.purge_s)? {
+                AfterTimeout::Purge(s) => purge_s = s,
+                AfterTimeout::End(outcome) => return Ok(Err(outcome)),
+            }
+        }
+    }
+
+    /// `purge`: the fan on for `seconds`.
+    fn purge(&mut self, run: &mut TrialRun<'_>, seconds: f64) -> Step {
+        self.begin(run, Phase::Purge, serde_json::json!({ "seconds": seconds }))?;
+        self.set_fan(run, true)?;
+        self.wait_s(run, seconds)?;
+        self.end(run)
+    }
+
+    /// `baseline`: the fan off, ticking until the gate passes or times out; whether it passed
+    /// and the gate as it ended (its phase is still open).
+    fn baseline(
+        &mut self,
+        run: &mut TrialRun<'_>,
+        reference: Option<&Reference>,
+        spent: &mut Spent,
+    ) -> Step<(bool, Option<Gate>)> {
+        let rules = &self.campaign.baseline;
+        self.set_fan(run, false)?;
+        self.begin(run, Phase::Baseline, serde_json::json!({}))?;
+        let start = self.clock.now();
+        run.gate = Some(Gate::new(rules.clone(), &self.ids, reference.cloned()));
+        let passed = self.await_gate(run, rules.timeout_s)?;
+        spent.baseline_s += self.clock.now().seconds_since(start);
+        Ok((passed, run.gate.take()))
+    }
+
+    /// Records the pass (recovery time, the gate's means) and ends `baseline`; the gate's means
+    /// when they `set` the day's reference.
+    fn baseline_reached(
+        &mut self,
+        run: &mut TrialRun<'_>,
+        gate: Option<Gate>,
+        set: bool,
+        spent: &Spent,
+    ) -> Step<Option<Reference>> {
+        let recovery_s = self.clock.now().seconds_since(spent.since);
+        run.qc.recovery_s = Some(recovery_s);
+        run.qc.baseline_s = Some(spent.baseline_s);
+        let means = gate.map(|g| g.means());
+        self.record(
+            run,
+            EventKind::BaselineReached,
+            None,
+            serde_json::json!({
+                "recovery_s": recovery_s,
+                "baseline_s": spent.baseline_s,
+                "purge_s": spent.purge_s,
+                "sets_day_reference": set,
+                "means": means.as_ref().map(|m| &m.means),
+            }),
+        )?;
+        self.end(run)?;
+        Ok(if set { means } else { None })
+    }
+
+    /// A gate that did not pass in time: records the fault and ends `baseline`, then does what
+    /// the policy says (after `purged_s` of purging so far): purge again for an extension, skip
+    /// the trial, or abort the campaign.
+    fn gate_timed_out(
+        &mut self,
+        run: &mut TrialRun<'_>,
+        gate: Option<Gate>,
+        purged_s: f64,
+    ) -> Step<AfterTimeout> {
+        let rules = &self.campaign.baseline;
+        let purge = &self.campaign.purge;
+        let worst = gate
+            .map(|g| {
+                g.status()
+                    .arrays
+                    .iter()
+                    .filter(|a| !a.pass)
+                    .map(|a| format!("array {} {} x{:.1}", a.id, a.worst_channel, a.worst_ratio))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            })
+            .unwrap_or_default();
+        let extend =
+            rules.on_timeout == OnTimeout::ExtendPurge && purged_s + purge.extend_s <= purge.max_s;
+        let action = match (rules.on_timeout, extend) {
+            (OnTimeout::ExtendPurge, true) => OnTimeout::ExtendPurge,
+            (OnTimeout::Abort, _) => OnTimeout::Abort,
+            _ => OnTimeout::Skip,
+        };
+        let why = if worst.is_empty() {
+            format!(
+                "every array within bounds, but not yet for {:.0} s",
+                rules.hold_s
+            )
+        } else {
+            worst.clone()
+        };
+        let reason = format!(
+            "baseline not reached in {:.0} s ({why}); {action}",
+            rules.timeout_s
+        );
+        let (extend_s, fan_after_abort) = (purge.extend_s, purge.fan_after_abort);
+        self.record(
+            run,
+            EventKind::Fault,
+            None,
+            serde_json::json!({ "reason": "baseline_timeout", "action": action, "arrays": worst }),
+        )?;
+        self.end(run)?;
+        (self.report)(EngineEvent::Warning {
+            trial: run.id.clone(),
+            message: reason.clone(),
+        });
+        Ok(match action {
+            OnTimeout::ExtendPurge => AfterTimeout::Purge(extend_s),
+            OnTimeout::Abort => {
+                self.set_fan(run, fan_after_abort)?;
+                AfterTimeout::End(TrialOutcome::Aborted { reason })
+            }
+            OnTimeout::Skip => AfterTimeout::End(TrialOutcome::Skipped {
+                reason,
+                qc: Qc::default(),
+            }),
+        })
+    }
+
+    /// `load`: the operator is asked to mount the sample, and does.
+    fn load(&mut self, run: &mut TrialRun<'_>, trial: &PlannedTrial) -> Step {
+        let slot = &trial.slot;
         self.begin(
             run,
             Phase::Load,
-            serde_json::json!({ "sample": trial.slot.sample }),
+            serde_json::json!({ "sample": slot.sample }),
         )?;
-        let prompt = self.campaign.operator.load_text(&trial.slot);
+        let prompt = self.campaign.operator.load_text(slot);
         self.ask(run, "load", &prompt)?;
         self.devices.operator.load(&LoadRequest {
-            trial_id: trial.slot.id.clone(),
-            species: trial.slot.species.clone(),
-            sample_id: trial.slot.sample.clone(),
-            culture_age_days: trial.slot.culture_age_days,
+            trial_id: slot.id.clone(),
+            species: slot.species.clone(),
+            sample_id: slot.sample.clone(),
+            culture_age_days: slot.culture_age_days,
         })?;
         run.mounted = true;
-        self.end(run)?;
+        self.end(run)
+    }
 
-        self.begin(
-            run,
-            Phase::Present,
-            serde_json::json!({ "waypoints": trial.plan.waypoints.len() }),
-        )?;
+    /// `present`: the routed legs to each waypoint, and the seeded dwell there.
+    fn present(&mut self, run: &mut TrialRun<'_>, trial: &PlannedTrial) -> Step {
         let of = trial.plan.waypoints.len();
+        self.begin(run, Phase::Present, serde_json::json!({ "waypoints": of }))?;
         for (i, wp) in trial.plan.waypoints.iter().enumerate() {
             let legs = trial.plan.legs.get(i).map(Vec::as_slice).unwrap_or(&[]);
             self.move_along(run, legs)?;
@@ -440,20 +527,20 @@ impl<'a> Engine<'a> {
                 serde_json::json!({}),
             )?;
         }
-        self.end(run)?;
+        self.end(run)
+    }
 
+    /// `unload`: the leg back to park, and the operator removes the sample.
+    fn unload(&mut self, run: &mut TrialRun<'_>, trial: &PlannedTrial) -> Step {
         self.begin(run, Phase::Unload, serde_json::json!({}))?;
+        let of = trial.plan.waypoints.len();
         let back = trial.plan.legs.get(of).map(Vec::as_slice).unwrap_or(&[]);
         self.move_along(run, back)?;
         let prompt = self.campaign.operator.unload_text(&trial.slot);
         self.ask(run, "unload", &prompt)?;
         self.devices.operator.unload()?;
         run.mounted = false;
-        self.end(run)?;
-        Ok(TrialOutcome::Completed {
-            qc: Qc::default(),
-            reference: new_reference,
-        })
+        self.end(run)
     }
 
     /// One tick: wait for it, drain every link, read the arm, record, feed the gate and QC.

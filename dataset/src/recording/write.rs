@@ -38,9 +38,12 @@ struct Channels {
     events: u16,
 }
 
+/// The MCAP writer of a recording.
+type Writer = mcap::Writer<BufWriter<File>>;
+
 /// Writes one trial's recording.
 pub struct Recorder {
-    writer: mcap::Writer<BufWriter<File>>,
+    writer: Writer,
     part: PathBuf,
     path: PathBuf,
     channels: Channels,
@@ -61,7 +64,7 @@ impl std::fmt::Debug for Recorder {
 
 impl Recorder {
     /// Starts `path` (written as `path` + `.part` until [`Recorder::finish`]): schemas, channels,
-    /// `/tf_static`, the `scensory.trial` and `scensory.rig` metadata and the attachments.
+    /// the `scensory.trial` and `scensory.rig` metadata, the attachments and `/tf_static`.
     pub fn create(
         path: &Path,
         start: Timestamp,
@@ -76,96 +79,9 @@ impl Recorder {
             file: part.clone(),
             error,
         };
-        let file = File::create(&part).map_err(|error| DatasetError::Io {
-            file: part.clone(),
-            error,
-        })?;
-        let mut writer = mcap::WriteOptions::new()
-            .profile("ros2")
-            .library(concat!("scensory-dataset ", env!("CARGO_PKG_VERSION")))
-            .compression(Some(mcap::Compression::Zstd))
-            // Chunks close on our schedule (phase boundaries, 10 s) or at 4 MiB.
-            .chunk_size(Some(4 << 20))
-            .create(BufWriter::new(file))
-            .map_err(mcap_err)?;
-        let none = BTreeMap::new();
-        let channel = |w: &mut mcap::Writer<_>, name: &str, text: String, topic: &str| {
-            let s = w.add_schema(name, "ros2msg", text.as_bytes())?;
-            w.add_channel(s, topic, "cdr", &none)
-        };
-        let mut arrays = BTreeMap::new();
-        let sample_schema = writer
-            .add_schema(
-                "scensory_msgs/msg/ArraySample",
-                "ros2msg",
-                schema::array_sample().as_bytes(),
-            )
-            .map_err(mcap_err)?;
-        for a in &rig.arrays {
-            let id = writer
-                .add_channel(sample_schema, &topic::array(a.id), "cdr", &none)
-                .map_err(mcap_err)?;
-            arrays.insert(a.id, id);
-        }
-        let joints = channel(
-            &mut writer,
-            "sensor_msgs/msg/JointState",
-            schema::joint_state(),
-            topic::JOINT_STATES,
-        )
-        .map_err(mcap_err)?;
-        let pose = channel(
-            &mut writer,
-            "geometry_msgs/msg/PoseStamped",
-            schema::pose_stamped(),
-            topic::SOURCE_POSE,
-        )
-        .map_err(mcap_err)?;
-        let fan = channel(
-            &mut writer,
-            "scensory_msgs/msg/FanState",
-            schema::fan_state(),
-            topic::FAN,
-        )
-        .map_err(mcap_err)?;
-        let events = channel(
-            &mut writer,
-            "scensory_msgs/msg/TrialEvent",
-            schema::trial_event(),
-            topic::EVENTS,
-        )
-        .map_err(mcap_err)?;
-        let tf = channel(
-            &mut writer,
-            "tf2_msgs/msg/TFMessage",
-            schema::tf_message(),
-            topic::TF_STATIC,
-        )
-        .map_err(mcap_err)?;
-        let json = |name: &str, v: serde_json::Result<String>| {
-            v.map_err(|e| DatasetError::Format {
-                file: part.clone(),
-                message: format!("metadata {name}: {e}"),
-            })
-        };
-        let metadata = [
-            (
-                TRIAL_METADATA,
-                json(TRIAL_METADATA, serde_json::to_string(trial))?,
-            ),
-            (
-                RIG_METADATA,
-                json(RIG_METADATA, serde_json::to_string(rig))?,
-            ),
-        ];
-        for (name, value) in metadata {
-            writer
-                .write_metadata(&mcap::records::Metadata {
-                    name: name.into(),
-                    metadata: BTreeMap::from([("json".to_string(), value)]),
-                })
-                .map_err(mcap_err)?;
-        }
+        let mut writer = open_writer(&part)?;
+        let (channels, tf) = add_channels(&mut writer, rig).map_err(mcap_err)?;
+        write_metadata(&mut writer, &part, trial, rig)?;
         for a in attachments {
             writer
                 .attach(&mcap::Attachment {
@@ -181,43 +97,13 @@ impl Recorder {
             writer,
             part,
             path: path.to_path_buf(),
-            channels: Channels {
-                arrays,
-                joints,
-                pose,
-                fan,
-                events,
-            },
+            channels,
             sequence: BTreeMap::new(),
             last_flush: None,
             messages: 0,
             bytes: 0,
         };
-        let stamp = ros_time(start);
-        let frame = |child: String, p: [f64; 3], yaw: f64| msg::TransformStamped {
-            header: msg::Header {
-                stamp,
-                frame_id: "bed".into(),
-            },
-            child_frame_id: child,
-            translation: msg::Xyz {
-                x: p[0],
-                y: p[1],
-                z: p[2],
-            },
-            rotation: msg::Quaternion::yaw(yaw),
-        };
-        let mut transforms: Vec<_> = rig
-            .arrays
-            .iter()
-            .map(|a| frame(format!("array{}", a.id), a.position_m, a.yaw_rad))
-            .collect();
-        transforms.push(frame(
-            "arm_base".into(),
-            rig.arm_base.position_m,
-            rig.arm_base.yaw_rad,
-        ));
-        me.write(tf, start, &msg::TfMessage { transforms }, topic::TF_STATIC)?;
+        me.write(tf, start, &static_transforms(start, rig), topic::TF_STATIC)?;
         Ok(me)
     }
 
@@ -389,4 +275,141 @@ impl Recorder {
         }
         Ok(self.path)
     }
+}
+
+/// The MCAP writer on a new file at `part`: profile `ros2`, zstd chunks.
+fn open_writer(part: &Path) -> Result<Writer> {
+    let file = File::create(part).map_err(|error| DatasetError::Io {
+        file: part.to_path_buf(),
+        error,
+    })?;
+    mcap::WriteOptions::new()
+        .profile("ros2")
+        .library(concat!("scensory-dataset ", env!("CARGO_PKG_VERSION")))
+        .compression(Some(mcap::Compression::Zstd))
+        // Chunks close on our schedule (phase boundaries, 10 s) or at 4 MiB.
+        .chunk_size(Some(4 << 20))
+        .create(BufWriter::new(file))
+        .map_err(|error| DatasetError::Mcap {
+            file: part.to_path_buf(),
+            error,
+        })
+}
+
+/// Every topic's schema and channel (one sample channel per array of `rig`), and the
+/// `/tf_static` channel's id.
+fn add_channels(w: &mut Writer, rig: &RigInfo) -> mcap::McapResult<(Channels, u16)> {
+    let none = BTreeMap::new();
+    let channel = |w: &mut Writer, name: &str, text: String, topic: &str| {
+        let s = w.add_schema(name, "ros2msg", text.as_bytes())?;
+        w.add_channel(s, topic, "cdr", &none)
+    };
+    let sample_schema = w.add_schema(
+        "scensory_msgs/msg/ArraySample",
+        "ros2msg",
+        schema::array_sample().as_bytes(),
+    )?;
+    let mut arrays = BTreeMap::new();
+    for a in &rig.arrays {
+        let id = w.add_channel(sample_schema, &topic::array(a.id), "cdr", &none)?;
+        arrays.insert(a.id, id);
+    }
+    let joints = channel(
+        w,
+        "sensor_msgs/msg/JointState",
+        schema::joint_state(),
+        topic::JOINT_STATES,
+    )?;
+    let pose = channel(
+        w,
+        "geometry_msgs/msg/PoseStamped",
+        schema::pose_stamped(),
+        topic::SOURCE_POSE,
+    )?;
+    let fan = channel(
+        w,
+        "scensory_msgs/msg/FanState",
+        schema::fan_state(),
+        topic::FAN,
+    )?;
+    let events = channel(
+        w,
+        "scensory_msgs/msg/TrialEvent",
+        schema::trial_event(),
+        topic::EVENTS,
+    )?;
+    let tf = channel(
+        w,
+        "tf2_msgs/msg/TFMessage",
+        schema::tf_message(),
+        topic::TF_STATIC,
+    )?;
+    let channels = Channels {
+        arrays,
+        joints,
+        pose,
+        fan,
+        events,
+    };
+    Ok((channels, tf))
+}
+
+/// The `scensory.trial` and `scensory.rig` metadata records (each one JSON value under `json`).
+fn write_metadata(w: &mut Writer, part: &Path, trial: &TrialInfo, rig: &RigInfo) -> Result<()> {
+    let json = |name: &str, v: serde_json::Result<String>| {
+        v.map_err(|e| DatasetError::Format {
+            file: part.to_path_buf(),
+            message: format!("metadata {name}: {e}"),
+        })
+    };
+    let metadata = [
+        (
+            TRIAL_METADATA,
+            json(TRIAL_METADATA, serde_json::to_string(trial))?,
+        ),
+        (
+            RIG_METADATA,
+            json(RIG_METADATA, serde_json::to_string(rig))?,
+        ),
+    ];
+    for (name, value) in metadata {
+        w.write_metadata(&mcap::records::Metadata {
+            name: name.into(),
+            metadata: BTreeMap::from([("json".to_string(), value)]),
+        })
+        .map_err(|error| DatasetError::Mcap {
+            file: part.to_path_buf(),
+            error,
+        })?;
+    }
+    Ok(())
+}
+
+/// `bed` -> `array{i}` for every array and `bed` -> `arm_base`, stamped `start`.
+fn static_transforms(start: Timestamp, rig: &RigInfo) -> msg::TfMessage {
+    let stamp = ros_time(start);
+    let frame = |child: String, p: [f64; 3], yaw: f64| msg::TransformStamped {
+        header: msg::Header {
+            stamp,
+            frame_id: "bed".into(),
+        },
+        child_frame_id: child,
+        translation: msg::Xyz {
+            x: p[0],
+            y: p[1],
+            z: p[2],
+        },
+        rotation: msg::Quaternion::yaw(yaw),
+    };
+    let mut transforms: Vec<_> = rig
+        .arrays
+        .iter()
+        .map(|a| frame(format!("array{}", a.id), a.position_m, a.yaw_rad))
+        .collect();
+    transforms.push(frame(
+        "arm_base".into(),
+        rig.arm_base.position_m,
+        rig.arm_base.yaw_rad,
+    ));
+    msg::TfMessage { transforms }
 }
