@@ -130,7 +130,7 @@ fn quick_training(store: &Path, dataset: &DatasetRef, runs: &Path, epochs: usize
             config.seeds = vec![DEMO_SEED];
             config.fit.epochs = epochs;
             let mut bars = super::train::Bars::new(true);
-            run::train(store, dataset, &config, &out, &mut bars)
+            run::train_classifier(store, dataset, &config, &out, &mut bars)
                 .with_context(|| format!("training {} on {dataset}", out.display()))?
                 .1
         };

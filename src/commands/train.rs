@@ -11,9 +11,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use scensory_dataset::store::DatasetRef;
 use scensory_train::ablate::{self, Ablation};
 use scensory_train::compare::{self, Comparison, FinishedRun};
-use scensory_train::distance::{self, SpeciesSeed};
 use scensory_train::fit::{Epoch, RegressionEpoch};
-use scensory_train::run::{self, ModelKind, Progress, RunConfig, SeedResult, Task};
+use scensory_train::run::{
+    self, DistanceMetrics, Measured, ModelKind, Observer, RunConfig, RunMetrics, RunRecord,
+    SeedResult, SpeciesSeed, Task,
+};
 use std::path::PathBuf;
 
 /// `STORE/NAME@vN` -> the store folder and the version.
@@ -41,7 +43,7 @@ impl Bars {
     }
 }
 
-impl Progress for Bars {
+impl Observer for Bars {
     fn seed_started(&mut self, seed: u64, epochs: usize) {
         let bar = ProgressBar::new(epochs as u64).with_style(
             ProgressStyle::with_template(&format!(
@@ -181,54 +183,54 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         config,
         out,
     } = plan(&args)?;
-    let (task, model) = (config.task, config.model);
     let mut bars = Bars::new(args.json);
-    if task == Task::Distance {
-        return run_distance(&dataset, &out, args.json, &store, &r, &config, &mut bars);
-    }
-    let (record, metrics) = run::train(&store, &r, &config, &out, &mut bars)
+    let (record, measured) = run::train(&store, &r, &config, &out, &mut bars)
         .with_context(|| format!("training on {dataset}"))?;
     if args.json {
+        let metrics = match &measured {
+            Measured::Classes(m) => serde_json::to_value(m),
+            Measured::Distance(m) => serde_json::to_value(m),
+        }?;
         json(&serde_json::json!({ "run": record, "metrics": metrics }))?;
         return Ok(Outcome::Done);
     }
+    match measured {
+        Measured::Classes(m) => print_classes(&record, &m),
+        Measured::Distance(m) => print_distance(&record, &m),
+    }
+    let dir = out.display();
+    let seed_files = match config.task {
+        Task::Distance => "seed-N/<species>/",
+        _ => "seed-N/",
+    };
+    println!("wrote {dir}/run.json, {dir}/metrics.json, {dir}/report.md, {dir}/{seed_files}");
+    Ok(Outcome::Done)
+}
+
+/// A classification run's headline numbers.
+fn print_classes(record: &RunRecord, metrics: &RunMetrics) {
+    let c = &record.config;
     let s = &metrics.summary;
     println!(
         "{} on {} ({} seed(s)), test split of {}:",
-        model.label(),
-        task.name(),
-        config.seeds.len(),
+        c.model.label(),
+        c.task.name(),
+        c.seeds.len(),
         record.manifest_id
     );
     println!("  accuracy  {} %", s.accuracy);
     println!("  precision {} %  (macro)", s.macro_precision);
     println!("  recall    {} %  (macro)", s.macro_recall);
     println!("  F1        {} %  (macro)", s.macro_f1);
-    let dir = out.display();
-    println!("wrote {dir}/run.json, {dir}/metrics.json, {dir}/report.md, {dir}/seed-N/");
-    Ok(Outcome::Done)
 }
 
-/// The distance task: one regressor per species; prints a Table 2 row per species.
-fn run_distance(
-    dataset: &str,
-    out: &std::path::Path,
-    as_json: bool,
-    store: &std::path::Path,
-    r: &DatasetRef,
-    config: &RunConfig,
-    bars: &mut Bars,
-) -> Result<Outcome> {
-    let (record, metrics) = distance::train(store, r, config, out, bars)
-        .with_context(|| format!("training on {dataset}"))?;
-    if as_json {
-        json(&serde_json::json!({ "run": record, "metrics": metrics }))?;
-        return Ok(Outcome::Done);
-    }
+/// A distance run's Table 2 row per species.
+fn print_distance(record: &RunRecord, metrics: &DistanceMetrics) {
+    let c = &record.config;
     println!(
         "{} on distance ({} seed(s)), test split of {} (m, mean ± std over seeds):",
-        config.model.label(),
-        config.seeds.len(),
+        c.model.label(),
+        c.seeds.len(),
         record.manifest_id
     );
     println!(
@@ -249,9 +251,6 @@ fn run_distance(
             f(&s.rmse),
         );
     }
-    let dir = out.display();
-    println!("wrote {dir}/run.json, {dir}/metrics.json, {dir}/report.md, {dir}/seed-N/<species>/");
-    Ok(Outcome::Done)
 }
 
 fn compare(args: CompareArgs) -> Result<Outcome> {

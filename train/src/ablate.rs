@@ -14,7 +14,8 @@
 //! reference's ablations did. Not here: the runs themselves (`run::train`).
 
 use crate::metrics::MeanStd;
-use crate::run::{self, ModelKind, Progress, RunConfig, RunMetrics, Task};
+use crate::run::files::{json, write};
+use crate::run::{self, ModelKind, Observer, RunConfig, RunMetrics, Task};
 use crate::{Result, TrainError};
 use scensory_dataset::store::DatasetRef;
 use scensory_labeling::CHANNELS;
@@ -64,7 +65,7 @@ pub fn ablate(
     r: &DatasetRef,
     config: &RunConfig,
     out: &Path,
-    progress: &mut dyn Progress,
+    progress: &mut dyn Observer,
 ) -> Result<Ablation> {
     if config.task == Task::Distance {
         return Err(TrainError::Config {
@@ -85,7 +86,7 @@ pub fn ablate(
     }
     let total = CHANNELS.len() + 1;
     progress.ablation_step("all channels", 1, total);
-    let (record, full) = run::train(root, r, config, &out.join("all"), progress)?;
+    let (record, full) = run::train_classifier(root, r, config, &out.join("all"), progress)?;
     let mut channels = Vec::with_capacity(CHANNELS.len());
     for (index, name) in CHANNELS.iter().enumerate() {
         progress.ablation_step(&format!("without {name}"), index + 2, total);
@@ -93,7 +94,8 @@ pub fn ablate(
             drop_channel: Some(index),
             ..config.clone()
         };
-        let (_, m) = run::train(root, r, &c, &out.join(format!("without-{name}")), progress)?;
+        let (_, m) =
+            run::train_classifier(root, r, &c, &out.join(format!("without-{name}")), progress)?;
         channels.push(row(name, index, &full, &m));
     }
     channels.sort_by(|a, b| {
@@ -110,8 +112,8 @@ pub fn ablate(
         macro_f1: full.summary.macro_f1,
         channels,
     };
-    run::json(&out.join("ablation.json"), &ablation)?;
-    run::write(&out.join("ablation.md"), &report(&ablation))?;
+    json(&out.join("ablation.json"), &ablation)?;
+    write(&out.join("ablation.md"), &report(&ablation))?;
     Ok(ablation)
 }
 
@@ -141,7 +143,7 @@ pub fn report(a: &Ablation) -> String {
         out,
         "Test scores (%, mean ± sample std over seeds {}). All channels: accuracy {}, macro F1 {}. \
          Drop = all channels minus without the channel (positive: the channel helped).\n",
-        run::seed_list(&a.seeds),
+        run::record::seed_list(&a.seeds),
         a.accuracy,
         a.macro_f1
     );

@@ -13,9 +13,10 @@
 //! "too few seeds". Not here: reading the dataset, or printing (the `scensory train compare`
 //! command renders [`Comparison`]).
 
+use crate::Result;
 use crate::metrics::MeanStd;
+use crate::run::files::{METRICS_FILE, read_json, read_record};
 use crate::run::{RunMetrics, RunRecord, Task};
-use crate::{Result, TrainError};
 use serde::Serialize;
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -29,29 +30,12 @@ pub struct FinishedRun {
     pub metrics: RunMetrics,
 }
 
-/// Reads `file` as JSON of type `T`; a missing or malformed file is an error naming it.
-pub fn read_json<T: serde::de::DeserializeOwned>(file: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(file).map_err(|error| TrainError::Io {
-        file: file.to_path_buf(),
-        error,
-    })?;
-    serde_json::from_str(&text).map_err(|e| TrainError::Format {
-        file: file.to_path_buf(),
-        message: format!("not a run file of this version of scensory-train: {e}"),
-    })
-}
-
-/// Reads only `run.json` of the run at `dir`.
-pub fn read_record(dir: &Path) -> Result<RunRecord> {
-    read_json(&dir.join("run.json"))
-}
-
 impl FinishedRun {
     /// Reads the run at `dir`.
     pub fn read(dir: &Path) -> Result<Self> {
         Ok(Self {
             record: read_record(dir)?,
-            metrics: read_json(&dir.join("metrics.json"))?,
+            metrics: read_json(&dir.join(METRICS_FILE))?,
         })
     }
 }

@@ -3,16 +3,16 @@
 //! backend, early stopping on validation, the test split read once at the end, and run
 //! directories that trace every model to its data.
 //!
-//! Map: [`data`] opens a version and scales its windows; [`device`] says where burn models
-//! train (CPU, or CUDA with the `cuda` feature); [`features`] makes the baselines' static
-//! features; [`models`] holds the burn modules; [`baselines`] the random forests; [`schedule`]
-//! the plateau scheduler and early stopping burn lacks (modes max and min); [`recipe`] the
-//! direction recipe's sampler, loss and gradient multiplier; [`fit`] the training loop
-//! (classification and regression); [`metrics`] the scores; [`run`] a whole classification run
-//! (seeds, files, reports) and [`distance`] a whole distance run (one regressor per species);
-//! [`plots`] the PNG confusion matrix and training curves; [`compare`] two finished runs side by
-//! side; [`ablate`] the leave-one-channel-out ablation; [`predict`] a run's model applied to new
-//! windows.
+//! Map, bottom up: [`data`] opens a version and scales its windows; [`device`] says where burn
+//! models train (CPU, or CUDA with the `cuda` feature); [`features`] makes the baselines'
+//! static features; [`models`] holds the burn modules; [`baselines`] the random forests;
+//! [`schedule`] the plateau scheduler and early stopping burn lacks (modes max and min);
+//! [`recipe`] the direction recipe's sampler, loss and gradient multiplier; [`fit`] the training
+//! loop (classification and regression); [`metrics`] the scores; [`run`] a whole run of any
+//! task (its config, its files, its reports and plots; [`run::train`] dispatches on the task);
+//! then what works on finished runs: [`compare`] two side by side, [`ablate`] the
+//! leave-one-channel-out ablation, [`predict`] a run's model applied to new windows;
+//! [`synthetic`] a small dataset version for tests.
 //! Not here: the CLI (the `scensory train` and `scensory predict` commands).
 
 pub mod ablate;
@@ -20,22 +20,23 @@ pub mod baselines;
 pub mod compare;
 pub mod data;
 pub mod device;
-pub mod distance;
 pub mod features;
 pub mod fit;
 pub mod metrics;
 pub mod models;
-pub mod plots;
 pub mod predict;
 pub mod recipe;
 pub mod run;
 pub mod schedule;
 pub mod synthetic;
 
+pub use run::{Measured, ModelKind, Observer, RunConfig, Silent, Task, train};
+
 use std::path::PathBuf;
 
 /// What can go wrong while training.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum TrainError {
     /// The store or the dataset version (a version that does not exist names the ones that do).
     #[error(transparent)]

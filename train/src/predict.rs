@@ -14,105 +14,21 @@
 //! printing (the `scensory predict` command renders [`Predictions`]).
 
 use crate::baselines::rf::RandomForest;
-use crate::data::{self, Dataset, Scaling, Shape, Table};
+use crate::data::{self, Shape, Table};
 use crate::fit;
 use crate::models::Classifier;
-use crate::run::{self, RunRecord, Task, WithClassifier};
+use crate::run::files::load_weights;
+use crate::run::files::{INPUTS_FILE, forest_file, read_json, read_record, weights_file};
+use crate::run::models::{self, WithClassifier, with_classifier};
+use crate::run::{Inputs, RunRecord, Task};
 use crate::{Result, TrainError};
 use burn::prelude::*;
 use rayon::prelude::*;
+use scensory_dataset::cut_recording;
 use scensory_dataset::recording::Recording;
-use scensory_dataset::store::{FEATURES, Scaler};
-use scensory_dataset::{PreprocessConfig, WindowConfig, cut_recording};
-use scensory_labeling::GAS_CHANNELS;
-use serde::{Deserialize, Serialize};
+use scensory_dataset::store::FEATURES;
+use serde::Serialize;
 use std::path::{Path, PathBuf};
-
-/// The run file with the input transform.
-pub const INPUTS_FILE: &str = "inputs.json";
-
-/// `inputs.json`: how the run's model inputs were made from stored windows.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Inputs {
-    /// The table the windows come from.
-    pub table: Table,
-    /// The scaling applied with `scaler`.
-    pub scaling: Scaling,
-    /// Time steps per window.
-    pub steps: usize,
-    /// Arrays per step (absent in runs from before the multi-array tasks: one).
-    #[serde(default = "one")]
-    pub arrays: usize,
-    /// Channels per array, as stored (before `dropped_channel` is left out).
-    pub channels: usize,
-    /// The channel the model was trained without (an ablation run), if any.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dropped_channel: Option<usize>,
-    /// The dataset version's scaler (fitted on its training rows).
-    pub scaler: Scaler,
-    /// How the dataset build made windows from a recording (absent in runs from before MCAP
-    /// input: such runs take Parquet only).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub recording: Option<FromRecording>,
-}
-
-/// What cutting a recording's windows as the dataset build did takes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FromRecording {
-    /// The build's grid, smoothing and baseline settings.
-    pub preprocess: PreprocessConfig,
-    /// The build's window length and stride (its label rules are not applied).
-    pub windows: WindowConfig,
-    /// The positive shift the build added to the seven gas channels (fitted on its training
-    /// trials).
-    pub shift: [f64; GAS_CHANNELS],
-}
-
-fn one() -> usize {
-    1
-}
-
-impl Inputs {
-    fn shape(&self) -> Shape {
-        Shape {
-            steps: self.steps,
-            arrays: self.arrays,
-            channels: self.channels,
-        }
-    }
-}
-
-/// Writes `inputs.json` for a run trained on `data` into `out`.
-pub fn write_inputs(out: &Path, data: &Dataset) -> Result<()> {
-    let shape = data.train().shape;
-    let inputs = Inputs {
-        table: data.table,
-        scaling: data.scaling,
-        steps: shape.steps,
-        arrays: shape.arrays,
-        channels: shape.channels + usize::from(data.dropped.is_some()),
-        dropped_channel: data.dropped,
-        scaler: data.scaler()?.clone(),
-        recording: Some(FromRecording {
-            preprocess: data.manifest.config.preprocess.clone(),
-            windows: data.manifest.config.windows,
-            shift: data.manifest.shift,
-        }),
-    };
-    let file = out.join(INPUTS_FILE);
-    let text = serde_json::to_string_pretty(&inputs).map_err(|e| TrainError::Format {
-        file: file.clone(),
-        message: e.to_string(),
-    })?;
-    std::fs::write(&file, text + "\n").map_err(|error| TrainError::Io { file, error })
-}
-
-/// Where a seed's forest is.
-pub fn forest_file(run: &Path, seed: u64) -> PathBuf {
-    run.join(format!("seed-{seed}")).join("model.rf.json")
-}
 
 /// One window's prediction.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -197,7 +113,7 @@ impl WithClassifier for Apply<'_> {
         init: impl FnOnce(&Device) -> M,
         dim: usize,
     ) -> Self::Out {
-        let model = run::load_weights(fit::blank(init, self.device), self.weights)?;
+        let model = load_weights(fit::blank(init, self.device), self.weights)?;
         probabilities(&model, self.x, dim, self.classes, self.device)
     }
 }
@@ -286,7 +202,7 @@ fn read_recording(input: &Path, inputs: &Inputs, run_dir: &Path) -> Result<data:
 /// Applies seed `seed` (default: the run's first) of the run at `run_dir` to the windows in
 /// `input`.
 pub fn predict(run_dir: &Path, input: &Path, seed: Option<u64>) -> Result<Predictions> {
-    let record: RunRecord = crate::compare::read_record(run_dir)?;
+    let record: RunRecord = read_record(run_dir)?;
     let seeds = &record.config.seeds;
     let seed = match seed {
         None => seeds.first().copied().ok_or_else(|| TrainError::Format {
@@ -306,7 +222,7 @@ pub fn predict(run_dir: &Path, input: &Path, seed: Option<u64>) -> Result<Predic
             });
         }
     };
-    let inputs: Inputs = crate::compare::read_json(&run_dir.join(INPUTS_FILE))?;
+    let inputs: Inputs = read_json(&run_dir.join(INPUTS_FILE))?;
     let expected = inputs.shape();
     let mut w = match kind(input)? {
         Kind::Mcap => read_recording(input, &inputs, run_dir)?,
@@ -360,15 +276,15 @@ pub fn predict(run_dir: &Path, input: &Path, seed: Option<u64>) -> Result<Predic
         });
     }
     let device = Device::flex();
-    let weights = run::weights_file(run_dir, seed);
-    let (x, _) = run::inputs(&w.features, w.shape, c.model);
+    let weights = weights_file(run_dir, seed);
+    let (x, _) = models::inputs(&w.features, w.shape, c.model);
     let apply = Apply {
         weights: &weights,
         x: &x,
         classes: classes.len(),
         device: &device,
     };
-    let probs = run::with_classifier(c, w.shape, classes.len(), apply)?.transpose()?;
+    let probs = with_classifier(c, w.shape, classes.len(), apply)?.transpose()?;
     let name = |i: usize| {
         classes
             .get(i)

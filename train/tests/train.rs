@@ -10,7 +10,6 @@
 use scensory_dataset::Split;
 use scensory_dataset::store::DatasetRef;
 use scensory_train::data::{Dataset, Scaling, Table};
-use scensory_train::distance;
 use scensory_train::recipe::Recipe;
 use scensory_train::run::{self, ModelKind, RunConfig, Silent, Sizes, Task};
 use scensory_train::synthetic::Synthetic;
@@ -133,7 +132,7 @@ fn the_baselines_beat_chance_and_write_their_reports() {
         (ModelKind::Drosophila, 8),
     ] {
         let out = tmp.path().join(format!("run-{model:?}"));
-        let (record, metrics) = run::train(
+        let (record, metrics) = run::train_classifier(
             tmp.path(),
             &synth(),
             &quick(Task::Species, model, epochs),
@@ -173,10 +172,10 @@ fn the_baselines_beat_chance_and_write_their_reports() {
             let history = std::fs::read_to_string(out.join("seed-860/history.csv")).unwrap();
             assert!(history.starts_with("epoch,train_loss,val_loss,val_accuracy,lr"));
             assert!(history.lines().count() > 1);
-            assert!(run::weights_file(&out, 860).exists());
+            assert!(run::files::weights_file(&out, 860).exists());
         }
         // A run folder is never overwritten.
-        let again = run::train(
+        let again = run::train_classifier(
             tmp.path(),
             &synth(),
             &quick(Task::Species, model, epochs),
@@ -209,7 +208,7 @@ fn the_species_model_trains_deterministically_and_its_weights_load_back() {
             .build()
             .unwrap()
             .install(|| {
-                run::train(
+                run::train_classifier(
                     tmp.path(),
                     &synth(),
                     &config,
@@ -233,8 +232,8 @@ fn the_species_model_trains_deterministically_and_its_weights_load_back() {
     assert_eq!(strip(&ha), strip(&hb));
     // The plots: PNGs of the documented size with something drawn on them.
     for (file, size) in [
-        ("a/confusion.png", scensory_train::plots::CONFUSION_SIZE),
-        ("a/seed-860/curves.png", scensory_train::plots::CURVES_SIZE),
+        ("a/confusion.png", run::plots::CONFUSION_SIZE),
+        ("a/seed-860/curves.png", run::plots::CURVES_SIZE),
     ] {
         let img = image::open(tmp.path().join(file)).unwrap().to_rgb8();
         assert_eq!(img.dimensions(), size, "{file}");
@@ -248,14 +247,14 @@ fn the_species_model_trains_deterministically_and_its_weights_load_back() {
     let device = burn::prelude::Device::flex();
     let model = || {
         scensory_train::fit::blank(
-            |d| run::species_config(&config.sizes, 3, 30, 9).init(d),
+            |d| run::models::species_config(&config.sizes, 3, 30, 9).init(d),
             &device,
         )
     };
-    let weights = run::weights_file(&tmp.path().join("a"), 860);
-    run::load_weights(model(), &weights).unwrap();
+    let weights = run::files::weights_file(&tmp.path().join("a"), 860);
+    run::files::load_weights(model(), &weights).unwrap();
     std::fs::write(&weights, b"garbage").unwrap();
-    let e = run::load_weights(model(), &weights).unwrap_err();
+    let e = run::files::load_weights(model(), &weights).unwrap_err();
     assert!(e.to_string().contains("model.bpk"), "{e}");
 }
 
@@ -267,7 +266,7 @@ fn the_direction_recipe_is_recorded_and_trains_deterministically() {
     config.fit.batch = 32;
     assert_eq!(config.fit.recipe, Recipe::Direction);
     let train = |dir: &str| {
-        run::train(
+        run::train_classifier(
             tmp.path(),
             &synth(),
             &config,
@@ -307,7 +306,7 @@ fn a_distance_run_writes_table_2_learns_and_is_deterministic() {
     synthetic_store(tmp.path());
     let config = quick_distance(ModelKind::Scensory, 6);
     let train = |dir: &str| {
-        distance::train(
+        run::train_distance(
             tmp.path(),
             &synth(),
             &config,
@@ -355,13 +354,13 @@ fn a_distance_run_writes_table_2_learns_and_is_deterministic() {
     }
     let history = std::fs::read_to_string(out.join("seed-860/beta/history.csv")).unwrap();
     assert!(history.starts_with("epoch,train_loss,val_loss,val_mae,lr"));
-    let weights = distance::weights_file(&out, 860, "beta");
+    let weights = run::files::species_weights_file(&out, 860, "beta");
     let device = burn::prelude::Device::flex();
     let model = scensory_train::fit::blank(
-        |d| distance::distance_config(&config.sizes, 30, 9).init(d),
+        |d| run::models::distance_config(&config.sizes, 30, 9).init(d),
         &device,
     );
-    run::load_weights(model, &weights).unwrap();
+    run::files::load_weights(model, &weights).unwrap();
     let metrics: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(metrics["species"][1]["species"], "beta");
@@ -370,7 +369,7 @@ fn a_distance_run_writes_table_2_learns_and_is_deterministic() {
     // The same seed gives the same metrics (all but the speed).
     let (_, b) = train("b");
     assert_eq!(a.species, b.species);
-    let tests = |m: &distance::DistanceMetrics| m.seeds.iter().map(|r| r.test).collect::<Vec<_>>();
+    let tests = |m: &run::DistanceMetrics| m.seeds.iter().map(|r| r.test).collect::<Vec<_>>();
     assert_eq!(tests(&a), tests(&b));
 }
 
@@ -383,7 +382,7 @@ fn the_distance_forest_beats_the_mean_predictor_and_the_mlp_runs() {
     for (model, epochs, margin) in [(ModelKind::Rf, 0, 0.8), (ModelKind::Mlp, 10, 1.5)] {
         let mut config = quick_distance(model, epochs);
         config.fit.lr = 1e-2;
-        let (_, m) = distance::train(
+        let (_, m) = run::train_distance(
             tmp.path(),
             &synth(),
             &config,
@@ -419,7 +418,7 @@ fn a_species_without_windows_in_a_split_is_a_clear_error() {
     }
     .write(tmp.path())
     .unwrap();
-    let e = distance::train(
+    let e = run::train_distance(
         tmp.path(),
         &synth(),
         &quick_distance(ModelKind::Rf, 0),
@@ -432,7 +431,7 @@ fn a_species_without_windows_in_a_split_is_a_clear_error() {
         "dataset synth@v1 has no windows_single rows in split validation for species `beta`"
     );
     // The classification path refuses the regression task.
-    let e = run::train(
+    let e = run::train_classifier(
         tmp.path(),
         &synth(),
         &quick_distance(ModelKind::Rf, 0),
@@ -440,9 +439,9 @@ fn a_species_without_windows_in_a_split_is_a_clear_error() {
         &mut Silent,
     )
     .unwrap_err();
-    assert!(e.to_string().contains("distance::train"), "{e}");
+    assert!(e.to_string().contains("run::train"), "{e}");
     // The Drosophila baseline is a classifier only.
-    let e = distance::train(
+    let e = run::train_distance(
         tmp.path(),
         &synth(),
         &quick_distance(ModelKind::Drosophila, 1),
@@ -484,7 +483,7 @@ fn the_multi_array_tasks_read_windows_multi_and_learn() {
         (Task::MultiDirection, ModelKind::Rf, 0),
     ] {
         let out = tmp.path().join(format!("{task:?}-{model:?}"));
-        let (record, metrics) = run::train(
+        let (record, metrics) = run::train_classifier(
             tmp.path(),
             &synth(),
             &quick(task, model, epochs),
@@ -512,7 +511,7 @@ fn the_multi_array_species_model_trains_deterministically() {
     synthetic_store(tmp.path());
     let config = quick(Task::MultiSpecies, ModelKind::Scensory, 2);
     let train = |dir: &str| {
-        run::train(
+        run::train_classifier(
             tmp.path(),
             &synth(),
             &config,
@@ -535,7 +534,7 @@ fn a_dataset_without_multi_array_windows_is_a_clear_error() {
     }
     .write(tmp.path())
     .unwrap();
-    let e = run::train(
+    let e = run::train_classifier(
         tmp.path(),
         &synth(),
         &quick(Task::MultiSpecies, ModelKind::Rf, 0),

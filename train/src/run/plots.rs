@@ -9,8 +9,8 @@
 //!
 //! Not here: the numbers (`metrics`, `run`) or the Markdown report, which only links these.
 
+use super::record::{RunMetrics, RunRecord};
 use crate::fit::Epoch;
-use crate::run::{RunMetrics, RunRecord};
 use crate::{Result, TrainError};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -25,7 +25,7 @@ pub const CURVES_SIZE: (u32, u32) = (800, 640);
 /// The background every plot is filled with.
 pub const BACKGROUND: RGBColor = WHITE;
 
-const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 const FAMILY: &str = "sans-serif";
 
 /// Registers the bundled font once per process, for every family name plotters asks for.
@@ -271,18 +271,6 @@ pub fn curves(file: &Path, seed: u64, history: &[Epoch], best_epoch: usize) -> R
     }
     root.present().map_err(&e)?;
     Ok(())
-}
-
-/// The report's plot section: the confusion matrix and each trained seed's curves.
-pub fn markdown(metrics: &RunMetrics) -> String {
-    let mut out = String::from("\n## Plots\n\n![confusion](confusion.png)\n");
-    for s in metrics.seeds.iter().filter(|s| s.epochs > 0) {
-        out.push_str(&format!(
-            "\n![seed {0} curves](seed-{0}/curves.png)\n",
-            s.seed
-        ));
-    }
-    out
 }
 
 #[cfg(test)]

@@ -14,71 +14,24 @@
 //! Files (next to `run.json`, `metrics.json` and `report.md`, as `run` describes):
 //! `seed-<N>/<species>/model.bpk` and `seed-<N>/<species>/history.csv` (epoch, train_loss,
 //! val_loss, val_mae, lr, samples_per_s; losses are MSE in m²). Not here: the classification
-//! tasks (`run::train`).
+//! tasks (`super::classify`).
 
+use super::config::{ModelKind, RunConfig};
+use super::files::{io, json, save, species_dir, write};
+use super::models::{distance_config, inputs};
+use super::observe::Observer;
+use super::record::{DistanceMetrics, RunRecord, SpeciesSeed, SpeciesSummary, mean_rate};
+use super::{files, report};
 use crate::baselines::rf::RandomForestRegression;
 use crate::data::{Dataset, Scaling, Table, Windows};
 use crate::fit::{self, RegressionEpoch, Targets};
 use crate::metrics::{MeanStd, RegressionMetrics};
-use crate::models::distance::DistanceConfig;
 use crate::models::mlp::MlpConfig;
-use crate::run::{
-    self, ModelKind, Progress, RunConfig, RunRecord, Sizes, Task, check_run, inputs, io, json,
-    save, write,
-};
 use crate::{Result, TrainError};
 use burn::prelude::*;
 use scensory_dataset::store::DatasetRef;
-use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
-
-/// One species' regressor of one seed.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SpeciesSeed {
-    /// The species.
-    pub species: String,
-    /// The seed.
-    pub seed: u64,
-    /// Epochs run (0 for the forest).
-    pub epochs: usize,
-    /// The restored epoch (0-based).
-    pub best_epoch: usize,
-    /// Mean training samples per second over the epochs.
-    pub samples_per_s: f64,
-    /// Windows of the species per split (train, validation, test).
-    pub windows: [usize; 3],
-    /// Test errors (m).
-    pub test: RegressionMetrics,
-    /// Test MAE of predicting the species' mean training distance (m): the floor to beat.
-    pub mean_baseline_mae: f64,
-}
-
-/// One species over seeds (a row of Table 2).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SpeciesSummary {
-    /// The species.
-    pub species: String,
-    /// MAE (m).
-    pub mae: MeanStd,
-    /// MSE (m²).
-    pub mse: MeanStd,
-    /// RMSE (m).
-    pub rmse: MeanStd,
-    /// 0.045 m / MAE.
-    pub resolution_ratio: MeanStd,
-    /// Test MAE of the mean-distance predictor (m; the same for every seed).
-    pub mean_baseline_mae: f64,
-}
-
-/// `metrics.json` of a distance run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DistanceMetrics {
-    /// Per species and seed, seed-major.
-    pub seeds: Vec<SpeciesSeed>,
-    /// Per species, in class order.
-    pub species: Vec<SpeciesSummary>,
-}
+use std::path::Path;
 
 /// The windows of species `label` in `w`: (model inputs, targets).
 fn of_species(w: &Windows, x: &[f32], dim: usize, label: u8) -> (Vec<f32>, Vec<f32>) {
@@ -109,33 +62,6 @@ fn missing(data: &Dataset, species: &str, split: &str) -> TrainError {
     }
 }
 
-/// The folder of one species' model in a seed folder (the name with anything but letters,
-/// digits, `.`, `-` and `_` replaced by `_`).
-pub fn species_dir(run: &Path, seed: u64, species: &str) -> PathBuf {
-    let safe: String = species
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || matches!(c, '.' | '-' | '_') {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    run.join(format!("seed-{seed}")).join(safe)
-}
-
-/// The paper's distance regressor a run with `sizes` trains (to load its weights into).
-pub fn distance_config(sizes: &Sizes, steps: usize, channels: usize) -> DistanceConfig {
-    DistanceConfig::new()
-        .with_hidden(sizes.hidden)
-        .with_layers(sizes.lstm_layers)
-        .with_heads(sizes.heads.max(1))
-        .with_heads2((sizes.heads / 2).max(1))
-        .with_steps(steps)
-        .with_channels(channels)
-}
-
 fn history_csv(history: &[RegressionEpoch]) -> String {
     let mut out = String::from("epoch,train_loss,val_loss,val_mae,lr,samples_per_s\n");
     for e in history {
@@ -163,7 +89,7 @@ fn train_one(
     seed: u64,
     species: &str,
     dir: &Path,
-    progress: &mut dyn Progress,
+    progress: &mut dyn Observer,
 ) -> Result<(Scorer, Vec<RegressionEpoch>, usize)> {
     let device = config.device.device()?;
     let mut on_epoch = |e: &RegressionEpoch| progress.distance_epoch(seed, species, e);
@@ -197,24 +123,17 @@ fn train_one(
 }
 
 /// Trains `config` (task distance) on the dataset `r` of the store at `root`, writing the run to
-/// `out`: per seed, one regressor per species.
-pub fn train(
+/// `out` (checked by the caller to hold no run): per seed, one regressor per species.
+pub(super) fn train(
     root: &Path,
     r: &DatasetRef,
     config: &RunConfig,
     out: &Path,
-    progress: &mut dyn Progress,
+    progress: &mut dyn Observer,
 ) -> Result<(RunRecord, DistanceMetrics)> {
-    if config.task != Task::Distance {
-        return Err(TrainError::Config {
-            field: "task".into(),
-            message: "distance::train trains the distance task only (see run::train)".into(),
-        });
-    }
     if config.model == ModelKind::Drosophila {
         return Err(not_a_regressor());
     }
-    check_run(config, out)?;
     let data = Dataset::open(root, r, Table::WindowsSingle, Scaling::MinMax)?
         .without(config.drop_channel)?;
     let classes = data.classes.clone();
@@ -238,7 +157,7 @@ pub fn train(
         per_species.push((label, name.clone(), train, val));
     }
     std::fs::create_dir_all(out).map_err(io(out))?;
-    let manifest_blake3 = run::manifest_hash(&data)?;
+    let manifest_blake3 = super::manifest_hash(&data)?;
 
     let mut test: Option<(Windows, Vec<f32>)> = None;
     let mut results = Vec::new();
@@ -297,7 +216,7 @@ pub fn train(
                 seed,
                 epochs: history.len(),
                 best_epoch,
-                samples_per_s: run::mean_rate(history.iter().map(|e| e.samples_per_s)),
+                samples_per_s: mean_rate(history.iter().map(|e| e.samples_per_s)),
                 windows: [tr_y.len(), vay.len(), tey.len()],
                 test: RegressionMetrics::new(&truth, &predicted),
                 mean_baseline_mae: baseline,
@@ -313,9 +232,9 @@ pub fn train(
         species: summarise(&classes, &results),
         seeds: results,
     };
-    json(&out.join("run.json"), &record)?;
-    json(&out.join("metrics.json"), &metrics)?;
-    write(&out.join("report.md"), &report(&record, &metrics))?;
+    json(&out.join(files::RUN_FILE), &record)?;
+    json(&out.join(files::METRICS_FILE), &metrics)?;
+    write(&out.join("report.md"), &report::distance(&record, &metrics))?;
     Ok((record, metrics))
 }
 
@@ -337,100 +256,4 @@ fn summarise(classes: &[String], results: &[SpeciesSeed]) -> Vec<SpeciesSummary>
             }
         })
         .collect()
-}
-
-/// `m ± s` with `digits` decimals (no percent scaling).
-fn plain(v: &MeanStd, digits: usize) -> String {
-    format!("{:.digits$} ± {:.digits$}", v.mean, v.std)
-}
-
-/// `report.md` of a distance run: the paper's Table 2 layout (one row per species: MAE, MSE,
-/// RMSE, resolution ratio, mean ± sample std over seeds), then one row per species and seed.
-pub fn report(record: &RunRecord, metrics: &DistanceMetrics) -> String {
-    let c = &record.config;
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "# {} — Distance (per species) on {}\n",
-        c.model.label(),
-        record.manifest_id
-    );
-    let _ = writeln!(
-        out,
-        "{}. One regressor per species and seed, scored on that species' test windows.\n",
-        record.dataset_line()
-    );
-    let _ = writeln!(
-        out,
-        "## Table 2: distance errors (m; mean ± sample std over {} seed(s))\n",
-        c.seeds.len()
-    );
-    let _ = writeln!(
-        out,
-        "| Species | MAE (m) | MSE (m²) | RMSE (m) | Resolution ratio | Mean-predictor MAE (m) |"
-    );
-    let _ = writeln!(out, "| --- | --- | --- | --- | --- | --- |");
-    for s in &metrics.species {
-        let _ = writeln!(
-            out,
-            "| {} | {} | {} | {} | {} | {:.4} |",
-            s.species,
-            plain(&s.mae, 4),
-            plain(&s.mse, 4),
-            plain(&s.rmse, 4),
-            plain(&s.resolution_ratio, 2),
-            s.mean_baseline_mae
-        );
-    }
-    let _ = writeln!(out, "\n## Per seed\n");
-    let _ = writeln!(
-        out,
-        "| Species | Seed | MAE (m) | MSE (m²) | RMSE (m) | Resolution ratio | Best epoch | Epochs | Windows (train/val/test) |"
-    );
-    let _ = writeln!(
-        out,
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
-    );
-    for r in &metrics.seeds {
-        let t = &r.test;
-        let _ = writeln!(
-            out,
-            "| {} | {} | {:.4} | {:.4} | {:.4} | {:.2} | {} | {}/{}/{} |",
-            r.species,
-            r.seed,
-            t.mae,
-            t.mse,
-            t.rmse,
-            t.resolution_ratio,
-            // A forest has no epochs: dashes.
-            match r.epochs {
-                0 => "– | –".to_string(),
-                n => format!("{} | {n}", r.best_epoch + 1),
-            },
-            r.windows[0],
-            r.windows[1],
-            r.windows[2]
-        );
-    }
-    out
-}
-
-/// Where a seed's weights for `species` are.
-pub fn weights_file(run: &Path, seed: u64, species: &str) -> PathBuf {
-    species_dir(run, seed, species).join("model.bpk")
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn species_folders_are_safe_names() {
-        let d = species_dir(Path::new("r"), 860, "P. toxicarum/x");
-        assert_eq!(d, Path::new("r/seed-860/P._toxicarum_x"));
-        assert_eq!(
-            weights_file(Path::new("r"), 1, "X.510"),
-            Path::new("r/seed-1/X.510/model.bpk")
-        );
-    }
 }
