@@ -46,7 +46,7 @@ fn record_trial(path: &Path) -> f64 {
         path,
         start,
         &trial,
-        &scensory_collector::session::rig_info(&rig),
+        &scensory_collector::rig_info(&rig),
         &attachments,
     )
     .unwrap();

@@ -22,7 +22,7 @@ struct RawRig {
     board: RawBoard,
     #[serde(default)]
     arrays: Vec<RawArray>,
-    /// The drivers' ports and backends: parsed and checked by `scensory_collector::rig::hardware`,
+    /// The drivers' ports and backends: parsed and checked by `scensory_rig::Hardware`,
     /// which owns the drivers; the geometry has no use for it.
     #[serde(default, rename = "hardware")]
     _hardware: Option<toml::Table>,

@@ -15,8 +15,9 @@ pub mod journal;
 pub mod session;
 
 pub use scensory_rig::Problem;
+pub use session::rig_info;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// What can go wrong in collection.
 #[derive(Debug, thiserror::Error)]
@@ -38,15 +39,6 @@ pub enum CollectorError {
         file: PathBuf,
         /// The parser's message (with line and column).
         message: String,
-    },
-    /// An error inside a named file. (The inner error is part of the message, not a `source`:
-    /// `{:#}` chains would say it twice.)
-    #[error("{}: {error}", file.display())]
-    InFile {
-        /// The file.
-        file: PathBuf,
-        /// The error.
-        error: Box<CollectorError>,
     },
     /// Reading a file failed.
     #[error("{}: {error}", file.display())]
@@ -86,24 +78,6 @@ pub enum CollectorError {
     /// The arm model failed (URDF, kinematics, timing).
     #[error(transparent)]
     Arm(#[from] scensory_arm::ArmError),
-}
-
-impl CollectorError {
-    /// Says this error comes from `file` (a parse error gets the file's name; errors that
-    /// already name a file are kept).
-    pub fn in_file(self, file: &Path) -> CollectorError {
-        match self {
-            CollectorError::Parse { message, .. } => CollectorError::Parse {
-                file: file.to_path_buf(),
-                message,
-            },
-            e @ (CollectorError::Io { .. } | CollectorError::InFile { .. }) => e,
-            e => CollectorError::InFile {
-                file: file.to_path_buf(),
-                error: Box::new(e),
-            },
-        }
-    }
 }
 
 /// Result with [`CollectorError`].

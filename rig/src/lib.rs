@@ -8,27 +8,28 @@
 //! samples arrive in the background and are drained by [`ArrayLink::poll`]. Waiting is the
 //! engine's business, through its clock.
 //!
-//! Map: [`devices`] holds the seams (the traits, what they exchange, the [`Devices`] bundle);
-//! [`clock`] real, simulated and paced time; [`qc`] what a trial's streams should look like.
-//! The real backends: [`line`] (the arrays' line protocol), [`serial_array`] (a link over a
-//! serial device), [`fan`] (GPIO and serial-relay fans), [`servo_arm`] (the WidowX on its
-//! servo bus), [`hardware`] (the rig file's `[hardware]` ports, opened into [`Devices`]) and
-//! [`check`] (the technician's bring-up check); [`pty`] gives the byte-level emulators
-//! pseudo-terminals to stand in for the devices.
+//! Map: `devices` holds the seams (the traits, what they exchange, the [`Devices`] bundle);
+//! [`clock`] real, simulated and paced time; `qc` what a trial's streams should look like
+//! ([`Qc`]). The real backends: [`line`] (the arrays' line protocol), `serial_array` (a link
+//! over a serial device, [`SerialArrayLink`]), `fan` ([`GpioFan`], [`SerialRelayFan`]),
+//! `servo_arm` (the WidowX on its servo bus, [`ServoArm`]), `hardware` (the rig file's
+//! `[hardware]` ports, opened into [`Devices`] by [`Hardware`]) and [`check`] (the technician's
+//! bring-up check); [`pty`] gives the byte-level emulators pseudo-terminals to stand in for the
+//! devices.
 //!
 //! Not here: the simulated testbed and the emulators (`scensory-sim`), campaigns and the run
 //! engine (`scensory-collector`), kinematics (`scensory-arm`).
 
 pub mod check;
 pub mod clock;
-pub mod devices;
-pub mod fan;
-pub mod hardware;
+mod devices;
+mod fan;
+mod hardware;
 pub mod line;
 pub mod pty;
-pub mod qc;
-pub mod serial_array;
-pub mod servo_arm;
+mod qc;
+mod serial_array;
+mod servo_arm;
 
 pub use clock::{Clock, PacedClock, SimClock, SystemClock};
 pub use devices::{
@@ -36,9 +37,9 @@ pub use devices::{
     PromptedOperator, Sample,
 };
 pub use fan::{GpioFan, Polarity, SerialRelayFan};
-pub use hardware::Hardware;
+pub use hardware::{ARRAY_BAUD, ArrayPort, FanPort, Hardware, RELAY_BAUD, ServoPort};
 pub use line::{Framing, LineError, Parsed};
-pub use qc::Qc;
+pub use qc::{ArrayQc, HCHO_FULL_SCALE_PPB, MOX_FULL_SCALE_V, Qc, SAMPLE_HZ};
 pub use serial_array::{Backoff, SerialArrayLink, SerialArrayOptions};
 pub use servo_arm::ServoArm;
 

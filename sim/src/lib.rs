@@ -3,8 +3,8 @@
 //! the hardware's own byte protocols on pseudo-terminals ([`emulate`]), so the real drivers can
 //! be rehearsed without hardware.
 //!
-//! [`SimRig`] ([`devices`]) owns one [`World`] and hands out an arm, one link per array, a fan
-//! and an operator that share it and a [`scensory_rig::SimClock`]. [`probe`] runs a scripted
+//! [`SimRig`] owns one [`World`] and hands out an arm, one link per array, a fan
+//! and an operator that share it and a [`scensory_rig::SimClock`]. [`ProbeScript`] runs a scripted
 //! source presentation without an arm, for comparing the twin with a real rig.
 //!
 //! The model (puffs + well-mixed background + first-order loss, board shadowing, MOx/HCHO/SHT31
@@ -17,11 +17,11 @@
 //! Not here: the seams themselves and the real drivers (`scensory-rig`), campaigns and the run
 //! engine (`scensory-collector`).
 
-pub mod config;
-pub mod devices;
+mod config;
+mod devices;
 pub mod emulate;
 pub mod env;
-pub mod probe;
+mod probe;
 pub mod random;
 pub mod sensors;
 pub mod species;

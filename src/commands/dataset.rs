@@ -8,7 +8,6 @@ use crate::output::json;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_collector::campaign::Date;
-use scensory_collector::session;
 use scensory_dataset::legacy;
 use scensory_dataset::recording::Recording;
 use scensory_dataset::store::Store;
@@ -204,7 +203,10 @@ fn build_cmd(args: DatasetBuildArgs) -> Result<Outcome> {
             let rig = super::load_rig(&crate::cli::RigArg {
                 rig: args.rig.clone(),
             })?;
-            Some((legacy::TopicMap::load(path)?, session::rig_info(&rig)))
+            Some((
+                legacy::TopicMap::load(path)?,
+                scensory_collector::rig_info(&rig),
+            ))
         }
         None => None,
     };

@@ -7,7 +7,7 @@
 //!   checks live together: `species`, `schedule` (days, slots, pins), `trial` (generator,
 //!   dwells, move timing), `rules` (purge, baseline gate), `operator` (prompts); `checks` holds
 //!   what they share.
-//! - [`order`] orders species within and across days (Williams squares, rotating blocks or
+//! - `order` orders species within and across days (Williams squares, rotating blocks or
 //!   seeded shuffles) so day drift and time of day cannot stand in for the label; `slots` gives
 //!   every slot its species and plate.
 //! - [`plan()`] expands the campaign into concrete, seeded trials and checks every waypoint and
@@ -32,7 +32,7 @@ mod checks;
 mod date;
 mod file;
 mod operator;
-pub mod order;
+mod order;
 mod plan;
 mod rules;
 mod schedule;
