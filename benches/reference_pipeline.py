@@ -2,7 +2,7 @@
 builder (`scensory dataset build`) is benchmarked against (DESIGN section 9: the Rust build must be
 at least 20x faster on the same recordings), and the independent check of its row counts.
 
-It implements DESIGN section 7 as the Rust side does (`dataset/src/build/`, `labeling/src/`):
+It implements DESIGN section 7 as the Rust side does (`dataset/src/pipeline/`, `labeling/src/`):
 100 ms grid (first sample of a cell kept, gaps of up to 5 empty cells interpolated, longer gaps
 split segments), per segment a trailing mean over 10 samples and a Savitzky-Golay filter (41,
 order 2, mode `interp`), the baseline of the 5 filtered cells before `present`, the positive

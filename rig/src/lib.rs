@@ -10,7 +10,7 @@
 //!
 //! Map: `devices` holds the seams (the traits, what they exchange, the [`Devices`] bundle);
 //! [`clock`] real, simulated and paced time; `qc` what a trial's streams should look like
-//! ([`Qc`]). The real backends: [`line`] (the arrays' line protocol), `serial_array` (a link
+//! ([`Qc`]). The real backends: [`line`](mod@line) (the arrays' line protocol), `serial_array` (a link
 //! over a serial device, [`SerialArrayLink`]), `fan` ([`GpioFan`], [`SerialRelayFan`]),
 //! `servo_arm` (the WidowX on its servo bus, [`ServoArm`]), `hardware` (the rig file's
 //! `[hardware]` ports, opened into [`Devices`] by [`Hardware`]) and [`check`] (the technician's

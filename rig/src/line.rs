@@ -8,7 +8,7 @@
 //!
 //! This module is pure: it turns bytes into a [`Parsed`] sample or a typed [`LineError`] that
 //! says what was wrong and where, and [`encode_scn`] writes sentences for the emulator. Reading a
-//! port, counting and reconnecting are [`crate::serial_array`]'s business.
+//! port, counting and reconnecting are the serial link's business ([`crate::SerialArrayLink`]).
 
 use scensory_labeling::CHANNELS;
 use std::fmt::Write as _;

@@ -1,7 +1,7 @@
 //! Simulated seconds per wall second for the full six-array example rig on one core
 //! (budget, DESIGN section 9: at least 1000x real time).
 //!
-//! Run: `cargo bench -p scensory-collector --bench sim`. Three loads, one simulated hour each:
+//! Run: `cargo bench -p scensory-sim --bench sim`. Three loads, one simulated hour each:
 //! clean air with the fan cycling (purge and baseline phases), a culture presented without pause
 //! (the costliest phase: every puff is live), and that again with the exact field evaluation the
 //! shortcuts are measured against.

@@ -9,7 +9,7 @@
 //!
 //! The model (puffs + well-mixed background + first-order loss, board shadowing, MOx/HCHO/SHT31
 //! dynamics, drift, noise) and its defaults are documented in the modules: [`world`] (the box
-//! and what is in it), [`transport`] (air), [`sensors`], [`species`], [`env`] (climate);
+//! and what is in it), [`transport`] (air), [`sensors`], [`species`], [`env`](mod@env) (climate);
 //! [`SimConfig`] holds the knobs, with one `difficulty` on top. [`random`] is the seeded
 //! randomness underneath, written out so that a seed gives the same bits on every machine; the
 //! campaign planner draws from it too.

@@ -36,7 +36,7 @@ pub(super) struct RawOverride {
     sample: Option<String>,
 }
 
-/// How species are ordered within and across days ([`super::schedule`]).
+/// How species are ordered within and across days (the designs are in `super::order`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Order {
