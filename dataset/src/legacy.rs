@@ -314,6 +314,8 @@ fn check_files(
         }
         if f.trial_id.trim().is_empty() {
             problems.push(format!("files[{i}].trial_id: empty"));
+        } else if let Err(e) = scensory_labeling::check_id(&f.trial_id) {
+            problems.push(format!("files[{i}].trial_id: {e}"));
         } else if let Some(j) = trials.insert(&f.trial_id, i) {
             problems.push(format!(
                 "files[{i}].trial_id: {:?} is already used by files[{j}]",
@@ -322,6 +324,14 @@ fn check_files(
         }
         if f.species.trim().is_empty() {
             problems.push(format!("files[{i}].species: empty"));
+        } else if let Err(e) = scensory_labeling::check_id(&f.species) {
+            problems.push(format!("files[{i}].species: {e}"));
+        }
+        if let Err(e) = Some(&f.sample)
+            .filter(|s| !s.is_empty())
+            .map_or(Ok(()), |s| scensory_labeling::check_id(s))
+        {
+            problems.push(format!("files[{i}].sample: {e}"));
         }
         match (f.source_m, pose_topic) {
             (None, None) => problems.push(format!("files[{i}]: neither source_m nor pose_topic")),

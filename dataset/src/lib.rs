@@ -15,6 +15,7 @@
 
 pub mod config;
 pub mod legacy;
+pub mod lock;
 pub mod pipeline;
 pub mod recording;
 pub mod split;
@@ -93,11 +94,46 @@ pub enum DatasetError {
         /// What is wrong, in the order found (e.g. `topics[3].channel: unknown channel "gas9"`).
         problems: Vec<String>,
     },
+    /// The version named as the parent cannot be read.
+    #[error("parent {version}: {error}; name another with --parent, or build with --no-parent")]
+    Parent {
+        /// `NAME@vN`.
+        version: String,
+        /// Why it cannot be read.
+        error: Box<DatasetError>,
+    },
+    /// Another writer holds the folder's lock.
+    #[error("{}: another {what} holds the lock (process {holder})", file.display())]
+    Locked {
+        /// The lock file.
+        file: PathBuf,
+        /// Who may write there (e.g. `build of `fungi``).
+        what: String,
+        /// The holder's process id, as it wrote it.
+        holder: String,
+    },
+    /// No input could be used: a version of no trials is never published.
+    #[error("none of the {inputs} input file(s) could be used; nothing published{}",
+        skipped.iter().map(|s| format!("\n  {s}")).collect::<String>())]
+    NothingToPublish {
+        /// Files given.
+        inputs: usize,
+        /// Each skipped file with the reason.
+        skipped: Vec<String>,
+    },
     /// A strict build found inputs it could not use, and published nothing.
     #[error("strict build stopped, nothing published:\n  {}", problems.join("\n  "))]
     Strict {
         /// Each file or array that could not be used, with the reason.
         problems: Vec<String>,
+    },
+    /// An identifier that would become a file or folder name breaks the id grammar.
+    #[error("{what}: {error}")]
+    InvalidId {
+        /// What it names (`dataset name`, ...).
+        what: String,
+        /// How it breaks the grammar.
+        error: scensory_labeling::IdError,
     },
     /// The file is valid MCAP but not a Scensory recording.
     #[error("{}: {message}", file.display())]

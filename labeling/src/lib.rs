@@ -21,6 +21,9 @@
 //! - Multi-array labels use the same bin rule in the `bed` frame about a configurable origin,
 //!   x forward ([`BedBins`]).
 //!
+//! - Identifiers that become file and folder names (campaign, trial, species and plate ids,
+//!   dataset names) follow one grammar, checked where they enter ([`check_id`]).
+//!
 //! This crate does not read recordings, resample or window time series; the dataset builder does
 //! that and calls these functions per window.
 //!
@@ -38,6 +41,7 @@ mod bins;
 mod coverage;
 mod filters;
 mod frames;
+mod id;
 mod time;
 mod window;
 
@@ -45,6 +49,7 @@ pub use bins::{BedBins, DirectionBin, axis_clearance_rad, bearing_rad};
 pub use coverage::{Coverage, PLANNING_BOUNDARY_DEG, PLANNING_DISTANCE_SLICES, PointLabel};
 pub use filters::{DistanceBand, LabelRules, StablePose};
 pub use frames::{ArrayPose, Vec3};
+pub use id::{IdError, MAX_ID_LEN, check_id};
 pub use time::{CHANNELS, GAS_CHANNELS, HUMIDITY, TEMPERATURE, Timestamp};
 pub use window::WindowLabel;
 

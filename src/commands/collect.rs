@@ -71,6 +71,11 @@ impl View {
 
     fn on(&mut self, e: SessionEvent) {
         match e {
+            SessionEvent::TookOverLock { holder } => {
+                self.line(&format!(
+                    "note: took over the campaign folder's lock from process {holder}, which no longer runs"
+                ));
+            }
             SessionEvent::Opened {
                 total,
                 done,

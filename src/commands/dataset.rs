@@ -73,6 +73,19 @@ pub(super) fn build_with_progress(req: &Request<'_>, store: &Path) -> Result<(Pa
     let read = ProgressBar::new(req.recordings.len() as u64).with_style(style("read "));
     let write = ProgressBar::hidden().with_style(style("write"));
     let out = scensory_dataset::build(req, &Store::new(store), &|e| match e {
+        BuildEvent::TookOverLock { lock, holder } => {
+            read.suspend(|| {
+                eprintln!(
+                    "note: took over {} from process {holder}, which no longer runs (a build that was killed)",
+                    lock.display()
+                )
+            });
+        }
+        BuildEvent::DamagedVersion { version, reason } => {
+            read.suspend(|| {
+                eprintln!("warning: {version} is damaged, so not the parent: {reason}")
+            });
+        }
         BuildEvent::Read { file } => {
             read.inc(1);
             read.set_message(file.display().to_string());
@@ -240,10 +253,15 @@ fn build_cmd(args: DatasetBuildArgs) -> Result<Outcome> {
 fn list(args: &StoreArgs) -> Result<Outcome> {
     let store = Store::new(&args.store);
     let mut rows = Vec::new();
+    let mut damaged = Vec::new();
     for name in store.datasets()? {
         for v in store.versions(&name)? {
             let r = scensory_dataset::store::DatasetRef::new(&name, Some(v));
-            rows.push(store.manifest(&r)?);
+            // One damaged version is listed as such; it does not hide the others.
+            match store.manifest(&r) {
+                Ok(m) => rows.push(m),
+                Err(e) => damaged.push((r.to_string(), e.to_string())),
+            }
         }
     }
     if args.json {
@@ -255,11 +273,16 @@ fn list(args: &StoreArgs) -> Result<Outcome> {
                     "trials": m.sources.len(), "rows": m.rows,
                 })
             })
+            .chain(
+                damaged
+                    .iter()
+                    .map(|(v, why)| serde_json::json!({ "version": v, "damaged": why })),
+            )
             .collect();
         json(&out)?;
         return Ok(Outcome::Done);
     }
-    if rows.is_empty() {
+    if rows.is_empty() && damaged.is_empty() {
         println!("no datasets in {}", args.store.display());
     }
     println!(
@@ -278,6 +301,9 @@ fn list(args: &StoreArgs) -> Result<Outcome> {
             total(Table::WindowsMulti),
             m.parent.as_deref().unwrap_or("-")
         );
+    }
+    for (version, why) in &damaged {
+        println!("{version:<20} damaged: {why}");
     }
     Ok(Outcome::Done)
 }

@@ -32,22 +32,11 @@ impl Checks {
     }
 }
 
-/// Ids name folders, files and recordings, so they keep to a portable alphabet.
+/// Ids name folders, files and recordings, so they keep to the one id grammar
+/// ([`scensory_labeling::check_id`]).
 pub(super) fn check_id(c: &mut Checks, field: &str, id: &str) {
-    if id.is_empty() {
-        c.add(field, "must not be empty");
-    } else if id.starts_with('.')
-        || !id
-            .chars()
-            .all(|ch| ch.is_ascii_alphanumeric() || matches!(ch, '-' | '_' | '.'))
-    {
-        c.add(
-            field,
-            format!(
-                "`{id}` may hold only ASCII letters, digits, `-`, `_` and `.` (not first): \
-                 it names files and recordings"
-            ),
-        );
+    if let Err(e) = scensory_labeling::check_id(id) {
+        c.add(field, e.to_string());
     }
 }
 

@@ -26,6 +26,7 @@ use crate::engine::{Engine, EngineEvent, TrialOutcome};
 use crate::journal::{self, Entry, Journal, Record, Standing, TrialState};
 use crate::{CollectorError, Result};
 use layout::{file_hash, io_err, move_aside};
+use scensory_dataset::lock::FolderLock;
 use scensory_dataset::recording::{AttachmentFile, Recorder, RigInfo};
 use scensory_labeling::Timestamp;
 use scensory_rig::{ArrayLink, Clock, Devices, PacedClock, SimClock};
@@ -76,6 +77,11 @@ pub struct Options {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum SessionEvent {
+    /// The folder's lock was left by a session that died; this one took it over.
+    TookOverLock {
+        /// The dead holder's process id.
+        holder: String,
+    },
     /// The session is about to run `to_run` of `total` trials.
     Opened {
         /// Trials in the plan.
@@ -188,6 +194,13 @@ pub fn collect(
     report: &mut dyn FnMut(SessionEvent),
 ) -> Result<Summary> {
     let layout = Layout::new(dir);
+    // One session per campaign folder, for as long as it runs (`campaign status` only reads).
+    let lock = FolderLock::acquire(dir, "collect session of this campaign folder")?;
+    if let Some(holder) = lock.took_over() {
+        report(SessionEvent::TookOverLock {
+            holder: holder.to_string(),
+        });
+    }
     let (plan_json, plan_hash) = plan_bytes(plan)?;
     let simulated = matches!(backend, Backend::Simulated { .. });
     let (mut journal, entries) = open_journal(&layout, &plan_json, &plan_hash, options)?;
@@ -258,7 +271,9 @@ pub fn collect(
         },
     };
     run.all(&to_run)?;
-    run.close()
+    let summary = run.close();
+    drop(lock);
+    summary
 }
 
 /// The journal of a new run (created, with `plan.json` beside it) or of the run being resumed

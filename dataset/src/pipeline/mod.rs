@@ -78,6 +78,20 @@ pub struct Request<'a> {
 /// What the build reports while it runs (from worker threads, in no fixed order).
 #[derive(Debug, Clone, PartialEq)]
 pub enum BuildEvent {
+    /// The build lock was left by a build that died; this build took it over.
+    TookOverLock {
+        /// The lock file.
+        lock: PathBuf,
+        /// The dead holder's process id.
+        holder: String,
+    },
+    /// A version of the dataset whose manifest does not read; passed over as the parent.
+    DamagedVersion {
+        /// `NAME@vN`.
+        version: String,
+        /// Why.
+        reason: String,
+    },
     /// A file was read and preprocessed (first pass).
     Read {
         /// The file.
@@ -124,12 +138,27 @@ pub fn build(
     report: &(dyn Fn(BuildEvent) + Sync),
 ) -> Result<(PathBuf, Manifest)> {
     let staged = store.begin(req.name)?;
-    let (parent, inherited) = inherit(req, store)?;
+    if let Some(holder) = staged.lock().took_over() {
+        report(BuildEvent::TookOverLock {
+            lock: staged.lock().path().to_path_buf(),
+            holder: holder.to_string(),
+        });
+    }
+    let (parent, inherited) = inherit(req, store, report)?;
     let mut inputs = req.recordings.to_vec();
     inputs.sort();
     inputs.dedup();
-    let prepared = first_pass(req, &inputs, staged.dir(), &inherited, report);
+    let prepared = first_pass(req, &inputs, staged.dir(), &inherited, report)?;
     let (kept, skipped) = keep_one_per_trial(&inputs, prepared, report);
+    if kept.is_empty() {
+        return Err(DatasetError::NothingToPublish {
+            inputs: inputs.len(),
+            skipped: skipped
+                .iter()
+                .map(|s| format!("{}: {}", s.file, s.reason))
+                .collect(),
+        });
+    }
     report_notes(&kept, report);
     if req.strict {
         refuse_unusable(&kept, &skipped)?;
@@ -150,44 +179,65 @@ pub fn build(
 }
 
 /// The parent version (`NAME@vN`) and the splits the build must keep: the parent's, with an
-/// edited splits file's over them.
-fn inherit(req: &Request<'_>, store: &Store) -> Result<(Option<String>, Inherited)> {
+/// edited splits file's over them. The latest version is the latest whose manifest reads: a
+/// damaged one is reported and passed over; a damaged version named as the parent is an error.
+fn inherit(
+    req: &Request<'_>,
+    store: &Store,
+    report: &(dyn Fn(BuildEvent) + Sync),
+) -> Result<(Option<String>, Inherited)> {
     let parent = match &req.parent {
-        Parent::Latest => store
-            .versions(req.name)?
-            .last()
-            .map(|&v| DatasetRef::new(req.name, Some(v))),
-        Parent::Version(r) => Some(r.clone()),
+        Parent::Latest => {
+            let mut found = None;
+            for &v in store.versions(req.name)?.iter().rev() {
+                let r = DatasetRef::new(req.name, Some(v));
+                match store.manifest(&r) {
+                    Ok(m) => {
+                        found = Some(m);
+                        break;
+                    }
+                    Err(e) => report(BuildEvent::DamagedVersion {
+                        version: r.to_string(),
+                        reason: e.to_string(),
+                    }),
+                }
+            }
+            found
+        }
+        Parent::Version(r) => Some(store.manifest(r).map_err(|e| DatasetError::Parent {
+            version: r.to_string(),
+            error: Box::new(e),
+        })?),
         Parent::None => None,
     };
     let mut inherited = Inherited::default();
-    let parent_id = match parent {
-        Some(r) => {
-            let m = store.manifest(&r)?;
-            inherited.parent = m.splits.clone();
-            Some(m.id())
-        }
-        None => None,
-    };
+    let parent_id = parent.map(|m| {
+        inherited.parent = m.splits.clone();
+        m.id()
+    });
     if let Some(f) = req.splits {
         inherited.file = f.trials.clone();
     }
     Ok((parent_id, inherited))
 }
 
-/// Pass 1 over every input, in parallel: each prepared, or the reason to skip it.
+/// Pass 1 over every input, in parallel: each prepared, or the reason to skip it. An error
+/// writing the staging folder (a full disk) is no input's fault: it ends the build.
 fn first_pass(
     req: &Request<'_>,
     inputs: &[PathBuf],
     staging: &Path,
     inherited: &Inherited,
     report: &(dyn Fn(BuildEvent) + Sync),
-) -> Vec<std::result::Result<Prepared, String>> {
+) -> Result<Vec<std::result::Result<Prepared, String>>> {
     inputs
         .par_iter()
         .enumerate()
         .map(|(i, file)| {
-            let r = prepare(file, i, staging, req, inherited);
+            let r = match cut_trial(file, req, inherited) {
+                Ok(cut) => Ok(spill_trial(cut, file, i, staging, req)?),
+                Err(reason) => Err(reason),
+            };
             match &r {
                 Ok(_) => report(BuildEvent::Read { file: file.clone() }),
                 Err(reason) => report(BuildEvent::Skipped {
@@ -195,88 +245,140 @@ fn first_pass(
                     reason: reason.clone(),
                 }),
             }
-            r
+            Ok(r)
         })
         .collect()
 }
 
-/// Pass 1 over input `index` (`file`): `Err` is the reason to skip it.
-fn prepare(
+/// A trial read, checked, preprocessed and cut into windows, before anything is written.
+struct Cut {
+    keys: crate::store::TrialKeys,
+    rig_arrays: usize,
+    signal: TrialSignal,
+    single: Vec<crate::store::SingleWindow>,
+    filters: BTreeMap<u8, crate::store::manifest::FilterCounts>,
+    multi: multi::MultiWindows,
+    split: Split,
+    split_from: crate::split::Origin,
+    blake3: String,
+}
+
+/// Reads and cuts input `file`; `Err` is the reason to skip it (the input's problem: it does
+/// not read, lacks metadata, holds an id that breaks the grammar, never presented).
+fn cut_trial(
     file: &Path,
-    index: usize,
-    staging: &Path,
     req: &Request<'_>,
     inherited: &Inherited,
-) -> std::result::Result<Prepared, String> {
+) -> std::result::Result<Cut, String> {
     let e = |e: DatasetError| e.to_string();
     let rec = (req.reader)(file).map_err(e)?;
     let (Some(info), Some(rig)) = (rec.trial.clone(), rec.rig.clone()) else {
         return Err("no scensory.trial / scensory.rig metadata (trial_id, species, rig)".into());
     };
-    let (trial_id, species, day) = (info.trial_id, info.species, info.day);
-    let keys = crate::store::TrialKeys {
-        trial_id: trial_id.clone(),
-        day,
-        species: species.clone(),
-        sample: info.sample_id,
-    };
+    for (field, id) in [
+        ("trial_id", &info.trial_id),
+        ("species", &info.species),
+        ("sample_id", &info.sample_id),
+    ] {
+        // The trial id names the version's files; species and plate are labels and folders.
+        if !(field == "sample_id" && id.is_empty())
+            && let Err(e) = scensory_labeling::check_id(id)
+        {
+            return Err(format!("scensory.trial {field}: {e}"));
+        }
+    }
     let config = req.config;
     let signal = trial_signal(&rec, file, &config.preprocess).map_err(e)?;
     drop(rec);
-    let (split, split_from) = config.split.assign(&trial_id, day, inherited);
-    let length = config.windows.length;
+    let (split, split_from) = config.split.assign(&info.trial_id, info.day, inherited);
     let (single, filters) = single_windows(&signal, &rig, &config.windows);
     let multi = multi::multi_windows(&signal, &rig, &config.windows);
-    let samples = signal::samples_batch(&trial_id, &signal, file).map_err(e)?;
-    table::write_parquet(&spill::path(staging, index, "samples.parquet"), &samples).map_err(e)?;
-    let single_batch =
-        crate::store::rows::windows_single_batch(&keys, &single, length, file).map_err(e)?;
+    let (blake3, _) = crate::store::hash_file(file).map_err(e)?;
+    Ok(Cut {
+        keys: crate::store::TrialKeys {
+            trial_id: info.trial_id,
+            day: info.day,
+            species: info.species,
+            sample: info.sample_id,
+        },
+        rig_arrays: rig.arrays.len(),
+        signal,
+        single,
+        filters,
+        multi,
+        split,
+        split_from,
+        blake3,
+    })
+}
+
+/// Writes input `index`'s `samples` and spills its windows into the staging folder; an error
+/// here is the output's (the build stops).
+fn spill_trial(
+    cut: Cut,
+    file: &Path,
+    index: usize,
+    staging: &Path,
+    req: &Request<'_>,
+) -> Result<Prepared> {
+    let config = req.config;
+    let length = config.windows.length;
+    let keys = &cut.keys;
+    let samples = signal::samples_batch(&keys.trial_id, &cut.signal, file)?;
+    table::write_parquet(&spill::path(staging, index, "samples.parquet"), &samples)?;
+    let single_batch = crate::store::rows::windows_single_batch(keys, &cut.single, length, file)?;
     let multi_batch = crate::store::rows::windows_multi_batch(
-        &keys,
-        &multi.windows,
+        keys,
+        &cut.multi.windows,
         length,
-        rig.arrays.len(),
+        cut.rig_arrays,
         file,
-    )
-    .map_err(e)?;
+    )?;
     let mut classes = BTreeMap::new();
     for (table, batch) in [
         (Table::WindowsSingle, &single_batch),
         (Table::WindowsMulti, &multi_batch),
     ] {
-        spill::write(&spill::path(staging, index, table.name()), batch).map_err(e)?;
+        spill::write(&spill::path(staging, index, table.name()), batch)?;
         if matches!(config.split.validation, Validation::Windows { .. }) {
-            classes.insert(table, window_classes(batch, &species, config.split.seed));
+            classes.insert(
+                table,
+                window_classes(batch, &keys.species, config.split.seed),
+            );
         }
     }
-    let (blake3, _) = crate::store::hash_file(file).map_err(e)?;
     let source = Source {
         // The name only: the hash identifies the content, and where it lay is no part of it.
         file: file.file_name().map_or_else(
             || file.display().to_string(),
             |n| n.to_string_lossy().into_owned(),
         ),
-        blake3,
-        trial_id,
-        day,
-        species,
+        blake3: cut.blake3,
+        trial_id: keys.trial_id.clone(),
+        day: keys.day,
+        species: keys.species.clone(),
         sample: keys.sample.clone(),
-        split,
-        split_from,
+        split: cut.split,
+        split_from: cut.split_from,
         samples: samples.num_rows() as u64,
-        windows_single: single.len() as u64,
-        windows_multi: multi.windows.len() as u64,
-        filters,
-        multi_filters: multi.counts,
-        multi_missing: multi.missing,
-        unusable_arrays: signal.unusable.iter().cloned().collect(),
-        short_segments: signal.arrays.iter().map(|a| a.short_segments as u64).sum(),
+        windows_single: cut.single.len() as u64,
+        windows_multi: cut.multi.windows.len() as u64,
+        filters: cut.filters,
+        multi_filters: cut.multi.counts,
+        multi_missing: cut.multi.missing,
+        unusable_arrays: cut.signal.unusable.iter().cloned().collect(),
+        short_segments: cut
+            .signal
+            .arrays
+            .iter()
+            .map(|a| a.short_segments as u64)
+            .sum(),
     };
     Ok(Prepared {
         index,
         source,
-        arrays: rig.arrays.len(),
-        gas_min: gas_minima(&signal),
+        arrays: cut.rig_arrays,
+        gas_min: gas_minima(&cut.signal),
         classes,
     })
 }

@@ -21,10 +21,9 @@ pub use rows::{MultiWindow, SingleWindow, TrialKeys};
 pub use scaler::{Scaler, Stats};
 pub use table::{FEATURES, Table, column};
 
+use crate::lock::FolderLock;
 use crate::{DatasetError, Result};
 use manifest::FileEntry;
-use std::fs::OpenOptions;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// A store root.
@@ -33,17 +32,8 @@ pub struct Store {
     root: PathBuf,
 }
 
-/// Held while a dataset is being built; released (the file removed) on drop.
-#[derive(Debug)]
-pub struct Lock {
-    path: PathBuf,
-}
-
-impl Drop for Lock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
-    }
-}
+/// Held while a dataset is being built (one builder per name); see [`crate::lock`].
+pub type Lock = FolderLock;
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
     move |error| DatasetError::Io {
@@ -76,10 +66,8 @@ impl std::str::FromStr for DatasetRef {
 
     fn from_str(s: &str) -> Result<Self, String> {
         let (name, version) = s.split_once('@').unwrap_or((s, "latest"));
-        if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
-            return Err(format!(
-                "`{s}`: a dataset name is a folder name (no `/`, not hidden)"
-            ));
+        if let Err(e) = scensory_labeling::check_id(name) {
+            return Err(format!("`{s}`: a dataset name is a folder name: {e}"));
         }
         let version = match version {
             "latest" => None,
@@ -245,28 +233,10 @@ impl Store {
         })
     }
 
-    /// Takes the build lock of `name`.
+    /// Takes the build lock of `name`: refused while another build of it runs; a lock left by
+    /// a build that died is taken over ([`FolderLock::took_over`]).
     pub fn lock(&self, name: &str) -> Result<Lock> {
-        let dir = self.dataset(name);
-        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
-        let path = dir.join(".lock");
-        match OpenOptions::new().write(true).create_new(true).open(&path) {
-            Ok(mut f) => {
-                let _ = writeln!(f, "{}", std::process::id());
-                Ok(Lock { path })
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                let holder = std::fs::read_to_string(&path).unwrap_or_default();
-                Err(DatasetError::Format {
-                    file: path.clone(),
-                    message: format!(
-                        "another build of `{name}` holds the lock (process {}); if none is running, remove this file",
-                        holder.trim()
-                    ),
-                })
-            }
-            Err(e) => Err(io(&path)(e)),
-        }
+        FolderLock::acquire(&self.dataset(name), &format!("build of `{name}`"))
     }
 
     /// A fresh staging folder for the next version of `name` (under the lock), and its number.
@@ -313,8 +283,13 @@ pub struct StagedVersion<'s> {
 }
 
 impl Store {
-    /// Takes the build lock of `name` and stages its next version.
+    /// Takes the build lock of `name` (a valid id, [`scensory_labeling::check_id`]) and stages
+    /// its next version.
     pub fn begin(&self, name: &str) -> Result<StagedVersion<'_>> {
+        scensory_labeling::check_id(name).map_err(|error| DatasetError::InvalidId {
+            what: "dataset name".into(),
+            error,
+        })?;
         let lock = self.lock(name)?;
         let (dir, version) = self.stage(name, &lock)?;
         Ok(StagedVersion {
@@ -342,6 +317,11 @@ impl StagedVersion<'_> {
     /// The dataset's name.
     pub fn name(&self) -> &str {
         &self.name
+    }
+
+    /// The build lock (to say whose lock it took over, if any).
+    pub fn lock(&self) -> &Lock {
+        &self.lock
     }
 
     /// Hashes every file written into `manifest.files` (in path order), writes
