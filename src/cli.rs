@@ -328,6 +328,10 @@ pub struct StatusArgs {
     /// The campaign directory.
     #[arg(value_name = "DIR")]
     pub dir: PathBuf,
+    /// Re-hash every completed trial's recording against the journal (exit 5 if one is
+    /// missing or altered).
+    #[arg(long)]
+    pub verify: bool,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -419,8 +423,8 @@ pub struct DatasetBuildArgs {
     /// With --topic-map: the rig file giving the array poses (default: examples/rig.toml).
     #[arg(long, value_name = "FILE", requires = "topic_map")]
     pub rig: Option<PathBuf>,
-    /// Hold out every trial of these days for test (comma-separated).
-    #[arg(long, value_name = "D,D", value_delimiter = ',', conflicts_with_all = ["test_trials", "test_fraction"])]
+    /// Hold out every trial of these days for test (comma-separated; day 1 is the first).
+    #[arg(long, value_name = "D,D", value_delimiter = ',', value_parser = clap::value_parser!(u32).range(1..), conflicts_with_all = ["test_trials", "test_fraction"])]
     pub test_days: Vec<u32>,
     /// Hold out these trials for test (comma-separated ids).
     #[arg(
@@ -515,8 +519,8 @@ pub struct RunArgs {
         default_value = "860,6265,15795,54886,76820"
     )]
     pub seeds: Vec<u64>,
-    /// Most epochs per seed (early stopping usually ends sooner).
-    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
+    /// Most epochs per seed (early stopping usually ends sooner; at most 100000).
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=MAX_EPOCHS))]
     pub epochs: u64,
     /// The run folder (created; must not hold a run).
     #[arg(long, value_name = "DIR", required = true)]
@@ -525,6 +529,10 @@ pub struct RunArgs {
     /// `cuda:N` (a GPU; needs a build with `--features cuda`). The forest always uses the CPU.
     #[arg(long, default_value = "cpu", value_name = "cpu|cuda[:N]")]
     pub device: Compute,
+    /// Train without first checking the version's files against its manifest (set, sizes,
+    /// BLAKE3 hashes); run.json records that the check was skipped.
+    #[arg(long)]
+    pub no_verify: bool,
     /// Print run.json and metrics.json as one JSON document instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -641,7 +649,7 @@ pub struct DemoArgs {
     )]
     pub campaign: PathBuf,
     /// Most epochs of each quick training run at the end (one seed; the test split is day 2).
-    #[arg(long, value_name = "N", default_value_t = 8)]
+    #[arg(long, value_name = "N", default_value_t = 8, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=MAX_EPOCHS))]
     pub epochs: usize,
 }
 
@@ -803,8 +811,8 @@ pub struct WaypointsArgs {
     /// How waypoints are generated.
     #[arg(long, value_enum, default_value_t = Generator::Stratified)]
     pub generator: Generator,
-    /// Number of waypoints (stratified).
-    #[arg(long, default_value_t = 40)]
+    /// Number of waypoints (stratified, 1 to 1000).
+    #[arg(long, default_value_t = 40, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=scensory_arm::MAX_STRATIFIED as u64))]
     pub count: usize,
     /// Seed for the stratified draw (same seed, same plan).
     #[arg(long, default_value_t = 0)]
@@ -812,8 +820,8 @@ pub struct WaypointsArgs {
     /// A `bed` point X,Y,Z in metres (list generator; repeat the flag).
     #[arg(long = "point", value_name = "X,Y,Z", value_parser = point)]
     pub points: Vec<[f64; 3]>,
-    /// Lattice spacing in x and y (m, grid generator).
-    #[arg(long, default_value_t = 0.1, value_parser = finite)]
+    /// Lattice spacing in x and y (m, grid generator; at least 0.01).
+    #[arg(long, default_value_t = 0.1, value_parser = spacing)]
     pub spacing: f64,
     /// Comma-separated dish heights in `bed` (m, grid generator).
     #[arg(long, value_delimiter = ',', default_value = "0.15,0.3", value_parser = finite)]
@@ -832,6 +840,19 @@ fn finite(s: &str) -> Result<f64, String> {
         Ok(v)
     } else {
         Err(format!("`{s}` is not a finite number"))
+    }
+}
+
+/// A bound on `--epochs` so that no count a flag sets is unbounded (early stopping ends far
+/// sooner in practice).
+const MAX_EPOCHS: u64 = 100_000;
+
+fn spacing(s: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    if v >= 0.01 {
+        Ok(v)
+    } else {
+        Err(format!("`{s}` must be at least 0.01 m"))
     }
 }
 

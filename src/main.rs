@@ -1,9 +1,11 @@
 //! `scensory`: the lab suite's command line. It parses arguments, calls the libraries and renders
 //! what they return; every decision about exit codes is made here (see the README for the table).
 
+// First, so that its `say!` macro is in scope in the commands.
+#[macro_use]
+mod output;
 mod cli;
 mod commands;
-mod output;
 
 use clap::Parser;
 use std::process::ExitCode;
@@ -43,6 +45,8 @@ fn main() -> ExitCode {
         Ok(Outcome::Refused) => ExitCode::from(exit::REFUSED),
         Ok(Outcome::Incomplete) => ExitCode::from(exit::INCOMPLETE),
         Ok(Outcome::Failed) => ExitCode::from(exit::FAILED),
+        // The reader of stdout went away (`| head`): nothing is left to tell it.
+        Err(e) if output::is_closed_pipe(&e) => ExitCode::from(exit::OK),
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(exit::ERROR)

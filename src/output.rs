@@ -1,12 +1,41 @@
-//! Terminal rendering helpers: JSON to stdout, fixed-width numbers.
+//! Terminal rendering helpers: lines and JSON to stdout, fixed-width numbers.
+//!
+//! Every line of a command's report goes through [`say!`], which returns the write's error instead
+//! of panicking the way `println!` does: a reader that went away (`scensory plan … | head -1`) ends
+//! the command through `main`, which treats a closed pipe as a quiet exit.
 
 use anyhow::Result;
 use serde::Serialize;
+use std::io::Write;
+
+/// `println!` that returns `std::io::Result<()>` instead of panicking when stdout fails.
+macro_rules! say {
+    () => {
+        $crate::output::line(format_args!(""))
+    };
+    ($($arg:tt)*) => {
+        $crate::output::line(format_args!($($arg)*))
+    };
+}
+
+/// Writes one line to stdout.
+pub fn line(text: std::fmt::Arguments) -> std::io::Result<()> {
+    writeln!(std::io::stdout().lock(), "{text}")
+}
 
 /// Prints `value` as pretty JSON on stdout.
 pub fn json<T: Serialize>(value: &T) -> Result<()> {
-    println!("{}", serde_json::to_string_pretty(value)?);
+    say!("{}", serde_json::to_string_pretty(value)?)?;
     Ok(())
+}
+
+/// Whether `error` comes from a stdout whose reader has gone (a closed pipe).
+pub fn is_closed_pipe(error: &anyhow::Error) -> bool {
+    error.chain().any(|cause| {
+        cause
+            .downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }
 
 /// `(x, y, z)` with three decimals.

@@ -212,10 +212,9 @@ fn store_with_two_versions(store: &std::path::Path) {
         .write(store)
         .unwrap();
     let v2 = store.join("synth/v0002");
-    std::fs::create_dir_all(&v2).unwrap();
     let copy = Command::new("cp")
         .arg("-r")
-        .arg(v1.join("windows_single"))
+        .arg(&v1)
         .arg(&v2)
         .status()
         .unwrap();
@@ -409,9 +408,21 @@ fn predict_applies_a_run_to_a_parquet_file_and_names_what_is_wrong() {
         "{}",
         stderr(&o)
     );
-    // Corrupt weights.
+    // Corrupt weights: refused by their hash in run.json, and (a run from before the hashes)
+    // by the weights' own format.
     let weights = run.join("seed-860/model.bpk");
     std::fs::write(&weights, b"garbage").unwrap();
+    let o = scensory(&["predict", "--model", run_s, "--input", input_s]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("seed-860/model.bpk: altered since the run wrote it"),
+        "{}",
+        stderr(&o)
+    );
+    let record = run.join("run.json");
+    let mut json: Value = serde_json::from_str(&std::fs::read_to_string(&record).unwrap()).unwrap();
+    json.as_object_mut().unwrap().remove("weights");
+    std::fs::write(&record, serde_json::to_string_pretty(&json).unwrap()).unwrap();
     let o = scensory(&["predict", "--model", run_s, "--input", input_s]);
     assert_eq!(o.status.code(), Some(1));
     assert!(
@@ -562,4 +573,154 @@ fn train_ablate_tabulates_the_drop_per_channel() {
     let o = scensory(&["train", "ablate", "--task", "species"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--dataset"), "{}", stderr(&o));
+}
+
+/// `train --task TASK --model rf` on `dataset` into `out`, with `extra` flags.
+fn train_rf_task(dataset: &str, task: &str, out: &std::path::Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "train",
+        "--dataset",
+        dataset,
+        "--task",
+        task,
+        "--model",
+        "rf",
+        "--seeds",
+        "860",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    scensory(&args)
+}
+
+#[test]
+fn train_checks_the_version_against_its_manifest_before_training() {
+    let (tmp, store) = synthetic_store();
+    let dataset = format!("{}/synth@v1", store.display());
+    let part = store.join("synth/v0001/windows_single/split=train");
+    let file = part.join("part-train.parquet");
+    let pristine = std::fs::read(&file).unwrap();
+    let refused = |o: &Output, what: &str| {
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(o));
+        let e = stderr(o);
+        assert!(
+            e.contains("does not match its manifest")
+                && e.contains(what)
+                && e.contains("--no-verify"),
+            "{e}"
+        );
+    };
+    // An extra file dropped into split=train.
+    let extra = part.join("extra.parquet");
+    std::fs::write(&extra, &pristine).unwrap();
+    let o = train_rf_task(&dataset, "species", &tmp.path().join("a"), &[]);
+    refused(&o, "split=train/extra.parquet: not in the manifest");
+    std::fs::remove_file(&extra).unwrap();
+    // One flipped byte.
+    let mut flipped = pristine.clone();
+    let middle = flipped.len() / 2;
+    flipped[middle] ^= 0x40;
+    std::fs::write(&file, &flipped).unwrap();
+    let o = train_rf_task(&dataset, "species", &tmp.path().join("b"), &[]);
+    refused(&o, "split=train/part-train.parquet: altered");
+    // Past the check on purpose: an error or a run, never a panic.
+    let o = train_rf_task(&dataset, "species", &tmp.path().join("c"), &["--no-verify"]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    // A deleted file.
+    std::fs::remove_file(&file).unwrap();
+    let o = train_rf_task(&dataset, "species", &tmp.path().join("d"), &[]);
+    refused(&o, "split=train/part-train.parquet: missing");
+    assert!(!tmp.path().join("d").exists(), "nothing written");
+    // Restored, it trains, and the run says its files were checked; --no-verify says not.
+    std::fs::write(&file, &pristine).unwrap();
+    for (out, flags, checked) in [("e", &[][..], true), ("f", &["--no-verify"][..], false)] {
+        let run = tmp.path().join(out);
+        let o = train_rf_task(&dataset, "species", &run, flags);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let record: Value =
+            serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).unwrap()).unwrap();
+        assert_eq!(record["config"]["verify_dataset"], checked);
+        let report = std::fs::read_to_string(run.join("report.md")).unwrap();
+        let said = if checked {
+            "its files checked against it"
+        } else {
+            "its files NOT checked against it"
+        };
+        assert!(report.contains(said), "{report}");
+        assert!(
+            record["weights"]["seed-860/model.rf.json"]
+                .as_str()
+                .is_some_and(|h| h.len() == 64),
+            "{record}"
+        );
+    }
+}
+
+#[test]
+fn a_seed_listed_twice_is_refused_before_anything_trains() {
+    let (tmp, store) = synthetic_store();
+    let run = tmp.path().join("run");
+    let o = scensory(&[
+        "train",
+        "--dataset",
+        &format!("{}/synth@v1", store.display()),
+        "--task",
+        "species",
+        "--model",
+        "rf",
+        "--seeds",
+        "1,1",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("seed 1 is listed twice"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!run.exists());
+}
+
+#[test]
+fn predict_refuses_a_forest_that_is_not_the_runs() {
+    let (tmp, store) = synthetic_store();
+    let dataset = format!("{}/synth@v1", store.display());
+    let (species, direction) = (tmp.path().join("species"), tmp.path().join("direction"));
+    for (task, out) in [("species", &species), ("direction", &direction)] {
+        let o = train_rf_task(&dataset, task, out, &[]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    }
+    let input = store.join("synth/v0001/windows_single/split=test/part-test.parquet");
+    let forest = "seed-860/model.rf.json";
+    std::fs::copy(direction.join(forest), species.join(forest)).unwrap();
+    let predict = || {
+        scensory(&[
+            "predict",
+            "--model",
+            species.to_str().unwrap(),
+            "--input",
+            input.to_str().unwrap(),
+        ])
+    };
+    let o = predict();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("model.rf.json: altered since the run wrote it"),
+        "{}",
+        stderr(&o)
+    );
+    // A run from before weights were hashed: the forest's classes give it away.
+    let record = species.join("run.json");
+    let mut json: Value = serde_json::from_str(&std::fs::read_to_string(&record).unwrap()).unwrap();
+    json.as_object_mut().unwrap().remove("weights");
+    std::fs::write(&record, serde_json::to_string_pretty(&json).unwrap()).unwrap();
+    let o = predict();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("not this run's forest"),
+        "{}",
+        stderr(&o)
+    );
 }

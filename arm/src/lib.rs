@@ -51,5 +51,8 @@ pub use model::{
     ArmModel, Fk, JOINT_NAMES, JointLimit, Joints, NamedPose, WX200_URDF, pitch_roll_rad,
 };
 pub use motion::{MotionLimits, Move};
-pub use plan::{GridOutcome, Plan, Planner, StratifiedOutcome, Waypoint};
+pub use plan::{
+    GridOutcome, MAX_GRID_HEIGHTS, MAX_GRID_POINTS, MAX_STRATIFIED, Plan, Planner,
+    StratifiedOutcome, Waypoint,
+};
 pub use rig::{MotionSettings, Rig};

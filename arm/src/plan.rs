@@ -75,6 +75,13 @@ pub struct StratifiedOutcome {
     pub pool_size: usize,
 }
 
+/// Most waypoints one stratified draw may ask for: its candidate pool grows with the count, and a
+/// thousand waypoints is already hours of dwelling.
+pub const MAX_STRATIFIED: usize = 1000;
+/// Most dish heights one grid may stack.
+pub const MAX_GRID_HEIGHTS: usize = 50;
+/// Most lattice points one grid may try (each is an IK solve and a collision check).
+pub const MAX_GRID_POINTS: usize = 20_000;
 /// Smallest distance between two stratified waypoints (m).
 const MIN_SEPARATION_M: f64 = 0.04;
 /// Horizontal radius band about the waist axis from which candidates are drawn (m).
@@ -291,8 +298,27 @@ impl Planner {
                 reason: format!("must be at least 0.01 m, got {spacing_m}"),
             });
         }
+        if !(1..=MAX_GRID_HEIGHTS).contains(&heights_m.len()) {
+            return Err(ArmError::InvalidValue {
+                field: "heights_m".into(),
+                reason: format!(
+                    "must list 1 to {MAX_GRID_HEIGHTS} heights, got {}",
+                    heights_m.len()
+                ),
+            });
+        }
         let n = |len: f64| (len / spacing_m).floor() as usize;
         let (nx, ny) = (n(self.testbed_m[0]), n(self.testbed_m[1]));
+        let points = nx.saturating_sub(1) * ny.saturating_sub(1) * heights_m.len();
+        if points > MAX_GRID_POINTS {
+            return Err(ArmError::InvalidValue {
+                field: "spacing_m".into(),
+                reason: format!(
+                    "{spacing_m} m over {} heights makes {points} lattice points, more than {MAX_GRID_POINTS}: space them wider",
+                    heights_m.len()
+                ),
+            });
+        }
         let mut waypoints = Vec::new();
         let mut skipped = BTreeMap::new();
         for &z in heights_m {
@@ -337,10 +363,10 @@ impl Planner {
         targets: &[f64],
         cells_of: impl Fn([f64; 3], &mut Vec<usize>),
     ) -> Result<StratifiedOutcome> {
-        if count == 0 {
+        if !(1..=MAX_STRATIFIED).contains(&count) {
             return Err(ArmError::InvalidValue {
                 field: "count".into(),
-                reason: "must be at least 1".into(),
+                reason: format!("must be 1 to {MAX_STRATIFIED}, got {count}"),
             });
         }
         let cell_count = targets.len();

@@ -9,6 +9,9 @@ use crate::{ArmError, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// The most bytes a rig file may hold (a real one is a few KiB).
+pub const MAX_RIG_FILE_BYTES: u64 = 1 << 20;
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawRig {
@@ -251,7 +254,31 @@ fn positive(field: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(invalid(field, format!("must be positive, got {v}")))
+        Err(invalid(
+            field,
+            format!("must be positive, got {}", shown(v)),
+        ))
+    }
+}
+
+/// An angle in degrees, one turn either way at most (a larger one is a typo, not a pose).
+fn angle_deg(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && (-360.0..=360.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(invalid(
+            field,
+            format!("must be -360 to 360 degrees, got {}", shown(v)),
+        ))
+    }
+}
+
+/// `v` as a person would write it: `1e300`, not three hundred digits.
+fn shown(v: f64) -> String {
+    if v.abs() >= 1e9 {
+        format!("{v:e}")
+    } else {
+        v.to_string()
     }
 }
 
@@ -259,7 +286,10 @@ fn non_negative(field: &str, v: f64) -> Result<()> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(invalid(field, format!("must be zero or more, got {v}")))
+        Err(invalid(
+            field,
+            format!("must be zero or more, got {}", shown(v)),
+        ))
     }
 }
 
@@ -297,11 +327,34 @@ fn polygons_overlap(a: &[[f64; 2]; 4], b: &[[f64; 2]; 4]) -> bool {
 impl Rig {
     /// Loads and validates a rig file; errors name the file and the field.
     pub fn load(path: &Path) -> Result<Rig> {
-        let text = std::fs::read_to_string(path).map_err(|e| ArmError::Io {
+        Self::load_with_text(path).map(|(rig, _)| rig)
+    }
+
+    /// [`Rig::load`], with the file's text (the campaign keeps it, the rig check reads its
+    /// `[hardware]`). Only a regular file of at most [`MAX_RIG_FILE_BYTES`] is read: a device
+    /// (`/dev/zero`), folder or pipe given by mistake is an error, not an endless read.
+    pub fn load_with_text(path: &Path) -> Result<(Rig, String)> {
+        let io = |error| ArmError::Io {
             path: path.display().to_string(),
-            error: e,
-        })?;
-        Self::from_toml(&text).map_err(|e| e.in_file(path))
+            error,
+        };
+        let meta = std::fs::metadata(path).map_err(io)?;
+        let refuse = |why: String| io(std::io::Error::new(std::io::ErrorKind::InvalidInput, why));
+        if !meta.is_file() {
+            return Err(refuse(
+                "not a regular file (a device, a folder or a pipe): give the rig's TOML file"
+                    .into(),
+            ));
+        }
+        if meta.len() > MAX_RIG_FILE_BYTES {
+            return Err(refuse(format!(
+                "{} bytes, too large for a rig file (at most {MAX_RIG_FILE_BYTES})",
+                meta.len()
+            )));
+        }
+        let text = std::fs::read_to_string(path).map_err(io)?;
+        let rig = Self::from_toml(&text).map_err(|e| e.in_file(path))?;
+        Ok((rig, text))
     }
 
     /// Parses and validates rig TOML text.
@@ -344,9 +397,7 @@ impl Rig {
                 format!("{:?} is outside the testbed {size:?} m", a.base_position_m),
             ));
         }
-        if !a.base_yaw_deg.is_finite() {
-            return Err(invalid("arm.base_yaw_deg", "must be finite"));
-        }
+        angle_deg("arm.base_yaw_deg", a.base_yaw_deg)?;
         finite3("arm.tool_offset_m", a.tool_offset_m)?;
         if a.tool_offset_m.iter().map(|v| v * v).sum::<f64>().sqrt() > 0.3 {
             return Err(invalid(
@@ -394,9 +445,7 @@ impl Rig {
         for (i, ra) in raw.arrays.iter().enumerate() {
             let field = |f: &str| format!("arrays[{i}].{f}");
             finite3(&field("position_m"), ra.position_m)?;
-            if !ra.yaw_deg.is_finite() {
-                return Err(invalid(field("yaw_deg"), "must be finite"));
-            }
+            angle_deg(&field("yaw_deg"), ra.yaw_deg)?;
             if let Some(j) = arrays.iter().position(|m| m.id == ra.id) {
                 return Err(invalid(
                     field("id"),

@@ -80,5 +80,17 @@ pub enum CollectorError {
     Arm(#[from] scensory_arm::ArmError),
 }
 
+impl CollectorError {
+    /// The OS error of a failed file operation (a full disk while recording, a missing
+    /// file), if that is what this is.
+    pub fn io_error(&self) -> Option<&std::io::Error> {
+        match self {
+            CollectorError::Io { error, .. } => Some(error),
+            CollectorError::Recording(e) => e.io_error(),
+            _ => None,
+        }
+    }
+}
+
 /// Result with [`CollectorError`].
 pub type Result<T, E = CollectorError> = std::result::Result<T, E>;

@@ -12,6 +12,13 @@ use scensory_labeling::{DistanceBand, LabelRules, StablePose};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// Most samples a filter may span (a minute at 10 Hz).
+const MAX_FILTER_SAMPLES: usize = 600;
+/// Most samples in a window or between window starts (ten minutes at 10 Hz).
+const MAX_WINDOW_SAMPLES: usize = 6000;
+/// Longest gap the build may fill by interpolation (s).
+const MAX_GAP_S: f64 = 60.0;
+
 /// Everything a build is parameterised by.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -118,11 +125,12 @@ impl TryFrom<WindowsFile> for WindowConfig {
                 f.length, f.stride
             ));
         }
-        let window_ok = f.stable_window_s.is_finite() && f.stable_window_s >= 0.0;
+        let window_ok =
+            f.stable_window_s.is_finite() && (0.0..=3600.0).contains(&f.stable_window_s);
         let tolerance_ok = f.stable_tolerance_m.is_finite() && f.stable_tolerance_m > 0.0;
         if !(window_ok && tolerance_ok) {
             return Err(format!(
-                "windows: stable_window_s must be >= 0 and stable_tolerance_m > 0 (got {} and {})",
+                "windows: stable_window_s must be 0 to 3600 and stable_tolerance_m > 0 (got {} and {})",
                 f.stable_window_s, f.stable_tolerance_m
             ));
         }
@@ -169,25 +177,47 @@ impl BuildConfig {
         }
     }
 
-    /// Problems a parse cannot see, by field path.
+    /// Problems a parse cannot see, by field path. Every count is bounded (a minute of samples
+    /// for the filters, ten for a window) so that no file can ask for an absurd allocation.
     pub fn check(&self) -> Vec<String> {
         let p = &self.preprocess;
+        let w = &self.windows;
         let mut out = Vec::new();
-        if p.savgol_window < 3 || p.savgol_window.is_multiple_of(2) {
+        let mut bounded = |field: &str, value: usize, range: std::ops::RangeInclusive<usize>| {
+            if !range.contains(&value) {
+                out.push(format!(
+                    "{field}: must be {} to {}, got {value}",
+                    range.start(),
+                    range.end()
+                ));
+            }
+        };
+        bounded(
+            "preprocess.mean_samples",
+            p.mean_samples,
+            1..=MAX_FILTER_SAMPLES,
+        );
+        bounded(
+            "preprocess.baseline_samples",
+            p.baseline_samples,
+            1..=MAX_FILTER_SAMPLES,
+        );
+        bounded(
+            "preprocess.savgol_window",
+            p.savgol_window,
+            3..=MAX_FILTER_SAMPLES,
+        );
+        bounded("windows.length", w.length, 1..=MAX_WINDOW_SAMPLES);
+        bounded("windows.stride", w.stride, 1..=MAX_WINDOW_SAMPLES);
+        if p.savgol_window.is_multiple_of(2) {
             out.push(format!(
-                "preprocess.savgol_window: {} must be odd and at least 3 (order 2)",
+                "preprocess.savgol_window: {} must be odd (order 2)",
                 p.savgol_window
             ));
         }
-        if p.mean_samples == 0 {
-            out.push("preprocess.mean_samples: must be at least 1".into());
-        }
-        if p.baseline_samples == 0 {
-            out.push("preprocess.baseline_samples: must be at least 1".into());
-        }
-        if !(p.max_gap_s.is_finite() && p.max_gap_s >= 0.0) {
+        if !(p.max_gap_s.is_finite() && (0.0..=MAX_GAP_S).contains(&p.max_gap_s)) {
             out.push(format!(
-                "preprocess.max_gap_s: {} must be >= 0",
+                "preprocess.max_gap_s: must be 0 to {MAX_GAP_S} s, got {}",
                 p.max_gap_s
             ));
         }

@@ -145,5 +145,16 @@ pub enum DatasetError {
     },
 }
 
+impl DatasetError {
+    /// The OS error of a failed file operation (a full disk, a missing file), if that is what
+    /// this is.
+    pub fn io_error(&self) -> Option<&std::io::Error> {
+        match self {
+            DatasetError::Io { error, .. } => Some(error),
+            _ => None,
+        }
+    }
+}
+
 /// Result with [`DatasetError`].
 pub type Result<T, E = DatasetError> = std::result::Result<T, E>;

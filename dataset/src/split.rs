@@ -181,6 +181,9 @@ impl SplitRule {
             TestSplit::Days { days } if days.is_empty() => {
                 out.push("split.test.days: empty; name at least one day".into());
             }
+            TestSplit::Days { days } if days.contains(&0) => {
+                out.push("split.test.days: day 0 (campaign days count from 1)".into());
+            }
             TestSplit::Trials { trials } if trials.is_empty() => {
                 out.push("split.test.trials: empty; name at least one trial".into());
             }
@@ -191,6 +194,87 @@ impl SplitRule {
         fraction("split.validation.fraction", f, &mut out);
         out
     }
+}
+
+/// What a build's splits leave empty or name in vain, one warning each: a test day or trial of
+/// the rule, or a trial of the splits file, that no input has; a split without rows
+/// (`rows`: the single-array table's rows per split), which `train` would refuse. `trials`
+/// are the (id, day) of the trials built.
+pub fn split_warnings(
+    rule: &SplitRule,
+    file: Option<&SplitsFile>,
+    trials: &[(&str, u32)],
+    rows: &BTreeMap<Split, u64>,
+) -> Vec<String> {
+    let mut out = Vec::new();
+    let listing = |ids: Vec<String>| {
+        const SHOWN: usize = 5;
+        let more = ids.len().saturating_sub(SHOWN);
+        let mut text = ids.into_iter().take(SHOWN).collect::<Vec<_>>().join(", ");
+        if more > 0 {
+            text.push_str(&format!(" and {more} more"));
+        }
+        text
+    };
+    match &rule.test {
+        TestSplit::Days { days } => {
+            let idle: Vec<String> = days
+                .iter()
+                .filter(|d| !trials.iter().any(|(_, day)| day == *d))
+                .map(u32::to_string)
+                .collect();
+            if !idle.is_empty() {
+                out.push(format!(
+                    "split.test.days: no input trial is of day {}",
+                    listing(idle)
+                ));
+            }
+        }
+        TestSplit::Trials { trials: named } => {
+            let unknown: Vec<String> = named
+                .iter()
+                .filter(|t| !trials.iter().any(|(id, _)| id == t))
+                .cloned()
+                .collect();
+            if !unknown.is_empty() {
+                out.push(format!(
+                    "split.test.trials: not among the inputs: {}",
+                    listing(unknown)
+                ));
+            }
+        }
+        TestSplit::Fraction { .. } => {}
+    }
+    if let Some(f) = file {
+        let unknown: Vec<String> = f
+            .trials
+            .keys()
+            .filter(|t| !trials.iter().any(|(id, _)| id == t))
+            .cloned()
+            .collect();
+        if !unknown.is_empty() {
+            out.push(format!(
+                "the splits file names {} trial(s) that are not among the inputs: {}",
+                unknown.len(),
+                listing(unknown)
+            ));
+        }
+    }
+    for split in Split::ALL {
+        if rows.get(&split).copied().unwrap_or(0) == 0 {
+            let fix = match split {
+                Split::Train => "hold out fewer trials",
+                Split::Validation => {
+                    "raise --validation-fraction, use --validate-by windows, or set trials to validation in --splits"
+                }
+                Split::Test => "name test trials (--test-days, --test-trials, --test-fraction)",
+            };
+            out.push(format!(
+                "no {split} windows in this version, so `scensory train` will refuse it: {fix}"
+            ));
+        }
+    }
+    out
 }
 
 /// Stratified window-level validation: per class, the windows whose hash is at most the

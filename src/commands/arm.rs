@@ -81,23 +81,23 @@ fn fk(args: FkArgs) -> Result<Outcome> {
     } else {
         let deg = |r: f64| r.to_degrees();
         let e = &out.ee_gripper_in_base;
-        println!(
+        say!(
             "ee_gripper_link (base frame): {} m  pitch {:.1} deg  roll {:.1} deg",
             xyz(e.position_m),
             deg(e.pitch_rad),
             deg(e.roll_rad)
-        );
-        println!(
+        )?;
+        say!(
             "dish centre (base frame):     {} m",
             xyz(out.dish_in_base.position_m)
-        );
-        println!(
+        )?;
+        say!(
             "dish centre (bed frame):      {} m",
             xyz(out.dish_in_bed.position_m)
-        );
+        )?;
         match &out.collision {
-            None => println!("clearance: ok"),
-            Some(c) => println!("clearance: {c}"),
+            None => say!("clearance: ok")?,
+            Some(c) => say!("clearance: {c}")?,
         }
     }
     Ok(Outcome::Done)
@@ -159,9 +159,9 @@ fn ik(args: IkArgs) -> Result<Outcome> {
                 json(&out)?;
             } else {
                 for (name, v) in JOINT_NAMES.iter().zip(q.0) {
-                    println!("{name:>12}  {v:+.5} rad  {:+8.2} deg", v.to_degrees());
+                    say!("{name:>12}  {v:+.5} rad  {:+8.2} deg", v.to_degrees())?;
                 }
-                println!("FK check: dish within {:.2e} m of the target", err);
+                say!("FK check: dish within {:.2e} m of the target", err)?;
             }
             Ok(Outcome::Done)
         }

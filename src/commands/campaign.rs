@@ -15,21 +15,35 @@ pub fn run(cmd: CampaignCommand) -> Result<Outcome> {
 }
 
 fn status(args: StatusArgs) -> Result<Outcome> {
-    let s = session::status(&args.dir)?;
+    let mut s = session::status(&args.dir)?;
+    let damaged = if args.verify {
+        session::verify_recordings(&args.dir, &mut s)
+    } else {
+        0
+    };
+    let outcome = if damaged == 0 {
+        Outcome::Done
+    } else {
+        Outcome::Failed
+    };
     if args.json {
         json(&s)?;
-        return Ok(Outcome::Done);
+        return Ok(outcome);
     }
-    println!(
+    say!(
         "campaign {}: {} of {} trials completed, {} skipped, {} remaining",
-        s.campaign, s.completed, s.total, s.skipped, s.remaining
-    );
+        s.campaign,
+        s.completed,
+        s.total,
+        s.skipped,
+        s.remaining
+    )?;
     match &s.resume_at {
-        Some(id) => println!("a resume starts at {id}"),
-        None => println!("nothing left to run"),
+        Some(id) => say!("a resume starts at {id}")?,
+        None => say!("nothing left to run")?,
     }
-    println!();
-    println!(
+    say!()?;
+    say!(
         "{:<9} {:>3} {:>4}  {:<14} {:<12} {:<11} {:>3} {:>9} {:>6} {:>5} {:>6} {:>5}  file / reason",
         "trial",
         "day",
@@ -43,7 +57,7 @@ fn status(args: StatusArgs) -> Result<Outcome> {
         "gaps",
         "range",
         "bad"
-    );
+    )?;
     for t in &s.trials {
         let (recovery, complete, gaps, range, bad) = t.qc.as_ref().map_or(
             (
@@ -71,12 +85,12 @@ fn status(args: StatusArgs) -> Result<Outcome> {
                 )
             },
         );
-        let note = t
-            .file
-            .clone()
-            .or_else(|| t.reason.clone())
-            .unwrap_or_default();
-        println!(
+        let note = match (&t.file, &t.recording) {
+            (Some(file), Some(check)) if !check.is_intact() => format!("{file}: {check}"),
+            (Some(file), _) => file.clone(),
+            (None, _) => t.reason.clone().unwrap_or_default(),
+        };
+        say!(
             "{:<9} {:>3} {:>4}  {:<14} {:<12} {:<11} {:>3} {:>9} {:>6} {:>5} {:>6} {:>5}  {note}",
             t.id,
             t.day,
@@ -90,11 +104,20 @@ fn status(args: StatusArgs) -> Result<Outcome> {
             gaps,
             range,
             bad
-        );
+        )?;
     }
-    println!();
-    println!(
+    say!()?;
+    say!(
         "worst = the least complete array's samples against 10 Hz; range = out-of-range + saturated values; bad = lines the array links threw away (garbage, bad checksums)"
-    );
-    Ok(Outcome::Done)
+    )?;
+    if args.verify {
+        let checked = s.trials.iter().filter(|t| t.recording.is_some()).count();
+        match damaged {
+            0 => say!("all {checked} completed recordings match the journal")?,
+            n => say!(
+                "{n} of {checked} completed recordings do NOT match the journal: restore them from a backup, or leave them out of dataset builds"
+            )?,
+        }
+    }
+    Ok(outcome)
 }

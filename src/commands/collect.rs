@@ -7,6 +7,7 @@ use crate::cli::CollectArgs;
 use crate::output::json;
 use anyhow::{Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use scensory_collector::CollectorError;
 use scensory_collector::campaign::{Campaign, CampaignPlan};
 use scensory_collector::engine::EngineEvent;
 use scensory_collector::session::{self, Backend, Ended, Options, SessionEvent, Summary};
@@ -269,38 +270,58 @@ pub fn run(args: CollectArgs) -> Result<Outcome> {
             args.speed,
             options,
             !args.unattended,
-        )?
+        )
     } else {
-        run_real(&campaign, &plan, &args.out, options, !args.unattended)?
-    };
+        run_real(&campaign, &plan, &args.out, options, !args.unattended)
+    }
+    .map_err(|e| out_of_space(e, &args.out))?;
     if args.json {
         json(&summary)?;
     } else {
-        print_summary(&summary);
+        print_summary(&summary)?;
     }
     Ok(outcome(&summary))
 }
 
-pub(super) fn print_summary(s: &Summary) {
+/// `e`, said plainly when the campaign folder's disk (or a file-size limit) ran out: what was
+/// written is intact, and a resume re-runs the trial that was cut short.
+fn out_of_space(e: anyhow::Error, out: &Path) -> anyhow::Error {
+    use std::io::ErrorKind::{FileTooLarge, QuotaExceeded, StorageFull};
+    let full = e
+        .downcast_ref::<CollectorError>()
+        .and_then(CollectorError::io_error)
+        .is_some_and(|io| matches!(io.kind(), StorageFull | FileTooLarge | QuotaExceeded));
+    if full {
+        e.context(format!(
+            "no space left on device for the campaign folder {} (the trials already recorded are intact): free space, then continue with --resume",
+            out.display()
+        ))
+    } else {
+        e
+    }
+}
+
+pub(super) fn print_summary(s: &Summary) -> std::io::Result<()> {
     let ended = match s.ended {
         Ended::Finished => "campaign finished",
         Ended::DayDone => "day done",
         Ended::Stopped => "stopped",
         Ended::Aborted => "aborted",
     };
-    println!(
+    say!(
         "{ended}: {} completed, {} skipped this run; {} trials remain",
         s.completed.len(),
         s.skipped.len(),
         s.remaining
-    );
+    )?;
     if let Some(r) = &s.reason {
-        println!("reason: {r}");
+        say!("reason: {r}")?;
     }
     if s.remaining > 0 {
-        println!(
+        say!(
             "continue with: scensory collect CAMPAIGN --out DIR --resume (and --sim if simulated)"
-        );
+        )?;
     }
-    println!("recordings: {}", s.recordings.display());
+    say!("recordings: {}", s.recordings.display())?;
+    Ok(())
 }

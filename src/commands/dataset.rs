@@ -94,6 +94,9 @@ pub(super) fn build_with_progress(req: &Request<'_>, store: &Path) -> Result<(Pa
             read.inc(1);
             read.suspend(|| eprintln!("skipped {}: {reason}", file.display()));
         }
+        BuildEvent::Warning { message } => {
+            read.suspend(|| eprintln!("warning: {message}"));
+        }
         BuildEvent::Note { trial_id, message } => {
             read.suspend(|| eprintln!("note {trial_id}: {message}"));
         }
@@ -113,8 +116,8 @@ pub(super) fn build_with_progress(req: &Request<'_>, store: &Path) -> Result<(Pa
 }
 
 /// Prints the version's trials and rows per split.
-pub(super) fn print_manifest(dir: &Path, m: &Manifest) {
-    println!(
+pub(super) fn print_manifest(dir: &Path, m: &Manifest) -> std::io::Result<()> {
+    say!(
         "{} v{}: {} trials -> {}{}",
         m.name,
         m.version,
@@ -123,11 +126,15 @@ pub(super) fn print_manifest(dir: &Path, m: &Manifest) {
         m.parent
             .as_ref()
             .map_or(String::new(), |p| format!(" (splits kept from {p})"))
-    );
-    println!(
+    )?;
+    say!(
         "  {:<10} {:>6} {:>9} {:>8} {:>8}  bins (single)",
-        "split", "trials", "samples", "single", "multi"
-    );
+        "split",
+        "trials",
+        "samples",
+        "single",
+        "multi"
+    )?;
     for split in Split::ALL {
         let trials = m.splits.values().filter(|s| **s == split).count();
         let bins = m
@@ -136,25 +143,26 @@ pub(super) fn print_manifest(dir: &Path, m: &Manifest) {
             .and_then(|b| b.get(&split))
             .copied()
             .unwrap_or_default();
-        println!(
+        say!(
             "  {:<10} {trials:>6} {:>9} {:>8} {:>8}  {bins:?}",
             split.as_str(),
             m.rows_of(Table::Samples, split),
             m.rows_of(Table::WindowsSingle, split),
             m.rows_of(Table::WindowsMulti, split),
-        );
+        )?;
     }
     for s in &m.sources {
         for (id, why) in &s.unusable_arrays {
-            println!("  {}: array {id} left out: {why}", s.trial_id);
+            say!("  {}: array {id} left out: {why}", s.trial_id)?;
         }
         if let Some(why) = &s.multi_missing {
-            println!("  {}: no multi-array windows ({why})", s.trial_id);
+            say!("  {}: no multi-array windows ({why})", s.trial_id)?;
         }
     }
     for s in &m.skipped {
-        println!("  skipped {}: {}", s.file, s.reason);
+        say!("  skipped {}: {}", s.file, s.reason)?;
     }
+    Ok(())
 }
 
 /// The configuration: the file's (or the defaults), then the flags given.
@@ -241,7 +249,7 @@ fn build_cmd(args: DatasetBuildArgs) -> Result<Outcome> {
     if args.json {
         json(&manifest)?;
     } else {
-        print_manifest(&dir, &manifest);
+        print_manifest(&dir, &manifest)?;
     }
     Ok(if manifest.sources.is_empty() {
         Outcome::Refused
@@ -283,15 +291,20 @@ fn list(args: &StoreArgs) -> Result<Outcome> {
         return Ok(Outcome::Done);
     }
     if rows.is_empty() && damaged.is_empty() {
-        println!("no datasets in {}", args.store.display());
+        say!("no datasets in {}", args.store.display())?;
     }
-    println!(
+    say!(
         "{:<20} {:<20} {:>6} {:>9} {:>9} {:>8}  parent",
-        "version", "created", "trials", "samples", "single", "multi"
-    );
+        "version",
+        "created",
+        "trials",
+        "samples",
+        "single",
+        "multi"
+    )?;
     for m in &rows {
         let total = |t: Table| Split::ALL.iter().map(|s| m.rows_of(t, *s)).sum::<u64>();
-        println!(
+        say!(
             "{:<20} {:<20} {:>6} {:>9} {:>9} {:>8}  {}",
             m.id(),
             m.created,
@@ -300,10 +313,10 @@ fn list(args: &StoreArgs) -> Result<Outcome> {
             total(Table::WindowsSingle),
             total(Table::WindowsMulti),
             m.parent.as_deref().unwrap_or("-")
-        );
+        )?;
     }
     for (version, why) in &damaged {
-        println!("{version:<20} damaged: {why}");
+        say!("{version:<20} damaged: {why}")?;
     }
     Ok(Outcome::Done)
 }
@@ -316,19 +329,25 @@ fn show(args: &ShowArgs) -> Result<Outcome> {
         json(&m)?;
         return Ok(Outcome::Done);
     }
-    print_manifest(&dir, &m);
-    println!("  created {}, {}", m.created, m.tool);
-    println!(
+    print_manifest(&dir, &m)?;
+    say!("  created {}, {}", m.created, m.tool)?;
+    say!(
         "  {:<9} {:<8} {:<10} {:<10} {:>7} {:>7} {:>6}  single kept/candidates per array",
-        "trial", "species", "split", "from", "samples", "single", "multi"
-    );
+        "trial",
+        "species",
+        "split",
+        "from",
+        "samples",
+        "single",
+        "multi"
+    )?;
     for s in &m.sources {
         let per_array: Vec<String> = s
             .filters
             .iter()
             .map(|(a, c)| format!("a{a} {}/{}", c.kept, c.candidates))
             .collect();
-        println!(
+        say!(
             "  {:<9} {:<8} {:<10} {:<10} {:>7} {:>7} {:>6}  {}",
             s.trial_id,
             s.species,
@@ -338,10 +357,10 @@ fn show(args: &ShowArgs) -> Result<Outcome> {
             s.windows_single,
             s.windows_multi,
             per_array.join(", ")
-        );
+        )?;
     }
     let shift: Vec<String> = m.shift.iter().map(|v| format!("{v:.4}")).collect();
-    println!("  shift (gas channels): [{}]", shift.join(", "));
+    say!("  shift (gas channels): [{}]", shift.join(", "))?;
     Ok(Outcome::Done)
 }
 
@@ -353,7 +372,7 @@ fn diff(args: &DiffArgs) -> Result<Outcome> {
         json(&d)?;
         return Ok(Outcome::Done);
     }
-    println!("{} -> {}", d.from, d.to);
+    say!("{} -> {}", d.from, d.to)?;
     let list = |v: &[String]| {
         if v.is_empty() {
             "none".to_string()
@@ -361,42 +380,46 @@ fn diff(args: &DiffArgs) -> Result<Outcome> {
             v.join(", ")
         }
     };
-    println!("  trials added ({}): {}", d.added.len(), list(&d.added));
-    println!(
+    say!("  trials added ({}): {}", d.added.len(), list(&d.added))?;
+    say!(
         "  trials removed ({}): {}",
         d.removed.len(),
         list(&d.removed)
-    );
+    )?;
     if d.split_changes.is_empty() {
-        println!("  split changes: none");
+        say!("  split changes: none")?;
     }
     for c in &d.split_changes {
-        println!("  split of {}: {} -> {}", c.trial, c.from, c.to);
+        say!("  split of {}: {} -> {}", c.trial, c.from, c.to)?;
     }
     if d.config_changes.is_empty() {
-        println!("  config changes: none");
+        say!("  config changes: none")?;
     }
     for c in &d.config_changes {
-        println!(
+        say!(
             "  config {}: {} -> {}",
             c.key,
             c.from.as_deref().unwrap_or("(unset)"),
             c.to.as_deref().unwrap_or("(unset)")
-        );
+        )?;
     }
-    println!(
+    say!(
         "  {:<15} {:<10} {:>9} {:>9} {:>9}",
-        "table", "split", "from", "to", "delta"
-    );
+        "table",
+        "split",
+        "from",
+        "to",
+        "delta"
+    )?;
     for r in &d.rows {
-        println!(
+        say!(
             "  {:<15} {:<10} {:>9} {:>9} {:>+9}",
             r.table,
             r.split.as_str(),
             r.from,
             r.to,
             r.to as i64 - r.from as i64
-        );
+        )?;
     }
     Ok(Outcome::Done)
 }
@@ -406,16 +429,16 @@ fn verify(args: &ShowArgs) -> Result<Outcome> {
     if args.store.json {
         json(&v)?;
     } else if v.problems.is_empty() {
-        println!("{}: all {} files match the manifest", v.version, v.checked);
+        say!("{}: all {} files match the manifest", v.version, v.checked)?;
     } else {
-        println!(
+        say!(
             "{}: {} of {} files fail verification",
             v.version,
             v.problems.len(),
             v.checked
-        );
+        )?;
         for p in &v.problems {
-            println!("  {p}");
+            say!("  {p}")?;
         }
     }
     Ok(if v.problems.is_empty() {

@@ -18,13 +18,13 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
     let Some((campaign, plan)) = load_and_plan(&args.campaign)? else {
         return Ok(Outcome::Refused);
     };
-    println!(
+    say!(
         "plan: campaign {}, {} trials over {} days, every waypoint checked; estimated {} of rig time",
         plan.campaign,
         plan.trials.len(),
         plan.days.len(),
         duration(plan.total_s)
-    );
+    )?;
     // Run again on the same folder to finish an interrupted demo.
     let resume = session::Layout::new(&args.out).journal().exists();
     let summary = run_simulated(
@@ -35,19 +35,23 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
         Options { resume, day: None },
         false,
     )?;
-    print_summary(&summary);
+    print_summary(&summary)?;
     let status = session::status(&args.out)?;
-    println!();
-    println!(
+    say!()?;
+    say!(
         "{:<9} {:<14} {:<12} {:<10} {:>9}  recording",
-        "trial", "species", "sample", "state", "recovery"
-    );
+        "trial",
+        "species",
+        "sample",
+        "state",
+        "recovery"
+    )?;
     for t in &status.trials {
         let recovery =
             t.qc.as_ref()
                 .and_then(|q| q.recovery_s)
                 .map_or("-".into(), duration);
-        println!(
+        say!(
             "{:<9} {:<14} {:<12} {:<10} {:>9}  {}",
             t.id,
             t.species,
@@ -55,7 +59,7 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
             t.state,
             recovery,
             t.file.as_deref().unwrap_or("-")
-        );
+        )?;
     }
     // The dataset: day 2 held out for test.
     let files = super::dataset::recordings_in(&args.out)?;
@@ -76,8 +80,8 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
     };
     let store = args.out.join("datasets");
     let (version, manifest) = super::dataset::build_with_progress(&req, &store)?;
-    println!();
-    super::dataset::print_manifest(&version, &manifest);
+    say!()?;
+    super::dataset::print_manifest(&version, &manifest)?;
     let runs = args.out.join("runs");
     quick_training(
         &store,
@@ -86,21 +90,21 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
         args.epochs,
     )?;
     let dir = args.out.display();
-    println!();
-    println!(
+    say!()?;
+    say!(
         "wrote {dir}/plan.json, {dir}/journal.jsonl, one MCAP file per trial in {dir}/recordings/"
-    );
-    println!(
+    )?;
+    say!(
         "  and the dataset {} (Parquet: samples/, windows_single/, windows_multi/, splits.json, manifest.json)",
         version.display()
-    );
-    println!(
+    )?;
+    say!(
         "  open a recording in Foxglove (ROS 2 profile: arrays, arm, dish pose, fan, events, tf)"
-    );
-    println!(
+    )?;
+    say!(
         "  and one training run per row above in {dir}/runs/ (run.json, metrics.json, report.md, seed-{DEMO_SEED}/)"
-    );
-    println!("  scensory campaign status {dir}     per-trial QC and where a resume would start");
+    )?;
+    say!("  scensory campaign status {dir}     per-trial QC and where a resume would start")?;
     Ok(outcome(&summary))
 }
 
@@ -108,10 +112,10 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
 /// each scored once on the test trials; a run already in `runs` (a demo run again) is read back,
 /// not retrained.
 fn quick_training(store: &Path, dataset: &DatasetRef, runs: &Path, epochs: usize) -> Result<()> {
-    println!();
-    println!(
+    say!()?;
+    say!(
         "quick training on {dataset}: seed {DEMO_SEED}, at most {epochs} epochs (a smoke run; `scensory train` runs the paper's protocol)"
-    );
+    )?;
     let mut rows = Vec::new();
     for (task, model) in [
         (Task::Species, ModelKind::Scensory),
@@ -136,16 +140,21 @@ fn quick_training(store: &Path, dataset: &DatasetRef, runs: &Path, epochs: usize
         };
         rows.push((task, model, metrics));
     }
-    println!();
+    say!()?;
     // Two floors: guessing uniformly, and always guessing the test split's largest class.
-    println!(
+    say!(
         "{:<10} {:<14} {:>9} {:>9} {:>7} {:>9}",
-        "task", "model", "test acc", "macro F1", "chance", "majority"
-    );
+        "task",
+        "model",
+        "test acc",
+        "macro F1",
+        "chance",
+        "majority"
+    )?;
     for (task, model, m) in &rows {
         let confusion = &m.summary.confusion;
         let majority = confusion.majority().map_or(0.0, |(_, share)| share);
-        println!(
+        say!(
             "{:<10} {:<14} {:>8.1}% {:>8.1}% {:>6.1}% {:>8.1}%",
             task.name(),
             model.label(),
@@ -153,7 +162,7 @@ fn quick_training(store: &Path, dataset: &DatasetRef, runs: &Path, epochs: usize
             m.summary.macro_f1.mean * 100.0,
             100.0 / confusion.classes().max(1) as f64,
             majority * 100.0
-        );
+        )?;
     }
     Ok(())
 }

@@ -44,7 +44,7 @@ fn servos(args: EmulateServosArgs) -> Result<Outcome> {
         ..Faults::default()
     };
     let bus = ServoEmulator::start(Emulator::wx200().with_faults(faults), args.link.as_deref())?;
-    println!("servos {}", bus.path().display());
+    say!("servos {}", bus.path().display())?;
     eprintln!("WidowX 200 servo bus (IDs 1-7, 1 Mbps) emulated; Ctrl-C stops");
     wait_for_stop();
     Ok(Outcome::Done)
@@ -67,7 +67,7 @@ fn array(args: EmulateArrayArgs) -> Result<Outcome> {
         .unwrap_or_else(|| PathBuf::from(format!("/tmp/scensory-array{}", args.id)));
     let clock: Arc<dyn Clock> = Arc::new(SystemClock);
     let emulator = ArrayEmulator::start(&rig, array_config(args.id, link, &args.faults), clock)?;
-    println!("array{} {}", args.id, emulator.path().display());
+    say!("array{} {}", args.id, emulator.path().display())?;
     eprintln!("array {} streaming $SCN at 10 Hz; Ctrl-C stops", args.id);
     wait_for_stop();
     let stats = emulator.stop()?;
@@ -97,10 +97,10 @@ fn rig(args: EmulateRigArgs) -> Result<Outcome> {
             .iter()
             .map(|(name, path)| (name.clone(), path.display().to_string().into()))
             .collect();
-        println!("{}", serde_json::to_string(&map)?);
+        say!("{}", serde_json::to_string(&map)?)?;
     } else {
         for (name, path) in &paths {
-            println!("{name:<8} {}", path.display());
+            say!("{name:<8} {}", path.display())?;
         }
     }
     eprintln!(

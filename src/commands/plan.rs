@@ -46,30 +46,36 @@ pub fn run(args: PlanArgs) -> Result<Outcome> {
         json(&plan)?;
         return Ok(Outcome::Done);
     }
-    println!(
+    say!(
         "campaign {} (seed {}): {} trials over {} days, estimated {}",
         plan.campaign,
         plan.seed,
         plan.trials.len(),
         plan.days.len(),
         duration(plan.total_s)
-    );
+    )?;
     for day in &plan.days {
-        println!();
-        println!(
+        say!()?;
+        say!(
             "day {}  {} {}  {} trials  estimated {}",
             day.day,
             day.date,
             clock_time(day.start.as_ns()),
             day.trials,
             duration(day.estimate_s)
-        );
-        println!(
+        )?;
+        say!(
             "  {:<4} {:<9} {:<14} {:<12} {:>5} {:>9} {:>8}",
-            "slot", "trial", "species", "sample", "wpts", "present", "total"
-        );
+            "slot",
+            "trial",
+            "species",
+            "sample",
+            "wpts",
+            "present",
+            "total"
+        )?;
         for t in plan.trials.iter().filter(|t| t.slot.day == day.day) {
-            println!(
+            say!(
                 "  {:<4} {:<9} {:<14} {:<12} {:>5} {:>9} {:>8}",
                 t.slot.slot,
                 t.slot.id,
@@ -78,22 +84,22 @@ pub fn run(args: PlanArgs) -> Result<Outcome> {
                 t.plan.waypoints.len(),
                 duration(t.estimate.present_s),
                 duration(t.estimate.total_s)
-            );
+            )?;
         }
     }
     let b = &plan.balance;
     let width = b.species.iter().map(String::len).max().unwrap_or(7).max(7);
     for (title, table, prefix) in [("day", &b.by_day, "d"), ("slot", &b.by_slot, "s")] {
-        println!();
-        println!("species x {title}");
+        say!()?;
+        say!("species x {title}")?;
         let columns = table.first().map_or(0, Vec::len);
         let head: String = (1..=columns)
             .map(|c| format!(" {:>4}", format!("{prefix}{c}")))
             .collect();
-        println!("  {:<width$}{head}", "");
+        say!("  {:<width$}{head}", "")?;
         for (species, row) in b.species.iter().zip(table) {
             let cells: String = row.iter().map(|n| format!(" {n:>4}")).collect();
-            println!("  {species:<width$}{cells}");
+            say!("  {species:<width$}{cells}")?;
         }
     }
     Ok(Outcome::Done)

@@ -19,7 +19,7 @@ pub fn run(args: PredictArgs) -> Result<Outcome> {
         json(&p)?;
         return Ok(Outcome::Done);
     }
-    println!(
+    say!(
         "{} ({:?}, trained on {}, seed {}): {} window(s) of {}",
         p.model,
         p.task,
@@ -27,11 +27,15 @@ pub fn run(args: PredictArgs) -> Result<Outcome> {
         p.seed,
         p.windows.len(),
         p.input.display()
-    );
-    println!(
+    )?;
+    say!(
         "{:<24} {:<20} {:>5}  {:<12} {:>7}  top 2",
-        "window", "trial", "array", "predicted", "p (%)"
-    );
+        "window",
+        "trial",
+        "array",
+        "predicted",
+        "p (%)"
+    )?;
     for w in &p.windows {
         let array = w
             .array_id
@@ -46,7 +50,7 @@ pub fn run(args: PredictArgs) -> Result<Outcome> {
             .iter()
             .map(|(c, v)| format!("{c} {:.1}", v * 100.0))
             .collect();
-        println!(
+        say!(
             "{:<24} {:<20} {:>5}  {:<12} {:>7}  {}",
             w.window_id,
             w.trial_id,
@@ -54,7 +58,7 @@ pub fn run(args: PredictArgs) -> Result<Outcome> {
             w.class,
             prob,
             top.join(", ")
-        );
+        )?;
     }
     Ok(Outcome::Done)
 }

@@ -4,7 +4,7 @@
 use crate::Outcome;
 use crate::cli::{RigCheckArgs, RigCommand};
 use crate::output::json;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use scensory_arm::Rig;
 use scensory_rig::Hardware;
 use scensory_rig::check::{self, CheckSettings};
@@ -18,9 +18,7 @@ pub fn run(cmd: RigCommand) -> Result<Outcome> {
 }
 
 fn check(args: RigCheckArgs) -> Result<Outcome> {
-    let text = std::fs::read_to_string(&args.rig)
-        .with_context(|| format!("reading {}", args.rig.display()))?;
-    let rig = Rig::from_toml(&text).map_err(|e| e.in_file(&args.rig))?;
+    let (rig, text) = Rig::load_with_text(&args.rig)?;
     let hardware = Hardware::from_rig_toml(&text, &args.rig, &rig)?;
     if !args.json {
         eprintln!(
@@ -41,16 +39,16 @@ fn check(args: RigCheckArgs) -> Result<Outcome> {
         json(&serde_json::json!({ "passed": report.passed(), "items": report.items }))?;
     } else {
         let width = report.items.iter().map(|i| i.item.len()).max().unwrap_or(4);
-        println!("{:<width$}  {:<6}  detail", "item", "result");
+        say!("{:<width$}  {:<6}  detail", "item", "result")?;
         for i in &report.items {
             let result = if i.pass { "PASS" } else { "FAIL" };
-            println!("{:<width$}  {result:<6}  {}", i.item, i.detail);
+            say!("{:<width$}  {result:<6}  {}", i.item, i.detail)?;
         }
         let failed = report.items.iter().filter(|i| !i.pass).count();
         if failed == 0 {
-            println!("all {} items passed", report.items.len());
+            say!("all {} items passed", report.items.len())?;
         } else {
-            println!("{failed} of {} items FAILED", report.items.len());
+            say!("{failed} of {} items FAILED", report.items.len())?;
         }
     }
     Ok(if report.passed() {

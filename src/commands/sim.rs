@@ -86,7 +86,7 @@ fn probe(args: ProbeArgs) -> Result<Outcome> {
     if args.json {
         json(&summary)?;
     } else {
-        print_summary(&summary, &script);
+        print_summary(&summary, &script)?;
     }
     Ok(Outcome::Done)
 }
@@ -180,30 +180,43 @@ fn summarize(rows: &[ProbeRow], ids: Vec<u8>) -> Summary {
     }
 }
 
-fn print_summary(s: &Summary, script: &ProbeScript) {
+fn print_summary(s: &Summary, script: &ProbeScript) -> std::io::Result<()> {
     let source = script
         .species
         .as_deref()
         .filter(|s| *s != "none")
         .unwrap_or("no source");
-    println!(
+    say!(
         "{:.1} s simulated, {source}, seed {}, difficulty {}",
-        s.seconds, script.seed, script.sim.difficulty
-    );
-    println!("peak above clean-air baseline (MOx: output units; hcho: ppb)");
-    print!("{:>5}", "array");
-    for c in &CHANNELS[..GAS_CHANNELS] {
-        print!(" {c:>8}");
-    }
-    println!(" {:>13} {:>13}", "humidity %RH", "temp degC");
+        s.seconds,
+        script.seed,
+        script.sim.difficulty
+    )?;
+    say!("peak above clean-air baseline (MOx: output units; hcho: ppb)")?;
+    let gas: String = CHANNELS[..GAS_CHANNELS]
+        .iter()
+        .map(|c| format!(" {c:>8}"))
+        .collect();
+    say!(
+        "{:>5}{gas} {:>13} {:>13}",
+        "array",
+        "humidity %RH",
+        "temp degC"
+    )?;
     for a in &s.arrays {
-        print!("{:>5}", a.array_id);
-        for v in a.peak_above_baseline {
-            print!(" {v:>8.3}");
-        }
-        println!(
-            " {:>6.2}-{:<6.2} {:>6.2}-{:<6.2}",
-            a.humidity_pct[0], a.humidity_pct[1], a.temperature_c[0], a.temperature_c[1]
-        );
+        let peaks: String = a
+            .peak_above_baseline
+            .iter()
+            .map(|v| format!(" {v:>8.3}"))
+            .collect();
+        say!(
+            "{:>5}{peaks} {:>6.2}-{:<6.2} {:>6.2}-{:<6.2}",
+            a.array_id,
+            a.humidity_pct[0],
+            a.humidity_pct[1],
+            a.temperature_c[0],
+            a.temperature_c[1]
+        )?;
     }
+    Ok(())
 }

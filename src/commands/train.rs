@@ -160,6 +160,7 @@ fn plan(args: &RunArgs) -> Result<Planned> {
     config.seeds = args.seeds.clone();
     config.fit.epochs = usize::try_from(args.epochs).context("--epochs")?;
     config.device = args.device;
+    config.verify_dataset = !args.no_verify;
     Ok(Planned {
         dataset,
         store,
@@ -195,62 +196,68 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         return Ok(Outcome::Done);
     }
     match measured {
-        Measured::Classes(m) => print_classes(&record, &m),
-        Measured::Distance(m) => print_distance(&record, &m),
+        Measured::Classes(m) => print_classes(&record, &m)?,
+        Measured::Distance(m) => print_distance(&record, &m)?,
     }
     let dir = out.display();
     let seed_files = match config.task {
         Task::Distance => "seed-N/<species>/",
         _ => "seed-N/",
     };
-    println!("wrote {dir}/run.json, {dir}/metrics.json, {dir}/report.md, {dir}/{seed_files}");
+    say!("wrote {dir}/run.json, {dir}/metrics.json, {dir}/report.md, {dir}/{seed_files}")?;
     Ok(Outcome::Done)
 }
 
 /// A classification run's headline numbers.
-fn print_classes(record: &RunRecord, metrics: &RunMetrics) {
+fn print_classes(record: &RunRecord, metrics: &RunMetrics) -> std::io::Result<()> {
     let c = &record.config;
     let s = &metrics.summary;
-    println!(
+    say!(
         "{} on {} ({} seed(s)), test split of {}:",
         c.model.label(),
         c.task.name(),
         c.seeds.len(),
         record.manifest_id
-    );
-    println!("  accuracy  {} %", s.accuracy);
-    println!("  precision {} %  (macro)", s.macro_precision);
-    println!("  recall    {} %  (macro)", s.macro_recall);
-    println!("  F1        {} %  (macro)", s.macro_f1);
+    )?;
+    say!("  accuracy  {} %", s.accuracy)?;
+    say!("  precision {} %  (macro)", s.macro_precision)?;
+    say!("  recall    {} %  (macro)", s.macro_recall)?;
+    say!("  F1        {} %  (macro)", s.macro_f1)?;
+    Ok(())
 }
 
 /// A distance run's Table 2 row per species.
-fn print_distance(record: &RunRecord, metrics: &DistanceMetrics) {
+fn print_distance(record: &RunRecord, metrics: &DistanceMetrics) -> std::io::Result<()> {
     let c = &record.config;
-    println!(
+    say!(
         "{} on distance ({} seed(s)), test split of {} (m, mean ± std over seeds):",
         c.model.label(),
         c.seeds.len(),
         record.manifest_id
-    );
-    println!(
+    )?;
+    say!(
         "  {:<16} {:>17} {:>17} {:>17} {:>15}",
-        "species", "MAE", "MSE", "RMSE", "resolution"
-    );
+        "species",
+        "MAE",
+        "MSE",
+        "RMSE",
+        "resolution"
+    )?;
     for s in &metrics.species {
         let f = |m: &scensory_train::metrics::MeanStd| format!("{:.4} ± {:.4}", m.mean, m.std);
         let ratio = format!(
             "{:.2} ± {:.2}",
             s.resolution_ratio.mean, s.resolution_ratio.std
         );
-        println!(
+        say!(
             "  {:<16} {:>17} {:>17} {:>17} {ratio:>15}",
             s.species,
             f(&s.mae),
             f(&s.mse),
             f(&s.rmse),
-        );
+        )?;
     }
+    Ok(())
 }
 
 fn compare(args: CompareArgs) -> Result<Outcome> {
@@ -279,46 +286,51 @@ fn compare(args: CompareArgs) -> Result<Outcome> {
         json(&serde_json::json!({ "compatible": true, "comparison": c }))?;
         return Ok(Outcome::Done);
     }
-    print_comparison(&c, &args);
+    print_comparison(&c, &args)?;
     Ok(Outcome::Done)
 }
 
-fn print_comparison(c: &Comparison, args: &CompareArgs) {
-    let side = |name: &str, dir: &std::path::Path, s: &compare::Side| {
-        println!(
+fn print_comparison(c: &Comparison, args: &CompareArgs) -> std::io::Result<()> {
+    let side = |name: &str, dir: &std::path::Path, s: &compare::Side| -> std::io::Result<()> {
+        say!(
             "{name}: {}  {} on {} ({} seed(s), {} test windows)",
             dir.display(),
             s.model,
             s.dataset,
             s.seeds.len(),
             s.test_windows
-        );
+        )
     };
-    side("A", &args.a, &c.a);
-    side("B", &args.b, &c.b);
+    side("A", &args.a, &c.a)?;
+    side("B", &args.b, &c.b)?;
     if c.different_versions {
-        println!(
+        say!(
             "different dataset versions: A {}, B {} (same test trials)",
-            c.a.dataset, c.b.dataset
-        );
+            c.a.dataset,
+            c.b.dataset
+        )?;
     }
-    println!();
-    println!(
+    say!()?;
+    say!(
         "{:<16} {:>16} {:>16} {:>9}",
-        "metric (%)", "A", "B", "B - A"
-    );
+        "metric (%)",
+        "A",
+        "B",
+        "B - A"
+    )?;
     for r in &c.rows {
-        println!(
+        say!(
             "{:<16} {:>16} {:>16} {:>+9.2}",
             r.metric,
             r.a.to_string(),
             r.b.to_string(),
             r.difference * 100.0
-        );
+        )?;
     }
-    println!();
-    println!("verdict (accuracy): {}", c.verdict.text());
-    println!("rule: {}", c.rule);
+    say!()?;
+    say!("verdict (accuracy): {}", c.verdict.text())?;
+    say!("rule: {}", c.rule)?;
+    Ok(())
 }
 
 /// `train ablate`: the ten runs, then the table of drops (or the ablation as JSON).
@@ -331,33 +343,38 @@ fn run_ablation(args: &RunArgs) -> Result<Outcome> {
         json(&a)?;
         return Ok(Outcome::Done);
     }
-    println!(
+    say!(
         "{} on {}, leave one channel out ({} seed(s)), test split of {}:",
         a.model.label(),
         a.task.name(),
         a.seeds.len(),
         a.dataset
-    );
-    println!(
+    )?;
+    say!(
         "  all channels: accuracy {} %, macro F1 {} %",
-        a.accuracy, a.macro_f1
-    );
-    println!(
+        a.accuracy,
+        a.macro_f1
+    )?;
+    say!(
         "  {:<12} {:>16} {:>9} {:>16} {:>9}",
-        "without", "accuracy %", "drop", "macro F1 %", "drop"
-    );
+        "without",
+        "accuracy %",
+        "drop",
+        "macro F1 %",
+        "drop"
+    )?;
     for c in &a.channels {
-        println!(
+        say!(
             "  {:<12} {:>16} {:>+9.2} {:>16} {:>+9.2}",
             c.channel,
             c.accuracy.to_string(),
             c.accuracy_drop * 100.0,
             c.macro_f1.to_string(),
             c.macro_f1_drop * 100.0
-        );
+        )?;
     }
     let dir = p.out.display();
-    println!("wrote {dir}/ablation.json, {dir}/ablation.md, {dir}/all/, {dir}/without-<channel>/");
+    say!("wrote {dir}/ablation.json, {dir}/ablation.md, {dir}/all/, {dir}/without-<channel>/")?;
     Ok(Outcome::Done)
 }
 

@@ -209,24 +209,27 @@ pub fn run(args: WaypointsArgs) -> Result<Outcome> {
     if args.json {
         json(&out)?;
     } else {
-        print_text(&out);
+        print_text(&out)?;
     }
     Ok(Outcome::Done)
 }
 
-fn print_text(out: &WaypointsOut) {
-    println!(
+fn print_text(out: &WaypointsOut) -> std::io::Result<()> {
+    say!(
         "{} waypoints ({}, seed {}), {:.1} s of motion in total",
-        out.count, out.generator, out.seed, out.total_move_s
-    );
+        out.count,
+        out.generator,
+        out.seed,
+        out.total_move_s
+    )?;
     for w in &out.waypoints {
         let via = if w.moves > 1 { " via transit" } else { "" };
-        println!(
+        say!(
             "\n#{:<3} bed {} m   move in {:.2} s{via}",
             w.index,
             xyz(w.p_in_bed_m),
             w.move_in_s
-        );
+        )?;
         for a in &w.arrays {
             let bin = a
                 .bin
@@ -235,26 +238,28 @@ fn print_text(out: &WaypointsOut) {
                     format!("bin {} {}", b.index(), b.name())
                 });
             let note = if a.usable { "" } else { "  (filtered out)" };
-            println!(
+            say!(
                 "     array{}  local {}  bearing {:+7.1} deg  {:<17}  {:.3} m{note}",
                 a.id,
                 xyz_signed(a.local_m),
                 a.bearing_rad.to_degrees(),
                 bin,
                 a.distance_m
-            );
+            )?;
         }
     }
-    println!("\nback to park: {:.2} s", out.return_move_s);
-    println!(
+    say!("\nback to park: {:.2} s", out.return_move_s)?;
+    say!(
         "\ncoverage (usable waypoints: bearing > {:.0} deg from the axes, distance in ({}, {}) m)",
-        out.boundary_deg, out.band_m[0], out.band_m[1]
-    );
-    println!("  array   bin0   bin1   bin2   bin3   in band   distance range     band slices");
+        out.boundary_deg,
+        out.band_m[0],
+        out.band_m[1]
+    )?;
+    say!("  array   bin0   bin1   bin2   bin3   in band   distance range     band slices")?;
     let pct = |c: usize| 100.0 * c as f64 / out.count.max(1) as f64;
     for c in &out.coverage {
         let slices: Vec<String> = c.band_slices.iter().map(|s| s.to_string()).collect();
-        println!(
+        say!(
             "  {:<5} {:>5.0}% {:>5.0}% {:>5.0}% {:>5.0}%   {:>5}     {:.3}-{:.3} m    {}",
             c.id,
             pct(c.bins[0]),
@@ -265,7 +270,7 @@ fn print_text(out: &WaypointsOut) {
             c.distance_min_m,
             c.distance_max_m,
             slices.join(" ")
-        );
+        )?;
     }
     let blocked: Vec<String> = out
         .coverage
@@ -274,11 +279,12 @@ fn print_text(out: &WaypointsOut) {
         .map(|c| format!("array{} bins {:?}", c.id, c.unreachable_bins))
         .collect();
     if !blocked.is_empty() {
-        println!("  cannot be reached on this rig: {}", blocked.join(", "));
+        say!("  cannot be reached on this rig: {}", blocked.join(", "))?;
     }
     if let Some(skipped) = &out.skipped {
         for (reason, n) in skipped {
-            println!("  skipped {n} grid points: {reason}");
+            say!("  skipped {n} grid points: {reason}")?;
         }
     }
+    Ok(())
 }

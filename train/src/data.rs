@@ -283,6 +283,12 @@ pub fn scale(
                 ),
             });
         };
+        if !offset.is_finite() {
+            return Err(TrainError::Format {
+                file: source.to_path_buf(),
+                message: format!("the scaler's offset of channel {c} is {offset}"),
+            });
+        }
         let span = if span > 0.0 && span.is_finite() {
             span
         } else {

@@ -67,6 +67,18 @@ pub enum TrainError {
         /// The split.
         split: String,
     },
+    /// The version's files do not match its manifest (checked before training): missing,
+    /// altered or extra files.
+    #[error(
+        "dataset {dataset} does not match its manifest: {}; rebuild it (or train on it as it is with --no-verify)",
+        list(problems)
+    )]
+    Damaged {
+        /// `NAME@vN`.
+        dataset: String,
+        /// One line per file, as `dataset verify` prints them.
+        problems: Vec<String>,
+    },
     /// A setting is out of range or does not fit the task.
     #[error("{field}: {message}")]
     Config {
@@ -83,6 +95,21 @@ pub enum TrainError {
         /// What went wrong.
         message: String,
     },
+}
+
+/// The first problems of a list, and how many more there are.
+fn list(problems: &[String]) -> String {
+    const SHOWN: usize = 3;
+    let mut text = problems
+        .iter()
+        .take(SHOWN)
+        .cloned()
+        .collect::<Vec<_>>()
+        .join("; ");
+    if problems.len() > SHOWN {
+        text.push_str(&format!(" (and {} more)", problems.len() - SHOWN));
+    }
+    text
 }
 
 /// Result with [`TrainError`].

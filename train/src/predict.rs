@@ -17,8 +17,9 @@ use crate::baselines::rf::RandomForest;
 use crate::data::{self, Shape, Table};
 use crate::fit;
 use crate::models::Classifier;
-use crate::run::files::load_weights;
-use crate::run::files::{INPUTS_FILE, forest_file, read_json, read_record, weights_file};
+use crate::run::files::{
+    INPUTS_FILE, check_weights, forest_file, load_weights, read_json, read_record, weights_file,
+};
 use crate::run::models::{self, WithClassifier, with_classifier};
 use crate::run::{Inputs, RunRecord, Task};
 use crate::{Result, TrainError};
@@ -276,8 +277,14 @@ pub fn predict(run_dir: &Path, input: &Path, seed: Option<u64>) -> Result<Predic
         });
     }
     let device = Device::flex();
-    let weights = weights_file(run_dir, seed);
     let (x, _) = models::inputs(&w.features, w.shape, c.model);
+    let weights = weights_file(run_dir, seed);
+    let forest = forest_file(run_dir, seed);
+    check_weights(
+        run_dir,
+        &record,
+        if weights.exists() { &weights } else { &forest },
+    )?;
     let apply = Apply {
         weights: &weights,
         x: &x,
@@ -285,6 +292,17 @@ pub fn predict(run_dir: &Path, input: &Path, seed: Option<u64>) -> Result<Predic
         device: &device,
     };
     let probs = with_classifier(c, w.shape, classes.len(), apply)?.transpose()?;
+    if let Some(probs) = &probs
+        && let Some(row) = probs.iter().position(|p| p.iter().any(|v| !v.is_finite()))
+    {
+        return Err(TrainError::Model {
+            model: weights.display().to_string(),
+            message: format!(
+                "window {}: the model gives no finite probabilities (damaged weights?)",
+                w.window_id.get(row).map_or("?", String::as_str)
+            ),
+        });
+    }
     let name = |i: usize| {
         classes
             .get(i)
@@ -305,9 +323,17 @@ pub fn predict(run_dir: &Path, input: &Path, seed: Option<u64>) -> Result<Predic
             })
             .collect(),
         None => {
-            let forest = RandomForest::load(&forest_file(run_dir, seed))?;
-            forest
-                .predict(&x)?
+            let labels = RandomForest::load(&forest)?.predict(&x)?;
+            if let Some(label) = labels.iter().find(|&&l| l >= classes.len()) {
+                return Err(TrainError::Format {
+                    file: forest,
+                    message: format!(
+                        "the forest predicts class {label}, but the run has {} classes: not this run's forest",
+                        classes.len()
+                    ),
+                });
+            }
+            labels
                 .into_iter()
                 .map(|label| (label, None, Vec::new()))
                 .collect()

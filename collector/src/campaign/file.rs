@@ -17,7 +17,7 @@ use super::schedule::{
     RawOverride, RawSchedule, Schedule, TrialOverride, check_overrides, check_schedule,
 };
 use super::slots::{TrialSlot, assign};
-use super::species::{RawSpecies, SpeciesSpec, check_species};
+use super::species::{RawSpecies, SpeciesSpec, check_species, unsimulated};
 use super::trial::{
     Generator, RawTrial, TrialTemplate, check_list_reach, check_motion, check_trial,
 };
@@ -136,6 +136,10 @@ impl Campaign {
         // [[species]], [schedule], [[trials]]: the slot assignment needs all three intact.
         let before = c.problems.len();
         let species = check_species(&mut c, &raw.species);
+        if raw.sim.is_some() {
+            // A campaign with a [sim] table is meant for the twin: say so now, not at collect.
+            c.problems.extend(unsimulated(&species));
+        }
         let schedule = check_schedule(&mut c, &raw.schedule, &species);
         let overrides = check_overrides(&mut c, &raw.trials, &raw.schedule, &species);
         let schedule_ok = c.problems.len() == before;
@@ -241,7 +245,7 @@ impl Campaign {
 }
 
 fn load_rig(c: &mut Checks, written: &str, path: &Path) -> Option<(Rig, String)> {
-    if !path.is_file() {
+    if !path.exists() {
         c.add(
             "campaign.rig",
             format!(
@@ -251,17 +255,10 @@ fn load_rig(c: &mut Checks, written: &str, path: &Path) -> Option<(Rig, String)>
         );
         return None;
     }
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
+    match Rig::load_with_text(path) {
+        Ok(loaded) => Some(loaded),
         Err(e) => {
-            c.add("campaign.rig", format!("{}: {e}", path.display()));
-            return None;
-        }
-    };
-    match Rig::from_toml(&text) {
-        Ok(rig) => Some((rig, text)),
-        Err(e) => {
-            c.add("campaign.rig", format!("{}: {e}", path.display()));
+            c.add("campaign.rig", e.to_string());
             None
         }
     }

@@ -47,5 +47,5 @@ pub use plan::{Balance, CampaignPlan, DayPlan, Estimate, PlannedTrial, plan};
 pub use rules::{Bounds, GateRules, OnTimeout, PurgeRules};
 pub use schedule::{Order, Schedule, TrialOverride};
 pub use slots::TrialSlot;
-pub use species::{SampleSpec, SpeciesSpec};
+pub use species::{SampleSpec, SpeciesSpec, unsimulated};
 pub use trial::{Generator, ListPoint, TrialTemplate};

@@ -50,6 +50,23 @@ pub(super) fn known_list(species: &[SpeciesSpec]) -> String {
         .join(", ")
 }
 
+/// The problems of running `species` on the simulated testbed: one per species the twin does
+/// not model (a real rig collects any species; the twin knows the paper's five).
+pub fn unsimulated(species: &[SpeciesSpec]) -> Vec<crate::Problem> {
+    species
+        .iter()
+        .enumerate()
+        .filter_map(|(i, s)| {
+            scensory_sim::Species::by_id(&s.id).err().map(|e| {
+                crate::Problem::new(
+                    format!("species[{i}].id"),
+                    format!("the simulator cannot run it: {e}"),
+                )
+            })
+        })
+        .collect()
+}
+
 pub(super) fn check_species(c: &mut Checks, raw: &[RawSpecies]) -> Vec<SpeciesSpec> {
     if raw.is_empty() {
         c.add("species", "at least one [[species]] is needed");

@@ -5,7 +5,7 @@
 
 use super::checks::Checks;
 use scensory_arm::rig::MotionSettings;
-use scensory_arm::{Planner, Rig};
+use scensory_arm::{MAX_GRID_HEIGHTS, Planner, Rig};
 use serde::{Deserialize, Serialize};
 
 /// Default dwell range per waypoint (s), DESIGN section 5.
@@ -195,8 +195,15 @@ pub(super) fn check_trial(
                 .heights_m
                 .clone()
                 .unwrap_or_else(|| GRID_HEIGHTS_M.to_vec());
-            if heights_m.is_empty() {
-                c.add("trial.heights_m", "must list at least one height");
+            if !(1..=MAX_GRID_HEIGHTS).contains(&heights_m.len()) {
+                c.add(
+                    "trial.heights_m",
+                    format!(
+                        "must list 1 to {} heights, got {}",
+                        MAX_GRID_HEIGHTS,
+                        heights_m.len()
+                    ),
+                );
             }
             let top = rig.map_or(f64::INFINITY, |r| r.testbed_m[2]);
             for (i, z) in heights_m.iter().enumerate() {

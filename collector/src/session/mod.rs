@@ -18,7 +18,7 @@ mod status;
 pub use crate::journal::Ended;
 pub use layout::Layout;
 pub use record::rig_info;
-pub use status::{Status, TrialStatus, status};
+pub use status::{RecordingCheck, Status, TrialStatus, status, verify_recordings};
 
 use crate::campaign::{Campaign, CampaignPlan, PlannedTrial};
 use crate::engine::gate::Reference;
@@ -193,6 +193,16 @@ pub fn collect(
     stop: &AtomicBool,
     report: &mut dyn FnMut(SessionEvent),
 ) -> Result<Summary> {
+    let simulated = matches!(backend, Backend::Simulated { .. });
+    if simulated {
+        let problems = crate::campaign::unsimulated(&campaign.species);
+        if !problems.is_empty() {
+            return Err(CollectorError::Campaign {
+                file: campaign.file.clone(),
+                problems,
+            });
+        }
+    }
     let layout = Layout::new(dir);
     // One session per campaign folder, for as long as it runs (`campaign status` only reads).
     let lock = FolderLock::acquire(dir, "collect session of this campaign folder")?;
@@ -202,7 +212,6 @@ pub fn collect(
         });
     }
     let (plan_json, plan_hash) = plan_bytes(plan)?;
-    let simulated = matches!(backend, Backend::Simulated { .. });
     let (mut journal, entries) = open_journal(&layout, &plan_json, &plan_hash, options)?;
     let mut states = journal::trial_states(&entries);
     let day_of: BTreeMap<&str, u32> = plan
@@ -277,7 +286,9 @@ pub fn collect(
 }
 
 /// The journal of a new run (created, with `plan.json` beside it) or of the run being resumed
-/// (which must have planned the same trials), and its entries.
+/// (which must have planned the same trials), and its entries. A journal without one intact
+/// entry is a run that died before it opened: nothing was done, so it starts afresh, resumed or
+/// not.
 fn open_journal(
     layout: &Layout,
     plan_json: &[u8],
@@ -285,6 +296,10 @@ fn open_journal(
     options: Options,
 ) -> Result<(Journal, Vec<Entry>)> {
     let journal_path = layout.journal();
+    let existed = journal_path.exists();
+    if existed && journal::read(&journal_path)?.0.is_empty() {
+        std::fs::remove_file(&journal_path).map_err(io_err(&journal_path))?;
+    }
     let opened = if journal_path.exists() {
         if !options.resume {
             return Err(CollectorError::Journal {
@@ -305,7 +320,7 @@ fn open_journal(
         }
         (j, entries)
     } else {
-        if options.resume {
+        if options.resume && !existed {
             return Err(CollectorError::Journal {
                 file: journal_path,
                 message: "nothing to resume: no journal here".into(),

@@ -29,12 +29,62 @@ pub struct TrialStatus {
     /// The recording (completed or skipped).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub file: Option<String>,
+    /// The recording's BLAKE3 as the journal has it (completed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub blake3: Option<String>,
+    /// The recording re-hashed against the journal ([`verify_recordings`]; completed trials).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<RecordingCheck>,
     /// QC (completed).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub qc: Option<Qc>,
     /// Why it was skipped, stopped or aborted.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+}
+
+/// A completed trial's recording, re-hashed against the journal.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[serde(tag = "check", rename_all = "snake_case")]
+pub enum RecordingCheck {
+    /// Its bytes hash as the journal says.
+    Intact,
+    /// Not there.
+    Missing,
+    /// Its bytes changed since the trial completed.
+    Altered {
+        /// What it hashes to now.
+        blake3: String,
+    },
+    /// It could not be read.
+    Unreadable {
+        /// The OS error.
+        error: String,
+    },
+}
+
+impl RecordingCheck {
+    /// Whether the recording is as the trial left it.
+    pub fn is_intact(&self) -> bool {
+        *self == RecordingCheck::Intact
+    }
+}
+
+impl std::fmt::Display for RecordingCheck {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RecordingCheck::Intact => f.write_str("intact"),
+            RecordingCheck::Missing => f.write_str("MISSING"),
+            RecordingCheck::Altered { blake3 } => {
+                write!(
+                    f,
+                    "ALTERED (now BLAKE3 {})",
+                    &blake3[..blake3.len().min(16)]
+                )
+            }
+            RecordingCheck::Unreadable { error } => write!(f, "UNREADABLE ({error})"),
+        }
+    }
 }
 
 /// Where a campaign directory stands.
@@ -97,6 +147,8 @@ pub fn status(dir: &Path) -> Result<Status> {
                 state: s.map_or(Standing::Planned, |s| s.state),
                 attempts: s.map_or(0, |s| s.attempts),
                 file: s.and_then(|s| s.file.clone()),
+                blake3: s.and_then(|s| s.blake3.clone()),
+                recording: None,
                 qc: s.and_then(|s| s.qc.clone()),
                 reason: s.and_then(|s| s.reason.clone()),
                 id: t.id,
@@ -117,4 +169,44 @@ pub fn status(dir: &Path) -> Result<Status> {
             .map(|t| t.id.clone()),
         trials,
     })
+}
+
+/// Re-hashes the recording of every completed trial of `status` (read from `dir`) against the
+/// journal's hash, setting each one's [`TrialStatus::recording`]; returns how many are not
+/// intact. Reads only, so it may run beside a collect session.
+pub fn verify_recordings(dir: &Path, status: &mut Status) -> usize {
+    let mut damaged = 0;
+    for t in &mut status.trials {
+        let (Some(file), Some(want)) = (&t.file, &t.blake3) else {
+            continue;
+        };
+        let check = check_recording(&dir.join(file), want);
+        damaged += usize::from(!check.is_intact());
+        t.recording = Some(check);
+    }
+    damaged
+}
+
+fn check_recording(path: &Path, want: &str) -> RecordingCheck {
+    let mut file = match std::fs::File::open(path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return RecordingCheck::Missing,
+        Err(e) => {
+            return RecordingCheck::Unreadable {
+                error: e.to_string(),
+            };
+        }
+    };
+    let mut hasher = blake3::Hasher::new();
+    if let Err(e) = std::io::copy(&mut file, &mut hasher) {
+        return RecordingCheck::Unreadable {
+            error: e.to_string(),
+        };
+    }
+    let found = hasher.finalize().to_hex().to_string();
+    if found == want {
+        RecordingCheck::Intact
+    } else {
+        RecordingCheck::Altered { blake3: found }
+    }
 }

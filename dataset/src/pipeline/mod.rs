@@ -26,7 +26,7 @@ mod spill;
 
 use crate::config::{BuildConfig, PreprocessConfig, WindowConfig};
 use crate::recording::Recording;
-use crate::split::{Inherited, Split, SplitsFile, Validation, WindowDraw};
+use crate::split::{Inherited, Split, SplitsFile, Validation, WindowDraw, split_warnings};
 use crate::store::manifest::{MANIFEST_FORMAT, Skipped, Source};
 use crate::store::table::{self, Table, column, samples_file};
 use crate::store::{DatasetRef, Manifest, SPLITS_FILE, StagedVersion, Stats, Store};
@@ -96,6 +96,12 @@ pub enum BuildEvent {
     Read {
         /// The file.
         file: PathBuf,
+    },
+    /// The version is published, but something in it is likely not what was meant (a split
+    /// left empty, a test day or splits-file trial that matched no input).
+    Warning {
+        /// What, and what to do about it.
+        message: String,
     },
     /// A file was skipped.
     Skipped {
@@ -167,6 +173,7 @@ pub fn build(
     let draws = window_draws(req.config, &kept);
     let routed = second_pass(req, &kept, staged.dir(), &draws, &shift, report)?;
     let mut manifest = manifest(req, &staged, parent, skipped, shift, kept, routed);
+    report_split_warnings(req, &manifest, report);
     let splits_file = SplitsFile {
         format: 1,
         dataset: manifest.id(),
@@ -176,6 +183,27 @@ pub fn build(
     crate::store::write_json(&staged.dir().join(SPLITS_FILE), &splits_file)?;
     let published = staged.publish(&mut manifest)?;
     Ok((published, manifest))
+}
+
+/// Warns of splits the version leaves empty or that name trials and days it does not have.
+fn report_split_warnings(
+    req: &Request<'_>,
+    manifest: &Manifest,
+    report: &(dyn Fn(BuildEvent) + Sync),
+) {
+    let trials: Vec<(&str, u32)> = manifest
+        .sources
+        .iter()
+        .map(|s| (s.trial_id.as_str(), s.day))
+        .collect();
+    let rows = manifest
+        .rows
+        .get(&Table::WindowsSingle)
+        .cloned()
+        .unwrap_or_default();
+    for message in split_warnings(&req.config.split, req.splits, &trials, &rows) {
+        report(BuildEvent::Warning { message });
+    }
 }
 
 /// The parent version (`NAME@vN`) and the splits the build must keep: the parent's, with an

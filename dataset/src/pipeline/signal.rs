@@ -188,8 +188,11 @@ pub fn trial_signal(rec: &Recording, file: &Path, s: &PreprocessConfig) -> Resul
         for (seg, gas) in &filtered {
             let first = seg.start.as_ns() / GRID_NS;
             let last = first + seg.values.len() as u64;
-            if first + s.baseline_samples as u64 <= present_cell && present_cell <= last {
-                let before = (present_cell - first) as usize;
+            let Some(before) = present_cell.checked_sub(first) else {
+                continue;
+            };
+            if before >= s.baseline_samples as u64 && present_cell <= last {
+                let before = before as usize;
                 let n = s.baseline_samples;
                 baseline = Some(std::array::from_fn(|c| {
                     gas[before - n..before].iter().map(|r| r[c]).sum::<f64>() / n as f64

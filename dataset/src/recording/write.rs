@@ -75,10 +75,7 @@ impl Recorder {
         let mut part = path.as_os_str().to_owned();
         part.push(".part");
         let part = PathBuf::from(part);
-        let mcap_err = |error: mcap::McapError| DatasetError::Mcap {
-            file: part.clone(),
-            error,
-        };
+        let mcap_err = |error| mcap_error(&part, error);
         let mut writer = open_writer(&part)?;
         let (channels, tf) = add_channels(&mut writer, rig).map_err(mcap_err)?;
         write_metadata(&mut writer, &part, trial, rig)?;
@@ -140,10 +137,7 @@ impl Recorder {
         };
         self.writer
             .write_to_known_channel(&header, &data)
-            .map_err(|error| DatasetError::Mcap {
-                file: self.part.clone(),
-                error,
-            })?;
+            .map_err(|error| mcap_error(&self.part, error))?;
         self.messages += 1;
         self.bytes += data.len() as u64;
         match self.last_flush {
@@ -158,10 +152,9 @@ impl Recorder {
     pub fn flush(&mut self, now: Timestamp) -> Result<()> {
         // mcap's flush closes the chunk, then flushes the BufWriter, so the chunk and its
         // message indexes are with the OS: a kill after this loses nothing before it.
-        self.writer.flush().map_err(|error| DatasetError::Mcap {
-            file: self.part.clone(),
-            error,
-        })?;
+        self.writer
+            .flush()
+            .map_err(|error| mcap_error(&self.part, error))?;
         self.last_flush = Some(now);
         Ok(())
     }
@@ -252,10 +245,9 @@ impl Recorder {
     /// Writes the summary, syncs and renames `.part` to the final path.
     pub fn finish(mut self) -> Result<PathBuf> {
         let part = self.part.clone();
-        self.writer.finish().map_err(|error| DatasetError::Mcap {
-            file: part.clone(),
-            error,
-        })?;
+        self.writer
+            .finish()
+            .map_err(|error| mcap_error(&part, error))?;
         let io = |error| DatasetError::Io {
             file: part.clone(),
             error,
@@ -277,6 +269,21 @@ impl Recorder {
     }
 }
 
+/// The error of writing `file`: the OS's own (a full disk says so, naming the file) where
+/// the MCAP library only passed it on, else the library's.
+fn mcap_error(file: &Path, error: mcap::McapError) -> DatasetError {
+    match error {
+        mcap::McapError::Io(error) => DatasetError::Io {
+            file: file.to_path_buf(),
+            error,
+        },
+        error => DatasetError::Mcap {
+            file: file.to_path_buf(),
+            error,
+        },
+    }
+}
+
 /// The MCAP writer on a new file at `part`: profile `ros2`, zstd chunks.
 fn open_writer(part: &Path) -> Result<Writer> {
     let file = File::create(part).map_err(|error| DatasetError::Io {
@@ -290,10 +297,7 @@ fn open_writer(part: &Path) -> Result<Writer> {
         // Chunks close on our schedule (phase boundaries, 10 s) or at 4 MiB.
         .chunk_size(Some(4 << 20))
         .create(BufWriter::new(file))
-        .map_err(|error| DatasetError::Mcap {
-            file: part.to_path_buf(),
-            error,
-        })
+        .map_err(|error| mcap_error(part, error))
 }
 
 /// Every topic's schema and channel (one sample channel per array of `rig`), and the
@@ -377,10 +381,7 @@ fn write_metadata(w: &mut Writer, part: &Path, trial: &TrialInfo, rig: &RigInfo)
             name: name.into(),
             metadata: BTreeMap::from([("json".to_string(), value)]),
         })
-        .map_err(|error| DatasetError::Mcap {
-            file: part.to_path_buf(),
-            error,
-        })?;
+        .map_err(|error| mcap_error(part, error))?;
     }
     Ok(())
 }

@@ -176,20 +176,42 @@ fn features<'a>(
     Ok((features, found))
 }
 
-/// Appends the values of row `row` of `features` to `out`.
+/// Appends the values of row `row` of `features` to `out`: every one a finite number, since no
+/// model (nor the forest's third-party code) can be trusted with a NaN or an infinity.
 fn push_row(
     features: &FixedSizeListArray,
     row: usize,
     file: &Path,
     out: &mut Vec<f32>,
 ) -> Result<()> {
+    if features.is_null(row) {
+        return Err(bad(file, format!("row {row}: `features` is null")));
+    }
     let values = features.value(row);
     let values = values
         .as_any()
         .downcast_ref::<Float32Array>()
         .ok_or_else(|| bad(file, "`features` items are not float32"))?;
+    if let Some(i) = values.values().iter().position(|v| !v.is_finite()) {
+        return Err(bad(
+            file,
+            format!(
+                "row {row}: `features` value {i} is {} (not a finite number)",
+                values.value(i)
+            ),
+        ));
+    }
     out.extend(values.values().iter().copied());
     Ok(())
+}
+
+/// Row `row` of a column that must not be null.
+fn present<'a, A: Array>(column: &'a A, name: &str, row: usize, file: &Path) -> Result<&'a A> {
+    if column.is_null(row) {
+        Err(bad(file, format!("row {row}: `{name}` is null")))
+    } else {
+        Ok(column)
+    }
 }
 
 /// Reads every row of one Parquet file in a window table's layout (columns `trial_id` and
@@ -219,15 +241,29 @@ pub fn read_windows(file: &Path, options: ReadOptions) -> Result<StoredWindows> 
         for row in 0..batch.num_rows() {
             push_row(features, row, file, &mut out.features)?;
             out.window_id.push(match window {
-                Some(w) => w.value(row).to_string(),
+                Some(w) => present(w, column::WINDOW_ID, row, file)?
+                    .value(row)
+                    .to_string(),
                 None => format!("row {}", out.trial_id.len()),
             });
-            out.trial_id.push(trial.value(row).to_string());
-            out.array_id.push(array.map(|a| a.value(row)));
+            let trial_id = present(trial, column::TRIAL_ID, row, file)?.value(row);
+            out.trial_id.push(trial_id.to_string());
+            out.array_id.push(match array {
+                Some(a) => Some(present(a, column::ARRAY_ID, row, file)?.value(row)),
+                None => None,
+            });
             if let (Some((species, bin, distance)), Some(l)) = (labels, out.labels.as_mut()) {
-                l.species.push(species.value(row).to_string());
-                l.bin.push(bin.value(row));
-                l.distance_m.push(distance.value(row));
+                let d = present(distance, column::DISTANCE_M, row, file)?.value(row);
+                if !(d.is_finite() && d >= 0.0) {
+                    return Err(bad(file, format!("row {row}: `distance_m` is {d}")));
+                }
+                l.species.push(
+                    present(species, column::SPECIES, row, file)?
+                        .value(row)
+                        .to_string(),
+                );
+                l.bin.push(present(bin, column::BIN, row, file)?.value(row));
+                l.distance_m.push(d);
             }
         }
     }
@@ -242,13 +278,19 @@ mod tests {
     use arrow::datatypes::{DataType, Field, Schema};
     use std::sync::Arc;
 
-    /// A file with only `trial_id` and `features` of `values` per row.
+    /// A file with only `trial_id` and `features` of `values` per row, all 0.5.
     fn bare(dir: &Path, values: usize, rows: usize) -> Result<std::path::PathBuf> {
+        with_values(dir, values, vec![0.5f32; values * rows])
+    }
+
+    /// A file with only `trial_id` and `features`: `data` cut into rows of `values`.
+    fn with_values(dir: &Path, values: usize, data: Vec<f32>) -> Result<std::path::PathBuf> {
+        let rows = data.len() / values;
         let file = dir.join("bare.parquet");
         let features = FixedSizeListArray::try_new(
             Arc::new(Field::new("item", DataType::Float32, false)),
             values as i32,
-            Arc::new(Float32Array::from(vec![0.5f32; values * rows])),
+            Arc::new(Float32Array::from(data)),
             None,
         )
         .map_err(|e| bad(&file, e.to_string()))?;
@@ -263,6 +305,29 @@ mod tests {
         let batch = RecordBatch::try_new(schema, columns).map_err(|e| bad(&file, e.to_string()))?;
         write_parquet(&file, &batch)?;
         Ok(file)
+    }
+
+    #[test]
+    fn a_value_that_is_not_a_finite_number_is_refused_with_its_row() -> Result<()> {
+        let dir = tempfile::tempdir().map_err(|error| DatasetError::Io {
+            file: "tempdir".into(),
+            error,
+        })?;
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            let mut data = vec![0.5f32; 3 * FEATURES];
+            // Row 1, value 4.
+            data[FEATURES + 4] = bad;
+            let file = with_values(dir.path(), FEATURES, data)?;
+            let e = read_windows(&file, ReadOptions::default())
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            assert!(
+                e.contains("bare.parquet") && e.contains("row 1: `features` value 4 is"),
+                "{bad}: {e}"
+            );
+        }
+        Ok(())
     }
 
     #[test]

@@ -196,7 +196,8 @@ pub(super) fn train(
     }
 
     let test_w = test.map(|(w, _)| w).unwrap_or_default();
-    let record = RunRecord::new(&data, manifest_blake3, &classes, config, &test_w);
+    let mut record = RunRecord::new(&data, manifest_blake3, &classes, config, &test_w);
+    record.weights = files::hash_weights(out, &config.seeds)?;
     let metrics = RunMetrics {
         summary: summarise(&results, k),
         seeds: results,

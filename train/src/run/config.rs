@@ -145,6 +145,10 @@ pub struct RunConfig {
     /// Where the burn models train (runs from before devices were recorded trained on the CPU).
     #[serde(default)]
     pub device: Compute,
+    /// Whether the version's files were checked against its manifest (set, sizes and BLAKE3
+    /// hashes) before training; runs from before the check read as `false`.
+    #[serde(default)]
+    pub verify_dataset: bool,
 }
 
 impl RunConfig {
@@ -206,6 +210,7 @@ impl RunConfig {
             sizes,
             drop_channel: None,
             device: Compute::Cpu,
+            verify_dataset: true,
         }
     }
 }

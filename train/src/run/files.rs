@@ -62,6 +62,85 @@ pub fn load_weights<M: Module>(model: M, file: &Path) -> Result<M> {
     })
 }
 
+/// The names a run gives its weights files.
+const WEIGHTS_NAMES: [&str; 2] = ["model.bpk", "model.rf.json"];
+
+/// BLAKE3 of every weights file under the seed folders of the run at `run` (for
+/// [`RunRecord::weights`]), by path relative to `run` with `/` separators.
+pub fn hash_weights(
+    run: &Path,
+    seeds: &[u64],
+) -> Result<std::collections::BTreeMap<String, String>> {
+    fn walk(
+        dir: &Path,
+        rel: &str,
+        out: &mut std::collections::BTreeMap<String, String>,
+    ) -> Result<()> {
+        let mut entries: Vec<_> = std::fs::read_dir(dir)
+            .map_err(io(dir))?
+            .map(|e| e.map(|e| e.path()).map_err(io(dir)))
+            .collect::<Result<_>>()?;
+        entries.sort();
+        for path in entries {
+            let name = path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or_default();
+            let here = format!("{rel}/{name}");
+            if path.is_dir() {
+                walk(&path, &here, out)?;
+            } else if WEIGHTS_NAMES.contains(&name) {
+                out.insert(here, hash_file(&path)?);
+            }
+        }
+        Ok(())
+    }
+    let mut out = std::collections::BTreeMap::new();
+    for seed in seeds {
+        let rel = format!("seed-{seed}");
+        walk(&run.join(&rel), &rel, &mut out)?;
+    }
+    Ok(out)
+}
+
+fn hash_file(file: &Path) -> Result<String> {
+    let bytes = std::fs::read(file).map_err(io(file))?;
+    Ok(blake3::hash(&bytes).to_hex().to_string())
+}
+
+/// Checks the weights file `file` of the run at `run` against the hash `record` gives it: a file
+/// the run did not write, or one altered since, is an error naming it (runs from before hashes
+/// were recorded are not checked).
+pub fn check_weights(run: &Path, record: &RunRecord, file: &Path) -> Result<()> {
+    if record.weights.is_empty() {
+        return Ok(());
+    }
+    let rel = file
+        .strip_prefix(run)
+        .ok()
+        .and_then(|p| p.to_str())
+        .unwrap_or_default()
+        .replace(std::path::MAIN_SEPARATOR, "/");
+    let Some(want) = record.weights.get(&rel) else {
+        return Err(TrainError::Format {
+            file: file.to_path_buf(),
+            message: format!("{RUN_FILE} lists no such weights file: not this run's"),
+        });
+    };
+    let found = hash_file(file)?;
+    if &found != want {
+        return Err(TrainError::Format {
+            file: file.to_path_buf(),
+            message: format!(
+                "altered since the run wrote it (BLAKE3 {}, {RUN_FILE} says {})",
+                &found[..16],
+                &want[..want.len().min(16)]
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Where a seed's weights are (a classifier).
 pub fn weights_file(run: &Path, seed: u64) -> PathBuf {
     run.join(format!("seed-{seed}")).join("model.bpk")

@@ -70,7 +70,7 @@ pub fn train(
     out: &Path,
     progress: &mut dyn Observer,
 ) -> Result<(RunRecord, Measured)> {
-    check_run(config, out)?;
+    check_run(root, r, config, out)?;
     Ok(match config.task {
         Task::Distance => {
             let (record, m) = distance::train(root, r, config, out, progress)?;
@@ -98,7 +98,7 @@ pub fn train_classifier(
             message: "distance is a regression task: `run::train` trains its regressors".into(),
         });
     }
-    check_run(config, out)?;
+    check_run(root, r, config, out)?;
     classify::train(root, r, config, out, progress)
 }
 
@@ -120,16 +120,26 @@ pub fn train_distance(
             ),
         });
     }
-    check_run(config, out)?;
+    check_run(root, r, config, out)?;
     distance::train(root, r, config, out, progress)
 }
 
-/// A run needs seeds, a device this build has and a folder that holds no run yet.
-fn check_run(config: &RunConfig, out: &Path) -> Result<()> {
+/// A run needs distinct seeds, a device this build has, a folder that holds no run yet and
+/// (unless `config.verify_dataset` is off) a version whose files match its manifest.
+fn check_run(root: &Path, r: &DatasetRef, config: &RunConfig, out: &Path) -> Result<()> {
     if config.seeds.is_empty() {
         return Err(TrainError::Config {
             field: "seeds".into(),
             message: "at least one seed".into(),
+        });
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    if let Some(twice) = config.seeds.iter().find(|s| !seen.insert(**s)) {
+        return Err(TrainError::Config {
+            field: "seeds".into(),
+            message: format!(
+                "seed {twice} is listed twice (each seed trains once, into seed-{twice}/)"
+            ),
         });
     }
     config.device.device()?;
@@ -138,6 +148,15 @@ fn check_run(config: &RunConfig, out: &Path) -> Result<()> {
             field: "out".into(),
             message: format!("{} already holds a run; choose a new folder", out.display()),
         });
+    }
+    if config.verify_dataset {
+        let verified = scensory_dataset::store::Store::new(root).verify(r)?;
+        if !verified.problems.is_empty() {
+            return Err(TrainError::Damaged {
+                dataset: verified.version,
+                problems: verified.problems,
+            });
+        }
     }
     Ok(())
 }

@@ -33,6 +33,11 @@ pub struct RunRecord {
     pub windows: [usize; 3],
     /// The test trials, sorted: two runs compare only on the same ones.
     pub test_trials: Vec<String>,
+    /// BLAKE3 of every weights file the run wrote, by its path in the run folder
+    /// (`seed-860/model.bpk`): `predict` refuses weights that are not these. Empty for runs
+    /// from before it was recorded.
+    #[serde(default)]
+    pub weights: std::collections::BTreeMap<String, String>,
 }
 
 /// Seeds as a report lists them: `860, 6265`.
@@ -49,9 +54,14 @@ impl RunRecord {
     /// trials and the seeds (without the closing full stop).
     pub(crate) fn dataset_line(&self) -> String {
         format!(
-            "Dataset `{}` (manifest BLAKE3 `{}`); windows train/validation/test {}/{}/{}; {} test trial(s); seeds {}",
+            "Dataset `{}` (manifest BLAKE3 `{}`, {}); windows train/validation/test {}/{}/{}; {} test trial(s); seeds {}",
             self.manifest_id,
             self.manifest_blake3,
+            if self.config.verify_dataset {
+                "its files checked against it"
+            } else {
+                "its files NOT checked against it"
+            },
             self.windows[0],
             self.windows[1],
             self.windows[2],
@@ -82,6 +92,7 @@ impl RunRecord {
             config: config.clone(),
             windows: [data.train().len(), data.validation().len(), test.len()],
             test_trials,
+            weights: Default::default(),
         }
     }
 }
