@@ -7,10 +7,9 @@
 
 mod common;
 
-use common::{BIN, example, scensory, text};
+use common::{example, scensory, scensory_with_file_limit, text};
 use serde_json::Value;
 use std::path::Path;
-use std::process::Command;
 
 /// `collect CAMPAIGN --out OUT --sim --unattended` plus `extra`.
 fn collect(campaign: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
@@ -98,15 +97,17 @@ fn a_full_disk_during_collect_says_so_and_a_resume_finishes_the_campaign() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("c");
     let campaign = example("campaign-sim.toml");
-    let limited = Command::new("bash")
-        .arg("-c")
-        .arg(format!(
-            "trap '' XFSZ; ulimit -f 256; exec {BIN} collect {} --out {} --sim --unattended",
-            campaign.display(),
-            out.display()
-        ))
-        .output()
-        .unwrap();
+    let limited = scensory_with_file_limit(
+        256,
+        &[
+            "collect",
+            campaign.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--sim",
+            "--unattended",
+        ],
+    );
     assert_eq!(limited.status.code(), Some(1), "{}", text(&limited.stderr));
     let err = text(&limited.stderr);
     assert!(

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{BIN, example, scensory, text};
+use common::{BIN, example, scensory, scensory_with_file_limit, text};
 use serde_json::Value;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -103,15 +103,21 @@ fn a_build_that_runs_out_of_file_space_publishes_nothing_and_leaves_no_staging()
     let store = dir.path().join("store");
     // A file-size limit of 64 KiB (SIGXFSZ ignored, so writes fail with EFBIG as on a full
     // disk): the first pass cannot write the trials' samples.
-    let limited = Command::new("bash")
-        .arg("-c")
-        .arg(format!(
-            "trap '' XFSZ; ulimit -f 64; exec {BIN} dataset build --recordings {} --store {} --name x --test-days 2",
-            recordings.display(),
-            store.display()
-        ))
-        .output()
-        .unwrap();
+    let limited = scensory_with_file_limit(
+        64,
+        &[
+            "dataset",
+            "build",
+            "--recordings",
+            recordings.to_str().unwrap(),
+            "--store",
+            store.to_str().unwrap(),
+            "--name",
+            "x",
+            "--test-days",
+            "2",
+        ],
+    );
     assert_eq!(limited.status.code(), Some(1), "{}", text(&limited.stderr));
     let err = text(&limited.stderr);
     assert!(

@@ -419,10 +419,7 @@ fn predict_applies_a_run_to_a_parquet_file_and_names_what_is_wrong() {
         "{}",
         stderr(&o)
     );
-    let record = run.join("run.json");
-    let mut json: Value = serde_json::from_str(&std::fs::read_to_string(&record).unwrap()).unwrap();
-    json.as_object_mut().unwrap().remove("weights");
-    std::fs::write(&record, serde_json::to_string_pretty(&json).unwrap()).unwrap();
+    forget_weight_hashes(&run);
     let o = scensory(&["predict", "--model", run_s, "--input", input_s]);
     assert_eq!(o.status.code(), Some(1));
     assert!(
@@ -575,6 +572,14 @@ fn train_ablate_tabulates_the_drop_per_channel() {
     assert!(stderr(&o).contains("--dataset"), "{}", stderr(&o));
 }
 
+/// Makes the run at `run` look like one from before run.json recorded its weights' hashes.
+fn forget_weight_hashes(run: &std::path::Path) {
+    let record = run.join("run.json");
+    let mut json: Value = serde_json::from_str(&std::fs::read_to_string(&record).unwrap()).unwrap();
+    json.as_object_mut().unwrap().remove("weights");
+    std::fs::write(&record, serde_json::to_string_pretty(&json).unwrap()).unwrap();
+}
+
 /// `train --task TASK --model rf` on `dataset` into `out`, with `extra` flags.
 fn train_rf_task(dataset: &str, task: &str, out: &std::path::Path, extra: &[&str]) -> Output {
     let mut args = vec![
@@ -712,10 +717,7 @@ fn predict_refuses_a_forest_that_is_not_the_runs() {
         stderr(&o)
     );
     // A run from before weights were hashed: the forest's classes give it away.
-    let record = species.join("run.json");
-    let mut json: Value = serde_json::from_str(&std::fs::read_to_string(&record).unwrap()).unwrap();
-    json.as_object_mut().unwrap().remove("weights");
-    std::fs::write(&record, serde_json::to_string_pretty(&json).unwrap()).unwrap();
+    forget_weight_hashes(&species);
     let o = predict();
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(

@@ -207,6 +207,11 @@ pub fn split_warnings(
     rows: &BTreeMap<Split, u64>,
 ) -> Vec<String> {
     let mut out = Vec::new();
+    fn absent<'a>(ids: impl Iterator<Item = &'a String>, trials: &[(&str, u32)]) -> Vec<String> {
+        ids.filter(|t| !trials.iter().any(|(id, _)| id == t))
+            .cloned()
+            .collect()
+    }
     let listing = |ids: Vec<String>| {
         const SHOWN: usize = 5;
         let more = ids.len().saturating_sub(SHOWN);
@@ -231,11 +236,7 @@ pub fn split_warnings(
             }
         }
         TestSplit::Trials { trials: named } => {
-            let unknown: Vec<String> = named
-                .iter()
-                .filter(|t| !trials.iter().any(|(id, _)| id == t))
-                .cloned()
-                .collect();
+            let unknown = absent(named.iter(), trials);
             if !unknown.is_empty() {
                 out.push(format!(
                     "split.test.trials: not among the inputs: {}",
@@ -246,12 +247,7 @@ pub fn split_warnings(
         TestSplit::Fraction { .. } => {}
     }
     if let Some(f) = file {
-        let unknown: Vec<String> = f
-            .trials
-            .keys()
-            .filter(|t| !trials.iter().any(|(id, _)| id == t))
-            .cloned()
-            .collect();
+        let unknown = absent(f.trials.keys(), trials);
         if !unknown.is_empty() {
             out.push(format!(
                 "the splits file names {} trial(s) that are not among the inputs: {}",

@@ -24,3 +24,20 @@ pub fn example(name: &str) -> PathBuf {
         .join("examples")
         .join(name)
 }
+
+/// Runs `scensory ARGS` under a file-size limit of `kib` KiB with SIGXFSZ ignored, so a write
+/// past it fails with EFBIG as one on a full disk fails with ENOSPC (no tmpfs or root needed).
+pub fn scensory_with_file_limit(kib: u32, args: &[&str]) -> Output {
+    let quoted: Vec<String> = args
+        .iter()
+        .map(|a| format!("'{}'", a.replace('\'', r"'\''")))
+        .collect();
+    Command::new("bash")
+        .arg("-c")
+        .arg(format!(
+            "trap '' XFSZ; ulimit -f {kib}; exec '{BIN}' {}",
+            quoted.join(" ")
+        ))
+        .output()
+        .expect("run scensory under ulimit")
+}
