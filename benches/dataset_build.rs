@@ -70,6 +70,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         config: &config,
         parent: Parent::None,
         splits: None,
+        policy: Default::default(),
         strict: false,
         created: "bench",
         reader: &Recording::read,

@@ -144,13 +144,17 @@ pub enum Command {
     /// first seed). The input is a Parquet file in the layout of the table the run trained on
     /// (e.g. a file under a version's windows_single/split=test/; labels in it are ignored), or
     /// a trial recording (.mcap) for a single-array run: preprocessed and cut as the dataset build
-    /// did, every presenting window of every usable array, with no label filter. Prints per
-    /// window its trial, array and window id, the predicted class with its softmax probability
-    /// and the two most probable classes (the forest gives the class only).
+    /// did, every presenting window of every usable array, with no label filter (a legacy bag
+    /// with --topic-map). Prints per window its trial, array, window id (its dataset row's id;
+    /// for a recording, the id the build gives the windows it keeps) and start time after the
+    /// first window, the predicted class with its softmax probability and the two most probable
+    /// classes (the forest gives the class only). A Parquet file from another dataset version
+    /// than the run's, with another shift, is scored with a warning.
     ///
     /// Examples:
     ///   scensory predict --model runs/species-v2 --input datasets/fungi/v0002/windows_single/split=test/part-0.parquet
     ///   scensory predict --model runs/species-v2 --input recordings/d03-s02.mcap
+    ///   scensory predict --model runs/paper --input old-bags/black_trial03.mcap --topic-map examples/topic-map-paper.toml
     ///   scensory predict --model runs/species-v2 --input windows.parquet --seed 6265 --json
     #[command(verbatim_doc_comment)]
     Predict(PredictArgs),
@@ -342,19 +346,27 @@ pub struct StatusArgs {
 pub enum DatasetCommand {
     /// Build the next version of a dataset from trial recordings
     ///
-    /// Reads every recording (a campaign directory's recordings/, a folder of .mcap files, or
-    /// files), puts each array on a 100 ms grid, smooths (trailing mean 10, Savitzky-Golay 41/2),
+    /// Reads every recording (a campaign directory's recordings/, a folder searched for .mcap
+    /// files at any depth, ROS 2 bag folders included, or files), puts each array on a 100 ms
+    /// grid, smooths (trailing mean 10, Savitzky-Golay 41/2),
     /// subtracts the clean-air baseline before `present`, adds the positive shift fitted on the
     /// training trials, and cuts 30-sample windows: single-array ones labelled in each array's
     /// frame (stable-pose, distance-band and boundary filters) and multi-array ones labelled in
-    /// `bed`. Whole trials are held out for test; every trial already in the parent version
-    /// (by default the latest) keeps its split. Writes STORE/NAME/vNNNN/ (samples/,
-    /// windows_single/, windows_multi/, splits.json, manifest.json), published atomically.
-    /// Files that cannot be used are listed with the reason and skipped (with --strict:
-    /// nothing is published). Flags override the --config file; its defaults are the paper's.
+    /// `bed`. Whole trials are held out for test; a trial whose recording the parent version
+    /// (by default the latest) has keeps its split there, and the split rule is the parent's
+    /// unless --config sets [split] (the split flags set parts of it either way). A trial is
+    /// its id (CAMPAIGN.dDD-sSS) and its recording's content: two different recordings under
+    /// one id stop the build naming both; a trial recorded again since the parent needs
+    /// --keep-split or --redraw-split. Writes STORE/NAME/vNNNN/ (samples/, windows_single/,
+    /// windows_multi/, splits.json, manifest.json), published atomically. Files that cannot be
+    /// used are listed with the reason and skipped; warnings name splits `train` would refuse
+    /// or that measure little (a class missing from a split, one test trial of a species).
+    /// With --strict either publishes nothing. Flags override the --config file; its defaults
+    /// are the paper's.
     ///
     /// Examples:
-    ///   scensory dataset build --recordings demo-campaign --store datasets --name demo --test-days 2
+    ///   scensory dataset build --recordings demo-campaign --store datasets --name demo --test-days 2 --validate-by windows
+    ///   scensory dataset build --recordings runs/a runs/b --store datasets --name fungi
     ///   scensory dataset build --recordings runs/a runs/b --store datasets --name fungi --config dataset.toml
     ///   scensory dataset build --recordings runs/c --store datasets --name fungi --splits edited-splits.json
     ///   scensory dataset build --recordings old-bags --store datasets --name paper --topic-map examples/topic-map-paper.toml
@@ -367,7 +379,8 @@ pub enum DatasetCommand {
     /// Example: scensory dataset show demo@latest --store demo-campaign/datasets
     #[command(verbatim_doc_comment)]
     Show(ShowArgs),
-    /// Compare two versions: trials added and removed, split and config changes, row deltas
+    /// Compare two versions: trials added, removed and re-recorded (blake3 before and after),
+    /// campaigns added, split and config changes and where the split rule came from, row deltas
     ///
     /// Example: scensory dataset diff fungi@v1 fungi@v2 --store datasets
     #[command(verbatim_doc_comment)]
@@ -412,7 +425,13 @@ pub struct DatasetBuildArgs {
     /// An edited splits.json: its trials take its splits (over the parent's).
     #[arg(long, value_name = "FILE")]
     pub splits: Option<PathBuf>,
-    /// Publish nothing if any file is skipped or any array unusable.
+    /// A trial recorded again since the parent keeps the split its old recording had.
+    #[arg(long, conflicts_with = "redraw_split")]
+    pub keep_split: bool,
+    /// A trial recorded again since the parent is assigned by the rule, as a new trial.
+    #[arg(long)]
+    pub redraw_split: bool,
+    /// Publish nothing if any file is skipped, any array unusable, or any warning raised.
     #[arg(long)]
     pub strict: bool,
     /// Import legacy ROS 2 bags (one std_msgs/Float32 topic per channel, e.g. the paper's
@@ -434,16 +453,19 @@ pub struct DatasetBuildArgs {
         conflicts_with = "test_fraction"
     )]
     pub test_trials: Vec<String>,
-    /// Hold out each trial for test with this probability (seeded by its id) [default: 0.2].
+    /// Hold out each trial for test with this probability (seeded by its id) [default: the
+    /// parent's rule, else 0.2].
     #[arg(long, value_name = "F", value_parser = fraction)]
     pub test_fraction: Option<f64>,
-    /// Validation: whole trials, or windows stratified by species and bin [default: trials].
+    /// Validation: whole trials, or windows stratified by species and bin [default: the
+    /// parent's, else trials].
     #[arg(long, value_name = "BY")]
     pub validate_by: Option<ValidateBy>,
-    /// Fraction of the non-test trials (or windows) for validation [default: 0.2].
+    /// Fraction of the non-test trials (or windows) for validation [default: the parent's,
+    /// else 0.2].
     #[arg(long, value_name = "F", value_parser = fraction)]
     pub validation_fraction: Option<f64>,
-    /// Seed of the split draws [default: 0].
+    /// Seed of the split draws [default: the parent's, else 0].
     #[arg(long)]
     pub seed: Option<u64>,
     /// Samples between window starts [default: 10].
@@ -550,6 +572,12 @@ pub struct PredictArgs {
     /// Whose weights to use (one of the run's seeds; default: the first).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Read --input as a legacy ROS 2 bag through this topic map (as `dataset build` does).
+    #[arg(long, value_name = "FILE")]
+    pub topic_map: Option<PathBuf>,
+    /// With --topic-map: the rig file giving the array poses (default: examples/rig.toml).
+    #[arg(long, value_name = "FILE", requires = "topic_map")]
+    pub rig: Option<PathBuf>,
     /// Print one JSON document (the run, the seed and one object per window).
     #[arg(long)]
     pub json: bool,
@@ -558,18 +586,20 @@ pub struct PredictArgs {
 /// `train` subcommands.
 #[derive(Debug, Subcommand)]
 pub enum TrainCommand {
-    /// Compare two finished runs on the same test trials (B is the candidate, A the reference)
+    /// Compare two finished runs on their common test trials (B is the candidate, A the reference)
     ///
-    /// Reads RUN_A and RUN_B (their run.json and metrics.json) and prints accuracy and macro
-    /// precision / recall / F1 (%, mean ± sample std over seeds) for A and B, the difference
-    /// B - A, and a verdict on accuracy. The rule is cautious on purpose: B beats A when B's
-    /// mean accuracy is higher by more than std(A) + std(B), A beats B the other way round,
-    /// anything closer is "no clear difference", and a run with fewer than two seeds gets no
-    /// verdict. Runs on different dataset versions (the retraining case: v1 against v2 with the
-    /// same sticky test trials) compare fine; both versions are printed.
+    /// Reads RUN_A and RUN_B (run.json, metrics.json) and scores both on the test trials they
+    /// share with the same recording (the blake3 each run recorded from its manifest); every
+    /// other test trial is dropped and named with why (only in A, only in B, or recorded
+    /// again). On that common set it prints accuracy and macro precision / recall / F1 (%,
+    /// mean ± sample std over seeds) for A and B, the difference B - A, each seed pair's
+    /// accuracies, and a verdict on accuracy paired by seed (A's i-th seed with B's i-th): B
+    /// beats A when the mean paired difference exceeds its sample std, A beats B the other way
+    /// round, anything closer is "no clear difference", fewer than two pairs no verdict. Runs
+    /// on different dataset versions (the retraining case, v1 against v2) compare fine.
     ///
-    /// Refused (exit code 3, every reason listed) when the tasks differ, the classes differ, or
-    /// the test trials differ (the trials only in A and only in B are named).
+    /// Refused (exit code 3, every reason listed) when the tasks or the classes differ, no test
+    /// trial is common with the same recording, or a run predates per-trial test results.
     ///
     /// Examples:
     ///   scensory train compare runs/species-v1 runs/species-v2

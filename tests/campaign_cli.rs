@@ -211,9 +211,10 @@ fn collect_survives_a_sigkill_mid_trial_and_resume_completes_it() {
     assert!(!salvage.complete);
     let r = &salvage.recording;
     assert!(r.samples.len() > 6 * 10 * 30, "{} samples", r.samples.len());
+    // A recording's trial id names its campaign.
     assert_eq!(
-        r.trial.as_ref().map(|t| t.trial_id.as_str()),
-        Some(victim.as_str())
+        r.trial.as_ref().map(|t| t.trial_id.clone()),
+        Some(format!("sim-demo.{victim}"))
     );
     assert_eq!(r.events[0].1.kind, "phase_start");
 
@@ -368,7 +369,10 @@ fn demo_twice_gives_byte_identical_recordings() {
         (v["profile"].as_str(), v["monotonic"].as_bool()),
         (Some("ros2"), Some(true))
     );
-    assert_eq!(v["metadata"]["scensory.trial"]["trial_id"], "d01-s01");
+    assert_eq!(
+        v["metadata"]["scensory.trial"]["trial_id"],
+        "sim-demo.d01-s01"
+    );
     // predict applies the demo's species model to the recording itself: cut as the build cut
     // it, every window the dataset kept scores as its Parquet row does.
     let run = runs[0].join("runs/species-scensory");
@@ -384,15 +388,18 @@ fn demo_twice_gives_byte_identical_recordings() {
         assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
         serde_json::from_slice(&o.stdout).unwrap()
     };
-    let of_trial = |v: &Value| -> Vec<(u64, f64)> {
+    // (window id, array, start time, probability) of the first trial's windows.
+    let of_trial = |v: &Value| -> Vec<(String, u64, u64, f64)> {
         v["windows"]
             .as_array()
             .unwrap()
             .iter()
-            .filter(|w| w["trial_id"] == "d01-s01")
+            .filter(|w| w["trial_id"] == "sim-demo.d01-s01")
             .map(|w| {
                 (
+                    w["window_id"].as_str().unwrap().to_string(),
                     w["array_id"].as_u64().unwrap(),
+                    w["start_ns"].as_u64().unwrap(),
                     w["probability"].as_f64().unwrap(),
                 )
             })
@@ -405,7 +412,7 @@ fn demo_twice_gives_byte_identical_recordings() {
         from_mcap["windows"][0]["window_id"]
             .as_str()
             .unwrap()
-            .starts_with("d01-s01/a")
+            .starts_with("sim-demo.d01-s01/a")
     );
     let mut kept = Vec::new();
     for store in std::fs::read_dir(runs[0].join("datasets")).unwrap() {
@@ -417,11 +424,14 @@ fn demo_twice_gives_byte_identical_recordings() {
         }
     }
     assert!(!kept.is_empty() && kept.len() < cut.len());
-    for (array, p) in &kept {
-        assert!(
-            cut.iter().any(|(a, q)| a == array && (p - q).abs() < 1e-5),
-            "array {array}: {p} is not among the recording's windows"
-        );
+    // Every row the dataset kept is the recording's window of the same id, start and array,
+    // and scores the same.
+    for (id, array, start, p) in &kept {
+        let Some((_, a, s, q)) = cut.iter().find(|w| &w.0 == id) else {
+            panic!("{id} is not among the recording's windows");
+        };
+        assert_eq!((a, s), (array, start), "{id}");
+        assert!((p - q).abs() < 1e-5, "{id}: {p} against {q}");
     }
     // And they preprocess: all six arrays, each in one segment with its clean-air baseline.
     let rec = Recording::read(&first).unwrap();
@@ -476,14 +486,19 @@ fn demo_twice_gives_byte_identical_recordings() {
         assert!(off_axis > 10.0 - 0.5, "bearing {bearing}");
         assert!(w.label.mean_distance_m > 0.1 && w.label.mean_distance_m < 0.65);
     }
-    // The dataset: the same bytes from both runs (the manifest apart from its creation stamp),
-    // and the stock readers agree with the manifest.
+    // The dataset: the same bytes from both runs (the manifest apart from its creation stamp
+    // and where the recordings lay), and the stock readers agree with the manifest.
     let version = |d: &Path| d.join("datasets/demo/v0001");
     let manifest = |d: &Path| -> Value {
         let mut m: Value =
             serde_json::from_slice(&std::fs::read(version(d).join("manifest.json")).unwrap())
                 .unwrap();
         m["created"] = Value::Null;
+        for s in m["sources"].as_array_mut().unwrap() {
+            let path = s["path"].as_str().unwrap();
+            assert!(path.starts_with(d.to_str().unwrap()), "{path}");
+            s["path"] = Value::Null;
+        }
         m
     };
     let (ma, mb) = (manifest(&runs[0]), manifest(&runs[1]));

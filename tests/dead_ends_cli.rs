@@ -198,7 +198,8 @@ fn splits_that_name_nothing_or_leave_a_split_empty_are_refused_or_warned_of() {
         ),
         "{err}"
     );
-    // The README's example gives validation windows and no warning.
+    // The README's example gives validation windows: its only warning is that the two-day
+    // campaign's test day holds one trial of each species.
     let o = build(&[
         "--test-days",
         "2",
@@ -207,12 +208,35 @@ fn splits_that_name_nothing_or_leave_a_split_empty_are_refused_or_warned_of() {
         "--no-parent",
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
-    assert!(!text(&o.stderr).contains("warning"), "{}", text(&o.stderr));
+    let err = text(&o.stderr);
+    let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning")).collect();
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(
+        warnings[0].starts_with(
+            "warning: the test split holds a single trial of species p513, t508, x510"
+        ),
+        "{warnings:?}"
+    );
+    // With --strict, a warning publishes nothing.
+    let o = build(&[
+        "--test-days",
+        "2",
+        "--validate-by",
+        "windows",
+        "--no-parent",
+        "--strict",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("strict build stopped, nothing published"),
+        "{}",
+        text(&o.stderr)
+    );
     // A splits file naming trials the recordings do not have.
     let splits = dir.path().join("splits.json");
     std::fs::write(
         &splits,
-        r#"{"format": 1, "trials": {"d01-s01": "test", "d09-s01": "test", "typo": "train"}}"#,
+        r#"{"format": 1, "trials": {"sim-demo.d01-s01": "test", "d09-s01": "test", "typo": "train"}}"#,
     )
     .unwrap();
     let o = build(&[

@@ -5,6 +5,9 @@
 // Test helpers may panic: a failed fixture is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
+use common::train_rf;
 use serde_json::Value;
 use std::process::{Command, Output};
 
@@ -228,24 +231,6 @@ fn store_with_two_versions(store: &std::path::Path) {
     .unwrap();
 }
 
-/// Trains a random forest on `dataset` into `out`.
-fn train_rf(dataset: &str, seeds: &str, out: &std::path::Path) {
-    let o = scensory(&[
-        "train",
-        "--dataset",
-        dataset,
-        "--task",
-        "species",
-        "--model",
-        "rf",
-        "--seeds",
-        seeds,
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-}
-
 #[test]
 fn train_compare_puts_two_versions_side_by_side_and_refuses_other_test_trials() {
     let tmp = tempfile::tempdir().unwrap();
@@ -265,7 +250,7 @@ fn train_compare_puts_two_versions_side_by_side_and_refuses_other_test_trials() 
         "macro_f1",
         "B - A",
         // The same data and seeds: the same forests, a difference of zero.
-        "verdict (accuracy): no clear difference",
+        "verdict (accuracy, paired by seed): no clear difference",
     ] {
         assert!(out.contains(want), "{want} missing from\n{out}");
     }
@@ -291,10 +276,14 @@ fn train_compare_puts_two_versions_side_by_side_and_refuses_other_test_trials() 
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(err.contains("the classes differ"), "{err}");
-    assert!(
-        err.contains("only in A: test-gamma; only in B: none"),
-        "{err}"
-    );
+    // Nothing in common: the synthetic trials of another dataset are other recordings.
+    for want in [
+        "no test trial was scored by both runs from the same recording",
+        "test trial test-alpha left out: a different recording in each",
+        "test trial test-gamma left out: only in A",
+    ] {
+        assert!(err.contains(want), "{want} missing from {err}");
+    }
     // A folder that holds no run is an error naming run.json.
     let o = scensory(&["train", "compare", a_s, tmp.path().to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));

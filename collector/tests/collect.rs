@@ -162,9 +162,10 @@ fn every_phase_is_recorded_and_present_waits_for_the_gate_on_all_arrays() {
             let n = r.samples.iter().filter(|(_, m)| m.array_id == id).count() as f64;
             assert!((n / (seconds * 10.0) - 1.0).abs() < 0.01, "array {id}: {n}");
         }
+        // The trial id names the campaign: unique across campaigns.
         assert_eq!(
-            r.trial.as_ref().map(|t| t.trial_id.as_str()),
-            Some(t.slot.id.as_str())
+            r.trial.as_ref().map(|t| t.trial_id.clone()),
+            Some(format!("engine-test.{}", t.slot.id))
         );
         assert_eq!(r.attachments.len(), 3);
     }

@@ -158,17 +158,28 @@ impl BuildConfig {
     /// Reads a `dataset.toml`: syntax and type errors give the line and column, and every other
     /// problem is named by its field.
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_telling_split(path).map(|(c, _)| c)
+    }
+
+    /// [`BuildConfig::load`], also saying whether the file sets `[split]` (a build whose
+    /// configuration sets none starts from its parent's rule).
+    pub fn load_telling_split(path: &Path) -> Result<(Self, bool)> {
         let text = std::fs::read_to_string(path).map_err(|error| DatasetError::Io {
             file: path.to_path_buf(),
             error,
         })?;
-        let config: BuildConfig = toml::from_str(&text).map_err(|e| DatasetError::Parse {
+        let parse = |e: toml::de::Error| DatasetError::Parse {
             file: path.to_path_buf(),
             message: e.to_string().trim_end().to_string(),
-        })?;
+        };
+        let config: BuildConfig = toml::from_str(&text).map_err(parse)?;
+        // Read again as a table only to see which sections it sets (it parsed already).
+        let sets_split = toml::from_str::<toml::Table>(&text)
+            .map(|t| t.contains_key("split"))
+            .unwrap_or(false);
         let problems = config.check();
         if problems.is_empty() {
-            Ok(config)
+            Ok((config, sets_split))
         } else {
             Err(DatasetError::Config {
                 file: path.to_path_buf(),

@@ -513,7 +513,8 @@ impl Sink for Collect<'_> {
 ///
 /// - `trial`: `trial_id`, `species`, `sample_id` and `day` from the map's `[[files]]` entry for
 ///   the bag's file name;
-/// - `rig`: `rig` (the array poses come from the lab's rig file, not from the bag);
+/// - `rig`: `rig`, with the arrays the map feeds only (the array poses come from the lab's rig
+///   file, not from the bag; an array the map never mentions was not recorded);
 /// - `samples`: one per array per message of its `gas0` topic (at that message's log time),
 ///   holding the latest value (by log time) of each of the other eight channels; ticks before
 ///   every channel has had a value are skipped; `seq` counts from 0 per array;
@@ -535,9 +536,15 @@ pub fn read(path: &Path, map: &TopicMap, rig: &RigInfo) -> Result<Recording> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let Some(entry) = map.file_entry(&name) else {
+    let bag = bag_folder(path);
+    let Some(entry) = map
+        .file_entry(&name)
+        .or_else(|| bag.as_deref().and_then(|b| map.file_entry(b)))
+    else {
         return Err(format(format!(
-            "no [[files]] entry for {name} in {}",
+            "no [[files]] entry for {name}{} in {}",
+            bag.map(|b| format!(" or its bag folder {b}"))
+                .unwrap_or_default(),
             map.path.display()
         )));
     };
@@ -654,7 +661,17 @@ pub fn read(path: &Path, map: &TopicMap, rig: &RigInfo) -> Result<Recording> {
             &entry.sample,
             entry.day,
         )),
-        rig: Some(rig.clone()),
+        // The arrays the bag recorded, as the rig places them: the ones the map never mentions
+        // were not there to record, so they are not unusable arrays of this trial.
+        rig: Some(RigInfo {
+            arrays: rig
+                .arrays
+                .iter()
+                .filter(|a| map.arrays().contains(&a.id))
+                .cloned()
+                .collect(),
+            ..rig.clone()
+        }),
         attachments: scanned.attachments,
         samples,
         events,
@@ -663,6 +680,16 @@ pub fn read(path: &Path, map: &TopicMap, rig: &RigInfo) -> Result<Recording> {
         fan: Vec::new(),
         counts: scanned.counts,
     })
+}
+
+/// The name of the ROS 2 bag folder `path` lies in (a `metadata.yaml` beside it, as `ros2 bag
+/// record` and the `rosbags` writer lay a bag out: `name/name_0.mcap`), if it does.
+fn bag_folder(path: &Path) -> Option<String> {
+    let dir = path.parent()?;
+    dir.join("metadata.yaml")
+        .is_file()
+        .then(|| dir.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .flatten()
 }
 
 /// One array's samples: at every message of its `gas0` topic, the latest value of each channel

@@ -23,9 +23,13 @@ pub mod store;
 
 pub use config::{BuildConfig, PreprocessConfig, WindowConfig};
 pub use pipeline::{
-    BuildEvent, Parent, Reader, Request as BuildRequest, UnlabelledWindow, build, cut_recording,
+    BuildEvent, Parent, Reader, Request as BuildRequest, SplitPolicy, UnlabelledWindow, build,
+    cut_recording,
 };
-pub use split::{Origin, Split, SplitRule, SplitsFile, TestSplit, Validation};
+pub use split::{
+    Origin, ReRecorded, RuleBase, RuleFlags, RuleOrigin, Split, SplitRule, SplitsFile, TestSplit,
+    Validation,
+};
 pub use store::{DatasetRef, Manifest, Store, Table};
 
 use std::path::PathBuf;
@@ -121,10 +125,40 @@ pub enum DatasetError {
         /// Each skipped file with the reason.
         skipped: Vec<String>,
     },
-    /// A strict build found inputs it could not use, and published nothing.
+    /// Two different recordings under one trial id.
+    #[error(
+        "trial {trial} is in two different recordings: {} and {}; a trial id names one recording, so give the build only the one meant (nothing published)",
+        first.display(), second.display()
+    )]
+    TrialClash {
+        /// The trial id.
+        trial: String,
+        /// The first recording (in name order).
+        first: PathBuf,
+        /// The other.
+        second: PathBuf,
+    },
+    /// Trials the parent built from other recordings, with no choice made about their split.
+    #[error(
+        "{} trial(s) were recorded again since {parent} (the same id, new content):\n  {}\nchoose: --keep-split keeps each its split in {parent}, --redraw-split assigns it by the rule (nothing published)",
+        trials.len(), trials.join("\n  ")
+    )]
+    ReRecorded {
+        /// The parent version.
+        parent: String,
+        /// Each trial, with both hashes and where the new recording lies.
+        trials: Vec<String>,
+    },
+    /// The split rule, after the flags, is not valid.
+    #[error("split rule: {}", problems.join("; "))]
+    Rule {
+        /// By field.
+        problems: Vec<String>,
+    },
+    /// A strict build found inputs it could not use, or warnings, and published nothing.
     #[error("strict build stopped, nothing published:\n  {}", problems.join("\n  "))]
     Strict {
-        /// Each file or array that could not be used, with the reason.
+        /// Each file or array that could not be used, and each warning.
         problems: Vec<String>,
     },
     /// An identifier that would become a file or folder name breaks the id grammar.

@@ -1,7 +1,11 @@
 //! Held-out splits (DESIGN section 7, step 5): whole trials for test, by list, day or seeded
 //! fraction; validation inside the other trials, by trial or by a window draw stratified by
 //! class. A trial's split is sticky: one inherited from a parent version or an edited
-//! `splits.json` wins over the rule, so only new trials are assigned.
+//! `splits.json` wins over the rule, so only new trials are assigned. A parent's split follows
+//! the recording's content (its blake3), not its id: a trial recorded again under the same id
+//! is new content, and the build needs to be told whether it keeps its old split
+//! ([`ReRecorded`]). The rule itself is the parent's unless the build's configuration sets
+//! one; flags set parts of it over either ([`RuleFlags`], recorded as a [`RuleOrigin`]).
 
 use crate::{DatasetError, Result};
 use serde::{Deserialize, Serialize};
@@ -101,6 +105,89 @@ impl Default for SplitRule {
     }
 }
 
+/// Parts of the split rule set on the command line, each over the build's base rule (the
+/// parent's, or the configuration's).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RuleFlags {
+    /// How test trials are chosen.
+    pub test: Option<TestSplit>,
+    /// Validation by windows (`true`) or by trials (`false`).
+    pub validate_by_windows: Option<bool>,
+    /// The validation fraction.
+    pub validation_fraction: Option<f64>,
+    /// The seed of the draws.
+    pub seed: Option<u64>,
+}
+
+impl RuleFlags {
+    /// `base` with the flags' parts over it.
+    pub fn apply(&self, base: &SplitRule) -> SplitRule {
+        let (Validation::Trials { fraction } | Validation::Windows { fraction }) = base.validation;
+        let fraction = self.validation_fraction.unwrap_or(fraction);
+        let by_windows = self
+            .validate_by_windows
+            .unwrap_or(matches!(base.validation, Validation::Windows { .. }));
+        SplitRule {
+            test: self.test.clone().unwrap_or_else(|| base.test.clone()),
+            validation: if by_windows {
+                Validation::Windows { fraction }
+            } else {
+                Validation::Trials { fraction }
+            },
+            seed: self.seed.unwrap_or(base.seed),
+        }
+    }
+
+    /// The rule keys the flags set (`split.test`, `split.validation`, `split.seed`).
+    pub fn keys(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        if self.test.is_some() {
+            out.push("split.test".to_string());
+        }
+        if self.validate_by_windows.is_some() || self.validation_fraction.is_some() {
+            out.push("split.validation".to_string());
+        }
+        if self.seed.is_some() {
+            out.push("split.seed".to_string());
+        }
+        out
+    }
+}
+
+/// Which rule a version's split rule started from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RuleBase {
+    /// The build's configuration (its `[split]`, or the defaults without a parent).
+    #[default]
+    Config,
+    /// The parent version's rule.
+    Parent,
+}
+
+/// Where a version's split rule came from: its base, and the keys flags set over it.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RuleOrigin {
+    /// The rule it started from.
+    pub base: RuleBase,
+    /// Rule keys set by flags over the base (`split.test`, ...).
+    #[serde(default)]
+    pub flags: Vec<String>,
+}
+
+impl fmt::Display for RuleOrigin {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self.base {
+            RuleBase::Config => "the build's configuration",
+            RuleBase::Parent => "inherited from the parent",
+        })?;
+        if !self.flags.is_empty() {
+            write!(f, ", with {} set by flags", self.flags.join(", "))?;
+        }
+        Ok(())
+    }
+}
+
 /// 64 bits from (seed, salt, id): portable and independent of which other ids exist.
 pub fn hash(seed: u64, salt: &str, id: &str) -> u64 {
     let mut h = blake3::Hasher::new();
@@ -128,15 +215,54 @@ pub enum Origin {
     Parent,
     /// Set in the `--splits` file.
     SplitsFile,
+    /// The parent's split of an earlier recording of the trial, kept by choice
+    /// ([`ReRecorded::KeepSplit`]).
+    KeptSplit,
 }
 
-/// Trial splits fixed before the rule: the parent's, then an edited splits file over them.
+/// A parent version's trial: its split and the blake3 of its recording.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Carried {
+    /// The split in the parent.
+    pub split: Split,
+    /// The blake3 of the recording the parent built it from.
+    pub blake3: String,
+}
+
+/// What a build does with a trial the parent has from a different recording (the same id, new
+/// content: the trial was recorded again).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum ReRecorded {
+    /// Refuse the build, naming the trials, so that someone chooses.
+    #[default]
+    Refuse,
+    /// Keep each the split its earlier recording had.
+    KeepSplit,
+    /// Assign each by the rule, as a new trial.
+    Redraw,
+}
+
+/// Trial splits fixed before the rule: the parent's (by recording content), then an edited
+/// splits file over them.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Inherited {
-    /// From the parent version.
-    pub parent: BTreeMap<String, Split>,
-    /// From a splits file.
+    /// The parent version's trials, by trial id.
+    pub parent: BTreeMap<String, Carried>,
+    /// From a splits file, by trial id.
     pub file: BTreeMap<String, Split>,
+    /// What to do with a re-recorded trial.
+    pub rerecorded: ReRecorded,
+}
+
+/// A trial's split and where it came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Assigned {
+    /// The split.
+    pub split: Split,
+    /// Where it came from.
+    pub from: Origin,
+    /// The blake3 of the parent's recording of the trial when it was another (re-recorded).
+    pub rerecorded_from: Option<String>,
 }
 
 impl SplitRule {
@@ -157,14 +283,34 @@ impl SplitRule {
         }
     }
 
-    /// The split of trial `id`: the splits file's, else the parent's, else the rule's.
-    pub fn assign(&self, id: &str, day: u32, inherited: &Inherited) -> (Split, Origin) {
+    /// The split of trial `id` on `day`, recorded in the file with hash `blake3`: the splits
+    /// file's; else the parent's when the parent has this very recording (under this id or,
+    /// for a recording from before trial ids named their campaign, another); else, for a trial
+    /// the parent has from another recording, as [`Inherited::rerecorded`] says (the caller
+    /// refuses [`ReRecorded::Refuse`]: the rule's split is returned with `rerecorded_from`
+    /// set); else the rule's.
+    pub fn assign(&self, id: &str, day: u32, blake3: &str, inherited: &Inherited) -> Assigned {
+        let of = |split, from| Assigned {
+            split,
+            from,
+            rerecorded_from: None,
+        };
         if let Some(s) = inherited.file.get(id) {
-            (*s, Origin::SplitsFile)
-        } else if let Some(s) = inherited.parent.get(id) {
-            (*s, Origin::Parent)
-        } else {
-            (self.rule_split(id, day), Origin::Rule)
+            return of(*s, Origin::SplitsFile);
+        }
+        if let Some(c) = inherited.parent.values().find(|c| c.blake3 == blake3) {
+            return of(c.split, Origin::Parent);
+        }
+        let rule = of(self.rule_split(id, day), Origin::Rule);
+        match inherited.parent.get(id) {
+            None => rule,
+            Some(c) => Assigned {
+                rerecorded_from: Some(c.blake3.clone()),
+                ..match inherited.rerecorded {
+                    ReRecorded::KeepSplit => of(c.split, Origin::KeptSplit),
+                    ReRecorded::Refuse | ReRecorded::Redraw => rule,
+                }
+            },
         }
     }
 
@@ -196,15 +342,13 @@ impl SplitRule {
     }
 }
 
-/// What a build's splits leave empty or name in vain, one warning each: a test day or trial of
-/// the rule, or a trial of the splits file, that no input has; a split without rows
-/// (`rows`: the single-array table's rows per split), which `train` would refuse. `trials`
-/// are the (id, day) of the trials built.
+/// What a build's splits name in vain, one warning each: a test day or trial of the rule, or a
+/// trial of the splits file, that no input has. `trials` are the (id, day) of the trials
+/// built.
 pub fn split_warnings(
     rule: &SplitRule,
     file: Option<&SplitsFile>,
     trials: &[(&str, u32)],
-    rows: &BTreeMap<Split, u64>,
 ) -> Vec<String> {
     let mut out = Vec::new();
     fn absent<'a>(ids: impl Iterator<Item = &'a String>, trials: &[(&str, u32)]) -> Vec<String> {
@@ -253,20 +397,6 @@ pub fn split_warnings(
                 "the splits file names {} trial(s) that are not among the inputs: {}",
                 unknown.len(),
                 listing(unknown)
-            ));
-        }
-    }
-    for split in Split::ALL {
-        if rows.get(&split).copied().unwrap_or(0) == 0 {
-            let fix = match split {
-                Split::Train => "hold out fewer trials",
-                Split::Validation => {
-                    "raise --validation-fraction, use --validate-by windows, or set trials to validation in --splits"
-                }
-                Split::Test => "name test trials (--test-days, --test-trials, --test-fraction)",
-            };
-            out.push(format!(
-                "no {split} windows in this version, so `scensory train` will refuse it: {fix}"
             ));
         }
     }
@@ -387,16 +517,80 @@ mod tests {
             test: TestSplit::Days { days: vec![1] },
             ..SplitRule::default()
         };
-        let inherited = Inherited {
-            parent: BTreeMap::from([("a".into(), Split::Train), ("b".into(), Split::Train)]),
-            file: BTreeMap::from([("b".into(), Split::Validation)]),
+        let carried = |blake3: &str| Carried {
+            split: Split::Train,
+            blake3: blake3.into(),
         };
-        assert_eq!(r.assign("a", 1, &inherited), (Split::Train, Origin::Parent));
+        let mut inherited = Inherited {
+            parent: BTreeMap::from([("a".into(), carried("ha")), ("b".into(), carried("hb"))]),
+            file: BTreeMap::from([("b".into(), Split::Validation)]),
+            rerecorded: ReRecorded::Refuse,
+        };
+        let got = |id: &str, blake3: &str, inherited: &Inherited| {
+            let a = r.assign(id, 1, blake3, inherited);
+            (a.split, a.from, a.rerecorded_from)
+        };
         assert_eq!(
-            r.assign("b", 1, &inherited),
-            (Split::Validation, Origin::SplitsFile)
+            got("a", "ha", &inherited),
+            (Split::Train, Origin::Parent, None)
         );
-        assert_eq!(r.assign("c", 1, &inherited), (Split::Test, Origin::Rule));
+        assert_eq!(
+            got("b", "hb", &inherited),
+            (Split::Validation, Origin::SplitsFile, None)
+        );
+        assert_eq!(
+            got("c", "hc", &inherited),
+            (Split::Test, Origin::Rule, None)
+        );
+        // The same recording under a new id (an older recording, now qualified): its split.
+        assert_eq!(
+            got("camp.a", "ha", &inherited),
+            (Split::Train, Origin::Parent, None)
+        );
+        // The same id, another recording: re-recorded, the rule's split unless kept.
+        let rerecorded = Some("ha".to_string());
+        assert_eq!(
+            got("a", "new", &inherited),
+            (Split::Test, Origin::Rule, rerecorded.clone())
+        );
+        inherited.rerecorded = ReRecorded::KeepSplit;
+        assert_eq!(
+            got("a", "new", &inherited),
+            (Split::Train, Origin::KeptSplit, rerecorded)
+        );
+    }
+
+    #[test]
+    fn flags_set_their_parts_over_the_base_rule() {
+        let base = SplitRule {
+            test: TestSplit::Days { days: vec![5] },
+            validation: Validation::Windows { fraction: 0.3 },
+            seed: 7,
+        };
+        assert_eq!(RuleFlags::default().apply(&base), base);
+        assert!(RuleFlags::default().keys().is_empty());
+        let flags = RuleFlags {
+            validation_fraction: Some(0.1),
+            seed: Some(2),
+            ..RuleFlags::default()
+        };
+        assert_eq!(
+            flags.apply(&base),
+            SplitRule {
+                validation: Validation::Windows { fraction: 0.1 },
+                seed: 2,
+                ..base.clone()
+            }
+        );
+        assert_eq!(flags.keys(), ["split.validation", "split.seed"]);
+        let by_trials = RuleFlags {
+            validate_by_windows: Some(false),
+            ..RuleFlags::default()
+        };
+        assert_eq!(
+            by_trials.apply(&base).validation,
+            Validation::Trials { fraction: 0.3 }
+        );
     }
 
     #[test]

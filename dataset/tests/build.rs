@@ -39,6 +39,7 @@ fn build_in(
         config,
         parent,
         splits,
+        policy: Default::default(),
         strict,
         created: "2026-12-13T00:00:00Z",
         reader: &Recording::read,

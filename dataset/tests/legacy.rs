@@ -492,6 +492,7 @@ fn bags_build_into_a_dataset_and_a_bad_one_is_skipped_with_its_reason() -> Resul
         config: &config,
         parent: Parent::None,
         splits: None,
+        policy: Default::default(),
         strict: false,
         created: "test",
         reader: &reader,

@@ -30,6 +30,7 @@ fn a_trial_id_that_would_be_a_path_is_skipped_and_nothing_lands_outside_the_stor
         config: &config,
         parent: Parent::None,
         splits: None,
+        policy: Default::default(),
         strict: false,
         created: "2026-12-18T00:00:00Z",
         reader: &Recording::read,

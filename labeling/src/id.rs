@@ -27,6 +27,15 @@ pub enum IdError {
         /// Its length in characters.
         len: usize,
     },
+    /// A campaign id longer than [`MAX_CAMPAIGN_LEN`], which its trial ids would not fit.
+    #[error(
+        "a campaign id is {len} characters long; it has at most {MAX_CAMPAIGN_LEN}, so that its \
+         trial ids (`CAMPAIGN.d01-s02`) stay within {MAX_ID_LEN}"
+    )]
+    TooLongCampaign {
+        /// Its length in characters.
+        len: usize,
+    },
     /// A character outside the alphabet, or `.` / `-` first.
     #[error(
         "`{id}` may hold only ASCII letters, digits, `-`, `_` and `.` (not `.` or `-` first): \
@@ -36,6 +45,26 @@ pub enum IdError {
         /// The id as given.
         id: String,
     },
+}
+
+/// The longest campaign id: a trial id is the campaign's id, `.` and the slot (`d01-s02`,
+/// [`trial_id`]), and must stay within [`MAX_ID_LEN`].
+pub const MAX_CAMPAIGN_LEN: usize = 64;
+
+/// A trial's id, unique across campaigns: the campaign's id, `.`, and the trial's slot in the
+/// campaign (`spring-2026.d01-s02`). Recordings carry it as `scensory.trial.trial_id`.
+pub fn trial_id(campaign: &str, slot: &str) -> String {
+    format!("{campaign}.{slot}")
+}
+
+/// Checks a campaign id: the id grammar, and at most [`MAX_CAMPAIGN_LEN`] characters.
+pub fn check_campaign_id(id: &str) -> Result<(), IdError> {
+    check_id(id)?;
+    let len = id.chars().count();
+    if len > MAX_CAMPAIGN_LEN {
+        return Err(IdError::TooLongCampaign { len });
+    }
+    Ok(())
 }
 
 /// Checks `id` against the grammar of this module.
@@ -105,5 +134,23 @@ mod tests {
             Err(IdError::TooLong { len, .. }) if len == MAX_ID_LEN + 1
         ));
         assert_eq!(check_id(&"x".repeat(MAX_ID_LEN)), Ok(()));
+    }
+
+    #[test]
+    fn a_trial_id_joins_campaign_and_slot_within_the_limit() {
+        assert_eq!(trial_id("spring-2026", "d01-s02"), "spring-2026.d01-s02");
+        let longest = "c".repeat(MAX_CAMPAIGN_LEN);
+        assert_eq!(check_campaign_id(&longest), Ok(()));
+        assert_eq!(check_id(&trial_id(&longest, "d999-s999")), Ok(()));
+        assert_eq!(
+            check_campaign_id(&format!("{longest}c")),
+            Err(IdError::TooLongCampaign {
+                len: MAX_CAMPAIGN_LEN + 1
+            })
+        );
+        assert!(matches!(
+            check_campaign_id("a/b"),
+            Err(IdError::Invalid { .. })
+        ));
     }
 }

@@ -49,7 +49,7 @@ pub use bins::{BedBins, DirectionBin, axis_clearance_rad, bearing_rad};
 pub use coverage::{Coverage, PLANNING_BOUNDARY_DEG, PLANNING_DISTANCE_SLICES, PointLabel};
 pub use filters::{DistanceBand, LabelRules, StablePose};
 pub use frames::{ArrayPose, Vec3};
-pub use id::{IdError, MAX_ID_LEN, check_id};
+pub use id::{IdError, MAX_CAMPAIGN_LEN, MAX_ID_LEN, check_campaign_id, check_id, trial_id};
 pub use time::{CHANNELS, GAS_CHANNELS, HUMIDITY, TEMPERATURE, Timestamp};
 pub use window::WindowLabel;
 

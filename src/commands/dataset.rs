@@ -8,12 +8,10 @@ use crate::output::json;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_collector::campaign::Date;
-use scensory_dataset::legacy;
-use scensory_dataset::recording::Recording;
 use scensory_dataset::store::Store;
 use scensory_dataset::{
-    BuildConfig, BuildEvent, BuildRequest as Request, Manifest, Parent, Split, SplitsFile, Table,
-    TestSplit, Validation,
+    BuildConfig, BuildEvent, BuildRequest as Request, Manifest, Parent, ReRecorded, RuleFlags,
+    Split, SplitPolicy, SplitsFile, Table, TestSplit,
 };
 use std::path::{Path, PathBuf};
 
@@ -27,26 +25,76 @@ pub fn run(cmd: DatasetCommand) -> Result<Outcome> {
     }
 }
 
-/// The trial recordings under `path`: a campaign directory's `recordings/` (finished trials
-/// only; aborted and skipped ones live in subfolders), a folder of `.mcap` files, or one file.
+/// The deepest folder searched for recordings below a `--recordings` folder.
+const MAX_DEPTH: usize = 16;
+
+/// The trial recordings under `path`, sorted: one file; a campaign directory's `recordings/`
+/// (finished trials only: aborted and skipped ones live in its subfolders); or any other
+/// folder, searched for `.mcap` files at any depth (so a folder of campaigns, or of ROS 2 bag
+/// folders, `name/name_0.mcap` beside `metadata.yaml`). A bag in SQLite storage (`.db3`) is
+/// an error saying so, rather than a silent omission. Symbolic links to folders are not
+/// followed (no loops).
 pub(super) fn recordings_in(path: &Path) -> Result<Vec<PathBuf>> {
-    if path.is_file() {
-        return Ok(vec![path.to_path_buf()]);
-    }
-    let dir = if path.join("recordings").is_dir() {
-        path.join("recordings")
-    } else {
-        path.to_path_buf()
-    };
     let mut out = Vec::new();
-    for e in std::fs::read_dir(&dir).with_context(|| format!("{}", dir.display()))? {
-        let p = e?.path();
-        if p.is_file() && p.extension().is_some_and(|x| x == "mcap") {
-            out.push(p);
+    if path.is_file() {
+        out.push(path.to_path_buf());
+    } else if path.join("recordings").is_dir() {
+        let dir = path.join("recordings");
+        for e in std::fs::read_dir(&dir).with_context(|| format!("{}", dir.display()))? {
+            let p = e.with_context(|| format!("{}", dir.display()))?.path();
+            if p.is_file() && p.extension().is_some_and(|x| x == "mcap") {
+                out.push(p);
+            }
+        }
+    } else {
+        let mut db3 = Vec::new();
+        walk(path, 0, &mut out, &mut db3)?;
+        if let Some(first) = db3.first() {
+            anyhow::bail!(
+                "{}: a ROS 2 bag in SQLite storage (.db3{}), which this build does not read; convert it to MCAP storage (`ros2 bag convert`, or the `rosbags-convert` tool) and build from that",
+                first.display(),
+                if db3.len() > 1 {
+                    format!(", and {} more", db3.len() - 1)
+                } else {
+                    String::new()
+                }
+            );
         }
     }
     out.sort();
     Ok(out)
+}
+
+/// Adds the `.mcap` files under `dir` to `out` (and `.db3` files to `db3`), recursing into
+/// campaign folders through [`recordings_in`]'s rule for them.
+fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>, db3: &mut Vec<PathBuf>) -> Result<()> {
+    anyhow::ensure!(
+        depth <= MAX_DEPTH,
+        "{}: more than {MAX_DEPTH} folders deep below --recordings",
+        dir.display()
+    );
+    let mut entries = Vec::new();
+    for e in std::fs::read_dir(dir).with_context(|| format!("{}", dir.display()))? {
+        entries.push(e.with_context(|| format!("{}", dir.display()))?);
+    }
+    for e in entries {
+        let p = e.path();
+        let kind = e.file_type().with_context(|| format!("{}", p.display()))?;
+        if kind.is_dir() {
+            if p.join("recordings").is_dir() {
+                out.extend(recordings_in(&p)?);
+            } else {
+                walk(&p, depth + 1, out, db3)?;
+            }
+        } else if p.is_file() {
+            match p.extension().and_then(|x| x.to_str()) {
+                Some("mcap") => out.push(p),
+                Some("db3") => db3.push(p),
+                _ => {}
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Now, as `YYYY-MM-DDTHH:MM:SSZ` (the manifest's creation stamp; the only wall-clock read).
@@ -165,42 +213,48 @@ pub(super) fn print_manifest(dir: &Path, m: &Manifest) -> std::io::Result<()> {
     Ok(())
 }
 
-/// The configuration: the file's (or the defaults), then the flags given.
-fn config_of(args: &DatasetBuildArgs) -> Result<BuildConfig> {
-    let mut c = match &args.config {
-        Some(path) => BuildConfig::load(path)?,
-        None => BuildConfig::default(),
+/// The configuration (the file's, or the defaults, with `--stride` over it) and the split
+/// policy: the rule starts from the parent's unless the file sets `[split]`, the split flags
+/// set their parts over it, and `--keep-split` / `--redraw-split` settle re-recorded trials.
+fn config_of(args: &DatasetBuildArgs) -> Result<(BuildConfig, SplitPolicy)> {
+    let (mut c, sets_split) = match &args.config {
+        Some(path) => BuildConfig::load_telling_split(path)?,
+        None => (BuildConfig::default(), false),
     };
-    if !args.test_days.is_empty() {
-        c.split.test = TestSplit::Days {
-            days: args.test_days.clone(),
-        };
-    } else if !args.test_trials.is_empty() {
-        c.split.test = TestSplit::Trials {
-            trials: args.test_trials.clone(),
-        };
-    } else if let Some(fraction) = args.test_fraction {
-        c.split.test = TestSplit::Fraction { fraction };
-    }
-    let (Validation::Trials { fraction } | Validation::Windows { fraction }) = c.split.validation;
-    let fraction = args.validation_fraction.unwrap_or(fraction);
-    c.split.validation = match args.validate_by {
-        Some(ValidateBy::Windows) => Validation::Windows { fraction },
-        Some(ValidateBy::Trials) => Validation::Trials { fraction },
-        None => match c.split.validation {
-            Validation::Windows { .. } => Validation::Windows { fraction },
-            Validation::Trials { .. } => Validation::Trials { fraction },
-        },
-    };
-    if let Some(seed) = args.seed {
-        c.split.seed = seed;
-    }
     if let Some(stride) = args.stride {
         c.windows.stride = stride as usize;
     }
     let problems = c.check();
     anyhow::ensure!(problems.is_empty(), "{}", problems.join("\n"));
-    Ok(c)
+    let test = if !args.test_days.is_empty() {
+        Some(TestSplit::Days {
+            days: args.test_days.clone(),
+        })
+    } else if !args.test_trials.is_empty() {
+        Some(TestSplit::Trials {
+            trials: args.test_trials.clone(),
+        })
+    } else {
+        args.test_fraction
+            .map(|fraction| TestSplit::Fraction { fraction })
+    };
+    let policy = SplitPolicy {
+        inherit_rule: !sets_split,
+        flags: RuleFlags {
+            test,
+            validate_by_windows: args.validate_by.map(|b| b == ValidateBy::Windows),
+            validation_fraction: args.validation_fraction,
+            seed: args.seed,
+        },
+        rerecorded: if args.keep_split {
+            ReRecorded::KeepSplit
+        } else if args.redraw_split {
+            ReRecorded::Redraw
+        } else {
+            ReRecorded::Refuse
+        },
+    };
+    Ok((c, policy))
 }
 
 fn build_cmd(args: DatasetBuildArgs) -> Result<Outcome> {
@@ -211,7 +265,7 @@ fn build_cmd(args: DatasetBuildArgs) -> Result<Outcome> {
     if files.is_empty() {
         anyhow::bail!("no .mcap recordings under the given --recordings");
     }
-    let config = config_of(&args)?;
+    let (config, policy) = config_of(&args)?;
     let splits = args.splits.as_deref().map(SplitsFile::load).transpose()?;
     let parent = match (&args.parent, args.no_parent) {
         (Some(r), _) => Parent::Version(r.clone()),
@@ -219,28 +273,14 @@ fn build_cmd(args: DatasetBuildArgs) -> Result<Outcome> {
         (None, false) => Parent::Latest,
     };
     let created = now_utc();
-    let legacy = match &args.topic_map {
-        Some(path) => {
-            let rig = super::load_rig(&crate::cli::RigArg {
-                rig: args.rig.clone(),
-            })?;
-            Some((
-                legacy::TopicMap::load(path)?,
-                scensory_collector::rig_info(&rig),
-            ))
-        }
-        None => None,
-    };
-    let import = |p: &Path| match &legacy {
-        Some((map, rig)) => legacy::read(p, map, rig),
-        None => Recording::read(p),
-    };
+    let import = super::recording_reader(args.topic_map.as_deref(), args.rig.clone())?;
     let req = Request {
         recordings: &files,
         name: &args.name,
         config: &config,
         parent,
         splits: splits.as_ref(),
+        policy,
         strict: args.strict,
         created: &created,
         reader: &import,
@@ -331,9 +371,16 @@ fn show(args: &ShowArgs) -> Result<Outcome> {
     }
     print_manifest(&dir, &m)?;
     say!("  created {}, {}", m.created, m.tool)?;
+    say!("  split rule: {}", m.split_rule)?;
+    let width = |f: &dyn Fn(&scensory_dataset::store::Source) -> usize, min: usize| {
+        m.sources.iter().map(f).max().unwrap_or(0).max(min)
+    };
+    let tw = width(&|s| s.trial_id.len(), 5);
+    let cw = width(&|s| s.campaign.as_deref().map_or(1, str::len), 8);
     say!(
-        "  {:<9} {:<8} {:<10} {:<10} {:>7} {:>7} {:>6}  single kept/candidates per array",
+        "  {:<tw$} {:<cw$} {:<8} {:<10} {:<10} {:>7} {:>7} {:>6}  single kept/candidates per array",
         "trial",
+        "campaign",
         "species",
         "split",
         "from",
@@ -348,11 +395,12 @@ fn show(args: &ShowArgs) -> Result<Outcome> {
             .map(|(a, c)| format!("a{a} {}/{}", c.kept, c.candidates))
             .collect();
         say!(
-            "  {:<9} {:<8} {:<10} {:<10} {:>7} {:>7} {:>6}  {}",
+            "  {:<tw$} {:<cw$} {:<8} {:<10} {:<10} {:>7} {:>7} {:>6}  {}",
             s.trial_id,
+            s.campaign.as_deref().unwrap_or("-"),
             s.species,
             s.split.as_str(),
-            format!("{:?}", s.split_from).to_lowercase(),
+            origin_word(s.split_from),
             s.samples,
             s.windows_single,
             s.windows_multi,
@@ -362,6 +410,16 @@ fn show(args: &ShowArgs) -> Result<Outcome> {
     let shift: Vec<String> = m.shift.iter().map(|v| format!("{v:.4}")).collect();
     say!("  shift (gas channels): [{}]", shift.join(", "))?;
     Ok(Outcome::Done)
+}
+
+/// How `show` names where a trial's split came from.
+fn origin_word(o: scensory_dataset::Origin) -> &'static str {
+    match o {
+        scensory_dataset::Origin::Rule => "rule",
+        scensory_dataset::Origin::Parent => "parent",
+        scensory_dataset::Origin::SplitsFile => "splitsfile",
+        scensory_dataset::Origin::KeptSplit => "kept",
+    }
 }
 
 fn diff(args: &DiffArgs) -> Result<Outcome> {
@@ -386,6 +444,48 @@ fn diff(args: &DiffArgs) -> Result<Outcome> {
         d.removed.len(),
         list(&d.removed)
     )?;
+    for r in &d.renamed {
+        say!("  renamed (same recording): {} -> {}", r.from, r.to)?;
+    }
+    say!(
+        "  recordings changed ({}){}",
+        d.content_changes.len(),
+        if d.content_changes.is_empty() {
+            ": none"
+        } else {
+            ":"
+        }
+    )?;
+    for c in &d.content_changes {
+        let at = |p: &str| {
+            if p.is_empty() {
+                String::new()
+            } else {
+                format!(" ({p})")
+            }
+        };
+        say!(
+            "    {}: blake3 {}{} -> {}{}",
+            c.trial,
+            &c.from.get(..12).unwrap_or(&c.from),
+            at(&c.from_path),
+            &c.to.get(..12).unwrap_or(&c.to),
+            at(&c.to_path)
+        )?;
+    }
+    say!(
+        "  campaigns added ({}): {}",
+        d.campaigns_added.len(),
+        list(&d.campaigns_added)
+    )?;
+    if !d.campaigns_removed.is_empty() {
+        say!(
+            "  campaigns removed ({}): {}",
+            d.campaigns_removed.len(),
+            list(&d.campaigns_removed)
+        )?;
+    }
+    say!("  split rule of {}: {}", d.to, d.split_rule)?;
     if d.split_changes.is_empty() {
         say!("  split changes: none")?;
     }

@@ -74,6 +74,7 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
         config: &config,
         parent: scensory_dataset::Parent::Latest,
         splits: None,
+        policy: Default::default(),
         strict: false,
         created: &created,
         reader: &scensory_dataset::recording::Recording::read,

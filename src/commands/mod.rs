@@ -17,6 +17,8 @@ use crate::Outcome;
 use crate::cli::{Cli, Command, RigArg};
 use anyhow::Result;
 use scensory_arm::Rig;
+use scensory_dataset::legacy;
+use scensory_dataset::recording::Recording;
 use scensory_labeling::{ArrayPose, Vec3};
 
 /// The example rig, built in so the commands work from any directory.
@@ -45,6 +47,25 @@ fn load_rig(arg: &RigArg) -> Result<Rig> {
     Ok(match &arg.rig {
         Some(path) => Rig::load(path)?,
         None => Rig::from_toml(EXAMPLE_RIG).map_err(|e| e.in_file("examples/rig.toml".as_ref()))?,
+    })
+}
+
+/// How `dataset build` and `predict` read an input recording: natively, or with `topic_map`
+/// as a legacy bag whose arrays stand where `rig` (default: the example rig) puts them.
+fn recording_reader(
+    topic_map: Option<&std::path::Path>,
+    rig: Option<std::path::PathBuf>,
+) -> Result<impl Fn(&std::path::Path) -> scensory_dataset::Result<Recording> + Sync> {
+    let legacy = match topic_map {
+        Some(path) => Some((
+            legacy::TopicMap::load(path)?,
+            scensory_collector::rig_info(&load_rig(&RigArg { rig })?),
+        )),
+        None => None,
+    };
+    Ok(move |p: &std::path::Path| match &legacy {
+        Some((map, rig)) => legacy::read(p, map, rig),
+        None => Recording::read(p),
     })
 }
 

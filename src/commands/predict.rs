@@ -1,5 +1,5 @@
-//! `scensory predict`: a finished run's model applied to the windows of one Parquet file, one
-//! line (or JSON object) per window.
+//! `scensory predict`: a finished run's model applied to the windows of one Parquet file or
+//! recording, one line (or JSON object) per window.
 
 use crate::Outcome;
 use crate::cli::PredictArgs;
@@ -8,13 +8,17 @@ use anyhow::{Context, Result};
 use scensory_train::predict;
 
 pub fn run(args: PredictArgs) -> Result<Outcome> {
-    let p = predict::predict(&args.model, &args.input, args.seed).with_context(|| {
+    let read = super::recording_reader(args.topic_map.as_deref(), args.rig.clone())?;
+    let p = predict::predict(&args.model, &args.input, args.seed, &read).with_context(|| {
         format!(
             "predicting with {} on {}",
             args.model.display(),
             args.input.display()
         )
     })?;
+    for w in &p.warnings {
+        eprintln!("warning: {w}");
+    }
     if args.json {
         json(&p)?;
         return Ok(Outcome::Done);
@@ -28,10 +32,18 @@ pub fn run(args: PredictArgs) -> Result<Outcome> {
         p.windows.len(),
         p.input.display()
     )?;
+    let width = p
+        .windows
+        .iter()
+        .map(|w| w.window_id.len())
+        .max()
+        .unwrap_or(0)
+        .max(6);
+    let first = p.windows.iter().filter_map(|w| w.start_ns).min();
     say!(
-        "{:<24} {:<20} {:>5}  {:<12} {:>7}  top 2",
+        "{:<width$} {:>8} {:>5}  {:<12} {:>7}  top 2",
         "window",
-        "trial",
+        "t (s)",
         "array",
         "predicted",
         "p (%)"
@@ -45,15 +57,20 @@ pub fn run(args: PredictArgs) -> Result<Outcome> {
             .probability
             .map(|v| format!("{:.1}", v * 100.0))
             .unwrap_or_else(|| "-".into());
+        // Seconds after the first window's start: the absolute stamps are in --json.
+        let t = match (w.start_ns, first) {
+            (Some(s), Some(f)) => format!("{:.1}", s.saturating_sub(f) as f64 / 1e9),
+            _ => "-".into(),
+        };
         let top: Vec<String> = w
             .top
             .iter()
             .map(|(c, v)| format!("{c} {:.1}", v * 100.0))
             .collect();
         say!(
-            "{:<24} {:<20} {:>5}  {:<12} {:>7}  {}",
+            "{:<width$} {:>8} {:>5}  {:<12} {:>7}  {}",
             w.window_id,
-            w.trial_id,
+            t,
             array,
             w.class,
             prob,

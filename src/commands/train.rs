@@ -279,6 +279,9 @@ fn compare(args: CompareArgs) -> Result<Outcome> {
             for reason in &refused.reasons {
                 eprintln!("  - {reason}");
             }
+            for d in &refused.dropped {
+                eprintln!("  test trial {} left out: {}", d.trial, d.why.text());
+            }
             return Ok(Outcome::Refused);
         }
     };
@@ -305,10 +308,20 @@ fn print_comparison(c: &Comparison, args: &CompareArgs) -> std::io::Result<()> {
     side("B", &args.b, &c.b)?;
     if c.different_versions {
         say!(
-            "different dataset versions: A {}, B {} (same test trials)",
+            "different dataset versions: A {}, B {}",
             c.a.dataset,
             c.b.dataset
         )?;
+    }
+    say!(
+        "scored on the {} test trial(s) both ran on the same recording ({} test windows in A, {} in B); {} dropped",
+        c.common_trials.len(),
+        c.common_windows[0],
+        c.common_windows[1],
+        c.dropped.len()
+    )?;
+    for d in &c.dropped {
+        say!("  dropped {}: {}", d.trial, d.why.text())?;
     }
     say!()?;
     say!(
@@ -328,7 +341,17 @@ fn print_comparison(c: &Comparison, args: &CompareArgs) -> std::io::Result<()> {
         )?;
     }
     say!()?;
-    say!("verdict (accuracy): {}", c.verdict.text())?;
+    for p in &c.pairs {
+        say!(
+            "seeds {} / {}: accuracy {:.2} % / {:.2} %, B - A {:+.2}",
+            p.seed_a,
+            p.seed_b,
+            p.a * 100.0,
+            p.b * 100.0,
+            p.difference * 100.0
+        )?;
+    }
+    say!("verdict (accuracy, paired by seed): {}", c.verdict.text())?;
     say!("rule: {}", c.rule)?;
     Ok(())
 }

@@ -41,3 +41,22 @@ pub fn scensory_with_file_limit(kib: u32, args: &[&str]) -> Output {
         .output()
         .expect("run scensory under ulimit")
 }
+
+/// Trains a species random forest with `seeds` (`1,2`) on `dataset` (`STORE/NAME@vN`) into
+/// `out`, which must succeed.
+pub fn train_rf(dataset: &str, seeds: &str, out: &Path) {
+    let o = scensory(&[
+        "train",
+        "--dataset",
+        dataset,
+        "--task",
+        "species",
+        "--model",
+        "rf",
+        "--seeds",
+        seeds,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+}

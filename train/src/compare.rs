@@ -1,22 +1,25 @@
 //! Comparing two finished runs (the retraining case of DESIGN section 8: the model trained on a
-//! new dataset version against the previous one, on the same sticky test trials).
+//! new dataset version against the previous one).
 //!
-//! Two runs compare only when they predict the same thing: the same task, the same classes in
-//! the same order and the same test trials. Anything else is an [`Incompatible`] listing every
-//! reason (the trials only in one run by name). The dataset versions, models and seeds may differ
-//! and are reported.
+//! Two runs compare only when they predict the same thing (the same task, the same classes in
+//! the same order), and only on what both were tested on: the test trials they share *with the
+//! same recording* (the blake3 each run recorded from its manifest). Every other test trial is
+//! dropped, with why (only in one run, or recorded again); with none left, or a run from before
+//! per-trial results were kept, the comparison is refused ([`Incompatible`], every reason).
+//! Each seed's scores are recomputed on the common trials from the per-trial test confusions
+//! each run keeps.
 //!
-//! The verdict is on test accuracy, the headline number, with a deliberately cautious rule:
-//! B beats A when B's mean accuracy over seeds exceeds A's by more than the sum of the two
-//! sample standard deviations (and A beats B the other way round); anything closer is "no clear
-//! difference". A run with fewer than two seeds has no spread to judge by, so the verdict is then
-//! "too few seeds". Not here: reading the dataset, or printing (the `scensory train compare`
-//! command renders [`Comparison`]).
+//! The verdict is on test accuracy, paired by seed: A's i-th seed with B's i-th (runs trained
+//! with the same `--seeds` pair seed with seed), and the deliberately cautious rule [`RULE`]:
+//! B beats A when the mean of the paired differences exceeds their sample standard deviation
+//! (A beats B the other way round); anything closer is "no clear difference", and fewer than
+//! two pairs give no verdict. Not here: reading the dataset, or printing (the
+//! `scensory train compare` command renders [`Comparison`]).
 
 use crate::Result;
-use crate::metrics::MeanStd;
+use crate::metrics::{ClassMetrics, Confusion, MeanStd};
 use crate::run::files::{METRICS_FILE, read_json, read_record};
-use crate::run::{RunMetrics, RunRecord, Task};
+use crate::run::{RunMetrics, RunRecord, SeedResult, Task};
 use serde::Serialize;
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -45,10 +48,55 @@ impl FinishedRun {
 pub struct Incompatible {
     /// One line per difference that rules the comparison out.
     pub reasons: Vec<String>,
-    /// Test trials only in run A.
-    pub only_in_a: Vec<String>,
-    /// Test trials only in run B.
-    pub only_in_b: Vec<String>,
+    /// The test trials each run has that the comparison could not use, with why.
+    pub dropped: Vec<Dropped>,
+}
+
+/// A test trial left out of the comparison.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Dropped {
+    /// Trial id.
+    pub trial: String,
+    /// Why: only in one run, or each scored another recording of it.
+    pub why: DropReason,
+}
+
+/// Why a test trial is left out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DropReason {
+    /// Only run A tested on it.
+    OnlyInA,
+    /// Only run B tested on it.
+    OnlyInB,
+    /// Both did, from different recordings (the trial was recorded again).
+    Rerecorded,
+}
+
+impl DropReason {
+    /// As printed.
+    pub fn text(self) -> &'static str {
+        match self {
+            DropReason::OnlyInA => "only in A",
+            DropReason::OnlyInB => "only in B",
+            DropReason::Rerecorded => "a different recording in each",
+        }
+    }
+}
+
+/// One seed pair's accuracies on the common test trials.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Pair {
+    /// A's seed.
+    pub seed_a: u64,
+    /// B's seed.
+    pub seed_b: u64,
+    /// A's accuracy.
+    pub a: f64,
+    /// B's accuracy.
+    pub b: f64,
+    /// `b - a`.
+    pub difference: f64,
 }
 
 /// One metric side by side.
@@ -68,13 +116,13 @@ pub struct Row {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Verdict {
-    /// B's mean accuracy is higher by more than the two stds together.
+    /// The paired differences' mean exceeds their std, for B.
     BBeatsA,
-    /// A's mean accuracy is higher by more than the two stds together.
+    /// The paired differences' mean exceeds their std, for A.
     ABeatsB,
-    /// The means are closer than the two stds together.
+    /// The mean paired difference is within its std.
     NoClearDifference,
-    /// A run has fewer than two seeds: no spread to judge by.
+    /// Fewer than two seed pairs: no spread to judge by.
     TooFewSeeds,
 }
 
@@ -85,7 +133,7 @@ impl Verdict {
             Verdict::BBeatsA => "B beats A",
             Verdict::ABeatsB => "A beats B",
             Verdict::NoClearDifference => "no clear difference",
-            Verdict::TooFewSeeds => "no verdict: a run has fewer than two seeds",
+            Verdict::TooFewSeeds => "no verdict: fewer than two seed pairs",
         }
     }
 }
@@ -128,8 +176,17 @@ pub struct Comparison {
     pub b: Side,
     /// Whether the runs trained on different dataset versions (or datasets).
     pub different_versions: bool,
-    /// Accuracy, then macro precision, recall and F1.
+    /// The test trials both scored from the same recording: every number here is on them.
+    pub common_trials: Vec<String>,
+    /// Test windows of the common trials, in A and in B (equal unless the windows were cut
+    /// differently).
+    pub common_windows: [u64; 2],
+    /// The test trials left out, with why.
+    pub dropped: Vec<Dropped>,
+    /// Accuracy, then macro precision, recall and F1, over seeds on the common trials.
     pub rows: Vec<Row>,
+    /// The seed pairs the verdict is on.
+    pub pairs: Vec<Pair>,
     /// On accuracy.
     pub verdict: Verdict,
     /// The rule the verdict follows, in words.
@@ -137,27 +194,70 @@ pub struct Comparison {
 }
 
 /// The verdict rule, in words (also in `--help` and the README).
-pub const RULE: &str = "B beats A when mean accuracy(B) - mean accuracy(A) > std(A) + std(B) \
-     (sample stds over seeds), A beats B the other way round, otherwise no clear difference; \
-     no verdict with fewer than two seeds in a run";
+pub const RULE: &str = "on the test trials both runs scored from the same recording, seeds paired \
+     in order (A's i-th with B's i-th): B beats A when the mean of the paired accuracy \
+     differences B - A exceeds their sample std, A beats B the other way round, otherwise no \
+     clear difference; no verdict with fewer than two pairs";
 
-/// The verdict on two accuracies.
-pub fn verdict(a: &MeanStd, a_seeds: usize, b: &MeanStd, b_seeds: usize) -> Verdict {
-    if a_seeds < 2 || b_seeds < 2 {
+/// The verdict on the paired accuracy differences `b - a`.
+pub fn verdict(differences: &[f64]) -> Verdict {
+    if differences.len() < 2 {
         return Verdict::TooFewSeeds;
     }
-    let margin = a.std + b.std;
-    let d = b.mean - a.mean;
-    if d > margin {
+    let d = MeanStd::of(differences);
+    if d.mean > d.std {
         Verdict::BBeatsA
-    } else if -d > margin {
+    } else if -d.mean > d.std {
         Verdict::ABeatsB
     } else {
         Verdict::NoClearDifference
     }
 }
 
-/// Compares run B with run A, or says why they cannot be compared.
+/// The test trials the runs share with the same recording, and the others with why.
+fn common_trials(ra: &RunRecord, rb: &RunRecord) -> (Vec<String>, Vec<Dropped>) {
+    let ta: BTreeSet<&String> = ra.test_trials.iter().collect();
+    let tb: BTreeSet<&String> = rb.test_trials.iter().collect();
+    let mut common = Vec::new();
+    let mut dropped = Vec::new();
+    let drop = |trial: &String, why| Dropped {
+        trial: trial.clone(),
+        why,
+    };
+    for t in ta.union(&tb) {
+        let why = match (ta.contains(t), tb.contains(t)) {
+            (true, false) => DropReason::OnlyInA,
+            (false, true) => DropReason::OnlyInB,
+            _ => match (ra.test_recordings.get(*t), rb.test_recordings.get(*t)) {
+                (Some(x), Some(y)) if x == y => {
+                    common.push(t.to_string());
+                    continue;
+                }
+                _ => DropReason::Rerecorded,
+            },
+        };
+        dropped.push(drop(t, why));
+    }
+    (common, dropped)
+}
+
+/// A seed's test metrics on `trials` alone, from its per-trial confusions.
+fn on_trials(r: &SeedResult, trials: &[String], k: usize) -> (ClassMetrics, u64) {
+    let mut c = Confusion::new(k);
+    for t in trials {
+        if let Some(add) = r.test_trials.get(t) {
+            for (row, a) in c.counts.iter_mut().zip(&add.counts) {
+                for (cell, v) in row.iter_mut().zip(a) {
+                    *cell += v;
+                }
+            }
+        }
+    }
+    let n = c.counts.iter().flatten().sum();
+    (ClassMetrics::from_confusion(c), n)
+}
+
+/// Compares run B with run A on their common test trials, or says why they cannot be compared.
 pub fn compare(a: &FinishedRun, b: &FinishedRun) -> std::result::Result<Comparison, Incompatible> {
     let (ra, rb) = (&a.record, &b.record);
     let mut reasons = Vec::new();
@@ -174,56 +274,82 @@ pub fn compare(a: &FinishedRun, b: &FinishedRun) -> std::result::Result<Comparis
             rb.classes.join(", ")
         ));
     }
-    let ta: BTreeSet<&String> = ra.test_trials.iter().collect();
-    let tb: BTreeSet<&String> = rb.test_trials.iter().collect();
-    let only_in_a: Vec<String> = ta.difference(&tb).map(|s| s.to_string()).collect();
-    let only_in_b: Vec<String> = tb.difference(&ta).map(|s| s.to_string()).collect();
-    if !only_in_a.is_empty() || !only_in_b.is_empty() {
-        let list = |v: &[String]| {
-            if v.is_empty() {
-                "none".to_string()
-            } else {
-                v.join(", ")
-            }
-        };
-        reasons.push(format!(
-            "the test trials differ: only in A: {}; only in B: {}",
-            list(&only_in_a),
-            list(&only_in_b)
-        ));
+    for (name, run) in [("A", a), ("B", b)] {
+        let has = |r: &SeedResult| !r.test_trials.is_empty();
+        if run.record.test_recordings.is_empty() || !run.metrics.seeds.iter().all(has) {
+            reasons.push(format!(
+                "run {name} keeps no per-trial test results or recording hashes (a run from \
+                 before they were recorded): train it again"
+            ));
+        }
+    }
+    let (common, dropped) = common_trials(ra, rb);
+    if common.is_empty() {
+        reasons.push(
+            "no test trial was scored by both runs from the same recording (each left out is \
+             listed with why)"
+                .into(),
+        );
     }
     if !reasons.is_empty() {
-        return Err(Incompatible {
-            reasons,
-            only_in_a,
-            only_in_b,
-        });
+        return Err(Incompatible { reasons, dropped });
     }
-    let (sa, sb) = (&a.metrics.summary, &b.metrics.summary);
-    let row = |metric: &str, x: &MeanStd, y: &MeanStd| Row {
-        metric: metric.into(),
-        a: *x,
-        b: *y,
-        difference: y.mean - x.mean,
+    let k = ra.classes.len();
+    let scored = |run: &FinishedRun| -> (Vec<ClassMetrics>, u64) {
+        let all: Vec<(ClassMetrics, u64)> = run
+            .metrics
+            .seeds
+            .iter()
+            .map(|r| on_trials(r, &common, k))
+            .collect();
+        let windows = all.first().map_or(0, |(_, n)| *n);
+        (all.into_iter().map(|(m, _)| m).collect(), windows)
+    };
+    let ((ma, wa), (mb, wb)) = (scored(a), scored(b));
+    let over = |ms: &[ClassMetrics], f: &dyn Fn(&ClassMetrics) -> f64| {
+        MeanStd::of(&ms.iter().map(f).collect::<Vec<_>>())
+    };
+    let row = |metric: &str, f: &dyn Fn(&ClassMetrics) -> f64| {
+        let (x, y) = (over(&ma, f), over(&mb, f));
+        Row {
+            metric: metric.into(),
+            a: x,
+            b: y,
+            difference: y.mean - x.mean,
+        }
     };
     let rows = vec![
-        row("accuracy", &sa.accuracy, &sb.accuracy),
-        row("macro_precision", &sa.macro_precision, &sb.macro_precision),
-        row("macro_recall", &sa.macro_recall, &sb.macro_recall),
-        row("macro_f1", &sa.macro_f1, &sb.macro_f1),
+        row("accuracy", &|m| m.accuracy),
+        row("macro_precision", &|m| m.macro_precision),
+        row("macro_recall", &|m| m.macro_recall),
+        row("macro_f1", &|m| m.macro_f1),
     ];
+    let pairs: Vec<Pair> = a
+        .metrics
+        .seeds
+        .iter()
+        .zip(&ma)
+        .zip(b.metrics.seeds.iter().zip(&mb))
+        .map(|((sa, xa), (sb, xb))| Pair {
+            seed_a: sa.seed,
+            seed_b: sb.seed,
+            a: xa.accuracy,
+            b: xb.accuracy,
+            difference: xb.accuracy - xa.accuracy,
+        })
+        .collect();
+    let differences: Vec<f64> = pairs.iter().map(|p| p.difference).collect();
     Ok(Comparison {
         task: ra.config.task,
         a: Side::of(ra),
         b: Side::of(rb),
         different_versions: ra.manifest_id != rb.manifest_id,
+        common_trials: common,
+        common_windows: [wa, wb],
+        dropped,
         rows,
-        verdict: verdict(
-            &sa.accuracy,
-            a.metrics.seeds.len(),
-            &sb.accuracy,
-            b.metrics.seeds.len(),
-        ),
+        verdict: verdict(&differences),
+        pairs,
         rule: RULE.into(),
     })
 }
@@ -232,30 +358,16 @@ pub fn compare(a: &FinishedRun, b: &FinishedRun) -> std::result::Result<Comparis
 mod tests {
     use super::*;
 
-    fn ms(mean: f64, std: f64) -> MeanStd {
-        MeanStd { mean, std }
-    }
-
     #[test]
-    fn the_verdict_needs_a_gap_wider_than_both_spreads() {
-        // Gap 0.05 against stds 0.01 + 0.02 = 0.03: B beats A; reversed, A beats B.
-        assert_eq!(
-            verdict(&ms(0.80, 0.01), 5, &ms(0.85, 0.02), 5),
-            Verdict::BBeatsA
-        );
-        assert_eq!(
-            verdict(&ms(0.85, 0.02), 5, &ms(0.80, 0.01), 5),
-            Verdict::ABeatsB
-        );
-        // Gap 0.02 against 0.03: no clear difference.
-        assert_eq!(
-            verdict(&ms(0.80, 0.01), 5, &ms(0.82, 0.02), 5),
-            Verdict::NoClearDifference
-        );
-        // One seed: no spread, no verdict, however large the gap.
-        assert_eq!(
-            verdict(&ms(0.5, 0.0), 1, &ms(0.9, 0.0), 5),
-            Verdict::TooFewSeeds
-        );
+    fn the_paired_verdict_needs_a_mean_difference_beyond_its_spread() {
+        // Differences 0.04, 0.05, 0.06: mean 0.05 against std 0.01: B beats A.
+        assert_eq!(verdict(&[0.04, 0.05, 0.06]), Verdict::BBeatsA);
+        assert_eq!(verdict(&[-0.04, -0.05, -0.06]), Verdict::ABeatsB);
+        // Mean 0.01 against std 0.1: no clear difference.
+        assert_eq!(verdict(&[0.11, -0.09]), Verdict::NoClearDifference);
+        // Identical runs: differences of zero, no clear difference.
+        assert_eq!(verdict(&[0.0, 0.0]), Verdict::NoClearDifference);
+        // One pair: no spread, no verdict, however large the gap.
+        assert_eq!(verdict(&[0.4]), Verdict::TooFewSeeds);
     }
 }

@@ -13,11 +13,10 @@ use crate::{Result, TrainError};
 use arrow::record_batch::RecordBatch;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use scensory_dataset::store::manifest::MANIFEST_FORMAT;
 use scensory_dataset::store::rows::{windows_multi_batch, windows_single_batch};
 use scensory_dataset::store::table::{close_parquet, parquet_writer};
 use scensory_dataset::store::{
-    Manifest, MultiWindow, SingleWindow, Stats, Store, Table, TrialKeys,
+    Manifest, MultiWindow, SingleWindow, Source, Stats, Store, Table, TrialKeys,
 };
 use scensory_dataset::{BuildConfig, Split};
 use scensory_labeling::{DirectionBin, Vec3, WindowLabel};
@@ -124,23 +123,9 @@ impl Synthetic {
         let store = Store::new(root);
         let staged = store.begin(&self.name)?;
         let mut manifest = Manifest {
-            format: MANIFEST_FORMAT,
-            name: self.name.clone(),
-            version: staged.version(),
-            parent: None,
             created: "2026-01-01T00:00:00Z".into(),
             tool: "scensory-train synthetic".into(),
-            config: BuildConfig::default(),
-            sources: vec![],
-            skipped: vec![],
-            splits: BTreeMap::new(),
-            rows: BTreeMap::new(),
-            classes: BTreeMap::new(),
-            bins: BTreeMap::new(),
-            shift: [0.0; 7],
-            scalers: BTreeMap::new(),
-            schema: BTreeMap::new(),
-            files: vec![],
+            ..Manifest::empty(&self.name, staged.version(), BuildConfig::default())
         };
         let mut tables = vec![(Table::WindowsSingle, None)];
         if self.multi {
@@ -178,6 +163,9 @@ impl Synthetic {
                             f.chunks_exact(CHANNELS).for_each(|step| stats.push(step));
                         }
                     }
+                    if index == 0 {
+                        manifest.sources.push(source(&trial, split));
+                    }
                     manifest.splits.insert(trial.id.clone(), split);
                 }
             }
@@ -186,6 +174,39 @@ impl Synthetic {
             }
         }
         Ok(staged.publish(&mut manifest)?)
+    }
+}
+
+/// The manifest's source of a synthetic trial: no recording, so its "recording" hash is that
+/// of its single-array window values (what it would differ in if it were recorded again).
+fn source(trial: &Trial, split: Split) -> Source {
+    let mut h = blake3::Hasher::new();
+    for (bin, distance, features) in &trial.windows {
+        h.update(&[*bin]);
+        h.update(&distance.to_le_bytes());
+        for v in features {
+            h.update(&v.to_le_bytes());
+        }
+    }
+    Source {
+        file: format!("{}.synthetic", trial.id),
+        path: String::new(),
+        campaign: None,
+        blake3: h.finalize().to_hex().to_string(),
+        trial_id: trial.id.clone(),
+        day: 0,
+        species: trial.species.clone(),
+        sample: String::new(),
+        split,
+        split_from: scensory_dataset::Origin::Rule,
+        samples: 0,
+        windows_single: trial.windows.len() as u64,
+        windows_multi: 0,
+        filters: BTreeMap::new(),
+        multi_filters: Default::default(),
+        multi_missing: None,
+        unusable_arrays: BTreeMap::new(),
+        short_segments: 0,
     }
 }
 

@@ -9,7 +9,7 @@
 //! section's raw table, typed form and checks live in its own module ([`super::species`],
 //! [`super::schedule`], [`super::trial`], [`super::rules`], [`super::operator`]).
 
-use super::checks::{Checks, check_id};
+use super::checks::Checks;
 use super::date::Date;
 use super::operator::{OperatorSpec, RawOperator, check_operator};
 use super::rules::{GateRules, PurgeRules, RawBaseline, RawPurge, check_baseline, check_purge};
@@ -116,7 +116,9 @@ impl Campaign {
         let mut c = Checks::default();
 
         // [campaign]
-        check_id(&mut c, "campaign.name", &raw.campaign.name);
+        if let Err(e) = scensory_labeling::check_campaign_id(&raw.campaign.name) {
+            c.add("campaign.name", e.to_string());
+        }
         let start_date = Date::parse(&raw.campaign.start_date);
         if start_date.is_none() {
             c.add(

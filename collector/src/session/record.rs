@@ -52,7 +52,7 @@ pub(crate) fn trial_info(campaign: &Campaign, trial: &PlannedTrial, simulated: b
         software: Some(concat!("scensory ", env!("CARGO_PKG_VERSION")).into()),
         species: trial.slot.species.clone(),
         species_name: Some(trial.slot.species_name.clone()),
-        trial_id: trial.slot.id.clone(),
+        trial_id: scensory_labeling::trial_id(&campaign.name, &trial.slot.id),
         waypoints: trial
             .plan
             .waypoints

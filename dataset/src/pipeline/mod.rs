@@ -10,13 +10,19 @@
 //!    the stratified draw over all training windows, write each trial's windows to their
 //!    split's partition (`route`) and fit the scalers.
 //!
-//! A file that cannot be used (truncated, not MCAP, never presented, a duplicate trial) is
-//! reported with its reason and skipped, unless the build is strict. Trials keep their split
-//! from the parent version ([`crate::split`]). Outputs are identical for identical inputs and
-//! config whatever the thread count; only `created` in the manifest differs.
+//! A file that cannot be used (truncated, not MCAP, never presented) is reported with its
+//! reason and skipped, unless the build is strict. A trial is its id and its recording's
+//! blake3: a second copy of the same recording is passed over with a note, while two
+//! recordings under one id end the build, naming both. Trials keep their split from the parent
+//! version when it has the same recording ([`crate::split`]); the split rule is the parent's
+//! unless the configuration sets one. Before publishing, the [`guards`] warn of splits that
+//! `train` would refuse or that measure less than they seem (a strict build refuses them).
+//! Outputs are identical for identical inputs and config whatever the thread count; only
+//! `created` in the manifest differs (and the sources' `path`, where the inputs lay elsewhere).
 //!
 //! [`cut_recording`] is the same cut without labels, for a model applied to a recording.
 
+mod guards;
 mod multi;
 pub mod preprocess;
 mod route;
@@ -26,8 +32,11 @@ mod spill;
 
 use crate::config::{BuildConfig, PreprocessConfig, WindowConfig};
 use crate::recording::Recording;
-use crate::split::{Inherited, Split, SplitsFile, Validation, WindowDraw, split_warnings};
-use crate::store::manifest::{MANIFEST_FORMAT, Skipped, Source};
+use crate::split::{
+    Carried, Inherited, ReRecorded, RuleBase, RuleFlags, RuleOrigin, Split, SplitsFile, Validation,
+    WindowDraw, split_warnings,
+};
+use crate::store::manifest::{Skipped, Source};
 use crate::store::table::{self, Table, column, samples_file};
 use crate::store::{DatasetRef, Manifest, SPLITS_FILE, StagedVersion, Stats, Store};
 use crate::{DatasetError, Result};
@@ -55,7 +64,20 @@ pub enum Parent {
 /// Reads one input file as a recording (the native reader, or a legacy import).
 pub type Reader<'a> = &'a (dyn Fn(&Path) -> Result<Recording> + Sync);
 
+/// How a build's split rule and re-recorded trials are settled.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SplitPolicy {
+    /// Start from the parent's rule, when there is a parent, rather than `config.split` (the
+    /// command line does when its configuration file sets no `[split]`).
+    pub inherit_rule: bool,
+    /// Parts of the rule set over the base.
+    pub flags: RuleFlags,
+    /// What to do with trials the parent has from another recording.
+    pub rerecorded: ReRecorded,
+}
+
 /// What to build.
+#[derive(Clone)]
 pub struct Request<'a> {
     /// Trial recordings.
     pub recordings: &'a [PathBuf],
@@ -67,7 +89,10 @@ pub struct Request<'a> {
     pub parent: Parent,
     /// An edited `splits.json`, whose trials take its splits.
     pub splits: Option<&'a SplitsFile>,
-    /// Stop, publishing nothing, if any file is skipped or any array unusable.
+    /// The split rule's base and flags, and the re-recorded trials' choice.
+    pub policy: SplitPolicy,
+    /// Stop, publishing nothing, if any file is skipped, any array unusable or any warning
+    /// raised.
     pub strict: bool,
     /// The manifest's creation stamp.
     pub created: &'a str,
@@ -129,6 +154,8 @@ struct Prepared {
     /// Its position among the sorted inputs (names its spill files).
     index: usize,
     source: Source,
+    /// The blake3 of the parent's other recording of this trial, if it was re-recorded.
+    rerecorded_from: Option<String>,
     /// Arrays the rig names.
     arrays: usize,
     /// Minimum of each gas channel over the trial's samples.
@@ -150,12 +177,20 @@ pub fn build(
             holder: holder.to_string(),
         });
     }
-    let (parent, inherited) = inherit(req, store, report)?;
+    let parent = parent_manifest(req, store, report)?;
+    let (config, split_rule) = effective_config(req, parent.as_ref())?;
+    let req = &Request {
+        config: &config,
+        ..req.clone()
+    };
+    let inherited = inherited(req, parent.as_ref());
+    let parent = parent.map(|m| m.id());
     let mut inputs = req.recordings.to_vec();
     inputs.sort();
     inputs.dedup();
     let prepared = first_pass(req, &inputs, staged.dir(), &inherited, report)?;
-    let (kept, skipped) = keep_one_per_trial(&inputs, prepared, report);
+    let (kept, skipped) = keep_one_per_trial(&inputs, prepared, report)?;
+    settle_rerecorded(&kept, req.policy.rerecorded, parent.as_deref(), report)?;
     if kept.is_empty() {
         return Err(DatasetError::NothingToPublish {
             inputs: inputs.len(),
@@ -173,7 +208,14 @@ pub fn build(
     let draws = window_draws(req.config, &kept);
     let routed = second_pass(req, &kept, staged.dir(), &draws, &shift, report)?;
     let mut manifest = manifest(req, &staged, parent, skipped, shift, kept, routed);
-    report_split_warnings(req, &manifest, report);
+    manifest.split_rule = split_rule;
+    let warnings = warnings(req, &manifest);
+    if req.strict && !warnings.is_empty() {
+        return Err(DatasetError::Strict { problems: warnings });
+    }
+    for message in warnings {
+        report(BuildEvent::Warning { message });
+    }
     let splits_file = SplitsFile {
         format: 1,
         dataset: manifest.id(),
@@ -185,36 +227,73 @@ pub fn build(
     Ok((published, manifest))
 }
 
-/// Warns of splits the version leaves empty or that name trials and days it does not have.
-fn report_split_warnings(
-    req: &Request<'_>,
-    manifest: &Manifest,
-    report: &(dyn Fn(BuildEvent) + Sync),
-) {
+/// What the version's splits name in vain (test days, trials, splits-file entries no input
+/// has) and what its [`guards`] find.
+fn warnings(req: &Request<'_>, manifest: &Manifest) -> Vec<String> {
     let trials: Vec<(&str, u32)> = manifest
         .sources
         .iter()
         .map(|s| (s.trial_id.as_str(), s.day))
         .collect();
-    let rows = manifest
-        .rows
-        .get(&Table::WindowsSingle)
-        .cloned()
-        .unwrap_or_default();
-    for message in split_warnings(&req.config.split, req.splits, &trials, &rows) {
-        report(BuildEvent::Warning { message });
+    let mut out = split_warnings(&req.config.split, req.splits, &trials);
+    out.extend(guards::guards(manifest));
+    out
+}
+
+/// The configuration the build runs with: the request's, with the split rule started from the
+/// parent's when the policy says so, and the flags over it; and where the rule came from.
+fn effective_config(
+    req: &Request<'_>,
+    parent: Option<&Manifest>,
+) -> Result<(BuildConfig, RuleOrigin)> {
+    let mut config = req.config.clone();
+    let (base, rule) = match parent {
+        Some(m) if req.policy.inherit_rule => (RuleBase::Parent, &m.config.split),
+        _ => (RuleBase::Config, &req.config.split),
+    };
+    config.split = req.policy.flags.apply(rule);
+    let problems = config.split.check();
+    if !problems.is_empty() {
+        return Err(DatasetError::Rule { problems });
+    }
+    let origin = RuleOrigin {
+        base,
+        flags: req.policy.flags.keys(),
+    };
+    Ok((config, origin))
+}
+
+/// The splits the build must keep: the parent's (each with its recording's hash), with an
+/// edited splits file's over them.
+fn inherited(req: &Request<'_>, parent: Option<&Manifest>) -> Inherited {
+    Inherited {
+        parent: parent
+            .map(|m| {
+                m.sources
+                    .iter()
+                    .map(|s| {
+                        let carried = Carried {
+                            split: s.split,
+                            blake3: s.blake3.clone(),
+                        };
+                        (s.trial_id.clone(), carried)
+                    })
+                    .collect()
+            })
+            .unwrap_or_default(),
+        file: req.splits.map(|f| f.trials.clone()).unwrap_or_default(),
+        rerecorded: req.policy.rerecorded,
     }
 }
 
-/// The parent version (`NAME@vN`) and the splits the build must keep: the parent's, with an
-/// edited splits file's over them. The latest version is the latest whose manifest reads: a
+/// The parent version's manifest. The latest version is the latest whose manifest reads: a
 /// damaged one is reported and passed over; a damaged version named as the parent is an error.
-fn inherit(
+fn parent_manifest(
     req: &Request<'_>,
     store: &Store,
     report: &(dyn Fn(BuildEvent) + Sync),
-) -> Result<(Option<String>, Inherited)> {
-    let parent = match &req.parent {
+) -> Result<Option<Manifest>> {
+    Ok(match &req.parent {
         Parent::Latest => {
             let mut found = None;
             for &v in store.versions(req.name)?.iter().rev() {
@@ -237,16 +316,7 @@ fn inherit(
             error: Box::new(e),
         })?),
         Parent::None => None,
-    };
-    let mut inherited = Inherited::default();
-    let parent_id = parent.map(|m| {
-        inherited.parent = m.splits.clone();
-        m.id()
-    });
-    if let Some(f) = req.splits {
-        inherited.file = f.trials.clone();
-    }
-    Ok((parent_id, inherited))
+    })
 }
 
 /// Pass 1 over every input, in parallel: each prepared, or the reason to skip it. An error
@@ -286,8 +356,8 @@ struct Cut {
     single: Vec<crate::store::SingleWindow>,
     filters: BTreeMap<u8, crate::store::manifest::FilterCounts>,
     multi: multi::MultiWindows,
-    split: Split,
-    split_from: crate::split::Origin,
+    campaign: Option<String>,
+    assigned: crate::split::Assigned,
     blake3: String,
 }
 
@@ -303,8 +373,9 @@ fn cut_trial(
     let (Some(info), Some(rig)) = (rec.trial.clone(), rec.rig.clone()) else {
         return Err("no scensory.trial / scensory.rig metadata (trial_id, species, rig)".into());
     };
+    let trial_id = info.qualified_id();
     for (field, id) in [
-        ("trial_id", &info.trial_id),
+        ("trial_id", &trial_id),
         ("species", &info.species),
         ("sample_id", &info.sample_id),
     ] {
@@ -318,13 +389,13 @@ fn cut_trial(
     let config = req.config;
     let signal = trial_signal(&rec, file, &config.preprocess).map_err(e)?;
     drop(rec);
-    let (split, split_from) = config.split.assign(&info.trial_id, info.day, inherited);
+    let (blake3, _) = crate::store::hash_file(file).map_err(e)?;
+    let assigned = config.split.assign(&trial_id, info.day, &blake3, inherited);
     let (single, filters) = single_windows(&signal, &rig, &config.windows);
     let multi = multi::multi_windows(&signal, &rig, &config.windows);
-    let (blake3, _) = crate::store::hash_file(file).map_err(e)?;
     Ok(Cut {
         keys: crate::store::TrialKeys {
-            trial_id: info.trial_id,
+            trial_id,
             day: info.day,
             species: info.species,
             sample: info.sample_id,
@@ -334,8 +405,8 @@ fn cut_trial(
         single,
         filters,
         multi,
-        split,
-        split_from,
+        campaign: info.campaign,
+        assigned,
         blake3,
     })
 }
@@ -376,18 +447,19 @@ fn spill_trial(
         }
     }
     let source = Source {
-        // The name only: the hash identifies the content, and where it lay is no part of it.
         file: file.file_name().map_or_else(
             || file.display().to_string(),
             |n| n.to_string_lossy().into_owned(),
         ),
+        path: file.display().to_string(),
+        campaign: cut.campaign,
         blake3: cut.blake3,
         trial_id: keys.trial_id.clone(),
         day: keys.day,
         species: keys.species.clone(),
         sample: keys.sample.clone(),
-        split: cut.split,
-        split_from: cut.split_from,
+        split: cut.assigned.split,
+        split_from: cut.assigned.from,
         samples: samples.num_rows() as u64,
         windows_single: cut.single.len() as u64,
         windows_multi: cut.multi.windows.len() as u64,
@@ -405,6 +477,7 @@ fn spill_trial(
     Ok(Prepared {
         index,
         source,
+        rerecorded_from: cut.assigned.rerecorded_from,
         arrays: cut.rig_arrays,
         gas_min: gas_minima(&cut.signal),
         classes,
@@ -449,45 +522,111 @@ fn window_classes(
         .collect()
 }
 
-/// The prepared trials, one per trial id (the first file in name order wins; the others are
-/// skipped, naming it), and every skipped file with its reason.
+/// The prepared trials, one per trial id, and every skipped file with its reason. A trial is
+/// its id and its recording's content: a second copy of a recording (the same id and blake3)
+/// is passed over with a note; two different recordings under one id are an error naming both,
+/// since which one is meant is not the build's to guess.
 fn keep_one_per_trial(
     inputs: &[PathBuf],
     prepared: Vec<std::result::Result<Prepared, String>>,
     report: &(dyn Fn(BuildEvent) + Sync),
-) -> (Vec<Prepared>, Vec<Skipped>) {
+) -> Result<(Vec<Prepared>, Vec<Skipped>)> {
     let mut skipped = Vec::new();
     let mut kept: Vec<Prepared> = Vec::new();
-    let mut seen: BTreeMap<String, PathBuf> = BTreeMap::new();
+    let mut seen: BTreeMap<String, (PathBuf, String)> = BTreeMap::new();
     for (file, r) in inputs.iter().zip(prepared) {
-        let reason = match r {
-            Err(reason) => reason,
-            Ok(p) => {
-                if let Some(other) = seen.get(&p.source.trial_id) {
-                    // Found only now that both are read: reported here, not by the first pass.
-                    let reason = format!(
-                        "trial {} is already in {}",
-                        p.source.trial_id,
-                        other.display()
-                    );
-                    report(BuildEvent::Skipped {
-                        file: file.clone(),
-                        reason: reason.clone(),
-                    });
-                    reason
-                } else {
-                    seen.insert(p.source.trial_id.clone(), file.clone());
-                    kept.push(p);
-                    continue;
-                }
+        let p = match r {
+            Err(reason) => {
+                skipped.push(Skipped {
+                    file: file.display().to_string(),
+                    reason,
+                });
+                continue;
             }
+            Ok(p) => p,
         };
-        skipped.push(Skipped {
-            file: file.display().to_string(),
-            reason,
+        let id = &p.source.trial_id;
+        match seen.get(id) {
+            None => {
+                seen.insert(id.clone(), (file.clone(), p.source.blake3.clone()));
+                kept.push(p);
+            }
+            Some((first, blake3)) if *blake3 == p.source.blake3 => report(BuildEvent::Note {
+                trial_id: id.clone(),
+                message: format!(
+                    "{} is the same recording as {} (blake3 {}): used once",
+                    file.display(),
+                    first.display(),
+                    short(blake3)
+                ),
+            }),
+            Some((first, _)) => {
+                return Err(DatasetError::TrialClash {
+                    trial: id.clone(),
+                    first: first.clone(),
+                    second: file.clone(),
+                });
+            }
+        }
+    }
+    Ok((kept, skipped))
+}
+
+/// The first 12 hex digits of a blake3, as messages show it.
+fn short(blake3: &str) -> &str {
+    blake3.get(..12).unwrap_or(blake3)
+}
+
+/// Re-recorded trials (the parent has another recording under the same id): with no choice
+/// made, the build stops naming them; otherwise each is noted with what was done.
+fn settle_rerecorded(
+    kept: &[Prepared],
+    choice: ReRecorded,
+    parent: Option<&str>,
+    report: &(dyn Fn(BuildEvent) + Sync),
+) -> Result<()> {
+    let rerecorded: Vec<(&Prepared, &String)> = kept
+        .iter()
+        .filter_map(|p| p.rerecorded_from.as_ref().map(|old| (p, old)))
+        .collect();
+    if rerecorded.is_empty() {
+        return Ok(());
+    }
+    let parent = parent.unwrap_or("the parent").to_string();
+    if choice == ReRecorded::Refuse {
+        return Err(DatasetError::ReRecorded {
+            parent,
+            trials: rerecorded
+                .iter()
+                .map(|(p, old)| {
+                    format!(
+                        "{} (blake3 {} in the parent, {} in {})",
+                        p.source.trial_id,
+                        short(old),
+                        short(&p.source.blake3),
+                        p.source.path
+                    )
+                })
+                .collect(),
         });
     }
-    (kept, skipped)
+    for (p, old) in rerecorded {
+        report(BuildEvent::Note {
+            trial_id: p.source.trial_id.clone(),
+            message: format!(
+                "re-recorded since {parent} (blake3 {} -> {}): {} {}",
+                short(old),
+                short(&p.source.blake3),
+                if choice == ReRecorded::KeepSplit {
+                    "keeps its split,"
+                } else {
+                    "split drawn again by the rule:"
+                },
+                p.source.split
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// Reports the arrays left out of kept trials and trials without multi-array windows.
@@ -630,23 +769,14 @@ fn manifest(
 ) -> Manifest {
     let arrays = kept.iter().map(|p| p.arrays).max().unwrap_or(0);
     let mut manifest = Manifest {
-        format: MANIFEST_FORMAT,
-        name: req.name.to_string(),
-        version: staged.version(),
         parent,
         created: req.created.to_string(),
         tool: concat!("scensory-dataset ", env!("CARGO_PKG_VERSION")).to_string(),
-        config: req.config.clone(),
-        sources: Vec::new(),
         skipped,
-        splits: BTreeMap::new(),
-        rows: BTreeMap::new(),
-        classes: BTreeMap::new(),
-        bins: BTreeMap::new(),
         shift,
-        scalers: BTreeMap::new(),
         schema: table::schemas(req.config.windows.length, arrays),
-        files: Vec::new(),
+        // The split rule's origin is set by the caller, which settled the rule.
+        ..Manifest::empty(req.name, staged.version(), req.config.clone())
     };
     let mut stats: BTreeMap<Table, Stats> = BTreeMap::new();
     for (p, parts) in kept.into_iter().zip(routed) {
@@ -700,8 +830,10 @@ fn add_routed(manifest: &mut Manifest, table: Table, part: &Routed) {
 /// The windows of a recording cut as a build with `preprocess` and `windows` cuts them
 /// (length, stride, every row presenting), without labels or label filters, with `shift` added
 /// to the gas channels (the shift of the dataset version a model was trained on): what a model
-/// is applied to. Also returns the trial's preprocessed signal. `file` names the recording in
-/// errors.
+/// is applied to. Each window the build would keep (the recording has the rig and the source
+/// poses, and the label filters pass it) carries its index among the trial's kept windows,
+/// which names its row in a version. Also returns the trial's preprocessed signal. `file`
+/// names the recording in errors.
 pub fn cut_recording(
     rec: &Recording,
     file: &Path,
@@ -710,8 +842,18 @@ pub fn cut_recording(
     shift: &[f64],
 ) -> Result<(TrialSignal, Vec<UnlabelledWindow>)> {
     let signal = trial_signal(rec, file, preprocess)?;
+    let kept: BTreeMap<(u8, u64), usize> = match &rec.rig {
+        Some(rig) => single_windows(&signal, rig, windows)
+            .0
+            .iter()
+            .enumerate()
+            .map(|(i, w)| ((w.array_id, w.start_ns), i))
+            .collect(),
+        None => BTreeMap::new(),
+    };
     let mut windows = single::unlabelled_windows(&signal, windows);
     for w in &mut windows {
+        w.kept_index = kept.get(&(w.array_id, w.start_ns)).copied();
         for (i, v) in w.features.iter_mut().enumerate() {
             if let Some(&s) = shift.get(i % crate::store::FEATURES) {
                 *v += s as f32;

@@ -47,6 +47,10 @@ pub struct UnlabelledWindow {
     pub end_ns: u64,
     /// `length x 9` values, time-major, as [`SingleWindow::features`] (unshifted).
     pub features: Vec<f32>,
+    /// Its index among the windows a build keeps of the trial (so its row's `window_id`,
+    /// [`crate::store::rows::single_window_id`]), when the build keeps it: see
+    /// [`crate::cut_recording`].
+    pub kept_index: Option<usize>,
 }
 
 /// Every window of every usable array of `signal` cut as [`single_windows`] cuts them (length,
@@ -61,6 +65,7 @@ pub fn unlabelled_windows(signal: &TrialSignal, s: &WindowConfig) -> Vec<Unlabel
                     start_ns: seg.time(*rows.start()).as_ns(),
                     end_ns: seg.time(*rows.end()).as_ns(),
                     features: window_features(seg, rows),
+                    kept_index: None,
                 });
             }
         }

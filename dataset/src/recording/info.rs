@@ -226,7 +226,8 @@ pub struct TrialInfo {
     /// The species' display name.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub species_name: Option<String>,
-    /// Trial id.
+    /// Trial id, unique across campaigns: `CAMPAIGN.SLOT` ([`scensory_labeling::trial_id`])
+    /// for recordings of a campaign; as given for imports. See [`TrialInfo::qualified_id`].
     pub trial_id: String,
     /// The planned waypoints, in order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -242,6 +243,22 @@ impl TrialInfo {
             sample_id: sample_id.to_string(),
             day,
             ..Self::default()
+        }
+    }
+
+    /// The trial's id across campaigns, which the dataset store keys it by. The rule, for
+    /// recordings of every age:
+    /// - `trial_id` as recorded when it already begins with `CAMPAIGN.` (recordings since the
+    ///   campaign id became part of the trial id) or when no campaign is recorded (imports,
+    ///   whose topic map names the id);
+    /// - otherwise `CAMPAIGN.TRIAL_ID`: an older recording of a campaign, whose id was the
+    ///   slot alone (`d01-s02`), gets the id a recording of today would carry.
+    pub fn qualified_id(&self) -> String {
+        match &self.campaign {
+            Some(c) if !self.trial_id.starts_with(&format!("{c}.")) => {
+                scensory_labeling::trial_id(c, &self.trial_id)
+            }
+            _ => self.trial_id.clone(),
         }
     }
 }
@@ -316,5 +333,30 @@ mod tests {
         assert_eq!(typed, value.to_string());
         let back: TrialInfo = serde_json::from_str(&typed).unwrap_or_default();
         assert_eq!(back, t);
+    }
+
+    #[test]
+    fn the_qualified_id_puts_the_campaign_in_front_once() {
+        let of = |campaign: Option<&str>, id: &str| TrialInfo {
+            campaign: campaign.map(str::to_string),
+            ..TrialInfo::new(id, "p513", "a", 1)
+        };
+        // Today's recordings: already qualified.
+        assert_eq!(
+            of(Some("spring"), "spring.d01-s02").qualified_id(),
+            "spring.d01-s02"
+        );
+        // Older recordings of a campaign: the slot alone, qualified now.
+        assert_eq!(
+            of(Some("spring"), "d01-s02").qualified_id(),
+            "spring.d01-s02"
+        );
+        // A campaign whose name is a prefix of another's is no shortcut.
+        assert_eq!(
+            of(Some("spr"), "spring.d01").qualified_id(),
+            "spr.spring.d01"
+        );
+        // Imports name their own ids.
+        assert_eq!(of(None, "d01-s02").qualified_id(), "d01-s02");
     }
 }

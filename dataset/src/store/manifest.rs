@@ -2,10 +2,12 @@
 //! comparison of two versions.
 //!
 //! Schema (every field is documented on [`Manifest`] and the types it holds):
-//! `format`, `name`, `version`, `parent` (`NAME@vN` or null), `created` (the only field that
-//! differs between two builds of the same inputs), `tool`, `config` (the resolved
-//! [`BuildConfig`], loadable as `--config`), `sources` (one per trial: file name, blake3, ids,
-//! split and where it came from, row counts, every filter's counts per array, arrays left out),
+//! `format`, `name`, `version`, `parent` (`NAME@vN` or null), `created` (with the sources'
+//! `path`, the only fields that differ between two builds of the same inputs lying in other
+//! folders), `tool`, `config` (the resolved
+//! [`BuildConfig`], loadable as `--config`), `split_rule` (where the rule came from),
+//! `sources` (one per trial: file name, path as given, campaign, blake3, ids, split and where
+//! it came from, row counts, every filter's counts per array, arrays left out),
 //! `skipped` (files not used, with the reason), `splits` (trial -> split), `rows`
 //! (table -> split -> rows), `classes` (table -> split -> species -> windows), `bins`
 //! (table -> split -> windows per bin 0..=3), `shift` (the positive shift per gas channel),
@@ -15,7 +17,7 @@
 use super::scaler::Scaler;
 use super::table::Table;
 use crate::config::BuildConfig;
-use crate::split::{Origin, Split};
+use crate::split::{Origin, RuleOrigin, Split};
 use crate::{DatasetError, Result};
 use scensory_labeling::GAS_CHANNELS;
 use serde::{Deserialize, Serialize};
@@ -56,11 +58,18 @@ pub struct MultiCounts {
 /// One trial recording that went into the version.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Source {
-    /// The file's name (where it lay is no part of its identity; the hash is).
+    /// The file's name.
     pub file: String,
+    /// The file's path as the build was given it (lineage: where it lay then; the hash is its
+    /// identity). Empty in versions from before it was recorded.
+    #[serde(default)]
+    pub path: String,
+    /// The campaign that recorded it, if the recording says.
+    #[serde(default)]
+    pub campaign: Option<String>,
     /// blake3 of the file.
     pub blake3: String,
-    /// Trial id.
+    /// Trial id, unique across campaigns ([`crate::recording::TrialInfo::qualified_id`]).
     pub trial_id: String,
     /// Campaign day.
     pub day: u32,
@@ -127,6 +136,10 @@ pub struct Manifest {
     pub tool: String,
     /// The resolved configuration.
     pub config: BuildConfig,
+    /// Where `config.split` came from (the parent's rule, or the configuration's, and what
+    /// flags set over it).
+    #[serde(default)]
+    pub split_rule: RuleOrigin,
     /// Every trial that went in, in file-name order.
     pub sources: Vec<Source>,
     /// Files that could not be used.
@@ -151,6 +164,31 @@ pub struct Manifest {
 }
 
 impl Manifest {
+    /// Version `version` of dataset `name`, built with `config`, holding nothing yet: every
+    /// list and count empty, no parent, `created` and `tool` empty (the builder fills it in).
+    pub fn empty(name: &str, version: u32, config: BuildConfig) -> Self {
+        Self {
+            format: MANIFEST_FORMAT,
+            name: name.to_string(),
+            version,
+            parent: None,
+            created: String::new(),
+            tool: String::new(),
+            config,
+            split_rule: RuleOrigin::default(),
+            sources: Vec::new(),
+            skipped: Vec::new(),
+            splits: BTreeMap::new(),
+            rows: BTreeMap::new(),
+            classes: BTreeMap::new(),
+            bins: BTreeMap::new(),
+            shift: [0.0; GAS_CHANNELS],
+            scalers: BTreeMap::new(),
+            schema: BTreeMap::new(),
+            files: Vec::new(),
+        }
+    }
+
     /// Reads `manifest.json` at `path`.
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|error| DatasetError::Io {
@@ -187,20 +225,70 @@ impl Manifest {
             .unwrap_or(0)
     }
 
-    /// What changed from `self` to `other`.
+    /// The source of trial `id`.
+    pub fn source(&self, id: &str) -> Option<&Source> {
+        self.sources.iter().find(|s| s.trial_id == id)
+    }
+
+    /// The campaigns the version's trials came from (imports without one aside).
+    pub fn campaigns(&self) -> std::collections::BTreeSet<&str> {
+        self.sources
+            .iter()
+            .filter_map(|s| s.campaign.as_deref())
+            .collect()
+    }
+
+    /// What changed from `self` to `other`. Trials are matched by id; one whose recording
+    /// differs is a content change, and a recording both have under different ids (an older
+    /// recording, now named with its campaign) is a rename rather than a removal and an
+    /// addition.
     pub fn diff(&self, other: &Manifest) -> Diff {
-        let added = other
-            .splits
-            .keys()
-            .filter(|t| !self.splits.contains_key(*t))
-            .cloned()
-            .collect();
+        let by_hash = |m: &Manifest, h: &str| {
+            m.sources
+                .iter()
+                .find(|s| s.blake3 == h)
+                .map(|s| s.trial_id.clone())
+        };
+        let mut renamed = Vec::new();
+        let mut added = Vec::new();
+        for s in &other.sources {
+            if self.splits.contains_key(&s.trial_id) {
+                continue;
+            }
+            match by_hash(self, &s.blake3) {
+                Some(old) if !other.splits.contains_key(&old) => renamed.push(Rename {
+                    from: old,
+                    to: s.trial_id.clone(),
+                }),
+                _ => added.push(s.trial_id.clone()),
+            }
+        }
         let removed = self
-            .splits
-            .keys()
-            .filter(|t| !other.splits.contains_key(*t))
-            .cloned()
+            .sources
+            .iter()
+            .filter(|s| {
+                !other.splits.contains_key(&s.trial_id)
+                    && !renamed.iter().any(|r| r.from == s.trial_id)
+            })
+            .map(|s| s.trial_id.clone())
             .collect();
+        let content_changes = self
+            .sources
+            .iter()
+            .filter_map(|a| {
+                let b = other.source(&a.trial_id)?;
+                (a.blake3 != b.blake3).then(|| ContentChange {
+                    trial: a.trial_id.clone(),
+                    from: a.blake3.clone(),
+                    to: b.blake3.clone(),
+                    from_path: a.path.clone(),
+                    to_path: b.path.clone(),
+                })
+            })
+            .collect();
+        let (ca, cb) = (self.campaigns(), other.campaigns());
+        let campaigns_added = cb.difference(&ca).map(|c| c.to_string()).collect();
+        let campaigns_removed = ca.difference(&cb).map(|c| c.to_string()).collect();
         let split_changes = self
             .splits
             .iter()
@@ -253,6 +341,11 @@ impl Manifest {
             to: other.id(),
             added,
             removed,
+            renamed,
+            content_changes,
+            campaigns_added,
+            campaigns_removed,
+            split_rule: other.split_rule.clone(),
             split_changes,
             config_changes,
             rows,
@@ -277,6 +370,30 @@ fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, Strin
             out.insert(prefix.to_string(), leaf.to_string());
         }
     }
+}
+
+/// A trial both versions have under different ids (the same recording).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Rename {
+    /// Its id in the first version.
+    pub from: String,
+    /// Its id in the second.
+    pub to: String,
+}
+
+/// A trial both versions have, built from different recordings.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ContentChange {
+    /// Trial id.
+    pub trial: String,
+    /// blake3 of the first version's recording.
+    pub from: String,
+    /// blake3 of the second's.
+    pub to: String,
+    /// Where the first version's recording lay (as its build was given it).
+    pub from_path: String,
+    /// Where the second's lay.
+    pub to_path: String,
 }
 
 /// A trial whose split differs between two versions.
@@ -325,6 +442,16 @@ pub struct Diff {
     pub added: Vec<String>,
     /// Trials only in the first.
     pub removed: Vec<String>,
+    /// Trials both have from the same recording under different ids.
+    pub renamed: Vec<Rename>,
+    /// Trials both have from different recordings.
+    pub content_changes: Vec<ContentChange>,
+    /// Campaigns only the second draws on.
+    pub campaigns_added: Vec<String>,
+    /// Campaigns only the first draws on.
+    pub campaigns_removed: Vec<String>,
+    /// Where the second version's split rule came from (its config changes show the values).
+    pub split_rule: RuleOrigin,
     /// Trials in both whose split changed.
     pub split_changes: Vec<SplitChange>,
     /// Configuration keys that differ.

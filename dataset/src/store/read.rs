@@ -9,7 +9,8 @@
 use super::table::{FEATURES, column};
 use crate::{DatasetError, Result};
 use arrow::array::{
-    Array, FixedSizeListArray, Float32Array, Float64Array, StringArray, UInt8Array,
+    Array, FixedSizeListArray, Float32Array, Float64Array, StringArray, TimestampNanosecondArray,
+    UInt8Array,
 };
 use arrow::record_batch::RecordBatch;
 use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
@@ -63,6 +64,8 @@ pub struct StoredWindows {
     pub trial_id: Vec<String>,
     /// `array_id`, where the file has the column.
     pub array_id: Vec<Option<u8>>,
+    /// `start_time` and `end_time` (ns since the Unix epoch), where the file has the columns.
+    pub times_ns: Vec<Option<(u64, u64)>>,
     /// The labels, when asked for.
     pub labels: Option<StoredLabels>,
 }
@@ -215,7 +218,8 @@ fn present<'a, A: Array>(column: &'a A, name: &str, row: usize, file: &Path) -> 
 }
 
 /// Reads every row of one Parquet file in a window table's layout (columns `trial_id` and
-/// `features`; `window_id` and `array_id` where present; the labels if `options.labels`).
+/// `features`; `window_id`, `array_id`, `start_time` and `end_time` where present; the labels
+/// if `options.labels`).
 pub fn read_windows(file: &Path, options: ReadOptions) -> Result<StoredWindows> {
     let mut out = StoredWindows {
         shape: options.known,
@@ -236,6 +240,8 @@ pub fn read_windows(file: &Path, options: ReadOptions) -> Result<StoredWindows> 
         };
         let window = optional::<StringArray>(&batch, column::WINDOW_ID, file)?;
         let array = optional::<UInt8Array>(&batch, column::ARRAY_ID, file)?;
+        let start = optional::<TimestampNanosecondArray>(&batch, column::START_TIME, file)?;
+        let end = optional::<TimestampNanosecondArray>(&batch, column::END_TIME, file)?;
         let (features, shape) = features(&batch, file, options.steps, out.shape)?;
         out.shape = shape;
         for row in 0..batch.num_rows() {
@@ -251,6 +257,17 @@ pub fn read_windows(file: &Path, options: ReadOptions) -> Result<StoredWindows> 
             out.array_id.push(match array {
                 Some(a) => Some(present(a, column::ARRAY_ID, row, file)?.value(row)),
                 None => None,
+            });
+            out.times_ns.push(match (start, end) {
+                (Some(s), Some(e)) => {
+                    let ns = |a: &TimestampNanosecondArray, name| -> Result<u64> {
+                        let v = present(a, name, row, file)?.value(row);
+                        u64::try_from(v)
+                            .map_err(|_| bad(file, format!("row {row}: `{name}` is {v} ns")))
+                    };
+                    Some((ns(s, column::START_TIME)?, ns(e, column::END_TIME)?))
+                }
+                _ => None,
             });
             if let (Some((species, bin, distance)), Some(l)) = (labels, out.labels.as_mut()) {
                 let d = present(distance, column::DISTANCE_M, row, file)?.value(row);

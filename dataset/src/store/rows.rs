@@ -68,6 +68,12 @@ pub struct MultiWindow {
     pub source_bed_m: [f64; 3],
 }
 
+/// The `window_id` of the `index`-th window a build keeps of trial `trial` (over all its
+/// arrays, in the order the build cuts them), from array `array`: `TRIAL/aA/IIIII`.
+pub fn single_window_id(trial: &str, array: u8, index: usize) -> String {
+    format!("{trial}/a{array}/{index:05}")
+}
+
 pub(crate) fn timestamps(ns: impl Iterator<Item = u64>) -> ArrayRef {
     Arc::new(
         TimestampNanosecondArray::from_iter_values(
@@ -110,7 +116,7 @@ pub fn windows_single_batch(
             windows
                 .iter()
                 .enumerate()
-                .map(|(i, w)| format!("{}/a{}/{i:05}", keys.trial_id, w.array_id)),
+                .map(|(i, w)| single_window_id(&keys.trial_id, w.array_id, i)),
         )),
         repeat(&keys.trial_id),
         Arc::new(UInt32Array::from(vec![keys.day; n])),

@@ -190,6 +190,7 @@ pub(super) fn train(
             best_epoch,
             samples_per_s: mean_rate(history.iter().map(|e| e.samples_per_s)),
             test: metrics,
+            test_trials: per_trial(k, &tw.trial_id, &truth, &predicted),
         };
         progress.seed_finished(&result);
         results.push(result);
@@ -209,6 +210,23 @@ pub(super) fn train(
     let report = report::classification(&record, &metrics) + &report::plots(&metrics);
     write(&out.join("report.md"), &report)?;
     Ok((record, metrics))
+}
+
+/// The test confusion of each trial (`trials[i]` is window `i`'s).
+fn per_trial(
+    k: usize,
+    trials: &[String],
+    truth: &[usize],
+    predicted: &[usize],
+) -> std::collections::BTreeMap<String, Confusion> {
+    let mut out: std::collections::BTreeMap<String, Confusion> = Default::default();
+    for ((t, &y), &p) in trials.iter().zip(truth).zip(predicted) {
+        let c = out.entry(t.clone()).or_insert_with(|| Confusion::new(k));
+        if let Some(cell) = c.counts.get_mut(y).and_then(|row| row.get_mut(p)) {
+            *cell += 1;
+        }
+    }
+    out
 }
 
 fn summarise(results: &[SeedResult], k: usize) -> Summary {

@@ -31,8 +31,13 @@ pub struct RunRecord {
     pub config: RunConfig,
     /// Windows per split (train, validation, test).
     pub windows: [usize; 3],
-    /// The test trials, sorted: two runs compare only on the same ones.
+    /// The test trials, sorted: two runs compare only on the ones they share.
     pub test_trials: Vec<String>,
+    /// The blake3 of each test trial's recording (from the manifest), by trial id: two runs
+    /// compare on a trial only when both scored the same recording. Empty for runs from
+    /// before it was recorded.
+    #[serde(default)]
+    pub test_recordings: std::collections::BTreeMap<String, String>,
     /// BLAKE3 of every weights file the run wrote, by its path in the run folder
     /// (`seed-860/model.bpk`): `predict` refuses weights that are not these. Empty for runs
     /// from before it was recorded.
@@ -82,6 +87,13 @@ impl RunRecord {
         let mut test_trials: Vec<String> = test.trial_id.clone();
         test_trials.sort();
         test_trials.dedup();
+        let test_recordings = test_trials
+            .iter()
+            .filter_map(|t| {
+                let s = data.manifest.source(t)?;
+                Some((t.clone(), s.blake3.clone()))
+            })
+            .collect();
         Self {
             tool: format!("scensory-train {}", env!("CARGO_PKG_VERSION")),
             dataset: data.manifest.name.clone(),
@@ -92,6 +104,7 @@ impl RunRecord {
             config: config.clone(),
             windows: [data.train().len(), data.validation().len(), test.len()],
             test_trials,
+            test_recordings,
             weights: Default::default(),
         }
     }
@@ -120,6 +133,11 @@ pub struct SeedResult {
     pub samples_per_s: f64,
     /// Test scores.
     pub test: ClassMetrics,
+    /// The test confusion of each test trial, by trial id (they sum to `test.confusion`): what
+    /// `train compare` scores a subset of trials from. Empty for runs from before it was
+    /// recorded.
+    #[serde(default)]
+    pub test_trials: std::collections::BTreeMap<String, Confusion>,
 }
 
 /// Mean ± std over seeds of the headline numbers and the per-class ones.
@@ -231,7 +249,7 @@ pub struct Inputs {
 pub struct FromRecording {
     /// The build's grid, smoothing and baseline settings.
     pub preprocess: PreprocessConfig,
-    /// The build's window length and stride (its label rules are not applied).
+    /// The build's window length, stride and label rules (which name the windows it keeps).
     pub windows: WindowConfig,
     /// The positive shift the build added to the seven gas channels (fitted on its training
     /// trials).
