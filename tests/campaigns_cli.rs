@@ -7,35 +7,24 @@
 
 mod common;
 
-use common::{example, scensory, text, train_rf};
+use common::{campaign_variant, collect_sim, scensory, text, train_rf};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
-/// Writes `examples/campaign-sim.toml` as campaign `name` with campaign seed `seed` into `dir`
-/// and collects it on the twin into `dir/name-seed`; returns that folder.
+/// `examples/campaign-sim.toml` as campaign `name` with campaign seed `seed`, collected on the
+/// twin into `dir/name-seed`; returns that folder.
 fn collect(dir: &Path, name: &str, seed: u64) -> PathBuf {
-    let toml = std::fs::read_to_string(example("campaign-sim.toml")).unwrap();
-    let rig = example("rig.toml");
-    let toml = toml
-        .replacen("name = \"sim-demo\"", &format!("name = \"{name}\""), 1)
-        .replacen("seed = 7", &format!("seed = {seed}"), 1)
-        .replacen(
-            "rig = \"rig.toml\"",
-            &format!("rig = \"{}\"", rig.display()),
-            1,
-        );
-    let file = dir.join(format!("{name}-{seed}.toml"));
-    std::fs::write(&file, toml).unwrap();
+    let file = campaign_variant(
+        "campaign-sim.toml",
+        dir,
+        &format!("{name}-{seed}"),
+        &[
+            ("name = \"sim-demo\"", &format!("name = \"{name}\"")),
+            ("seed = 7", &format!("seed = {seed}")),
+        ],
+    );
     let out = dir.join(format!("{name}-{seed}"));
-    let o = scensory(&[
-        "collect",
-        file.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--sim",
-        "--unattended",
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
+    collect_sim(&file, &out, &[]);
     out
 }
 

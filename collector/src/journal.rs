@@ -6,7 +6,7 @@
 //! torn tail (it never finished, so nothing relied on it) and any other damage is an error naming
 //! the line.
 
-use crate::engine::gate::Reference;
+use crate::engine::gate::{DayReferences, Reference};
 use crate::{CollectorError, Result};
 use scensory_labeling::Timestamp;
 use scensory_rig::Qc;
@@ -49,6 +49,10 @@ pub enum Record {
         trial: String,
         /// 1 for the first try.
         attempt: u32,
+        /// Under the adaptive purge, the first purge it chose for this attempt (s), from the
+        /// day's recoveries so far.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        purge_s: Option<f64>,
     },
     /// A trial ran every phase; its recording is final.
     Completed {
@@ -60,7 +64,10 @@ pub enum Record {
         blake3: String,
         /// Its QC.
         qc: Qc,
-        /// The day's clean-air reference, if this trial set it.
+        /// The gate's window means as it passed: the day's clean-air reference when this was
+        /// the day's first pass, and the reference of the day's next trial under the
+        /// `last_pass` policy. (Journals from before every pass was recorded carry only the
+        /// day's first.)
         #[serde(default, skip_serializing_if = "Option::is_none")]
         reference: Option<Reference>,
     },
@@ -392,13 +399,13 @@ pub fn trial_states(entries: &[Entry]) -> BTreeMap<String, TrialState> {
     out
 }
 
-/// The clean-air reference of each day that has one, from completed trials (`day_of` maps a
-/// trial id to its day).
+/// The clean-air references of each day that has one (its first pass and its last), from
+/// completed trials in journal order (`day_of` maps a trial id to its day).
 pub fn day_references(
     entries: &[Entry],
     day_of: impl Fn(&str) -> Option<u32>,
-) -> BTreeMap<u32, Reference> {
-    let mut out = BTreeMap::new();
+) -> BTreeMap<u32, DayReferences> {
+    let mut out: BTreeMap<u32, DayReferences> = BTreeMap::new();
     for e in entries {
         if let Record::Completed {
             trial,
@@ -407,7 +414,29 @@ pub fn day_references(
         } = &e.record
             && let Some(day) = day_of(trial)
         {
-            out.insert(day, r.clone());
+            match out.get_mut(&day) {
+                Some(d) => d.last = r.clone(),
+                None => {
+                    out.insert(day, DayReferences::new(r.clone()));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The recovery times of each day's completed trials, in journal order (the adaptive purge
+/// chooses from them).
+pub fn day_recoveries(
+    entries: &[Entry],
+    day_of: impl Fn(&str) -> Option<u32>,
+) -> BTreeMap<u32, Vec<f64>> {
+    let mut out: BTreeMap<u32, Vec<f64>> = BTreeMap::new();
+    for e in entries {
+        if let Record::Completed { trial, qc, .. } = &e.record
+            && let (Some(day), Some(r)) = (day_of(trial), qc.recovery_s)
+        {
+            out.entry(day).or_default().push(r);
         }
     }
     out
@@ -421,6 +450,7 @@ mod tests {
         Record::Started {
             trial: trial.into(),
             attempt: 1,
+            purge_s: None,
         }
     }
 
@@ -516,6 +546,7 @@ mod tests {
                 Record::Started {
                     trial: "a".into(),
                     attempt: 2,
+                    purge_s: None,
                 },
             ),
             e(
@@ -532,5 +563,52 @@ mod tests {
         let s = trial_states(&entries);
         assert_eq!((s["a"].state, s["a"].attempts), (Standing::Completed, 2));
         assert!(s["a"].is_done());
+    }
+
+    #[test]
+    fn each_day_keeps_its_first_and_last_reference_and_its_recoveries() {
+        let at = |v: f64| Reference {
+            arrays: vec![0],
+            means: vec![[v; 7]],
+        };
+        let completed =
+            |trial: &str, reference: Option<Reference>, recovery: f64| Record::Completed {
+                trial: trial.into(),
+                file: String::new(),
+                blake3: String::new(),
+                qc: Qc {
+                    recovery_s: Some(recovery),
+                    ..Qc::default()
+                },
+                reference,
+            };
+        let entries: Vec<Entry> = [
+            completed("d1-a", Some(at(1.0)), 400.0),
+            completed("d2-a", Some(at(5.0)), 350.0),
+            // A journal from before every pass was kept: a completed trial without means.
+            completed("d1-b", None, 500.0),
+            completed("d1-c", Some(at(1.2)), 600.0),
+        ]
+        .into_iter()
+        .enumerate()
+        .map(|(i, record)| Entry {
+            seq: i as u64,
+            t_ns: i as u64,
+            record,
+        })
+        .collect();
+        let day = |id: &str| id.get(1..2).and_then(|d| d.parse().ok());
+        let refs = day_references(&entries, day);
+        assert_eq!(
+            (refs[&1].first.clone(), refs[&1].last.clone()),
+            (at(1.0), at(1.2))
+        );
+        assert_eq!(
+            (refs[&2].first.clone(), refs[&2].last.clone()),
+            (at(5.0), at(5.0))
+        );
+        let rec = day_recoveries(&entries, day);
+        assert_eq!(rec[&1], [400.0, 500.0, 600.0]);
+        assert_eq!(rec[&2], [350.0]);
     }
 }

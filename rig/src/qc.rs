@@ -50,6 +50,14 @@ pub struct Qc {
     pub recovery_s: Option<f64>,
     /// Time spent in the baseline phase(s) (s).
     pub baseline_s: Option<f64>,
+    /// Time spent purging, extensions included (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub purge_s: Option<f64>,
+    /// How far the clean air at the gate's pass lay from the day's first reference, in offset
+    /// bounds (the largest over arrays and gas channels; 0 for the day's first pass): the
+    /// day's baseline drift so far.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub day_drift: Option<f64>,
 }
 
 impl Qc {

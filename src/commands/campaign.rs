@@ -44,7 +44,7 @@ fn status(args: StatusArgs) -> Result<Outcome> {
     }
     say!()?;
     say!(
-        "{:<9} {:>3} {:>4}  {:<14} {:<12} {:<11} {:>3} {:>9} {:>6} {:>5} {:>6} {:>5}  file / reason",
+        "{:<9} {:>3} {:>4}  {:<14} {:<12} {:<11} {:>3} {:>9} {:>9} {:>5} {:>6} {:>5} {:>6} {:>5}  file / reason",
         "trial",
         "day",
         "slot",
@@ -53,14 +53,18 @@ fn status(args: StatusArgs) -> Result<Outcome> {
         "state",
         "try",
         "recovery",
+        "purge",
+        "drift",
         "worst",
         "gaps",
         "range",
         "bad"
     )?;
     for t in &s.trials {
-        let (recovery, complete, gaps, range, bad) = t.qc.as_ref().map_or(
+        let (recovery, purge, drift, complete, gaps, range, bad) = t.qc.as_ref().map_or(
             (
+                "-".to_string(),
+                "-".to_string(),
                 "-".to_string(),
                 "-".to_string(),
                 "-".to_string(),
@@ -70,6 +74,8 @@ fn status(args: StatusArgs) -> Result<Outcome> {
             |q| {
                 (
                     q.recovery_s.map_or("-".into(), duration),
+                    q.purge_s.map_or("-".into(), duration),
+                    q.day_drift.map_or("-".into(), |d| format!("{d:.2}")),
                     format!("{:.1}%", 100.0 * q.completeness()),
                     q.arrays.iter().map(|a| a.gaps).sum::<u64>().to_string(),
                     q.arrays
@@ -91,7 +97,7 @@ fn status(args: StatusArgs) -> Result<Outcome> {
             (None, _) => t.reason.clone().unwrap_or_default(),
         };
         say!(
-            "{:<9} {:>3} {:>4}  {:<14} {:<12} {:<11} {:>3} {:>9} {:>6} {:>5} {:>6} {:>5}  {note}",
+            "{:<9} {:>3} {:>4}  {:<14} {:<12} {:<11} {:>3} {:>9} {:>9} {:>5} {:>6} {:>5} {:>6} {:>5}  {note}",
             t.id,
             t.day,
             t.slot,
@@ -100,6 +106,8 @@ fn status(args: StatusArgs) -> Result<Outcome> {
             t.state,
             t.attempts,
             recovery,
+            purge,
+            drift,
             complete,
             gaps,
             range,
@@ -108,7 +116,7 @@ fn status(args: StatusArgs) -> Result<Outcome> {
     }
     say!()?;
     say!(
-        "worst = the least complete array's samples against 10 Hz; range = out-of-range + saturated values; bad = lines the array links threw away (garbage, bad checksums)"
+        "recovery = end of the last exposure to the gate's pass; purge = of it, with the fan on; drift = the day's clean air at the pass against its first, in offset bounds (the gate allows baseline.drift_budget); worst = the least complete array's samples against 10 Hz; range = out-of-range + saturated values; bad = lines the array links threw away (garbage, bad checksums)"
     )?;
     if args.verify {
         let checked = s.trials.iter().filter(|t| t.recording.is_some()).count();

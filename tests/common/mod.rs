@@ -60,3 +60,33 @@ pub fn train_rf(dataset: &str, seeds: &str, out: &Path) {
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
 }
+
+/// `examples/NAME` written into `dir` as `AS.toml`, its rig path made absolute and each
+/// `(from, to)` of `edits` replaced once (each must be there).
+pub fn campaign_variant(name: &str, dir: &Path, as_name: &str, edits: &[(&str, &str)]) -> PathBuf {
+    let mut toml = std::fs::read_to_string(example(name)).unwrap();
+    let rig = format!("rig = \"{}\"", example("rig.toml").display());
+    for (from, to) in [("rig = \"rig.toml\"", rig.as_str())].iter().chain(edits) {
+        assert!(toml.contains(from), "{from} is not in examples/{name}");
+        toml = toml.replacen(from, to, 1);
+    }
+    let file = dir.join(format!("{as_name}.toml"));
+    std::fs::write(&file, toml).unwrap();
+    file
+}
+
+/// `collect CAMPAIGN --out OUT --sim --unattended` with `extra` flags, which must succeed.
+pub fn collect_sim(campaign: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "collect",
+        campaign.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--sim",
+        "--unattended",
+    ];
+    args.extend(extra);
+    let o = scensory(&args);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    o
+}

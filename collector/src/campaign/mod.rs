@@ -44,7 +44,9 @@ pub use date::{Date, TimeOfDay};
 pub use file::Campaign;
 pub use operator::{OperatorSpec, PLACEHOLDERS};
 pub use plan::{Balance, CampaignPlan, DayPlan, Estimate, PlannedTrial, plan};
-pub use rules::{Bounds, GateRules, OnTimeout, PurgeRules};
+pub use rules::{
+    Bounds, DRIFT_BUDGET, GateRules, OnTimeout, PurgeMode, PurgeRules, ReferencePolicy,
+};
 pub use schedule::{Order, Schedule, TrialOverride};
 pub use slots::TrialSlot;
 pub use species::{SampleSpec, SpeciesSpec, unsimulated};

@@ -1,6 +1,8 @@
 //! The purge and baseline-gate rules (`[purge]`, `[baseline]`): the raw tables, the typed
-//! [`PurgeRules`] and [`GateRules`] with what a gate timeout does ([`OnTimeout`]), and their
-//! checks. What the gate computes is the engine's ([`crate::engine::gate`]).
+//! [`PurgeRules`] (with how long a trial purges before its gate, [`PurgeMode`]) and
+//! [`GateRules`] (with what a gate timeout does, [`OnTimeout`], and which clean-air reference
+//! its offset bound is measured from, [`ReferencePolicy`]), and their checks. What the gate
+//! computes is the engine's ([`crate::engine::gate`]).
 
 use super::checks::Checks;
 use serde::{Deserialize, Serialize};
@@ -19,6 +21,7 @@ pub(super) struct RawPurge {
     max_s: Option<f64>,
     extend_s: Option<f64>,
     fan_after_abort: Option<FanSafeState>,
+    mode: Option<PurgeMode>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -28,8 +31,44 @@ pub(super) struct RawBaseline {
     hold_s: Option<f64>,
     timeout_s: Option<f64>,
     on_timeout: Option<OnTimeout>,
+    reference: Option<ReferencePolicy>,
+    drift_budget: Option<f64>,
     mox: Option<RawBounds>,
     hcho: Option<RawBounds>,
+}
+
+/// How long a trial purges before its first gate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PurgeMode {
+    /// `purge.min_s`, every trial.
+    #[default]
+    Fixed,
+    /// From the day's recovery times so far: their median less the gate's window and hold
+    /// (the part of a recovery spent waiting for a box the fan could have cleared), within
+    /// `purge.min_s` and `purge.max_s`; `purge.min_s` for a day's first trial. Each choice is
+    /// journaled with the recoveries it came from.
+    Adaptive,
+}
+
+/// Which clean-air reference the gate's offset bound is measured from.
+///
+/// A baseline creeps over a day on a real rig as on the twin: the box's acrylic takes up
+/// volatiles during exposures and gives them back for hours (the sink effect of indoor-air
+/// studies), and MOx baselines drift with the sensors' warm-up and the box's climate. Against
+/// the morning's reference the late trials of a long day fail on offset alone, with slope and
+/// noise long settled; against the last passing baseline they pass, while the drift budget
+/// still bounds how far the day's clean air may move in all.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReferencePolicy {
+    /// The last passing gate of the day (the day's first sets it): each trial's offset is
+    /// checked against the baseline before it, and the day's drift from its first reference
+    /// must stay within `baseline.drift_budget` offset bounds.
+    #[default]
+    LastPass,
+    /// The day's first passing gate, for every trial of the day.
+    Day,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -81,6 +120,8 @@ pub struct PurgeRules {
     pub extend_s: f64,
     /// The fan's safe state when a run stops or aborts: `true` = on.
     pub fan_after_abort: bool,
+    /// How long a trial purges before its first gate.
+    pub mode: PurgeMode,
 }
 
 /// Baseline-gate bounds for one kind of gas channel, over the sliding window.
@@ -105,6 +146,11 @@ pub struct GateRules {
     pub timeout_s: f64,
     /// What to do when it times out.
     pub on_timeout: OnTimeout,
+    /// Which reference the offset bound is measured from.
+    pub reference: ReferencePolicy,
+    /// With [`ReferencePolicy::LastPass`]: how far (in offset bounds) a window mean may lie
+    /// from the day's first reference.
+    pub drift_budget: f64,
     /// Bounds for the MOx channels (volts at the divider).
     pub mox: Bounds,
     /// Bounds for the HCHO channel (ppb).
@@ -126,6 +172,7 @@ pub(super) fn check_purge(c: &mut Checks, raw: &RawPurge) -> PurgeRules {
         max_s,
         extend_s,
         fan_after_abort: !matches!(raw.fan_after_abort, Some(FanSafeState::Off)),
+        mode: raw.mode.unwrap_or_default(),
     }
 }
 
@@ -142,6 +189,9 @@ fn check_bounds(c: &mut Checks, field: &str, raw: Option<&RawBounds>, default: B
     b
 }
 
+/// The default drift budget (offset bounds).
+pub const DRIFT_BUDGET: f64 = 4.0;
+
 pub(super) fn check_baseline(c: &mut Checks, raw: &RawBaseline) -> GateRules {
     let window_s = c.positive("baseline.window_s", raw.window_s.unwrap_or(30.0));
     let hold_s = c.non_negative("baseline.hold_s", raw.hold_s.unwrap_or(20.0));
@@ -156,11 +206,22 @@ pub(super) fn check_baseline(c: &mut Checks, raw: &RawBaseline) -> GateRules {
             ),
         );
     }
+    let drift_budget = raw.drift_budget.unwrap_or(DRIFT_BUDGET);
+    if !(drift_budget.is_finite() && drift_budget >= 1.0) {
+        c.add(
+            "baseline.drift_budget",
+            format!(
+                "must be at least 1 (offset bounds the day's clean air may drift), got {drift_budget}"
+            ),
+        );
+    }
     GateRules {
         window_s,
         hold_s,
         timeout_s,
         on_timeout: raw.on_timeout.unwrap_or_default(),
+        reference: raw.reference.unwrap_or_default(),
+        drift_budget,
         mox: check_bounds(
             c,
             "baseline.mox",

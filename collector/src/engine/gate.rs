@@ -1,14 +1,17 @@
 //! The baseline gate (DESIGN section 5): after a purge, a trial may present only once every
 //! array has returned to clean air. For each gas channel of each array, over a sliding window,
-//! the least-squares slope, the standard deviation and the offset of the window mean from the
-//! day's clean-air reference must all be within bounds, on every array at once, continuously for
+//! the least-squares slope, the standard deviation and the offset of the window mean from a
+//! clean-air reference must all be within bounds, on every array at once, continuously for
 //! `hold_s`.
 //!
-//! The day's reference is the window means at the day's first pass (there is nothing to compare
-//! the first one with, so its offset is not checked). The gate is evaluated once per simulated
-//! or real second, from the whole window: exact, and cheap at that rate.
+//! The references are window means at passes ([`DayReferences`]): the day's first pass (there
+//! is nothing to compare that one with, so its offset is not checked) and the last. The offset
+//! is measured from the last pass, or from the day's first, as the rules'
+//! [`ReferencePolicy`] says; under [`ReferencePolicy::LastPass`] the mean's distance from the
+//! day's first reference must also stay within the drift budget. The gate is evaluated once per
+//! simulated or real second, from the whole window: exact, and cheap at that rate.
 
-use crate::campaign::{Bounds, GateRules};
+use crate::campaign::{Bounds, GateRules, ReferencePolicy};
 use scensory_labeling::{CHANNELS, GAS_CHANNELS, Timestamp};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -27,6 +30,47 @@ pub struct Reference {
     pub means: Vec<[f64; GAS_CHANNELS]>,
 }
 
+/// A day's clean-air references: the window means of its first passing gate and of its last.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DayReferences {
+    /// The day's first pass.
+    pub first: Reference,
+    /// The last pass (the first, until another trial passes).
+    pub last: Reference,
+}
+
+impl DayReferences {
+    /// A day whose first pass gave `first`.
+    pub fn new(first: Reference) -> Self {
+        Self {
+            last: first.clone(),
+            first,
+        }
+    }
+
+    /// How far the last reference lies from the first, in offset bounds of `rules` (the
+    /// largest over arrays and gas channels): the day's drift so far.
+    pub fn drift(&self, rules: &GateRules) -> f64 {
+        let mut worst: f64 = 0.0;
+        for (k, id) in self.last.arrays.iter().enumerate() {
+            let first = self
+                .first
+                .arrays
+                .iter()
+                .position(|a| a == id)
+                .and_then(|j| self.first.means.get(j));
+            let (Some(first), Some(last)) = (first, self.last.means.get(k)) else {
+                continue;
+            };
+            for c in 0..GAS_CHANNELS {
+                let bound = if c == HCHO { &rules.hcho } else { &rules.mox };
+                worst = worst.max((last[c] - first[c]).abs() / bound.offset);
+            }
+        }
+        worst
+    }
+}
+
 /// One gas channel's window statistics.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ChannelStats {
@@ -38,6 +82,32 @@ pub struct ChannelStats {
     pub offset: f64,
 }
 
+/// Which of a channel's statistics is furthest outside its bound.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Statistic {
+    /// The least-squares slope.
+    Slope,
+    /// The standard deviation.
+    Std,
+    /// The offset from the reference.
+    Offset,
+    /// The distance from the day's first reference, against the drift budget.
+    Drift,
+}
+
+impl Statistic {
+    /// As messages name it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Statistic::Slope => "slope",
+            Statistic::Std => "std",
+            Statistic::Offset => "offset",
+            Statistic::Drift => "drift",
+        }
+    }
+}
+
 /// Where one array stands.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ArrayStatus {
@@ -47,6 +117,8 @@ pub struct ArrayStatus {
     pub pass: bool,
     /// The channel furthest outside (or closest to) its bounds, by name.
     pub worst_channel: &'static str,
+    /// Which of its statistics that is.
+    pub worst_statistic: Statistic,
     /// Its largest statistic relative to its bound (`<= 1` passes).
     pub worst_ratio: f64,
     /// Seconds of samples in the window.
@@ -75,16 +147,16 @@ struct Window {
 pub struct Gate {
     rules: GateRules,
     windows: Vec<Window>,
-    reference: Option<Reference>,
+    references: Option<DayReferences>,
     since: Option<Timestamp>,
     next_eval: Option<Timestamp>,
     status: GateStatus,
 }
 
 impl Gate {
-    /// A gate over the arrays `ids` (rig order), checking offsets against `reference` if the
-    /// day has one.
-    pub fn new(rules: GateRules, ids: &[u8], reference: Option<Reference>) -> Self {
+    /// A gate over the arrays `ids` (rig order), checking offsets against the day's `references`
+    /// if it has them.
+    pub fn new(rules: GateRules, ids: &[u8], references: Option<DayReferences>) -> Self {
         Self {
             windows: ids
                 .iter()
@@ -99,7 +171,7 @@ impl Gate {
                 passed: false,
             },
             rules,
-            reference,
+            references,
             since: None,
             next_eval: None,
         }
@@ -133,13 +205,20 @@ impl Gate {
             .windows
             .iter()
             .map(|w| {
-                let reference = self.reference.as_ref().and_then(|r| {
+                let of = |r: &Reference| {
                     r.arrays
                         .iter()
                         .position(|&id| id == w.id)
-                        .and_then(|k| r.means.get(k))
-                });
-                self.array_status(w, reference)
+                        .and_then(|k| r.means.get(k).copied())
+                };
+                let (offset_from, drift_from) = match &self.references {
+                    None => (None, None),
+                    Some(r) => match self.rules.reference {
+                        ReferencePolicy::LastPass => (of(&r.last), of(&r.first)),
+                        ReferencePolicy::Day => (of(&r.first), None),
+                    },
+                };
+                self.array_status(w, offset_from.as_ref(), drift_from.as_ref())
             })
             .collect();
         let all = !arrays.is_empty() && arrays.iter().all(|a| a.pass);
@@ -174,36 +253,67 @@ impl Gate {
         }
     }
 
-    fn array_status(&self, w: &Window, reference: Option<&[f64; GAS_CHANNELS]>) -> ArrayStatus {
+    /// An offset from the reference against its bound: either way from the day's first
+    /// reference; from the last pass only above it, since a pass may come while the air still
+    /// clears (so within a bound above clean air), and a baseline cleaner than that is clean.
+    fn offset_ratio(&self, offset: f64, b: &Bounds) -> f64 {
+        match self.rules.reference {
+            ReferencePolicy::Day => offset.abs() / b.offset,
+            ReferencePolicy::LastPass => offset.max(0.0) / b.offset,
+        }
+    }
+
+    /// One array's status: each gas channel's statistics against its bounds, the offset from
+    /// `reference` and the distance from `drift_from` (against the drift budget) where given.
+    fn array_status(
+        &self,
+        w: &Window,
+        reference: Option<&[f64; GAS_CHANNELS]>,
+        drift_from: Option<&[f64; GAS_CHANNELS]>,
+    ) -> ArrayStatus {
         let span_s = match (w.samples.front(), w.samples.back()) {
             (Some((a, _)), Some((b, _))) => b.seconds_since(*a),
             _ => 0.0,
         };
         // A window is full once it spans all but one sample interval of `window_s`.
         let full = span_s + 0.15 >= self.rules.window_s;
-        let mut worst = (0usize, if full { 0.0 } else { f64::INFINITY });
+        let mut worst = (
+            0usize,
+            Statistic::Slope,
+            if full { 0.0 } else { f64::INFINITY },
+        );
         for c in 0..GAS_CHANNELS {
-            let (s, _) = stats(w, c, reference.map(|r| r[c]));
+            let (s, mean) = stats(w, c, reference.map(|r| r[c]));
             let b: &Bounds = if c == HCHO {
                 &self.rules.hcho
             } else {
                 &self.rules.mox
             };
-            let mut ratio = (s.slope_per_min.abs() / b.slope_per_min)
-                .max(s.std / b.std)
-                .max(s.offset.abs() / b.offset);
-            if !ratio.is_finite() {
-                ratio = f64::INFINITY;
-            }
-            if ratio > worst.1 {
-                worst = (c, ratio);
+            let drift = drift_from.map_or(0.0, |d| {
+                (mean - d[c]).abs() / (b.offset * self.rules.drift_budget)
+            });
+            for (statistic, ratio) in [
+                (Statistic::Slope, s.slope_per_min.abs() / b.slope_per_min),
+                (Statistic::Std, s.std / b.std),
+                (Statistic::Offset, self.offset_ratio(s.offset, b)),
+                (Statistic::Drift, drift),
+            ] {
+                let ratio = if ratio.is_finite() {
+                    ratio
+                } else {
+                    f64::INFINITY
+                };
+                if ratio > worst.2 {
+                    worst = (c, statistic, ratio);
+                }
             }
         }
         ArrayStatus {
             id: w.id,
-            pass: full && worst.1 <= 1.0,
+            pass: full && worst.2 <= 1.0,
             worst_channel: CHANNELS[worst.0],
-            worst_ratio: worst.1,
+            worst_statistic: worst.1,
+            worst_ratio: worst.2,
             window_s: span_s,
         }
     }
@@ -263,6 +373,8 @@ mod tests {
             hold_s: 3.0,
             timeout_s: 100.0,
             on_timeout: OnTimeout::Skip,
+            reference: ReferencePolicy::LastPass,
+            drift_budget: 4.0,
             mox: Bounds {
                 slope_per_min: 0.06,
                 std: 0.01,
@@ -340,7 +452,8 @@ mod tests {
             arrays: vec![0],
             means: vec![[1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 10.0]],
         };
-        let mut g = Gate::new(rules(), &ids, Some(reference.clone()));
+        let day = DayReferences::new(reference);
+        let mut g = Gate::new(rules(), &ids, Some(day.clone()));
         // Flat, quiet, but HCHO sits 6 ppb above the morning's clean air (bound 5).
         feed(&mut g, &ids, 0.0, 20.0, |_, _| {
             let mut v = [1.0; 9];
@@ -349,7 +462,8 @@ mod tests {
         });
         assert!(!g.status().passed);
         assert_eq!(g.status().arrays[0].worst_channel, "hcho");
-        let mut g = Gate::new(rules(), &ids, Some(reference));
+        assert_eq!(g.status().arrays[0].worst_statistic, Statistic::Offset);
+        let mut g = Gate::new(rules(), &ids, Some(day));
         feed(&mut g, &ids, 0.0, 20.0, |_, _| {
             let mut v = [1.0; 9];
             v[6] = 14.0;
@@ -365,5 +479,60 @@ mod tests {
         feed(&mut g, &[0], 0.0, 30.0, |_, _| [1.0; 9]);
         assert!(!g.status().passed);
         assert!(!g.status().arrays[1].pass);
+    }
+
+    #[test]
+    fn the_last_pass_is_the_reference_and_the_day_drift_is_budgeted() {
+        let ids = [0];
+        let at = |mox: f64| Reference {
+            arrays: vec![0],
+            means: vec![[mox, mox, mox, mox, mox, mox, 10.0]],
+        };
+        // The morning's clean air at 1.0 V, the last trial's at 1.15: the box's baseline crept.
+        let day = DayReferences {
+            first: at(1.0),
+            last: at(1.15),
+        };
+        // By hand: drift of the last reference 0.15 / 0.05 = 3 offset bounds.
+        assert!((day.drift(&rules()) - 3.0).abs() < 1e-9);
+        let flat = |level: f64| {
+            move |_: u8, _: f64| {
+                let mut v = [level; 9];
+                v[6] = 10.0;
+                v
+            }
+        };
+        // 1.19 V: 0.04 from the last pass (bound 0.05) and 0.19 from the morning, within the
+        // budget of 4 x 0.05: passes, where the morning's reference alone would refuse it.
+        let mut g = Gate::new(rules(), &ids, Some(day.clone()));
+        feed(&mut g, &ids, 0.0, 20.0, flat(1.19));
+        assert!(g.status().passed, "{:?}", g.status());
+        let day_rules = GateRules {
+            reference: ReferencePolicy::Day,
+            ..rules()
+        };
+        let mut g = Gate::new(day_rules, &ids, Some(day.clone()));
+        feed(&mut g, &ids, 0.0, 20.0, flat(1.19));
+        let a = &g.status().arrays[0];
+        assert!(!g.status().passed && a.worst_statistic == Statistic::Offset);
+        assert!((a.worst_ratio - 0.19 / 0.05).abs() < 1e-6, "{a:?}");
+        // 1.05 V: cleaner than the last pass by two bounds: clean (only above it counts).
+        let mut g = Gate::new(rules(), &ids, Some(day.clone()));
+        feed(&mut g, &ids, 0.0, 20.0, flat(1.05));
+        assert!(g.status().passed, "{:?}", g.status());
+        // 1.22 V after a last pass at 1.19: within one bound of it, but past the day's budget
+        // (0.22 > 4 x 0.05).
+        let later = DayReferences {
+            first: at(1.0),
+            last: at(1.19),
+        };
+        let mut g = Gate::new(rules(), &ids, Some(later));
+        feed(&mut g, &ids, 0.0, 20.0, flat(1.22));
+        let a = &g.status().arrays[0];
+        assert!(
+            !g.status().passed && a.worst_statistic == Statistic::Drift,
+            "{a:?}"
+        );
+        assert!((a.worst_ratio - 0.22 / 0.2).abs() < 1e-6, "{a:?}");
     }
 }

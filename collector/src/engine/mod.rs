@@ -11,9 +11,9 @@
 
 pub mod gate;
 
-use crate::campaign::{Campaign, OnTimeout, PlannedTrial};
+use crate::campaign::{Campaign, GateRules, OnTimeout, PlannedTrial, PurgeMode, PurgeRules};
 use crate::{CollectorError, Result};
-use gate::{Gate, GateStatus, Reference};
+use gate::{DayReferences, Gate, GateStatus, Reference};
 use scensory_arm::{JOINT_NAMES, Joints, Move, Planner};
 pub use scensory_dataset::recording::Phase;
 use scensory_dataset::recording::{EventKind, Recorder, msg};
@@ -90,7 +90,9 @@ pub enum TrialOutcome {
     Completed {
         /// Its QC.
         qc: Qc,
-        /// The day's clean-air reference, when this trial's gate set it.
+        /// The gate's window means as it passed: the next trial's reference under
+        /// [`crate::campaign::ReferencePolicy::LastPass`], and the day's when it was the day's
+        /// first pass.
         reference: Option<Reference>,
     },
     /// The gate never passed and the policy said skip (or purge extensions ran out).
@@ -143,6 +145,59 @@ impl From<scensory_dataset::DatasetError> for Halt {
 }
 
 type Step<T = ()> = std::result::Result<T, Halt>;
+
+/// How long a trial purges before its first gate, and what that came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PurgeChoice {
+    /// Seconds.
+    pub seconds: f64,
+    /// Under [`PurgeMode::Adaptive`], the day's recovery times it was chosen from (none for a
+    /// fixed purge).
+    pub day_recoveries_s: Option<Vec<f64>>,
+}
+
+impl PurgeChoice {
+    /// A purge of `seconds`, as fixed.
+    pub fn fixed(seconds: f64) -> Self {
+        Self {
+            seconds,
+            day_recoveries_s: None,
+        }
+    }
+
+    /// The first purge of a trial under `purge` and `gate`, after the day's trials so far
+    /// recovered in `day_recoveries_s` (from the end of an exposure to the gate's pass):
+    /// `purge.min_s` when fixed; when adaptive, their median less the gate's window and hold
+    /// (a recovery spends at least those at the gate, and the rest the fan could have spent
+    /// clearing the box), within `purge.min_s` and `purge.max_s`, and `purge.min_s` for a
+    /// day's first trial.
+    pub fn for_trial(purge: &PurgeRules, gate: &GateRules, day_recoveries_s: &[f64]) -> Self {
+        match purge.mode {
+            PurgeMode::Fixed => Self::fixed(purge.min_s),
+            PurgeMode::Adaptive => {
+                let mut sorted: Vec<f64> = day_recoveries_s
+                    .iter()
+                    .copied()
+                    .filter(|r| r.is_finite())
+                    .collect();
+                sorted.sort_by(f64::total_cmp);
+                let n = sorted.len();
+                let median = match (n.checked_sub(1).and_then(|_| sorted.get(n / 2)), n % 2) {
+                    (None, _) => None,
+                    (Some(&m), 1) => Some(m),
+                    (Some(&m), _) => sorted.get(n / 2 - 1).map(|&l| (l + m) / 2.0),
+                };
+                let seconds = median.map_or(purge.min_s, |m| {
+                    (m - gate.window_s - gate.hold_s).clamp(purge.min_s, purge.max_s)
+                });
+                Self {
+                    seconds,
+                    day_recoveries_s: Some(day_recoveries_s.to_vec()),
+                }
+            }
+        }
+    }
+}
 
 /// Time a trial has spent getting back to baseline.
 struct Spent {
@@ -238,14 +293,15 @@ impl<'a> Engine<'a> {
         &self.ids
     }
 
-    /// Runs `trial` into `rec`, gating on `reference` (the day's clean air, if already known).
-    /// Device faults and stops end in [`TrialOutcome::Stopped`] after the arm is parked; only a
-    /// failure to record is an `Err`.
+    /// Runs `trial` into `rec`, purging `purge` before the first gate and gating on
+    /// `references` (the day's clean air, if already known). Device faults and stops end in
+    /// [`TrialOutcome::Stopped`] after the arm is parked; only a failure to record is an `Err`.
     pub fn run_trial(
         &mut self,
         trial: &PlannedTrial,
         rec: &mut Recorder,
-        reference: Option<&Reference>,
+        references: Option<&DayReferences>,
+        purge: &PurgeChoice,
     ) -> Result<TrialOutcome> {
         let now = self.clock.now();
         let mut run = TrialRun {
@@ -264,7 +320,7 @@ impl<'a> Engine<'a> {
         };
         let start = now;
         let counted: Vec<LinkCounters> = self.devices.arrays.iter().map(|l| l.counters()).collect();
-        let result = self.phases(&mut run, trial, reference);
+        let result = self.phases(&mut run, trial, references, purge);
         let outcome = match result {
             Ok(outcome) => outcome,
             Err(Halt::Stop) => {
@@ -314,9 +370,10 @@ impl<'a> Engine<'a> {
         &mut self,
         run: &mut TrialRun<'_>,
         trial: &PlannedTrial,
-        reference: Option<&Reference>,
+        references: Option<&DayReferences>,
+        purge: &PurgeChoice,
     ) -> Step<TrialOutcome> {
-        let new_reference = match self.purge_until_baseline(run, reference)? {
+        let new_reference = match self.purge_until_baseline(run, references, purge)? {
             Ok(new_reference) => new_reference,
             Err(gave_up) => return Ok(gave_up),
         };
@@ -329,41 +386,47 @@ impl<'a> Engine<'a> {
         })
     }
 
-    /// `purge` then `baseline`, again with a purge extension while the policy allows, until
-    /// the gate passes: the day's clean-air reference if this gate set it (`Ok`), or the
+    /// `purge` (first as `first` says) then `baseline`, again with a purge extension while the
+    /// policy allows, until the gate passes: the gate's means as it passed (`Ok`), or the
     /// outcome of a gate that never passed (`Err`: skipped or aborted).
     fn purge_until_baseline(
         &mut self,
         run: &mut TrialRun<'_>,
-        reference: Option<&Reference>,
+        references: Option<&DayReferences>,
+        first: &PurgeChoice,
     ) -> Step<Result<Option<Reference>, TrialOutcome>> {
         let mut spent = Spent {
             since: self.clock.now(),
             purge_s: 0.0,
             baseline_s: 0.0,
         };
-        let mut purge_s = self.campaign.purge.min_s;
+        let mut purge = first.clone();
         loop {
-            self.purge(run, purge_s)?;
-            spent.purge_s += purge_s;
-            let (passed, gate) = self.baseline(run, reference, &mut spent)?;
+            self.purge(run, &purge)?;
+            spent.purge_s += purge.seconds;
+            let (passed, gate) = self.baseline(run, references, &mut spent)?;
             if passed {
-                return self
-                    .baseline_reached(run, gate, reference.is_none(), &spent)
-                    .map(Ok);
+                return self.baseline_reached(run, gate, references, &spent).map(Ok);
             }
             match self.gate_timed_out(run, gate, spent.purge_s)? {
-                AfterTimeout::Purge(s) => purge_s = s,
+                AfterTimeout::Purge(seconds) => purge = PurgeChoice::fixed(seconds),
                 AfterTimeout::End(outcome) => return Ok(Err(outcome)),
             }
         }
     }
 
-    /// `purge`: the fan on for `seconds`.
-    fn purge(&mut self, run: &mut TrialRun<'_>, seconds: f64) -> Step {
-        self.begin(run, Phase::Purge, serde_json::json!({ "seconds": seconds }))?;
+    /// `purge`: the fan on for `choice.seconds` (the event says how they were chosen).
+    fn purge(&mut self, run: &mut TrialRun<'_>, choice: &PurgeChoice) -> Step {
+        let detail = match &choice.day_recoveries_s {
+            None => serde_json::json!({ "seconds": choice.seconds }),
+            Some(r) => serde_json::json!({
+                "seconds": choice.seconds,
+                "adaptive": { "day_recoveries_s": r },
+            }),
+        };
+        self.begin(run, Phase::Purge, detail)?;
         self.set_fan(run, true)?;
-        self.wait_s(run, seconds)?;
+        self.wait_s(run, choice.seconds)?;
         self.end(run)
     }
 
@@ -372,32 +435,43 @@ impl<'a> Engine<'a> {
     fn baseline(
         &mut self,
         run: &mut TrialRun<'_>,
-        reference: Option<&Reference>,
+        references: Option<&DayReferences>,
         spent: &mut Spent,
     ) -> Step<(bool, Option<Gate>)> {
         let rules = &self.campaign.baseline;
         self.set_fan(run, false)?;
         self.begin(run, Phase::Baseline, serde_json::json!({}))?;
         let start = self.clock.now();
-        run.gate = Some(Gate::new(rules.clone(), &self.ids, reference.cloned()));
+        run.gate = Some(Gate::new(rules.clone(), &self.ids, references.cloned()));
         let passed = self.await_gate(run, rules.timeout_s)?;
         spent.baseline_s += self.clock.now().seconds_since(start);
         Ok((passed, run.gate.take()))
     }
 
-    /// Records the pass (recovery time, the gate's means) and ends `baseline`; the gate's means
-    /// when they `set` the day's reference.
+    /// Records the pass (recovery time, the gate's means, and how far they lie from the day's
+    /// first reference) and ends `baseline`; the gate's means.
     fn baseline_reached(
         &mut self,
         run: &mut TrialRun<'_>,
         gate: Option<Gate>,
-        set: bool,
+        references: Option<&DayReferences>,
         spent: &Spent,
     ) -> Step<Option<Reference>> {
         let recovery_s = self.clock.now().seconds_since(spent.since);
         run.qc.recovery_s = Some(recovery_s);
         run.qc.baseline_s = Some(spent.baseline_s);
         let means = gate.map(|g| g.means());
+        let rules = &self.campaign.baseline;
+        let drift = match (references, &means) {
+            (Some(r), Some(m)) => DayReferences {
+                first: r.first.clone(),
+                last: m.clone(),
+            }
+            .drift(rules),
+            _ => 0.0,
+        };
+        run.qc.purge_s = Some(spent.purge_s);
+        run.qc.day_drift = Some(drift);
         self.record(
             run,
             EventKind::BaselineReached,
@@ -406,12 +480,14 @@ impl<'a> Engine<'a> {
                 "recovery_s": recovery_s,
                 "baseline_s": spent.baseline_s,
                 "purge_s": spent.purge_s,
-                "sets_day_reference": set,
+                "sets_day_reference": references.is_none(),
+                "reference": rules.reference,
+                "day_drift_offset_bounds": drift,
                 "means": means.as_ref().map(|m| &m.means),
             }),
         )?;
         self.end(run)?;
-        Ok(if set { means } else { None })
+        Ok(means)
     }
 
     /// A gate that did not pass in time: records the fault and ends `baseline`, then does what
@@ -431,7 +507,15 @@ impl<'a> Engine<'a> {
                     .arrays
                     .iter()
                     .filter(|a| !a.pass)
-                    .map(|a| format!("array {} {} x{:.1}", a.id, a.worst_channel, a.worst_ratio))
+                    .map(|a| {
+                        format!(
+                            "array {} {} {} x{:.1}",
+                            a.id,
+                            a.worst_channel,
+                            a.worst_statistic.as_str(),
+                            a.worst_ratio
+                        )
+                    })
                     .collect::<Vec<_>>()
                     .join(", ")
             })
@@ -817,5 +901,54 @@ impl<'a> Engine<'a> {
             return Ok(Vec::new());
         }
         self.planner.route(here, park).map_err(|e| e.to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::campaign::{Bounds, ReferencePolicy};
+
+    #[test]
+    fn the_adaptive_purge_takes_the_days_median_recovery_less_the_gate() {
+        let mut purge = PurgeRules {
+            min_s: 300.0,
+            max_s: 1800.0,
+            extend_s: 120.0,
+            fan_after_abort: true,
+            mode: PurgeMode::Fixed,
+        };
+        let bounds = Bounds {
+            slope_per_min: 1.0,
+            std: 1.0,
+            offset: 1.0,
+        };
+        let gate = GateRules {
+            window_s: 30.0,
+            hold_s: 20.0,
+            timeout_s: 600.0,
+            on_timeout: OnTimeout::ExtendPurge,
+            reference: ReferencePolicy::LastPass,
+            drift_budget: 4.0,
+            mox: bounds,
+            hcho: bounds,
+        };
+        assert_eq!(
+            PurgeChoice::for_trial(&purge, &gate, &[900.0]),
+            PurgeChoice::fixed(300.0)
+        );
+        purge.mode = PurgeMode::Adaptive;
+        let seconds = |r: &[f64]| PurgeChoice::for_trial(&purge, &gate, r).seconds;
+        // A day's first trial: the shortest purge.
+        assert_eq!(seconds(&[]), 300.0);
+        // Median 700 s less window 30 and hold 20; of an even count, the mean of the middle two.
+        assert_eq!(seconds(&[400.0, 900.0, 700.0]), 650.0);
+        assert_eq!(seconds(&[400.0, 900.0, 700.0, 500.0]), 550.0);
+        // Within min_s and max_s.
+        assert_eq!(seconds(&[320.0]), 300.0);
+        assert_eq!(seconds(&[5000.0]), 1800.0);
+        // The choice keeps what it came from, for the journal and the recording.
+        let c = PurgeChoice::for_trial(&purge, &gate, &[400.0]);
+        assert_eq!(c.day_recoveries_s, Some(vec![400.0]));
     }
 }

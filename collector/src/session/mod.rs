@@ -21,8 +21,8 @@ pub use record::rig_info;
 pub use status::{RecordingCheck, Status, TrialStatus, status, verify_recordings};
 
 use crate::campaign::{Campaign, CampaignPlan, PlannedTrial};
-use crate::engine::gate::Reference;
-use crate::engine::{Engine, EngineEvent, TrialOutcome};
+use crate::engine::gate::DayReferences;
+use crate::engine::{Engine, EngineEvent, PurgeChoice, TrialOutcome};
 use crate::journal::{self, Entry, Journal, Record, Standing, TrialState};
 use crate::{CollectorError, Result};
 use layout::{file_hash, io_err, move_aside};
@@ -220,6 +220,7 @@ pub fn collect(
         .map(|t| (t.slot.id.as_str(), t.slot.day))
         .collect();
     let references = journal::day_references(&entries, |id| day_of.get(id).copied());
+    let recoveries = journal::day_recoveries(&entries, |id| day_of.get(id).copied());
     let to_run = remaining(plan, &states, options.day);
     let done = plan.trials.len() - remaining(plan, &states, None).len();
 
@@ -262,6 +263,7 @@ pub fn collect(
         journal,
         states,
         references,
+        recoveries,
         simulated,
         clock,
         sim_clock: &sim_clock,
@@ -414,8 +416,10 @@ struct Run<'a, 'r> {
     layout: &'a Layout,
     journal: Journal,
     states: BTreeMap<String, TrialState>,
-    /// Each day's clean-air reference, once its first gate has passed.
-    references: BTreeMap<u32, Reference>,
+    /// Each day's clean-air references (its first pass and its last), once a gate has passed.
+    references: BTreeMap<u32, DayReferences>,
+    /// Each day's recovery times so far (the adaptive purge chooses from them).
+    recoveries: BTreeMap<u32, Vec<f64>>,
     simulated: bool,
     clock: &'a dyn Clock,
     sim_clock: &'a SimClock,
@@ -477,11 +481,18 @@ impl Run<'_, '_> {
     ) -> Result<Option<(Ended, String)>> {
         let id = &trial.slot.id;
         let attempt = self.states.get(id).map_or(0, |s| s.attempts) + 1;
+        let day = trial.slot.day;
+        let purge = PurgeChoice::for_trial(
+            &self.campaign.purge,
+            &self.campaign.baseline,
+            self.recoveries.get(&day).map_or(&[][..], Vec::as_slice),
+        );
         self.journal.append(
             self.clock.now(),
             Record::Started {
                 trial: id.clone(),
                 attempt,
+                purge_s: purge.day_recoveries_s.is_some().then_some(purge.seconds),
             },
         )?;
         (self.report)(SessionEvent::TrialStart {
@@ -499,7 +510,7 @@ impl Run<'_, '_> {
             &self.info,
             &self.attachments,
         )?;
-        let reference = self.references.get(&trial.slot.day).cloned();
+        let references = self.references.get(&day).cloned();
         let Some(devices) = self.devices.as_mut() else {
             return Err(CollectorError::InvalidValue {
                 field: "backend".into(),
@@ -511,7 +522,7 @@ impl Run<'_, '_> {
             let mut forward = |p: EngineEvent| report(SessionEvent::Engine(p));
             let mut engine =
                 Engine::new(self.campaign, devices, self.clock, self.stop, &mut forward)?;
-            engine.run_trial(trial, &mut rec, reference.as_ref())?
+            engine.run_trial(trial, &mut rec, references.as_ref(), &purge)?
         };
         let finished = rec.finish()?;
         self.journal_outcome(trial, attempt, outcome, &finished)
@@ -531,8 +542,17 @@ impl Run<'_, '_> {
         let layout = self.layout;
         let (record, state, detail, ends) = match outcome {
             TrialOutcome::Completed { qc, reference } => {
+                let day = trial.slot.day;
                 if let Some(r) = &reference {
-                    self.references.insert(trial.slot.day, r.clone());
+                    match self.references.get_mut(&day) {
+                        Some(d) => d.last = r.clone(),
+                        None => {
+                            self.references.insert(day, DayReferences::new(r.clone()));
+                        }
+                    }
+                }
+                if let Some(r) = qc.recovery_s {
+                    self.recoveries.entry(day).or_default().push(r);
                 }
                 self.summary.completed.push(id.clone());
                 let file = layout.relative(finished);
