@@ -4,6 +4,11 @@
 //! on validation accuracy, or the direction recipe of `recipe`) and regression
 //! ([`fit_regressor`]: MSE on validation MAE, the distance recipe).
 //!
+//! The optimiser is the paper's PyTorch one: AdamW with epsilon 1e-8 (burn's default is 1e-5)
+//! and, where the recipe clips, `clip_grad_norm_`'s rule: every gradient scaled by
+//! `max_norm / (norm + 1e-6)` when the global L2 norm over all of them exceeds `max_norm`
+//! ([`clip_global_norm`]; burn's own clipping clips each parameter's gradient on its own).
+//!
 //! Each batch may be split into shards ([`FitConfig::shards`]) whose forward and backward
 //! passes run on parallel threads, each on a fork of the model, their gradients summed: the
 //! losses are shares of the batch's, so the update is the batch's own (up to float rounding).
@@ -21,7 +26,7 @@ use crate::models::{Classifier, Regressor, dropout};
 use crate::recipe::{self, Recipe};
 use crate::schedule::{EarlyStopping, Mode, ReduceLrOnPlateau, Verdict};
 use crate::{Result, TrainError};
-use burn::grad_clipping::GradientClippingConfig;
+
 use burn::module::{ModuleVisitor, Param};
 use burn::nn::loss::{CrossEntropyLoss, CrossEntropyLossConfig, MseLoss, Reduction};
 use burn::optim::{AdamWConfig, GradientsParams};
@@ -54,7 +59,8 @@ pub struct FitConfig {
     pub lr: f64,
     /// AdamW weight decay.
     pub weight_decay: f64,
-    /// Gradient clipping by global norm (`None`: none).
+    /// Gradient clipping by the global L2 norm over all gradients, as PyTorch's
+    /// `clip_grad_norm_` (`None`: none).
     pub grad_clip: Option<f32>,
     /// Early-stopping patience (epochs).
     pub patience: usize,
@@ -419,11 +425,10 @@ fn train_loop<M: Module + Sync + 'static, O: Objective<M> + Sync>(
     ad.seed(seed);
     let mut model = init(&ad);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut optim_config = AdamWConfig::new().with_weight_decay(config.weight_decay as f32);
-    if let Some(clip) = config.grad_clip {
-        optim_config = optim_config.with_grad_clipping(Some(GradientClippingConfig::Norm(clip)));
-    }
-    let mut optim = optim_config.init();
+    let mut optim = AdamWConfig::new()
+        .with_weight_decay(config.weight_decay as f32)
+        .with_epsilon(ADAM_EPSILON)
+        .init();
     let mut best: Option<(usize, M)> = None;
     let mut order: Vec<usize> = (0..n_train).collect();
 
@@ -434,7 +439,10 @@ fn train_loop<M: Module + Sync + 'static, O: Objective<M> + Sync>(
         let mut loss_sum = 0.0f64;
         let mut batches = 0usize;
         for idx in order.chunks(config.batch) {
-            let (value, grads) = batch_step(&model, objective, idx, config.shards, &ad);
+            let (value, mut grads) = batch_step(&model, objective, idx, config.shards, &ad);
+            if let Some(max_norm) = config.grad_clip {
+                clip_global_norm(&model, &mut grads, max_norm);
+            }
             if !value.is_finite() {
                 return Err(TrainError::Model {
                     model: "fit".into(),
@@ -513,6 +521,54 @@ fn batch_step<M: Module + Sync, O: Objective<M> + Sync>(
         });
     }
     (total, sum)
+}
+
+/// PyTorch's Adam epsilon (the paper's optimiser); burn's default is 1e-5.
+const ADAM_EPSILON: f32 = 1e-8;
+
+/// Scales every gradient of `model`'s parameters in `grads` by `max_norm / (norm + 1e-6)` when
+/// their global L2 norm exceeds `max_norm`: PyTorch's `clip_grad_norm_`. Returns the norm.
+fn clip_global_norm<M: Module>(model: &M, grads: &mut GradientsParams, max_norm: f32) -> f64 {
+    let mut squares = SumSquares { grads, sum: 0.0 };
+    model.visit(&mut squares);
+    let norm = squares.sum.sqrt();
+    let coef = f64::from(max_norm) / (norm + 1e-6);
+    if coef < 1.0 {
+        model.visit(&mut ScaleGrads {
+            grads,
+            factor: coef as f32,
+        });
+    }
+    norm
+}
+
+/// Sums the squares of the gradients of the parameters visited.
+struct SumSquares<'a> {
+    grads: &'a GradientsParams,
+    sum: f64,
+}
+
+impl ModuleVisitor for SumSquares<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.get::<D>(param.id) {
+            let sum: f32 = g.square().sum().into_scalar();
+            self.sum += f64::from(sum);
+        }
+    }
+}
+
+/// Multiplies the gradient of each parameter visited by `factor`.
+struct ScaleGrads<'a> {
+    grads: &'a mut GradientsParams,
+    factor: f32,
+}
+
+impl ModuleVisitor for ScaleGrads<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.remove::<D>(param.id) {
+            self.grads.register(param.id, g.mul_scalar(self.factor));
+        }
+    }
 }
 
 /// Adds `from`'s gradient of each parameter visited into `into`.
@@ -769,6 +825,47 @@ mod tests {
         assert_eq!(w, vec![6.0 / 9.0, 1.0, 2.0]);
         // An absent class gets 1.
         assert_eq!(class_weights(&[0, 0], 2), vec![0.5, 1.0]);
+    }
+
+    #[test]
+    fn gradients_are_clipped_by_their_global_norm_as_clip_grad_norm_does() {
+        let device = Device::flex();
+        let linear = nn::LinearConfig::new(2, 1).init(&device);
+        let grads_of = |w: [f32; 2], b: f32| {
+            let mut g = GradientsParams::new();
+            g.register(
+                linear.weight.id,
+                Tensor::<2>::from_data(TensorData::new(w.to_vec(), [2, 1]), &device),
+            );
+            if let Some(bias) = &linear.bias {
+                g.register(
+                    bias.id,
+                    Tensor::<1>::from_data(TensorData::new(vec![b], [1]), &device),
+                );
+            }
+            g
+        };
+        let values = |g: &GradientsParams| {
+            let mut c = Collect(g, Vec::new());
+            linear.visit(&mut c);
+            c.1.concat()
+        };
+        // Weight gradient (3, 0) and bias 4: global norm 5, where each tensor's own norm is
+        // 3 and 4. Clipped to 1: all scaled by 1 / (5 + 1e-6), so (0.6, 0, 0.8), not each
+        // tensor to norm 1 (1, 0, 1) as per-parameter clipping gives.
+        let mut g = grads_of([3.0, 0.0], 4.0);
+        let norm = clip_global_norm(&linear, &mut g, 1.0);
+        assert!((norm - 5.0).abs() < 1e-9);
+        let v = values(&g);
+        let want = [0.6, 0.0, 0.8];
+        assert_eq!(v.len(), 3);
+        for (a, b) in v.iter().zip(want) {
+            assert!((a - b).abs() < 1e-6, "{v:?}");
+        }
+        // Under the bound: untouched.
+        let mut g = grads_of([0.3, 0.0], 0.4);
+        clip_global_norm(&linear, &mut g, 1.0);
+        assert_eq!(values(&g), [0.3, 0.0, 0.4]);
     }
 
     #[test]
