@@ -11,7 +11,7 @@ use super::plots;
 use super::record::{RunMetrics, RunRecord, SeedResult, Summary, mean_rate};
 use super::report;
 use crate::baselines::rf::RandomForest;
-use crate::data::{Dataset, Scaling, Windows};
+use crate::data::{Dataset, Windows};
 use crate::fit::{self, Epoch, Samples};
 use crate::metrics::{ClassMetrics, Confusion, MeanStd};
 use crate::models::Classifier;
@@ -103,7 +103,7 @@ pub(super) fn train(
     out: &Path,
     progress: &mut dyn Observer,
 ) -> Result<(RunRecord, RunMetrics)> {
-    let data = Dataset::open(root, r, config.task.table(), Scaling::Standard)?
+    let data = Dataset::open(root, r, config.task.table(), config.task.scaling())?
         .without(config.drop_channel)?;
     let classes: Vec<String> = if config.task.is_direction() {
         (0..4).map(|b| format!("bin {b}")).collect()

@@ -3,7 +3,7 @@
 //! ([`RunConfig::paper`]).
 
 use crate::baselines::rf::RfConfig;
-use crate::data::Table;
+use crate::data::{Scaling, Table};
 use crate::device::Compute;
 use crate::fit::FitConfig;
 use crate::recipe::Recipe;
@@ -71,6 +71,21 @@ impl Task {
         match self {
             Task::Species | Task::Direction | Task::Distance => Table::WindowsSingle,
             Task::MultiSpecies | Task::MultiDirection => Table::WindowsMulti,
+        }
+    }
+
+    /// How the task's inputs are scaled (with the manifest's scaler of the training rows): min-
+    /// max for distance, as the paper's code scales its single-array data (its task 2), and
+    /// standard for the classifiers, as it scales the multi-array data (its task 1), also the
+    /// single-array ones, where the paper used min-max. Measured side by side (a 12-trial twin
+    /// version, Scensory models, the five seeds, 40 epochs): min-max gave species 45.1 ± 7.8 %
+    /// against 48.9 ± 0.8 % and direction 34.3 ± 4.8 % against 35.3 ± 3.1 %, no better and far
+    /// less steady from seed to seed, so the classifiers keep the standard scaler.
+    pub fn scaling(self) -> Scaling {
+        if self == Task::Distance {
+            Scaling::MinMax
+        } else {
+            Scaling::Standard
         }
     }
 
@@ -211,6 +226,24 @@ impl RunConfig {
             drop_channel: None,
             device: Compute::Cpu,
             verify_dataset: true,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distance_is_min_max_scaled_and_the_classifiers_standard() {
+        assert_eq!(Task::Distance.scaling(), Scaling::MinMax);
+        for t in [
+            Task::Species,
+            Task::Direction,
+            Task::MultiSpecies,
+            Task::MultiDirection,
+        ] {
+            assert_eq!(t.scaling(), Scaling::Standard, "{t:?}");
         }
     }
 }

@@ -16,14 +16,14 @@
 //! val_loss, val_mae, lr, samples_per_s; losses are MSE in m²). Not here: the classification
 //! tasks (`super::classify`).
 
-use super::config::{ModelKind, RunConfig};
+use super::config::{ModelKind, RunConfig, Task};
 use super::files::{io, json, save, species_dir, write};
 use super::models::{distance_config, inputs};
 use super::observe::Observer;
 use super::record::{DistanceMetrics, RunRecord, SpeciesSeed, SpeciesSummary, mean_rate};
 use super::{files, report};
 use crate::baselines::rf::RandomForestRegression;
-use crate::data::{Dataset, Scaling, Table, Windows};
+use crate::data::{Dataset, Table, Windows};
 use crate::fit::{self, RegressionEpoch, Targets};
 use crate::metrics::{MeanStd, RegressionMetrics};
 use crate::models::mlp::MlpConfig;
@@ -134,7 +134,7 @@ pub(super) fn train(
     if config.model == ModelKind::Drosophila {
         return Err(not_a_regressor());
     }
-    let data = Dataset::open(root, r, Table::WindowsSingle, Scaling::MinMax)?
+    let data = Dataset::open(root, r, Table::WindowsSingle, Task::Distance.scaling())?
         .without(config.drop_channel)?;
     let classes = data.classes.clone();
     let (tr, va) = (data.train(), data.validation());
