@@ -414,12 +414,7 @@ pub fn day_references(
         } = &e.record
             && let Some(day) = day_of(trial)
         {
-            match out.get_mut(&day) {
-                Some(d) => d.last = r.clone(),
-                None => {
-                    out.insert(day, DayReferences::new(r.clone()));
-                }
-            }
+            DayReferences::record_pass(&mut out, day, r.clone());
         }
     }
     out

@@ -8,7 +8,7 @@ use crate::output::json;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_collector::campaign::Date;
-use scensory_dataset::store::Store;
+use scensory_dataset::store::{Store, short_blake3};
 use scensory_dataset::{
     BuildConfig, BuildEvent, BuildRequest as Request, Manifest, Parent, ReRecorded, RuleFlags,
     Split, SplitPolicy, SplitsFile, Table, TestSplit,
@@ -467,9 +467,9 @@ fn diff(args: &DiffArgs) -> Result<Outcome> {
         say!(
             "    {}: blake3 {}{} -> {}{}",
             c.trial,
-            &c.from.get(..12).unwrap_or(&c.from),
+            short_blake3(&c.from),
             at(&c.from_path),
-            &c.to.get(..12).unwrap_or(&c.to),
+            short_blake3(&c.to),
             at(&c.to_path)
         )?;
     }

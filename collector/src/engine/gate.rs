@@ -14,7 +14,7 @@
 use crate::campaign::{Bounds, GateRules, ReferencePolicy};
 use scensory_labeling::{CHANNELS, GAS_CHANNELS, Timestamp};
 use serde::{Deserialize, Serialize};
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 
 /// Index of the HCHO cell among the gas channels; the others are MOx.
 const HCHO: usize = 6;
@@ -45,6 +45,17 @@ impl DayReferences {
         Self {
             last: first.clone(),
             first,
+        }
+    }
+
+    /// Records a pass of `day` whose gate's window means were `means` in `days`: the day's
+    /// first reference if it has none yet, else its last.
+    pub fn record_pass(days: &mut BTreeMap<u32, DayReferences>, day: u32, means: Reference) {
+        match days.get_mut(&day) {
+            Some(d) => d.last = means,
+            None => {
+                days.insert(day, DayReferences::new(means));
+            }
         }
     }
 

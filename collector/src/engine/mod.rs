@@ -181,11 +181,13 @@ impl PurgeChoice {
                     .filter(|r| r.is_finite())
                     .collect();
                 sorted.sort_by(f64::total_cmp);
-                let n = sorted.len();
-                let median = match (n.checked_sub(1).and_then(|_| sorted.get(n / 2)), n % 2) {
-                    (None, _) => None,
-                    (Some(&m), 1) => Some(m),
-                    (Some(&m), _) => sorted.get(n / 2 - 1).map(|&l| (l + m) / 2.0),
+                let mid = sorted.len() / 2;
+                let median = if sorted.len() % 2 == 1 {
+                    sorted.get(mid).copied()
+                } else {
+                    // Of an even count (none: no median), the mean of the middle two.
+                    let lower = mid.checked_sub(1).and_then(|i| sorted.get(i));
+                    lower.zip(sorted.get(mid)).map(|(a, b)| (a + b) / 2.0)
                 };
                 let seconds = median.map_or(purge.min_s, |m| {
                     (m - gate.window_s - gate.hold_s).clamp(purge.min_s, purge.max_s)

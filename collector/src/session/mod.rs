@@ -544,12 +544,7 @@ impl Run<'_, '_> {
             TrialOutcome::Completed { qc, reference } => {
                 let day = trial.slot.day;
                 if let Some(r) = &reference {
-                    match self.references.get_mut(&day) {
-                        Some(d) => d.last = r.clone(),
-                        None => {
-                            self.references.insert(day, DayReferences::new(r.clone()));
-                        }
-                    }
+                    DayReferences::record_pass(&mut self.references, day, r.clone());
                 }
                 if let Some(r) = qc.recovery_s {
                     self.recoveries.entry(day).or_default().push(r);

@@ -38,7 +38,7 @@ use crate::split::{
 };
 use crate::store::manifest::{Skipped, Source};
 use crate::store::table::{self, Table, column, samples_file};
-use crate::store::{DatasetRef, Manifest, SPLITS_FILE, StagedVersion, Stats, Store};
+use crate::store::{DatasetRef, Manifest, SPLITS_FILE, StagedVersion, Stats, Store, short_blake3};
 use crate::{DatasetError, Result};
 use rayon::prelude::*;
 use route::{Routed, Routing, class, window_hash};
@@ -557,7 +557,7 @@ fn keep_one_per_trial(
                     "{} is the same recording as {} (blake3 {}): used once",
                     file.display(),
                     first.display(),
-                    short(blake3)
+                    short_blake3(blake3)
                 ),
             }),
             Some((first, _)) => {
@@ -570,11 +570,6 @@ fn keep_one_per_trial(
         }
     }
     Ok((kept, skipped))
-}
-
-/// The first 12 hex digits of a blake3, as messages show it.
-fn short(blake3: &str) -> &str {
-    blake3.get(..12).unwrap_or(blake3)
 }
 
 /// Re-recorded trials (the parent has another recording under the same id): with no choice
@@ -602,8 +597,8 @@ fn settle_rerecorded(
                     format!(
                         "{} (blake3 {} in the parent, {} in {})",
                         p.source.trial_id,
-                        short(old),
-                        short(&p.source.blake3),
+                        short_blake3(old),
+                        short_blake3(&p.source.blake3),
                         p.source.path
                     )
                 })
@@ -615,8 +610,8 @@ fn settle_rerecorded(
             trial_id: p.source.trial_id.clone(),
             message: format!(
                 "re-recorded since {parent} (blake3 {} -> {}): {} {}",
-                short(old),
-                short(&p.source.blake3),
+                short_blake3(old),
+                short_blake3(&p.source.blake3),
                 if choice == ReRecorded::KeepSplit {
                     "keeps its split,"
                 } else {

@@ -362,6 +362,11 @@ pub const MANIFEST_FILE: &str = "manifest.json";
 /// The splits file's name in a version folder.
 pub const SPLITS_FILE: &str = "splits.json";
 
+/// The first 12 hex digits of a blake3, as messages show it.
+pub fn short_blake3(blake3: &str) -> &str {
+    blake3.get(..12).unwrap_or(blake3)
+}
+
 /// blake3 (hex) and size of a file.
 pub(crate) fn hash_file(path: &Path) -> Result<(String, u64)> {
     let bytes = std::fs::read(path).map_err(io(path))?;
