@@ -701,6 +701,55 @@ pub enum SimCommand {
     ///   scensory sim probe --script examples/probe.toml --csv > probe.csv
     #[command(verbatim_doc_comment)]
     Probe(ProbeArgs),
+    /// Judge the twin's difficulty against the paper: collect a calibration campaign, build
+    /// it, and score reference models on it
+    ///
+    /// The procedure of sim-physics.md section 7, in one command: the campaign (default: the
+    /// built-in examples/campaign.toml) is collected on the twin for --trials trials (whole
+    /// days of its trials_per_day; its pinned [[trials]] are dropped), built into a dataset,
+    /// and judged with trial-grouped cross-validation over every trial: a random forest on
+    /// static features and a logistic regression on section 7's features, the better scoring.
+    ///
+    /// Figures, each beside its band and floor: single-array species (60-80 %) and direction
+    /// (50-70 %); six arrays (one array + 5 pts species, + 10 pts direction); how often the
+    /// strongest-reading array is the nearest (>= 60 %); distance forest MAE (15 % below the
+    /// mean predictor); leakage guards that must stay near chance (species from the baseline,
+    /// from T/RH, from the array id, from the time of day: <= 25 %; from total magnitude:
+    /// <= 35 %); the species oracle given the true trial mixture (80-92 %); the confusion
+    /// structure; the real data's marginals (MOx p99, HCHO max, RH and T ranges, response
+    /// time shapes). Exit code 5 when any figure is outside its band.
+    ///
+    /// Examples:
+    ///   scensory sim calibrate                      the default campaign, 100 trials
+    ///   scensory sim calibrate --trials 20 --json   quick and rough, for scripts
+    ///   scensory sim calibrate --campaign mine.toml --out cal/   keep what it collected
+    #[command(verbatim_doc_comment)]
+    Calibrate(CalibrateArgs),
+}
+
+/// `sim calibrate` arguments.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Campaign file whose rig, species, trial template, gate and [sim] are calibrated
+    /// (default: the built-in examples/campaign.toml).
+    #[arg(long, value_name = "FILE")]
+    pub campaign: Option<PathBuf>,
+    /// Trials to collect, rounded up to whole days.
+    #[arg(long, value_name = "N", default_value_t = 100, value_parser = clap::builder::RangedU64ValueParser::<u32>::new().range(5..=2000))]
+    pub trials: u32,
+    /// Seeds the calibration campaign (its twin, order and waypoints) and the folds.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Folds of the trial-grouped cross-validation.
+    #[arg(long, value_name = "K", default_value_t = 5, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(2..=20))]
+    pub folds: usize,
+    /// Keep the calibration campaign and its dataset in DIR (run again to resume collecting);
+    /// default: a temporary folder, removed at the end.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `sim probe` arguments.

@@ -21,6 +21,7 @@ mod config;
 mod devices;
 pub mod emulate;
 pub mod env;
+pub mod oracle;
 mod probe;
 pub mod random;
 pub mod sensors;

@@ -3,6 +3,8 @@
 //! estimates informed by the literature; they place the two Penicillia and Xylaria close
 //! together and Trichoderma and B. adusta apart, which is the confusion the paper reports.
 
+use crate::config::SimConfig;
+use crate::random::Stream;
 use crate::{Result, SimError};
 
 /// Compound classes, in the order of every 6-vector in the simulator.
@@ -105,6 +107,44 @@ impl Species {
         });
         let total: f64 = v.iter().sum();
         v.map(|x| x / total)
+    }
+}
+
+/// The species whose mixtures lie closest together (the two Penicillia and Xylaria, L1 0.08 to
+/// 0.16 apart): section 7 expects a model's species errors to fall among them.
+pub const CONFUSABLE: [&str; 3] = ["p_toxicarium", "p513", "x510"];
+
+/// One culture's emission as a trial draws it (`sim-physics.md` section 3.2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mixture {
+    /// The final class weights `w` (they sum to 1).
+    pub weights: [f64; K],
+    /// The plate's age factor (0.6-1.4): older plates emit more.
+    pub age: f64,
+    /// The trial's lognormal emission factor.
+    pub g: f64,
+}
+
+impl Species {
+    /// Draws a culture: the plate's mixture around the species' (contrasted) mean from `plate`,
+    /// then the trial's emission factor, mixture around the plate's and shared primary fraction
+    /// `phi` from `trial`; older plates shift up to 10 % of their weight from primary alcohols
+    /// and aldehydes to terpenes and ketones.
+    pub fn draw(&self, config: &SimConfig, plate: &mut Stream, trial: &mut Stream) -> Mixture {
+        let e = &config.emission;
+        let v_plate = plate.dirichlet(&self.contrasted(e.contrast), e.kappa_plate);
+        let age = plate.between(0.6, 1.4);
+        let g = trial.lognormal(e.sigma_e);
+        let v_trial = trial.dirichlet(&v_plate, config.kappa());
+        let phi = trial.between(e.phi[0], e.phi[1]);
+        let mut w: [f64; K] = std::array::from_fn(|k| phi * PRIMARY[k] + (1.0 - phi) * v_trial[k]);
+        let shift = (0.25 * (age - 1.0)).clamp(0.0, 0.1);
+        let moved = shift * (w[ALC] + w[ALD]);
+        w[ALC] *= 1.0 - shift;
+        w[ALD] *= 1.0 - shift;
+        w[TER] += 0.5 * moved;
+        w[KET] += 0.5 * moved;
+        Mixture { weights: w, age, g }
     }
 }
 

@@ -8,7 +8,7 @@ use crate::config::SimConfig;
 use crate::env::{Climate, DayClimate, saturation_hpa};
 use crate::random::{Stream, derive, hash_name};
 use crate::sensors::{Board, BoardSettings};
-use crate::species::{ALC, ALD, K, KET, PRIMARY, Species, TER};
+use crate::species::{K, Mixture, Species};
 use crate::transport::{Air, BoardGeometry, GAS_SENSORS, PUFF_DT_S};
 use crate::{Result, SimError};
 use scensory_arm::nalgebra::{Isometry3, Point3};
@@ -439,23 +439,10 @@ impl World {
         self.carrier = carrier;
         let e = &self.config.emission;
         let mut plate = Stream::new(self.seed, &[stream::PLATE, hash_name(sample_id)]);
-        let v_plate = plate.dirichlet(&sp.contrasted(e.contrast), e.kappa_plate);
-        let age = plate.between(0.6, 1.4);
         // Keyed by the trial id, not by how many trials ran before: a resumed campaign draws the
         // same culture for the same trial.
         let mut trial = Stream::new(self.seed, &[stream::TRIAL, hash_name(trial_id)]);
-        let g = trial.lognormal(e.sigma_e);
-        let v_trial = trial.dirichlet(&v_plate, self.config.kappa());
-        let phi = trial.between(e.phi[0], e.phi[1]);
-        let mut w: [f64; K] = std::array::from_fn(|k| phi * PRIMARY[k] + (1.0 - phi) * v_trial[k]);
-        // Older plates shift up to 10 % of their weight from primary alcohols/aldehydes to
-        // terpenes and ketones.
-        let shift = (0.25 * (age - 1.0)).clamp(0.0, 0.1);
-        let moved = shift * (w[ALC] + w[ALD]);
-        w[ALC] *= 1.0 - shift;
-        w[ALD] *= 1.0 - shift;
-        w[TER] += 0.5 * moved;
-        w[KET] += 0.5 * moved;
+        let Mixture { weights: w, age, g } = sp.draw(&self.config, &mut plate, &mut trial);
         let tau_b = trial.between(e.burst_tau_s[0], e.burst_tau_s[1]);
         let d = self.config.transport.d_eff_m2_s;
         self.air.set_diffusivity(trial.between(d[0], d[1]));

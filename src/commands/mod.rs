@@ -1,6 +1,7 @@
 //! One module per command; `run` dispatches.
 
 mod arm;
+mod calibrate;
 mod campaign;
 mod collect;
 mod dataset;

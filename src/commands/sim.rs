@@ -13,6 +13,7 @@ use std::io::Write;
 pub fn run(cmd: SimCommand) -> Result<Outcome> {
     match cmd {
         SimCommand::Probe(args) => probe(args),
+        SimCommand::Calibrate(args) => super::calibrate::run(args),
     }
 }
 

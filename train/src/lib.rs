@@ -17,6 +17,7 @@
 
 pub mod ablate;
 pub mod baselines;
+pub mod calibration;
 pub mod compare;
 pub mod data;
 pub mod device;

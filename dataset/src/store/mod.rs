@@ -16,7 +16,9 @@ pub mod scaler;
 pub mod table;
 
 pub use manifest::{Diff, Manifest, Source};
-pub use read::{ReadOptions, Shape, StoredLabels, StoredWindows, read_windows};
+pub use read::{
+    ReadOptions, Shape, StoredLabels, StoredSamples, StoredWindows, read_samples, read_windows,
+};
 pub use rows::{MultiWindow, SingleWindow, TrialKeys};
 pub use scaler::{Scaler, Stats};
 pub use table::{FEATURES, Table, column};

@@ -7,13 +7,15 @@
 //! Not here: scaling, class indices or which files make a split (the caller's).
 
 use super::table::{FEATURES, column};
+use crate::recording::Phase;
 use crate::{DatasetError, Result};
 use arrow::array::{
-    Array, FixedSizeListArray, Float32Array, Float64Array, StringArray, TimestampNanosecondArray,
-    UInt8Array,
+    Array, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, StringArray,
+    TimestampNanosecondArray, UInt8Array,
 };
 use arrow::record_batch::RecordBatch;
 use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
+use scensory_labeling::GAS_CHANNELS;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -282,6 +284,93 @@ pub fn read_windows(file: &Path, options: ReadOptions) -> Result<StoredWindows> 
                 l.bin.push(present(bin, column::BIN, row, file)?.value(row));
                 l.distance_m.push(d);
             }
+        }
+    }
+    Ok(out)
+}
+
+/// The rows of one trial's `samples` file, column by column (row `i` of every field belongs
+/// together).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StoredSamples {
+    /// The trial of each row.
+    pub trial_id: Vec<String>,
+    /// The array of each row.
+    pub array_id: Vec<u8>,
+    /// Grid time (ns since the epoch).
+    pub time_ns: Vec<u64>,
+    /// The phase in force (`None` before the trial's first phase event).
+    pub phase: Vec<Option<Phase>>,
+    /// Whether the row was filled by interpolation.
+    pub interpolated: Vec<bool>,
+    /// The nine channels as received, row after row.
+    pub raw: Vec<[f32; FEATURES]>,
+    /// The seven gas channels smoothed and baseline-subtracted, row after row.
+    pub gas: Vec<[f32; GAS_CHANNELS]>,
+}
+
+/// Row `row` of a fixed-size list column of `N` float32 (a null row or another length is an
+/// error naming the column and row; values need not be finite: raw readings are as received).
+fn fixed_row<const N: usize>(
+    column: &FixedSizeListArray,
+    name: &str,
+    row: usize,
+    file: &Path,
+) -> Result<[f32; N]> {
+    let values = present(column, name, row, file)?.value(row);
+    let values = values
+        .as_any()
+        .downcast_ref::<Float32Array>()
+        .ok_or_else(|| bad(file, format!("`{name}` items are not float32")))?;
+    <[f32; N]>::try_from(values.values().as_ref()).map_err(|_| {
+        bad(
+            file,
+            format!("row {row}: `{name}` holds {} values, not {N}", values.len()),
+        )
+    })
+}
+
+/// Reads every row of one `samples` file ([`super::table::samples_file`]).
+pub fn read_samples(file: &Path) -> Result<StoredSamples> {
+    let mut out = StoredSamples::default();
+    for batch in batches(file)? {
+        let batch = batch.map_err(|e| bad(file, format!("Parquet: {e}")))?;
+        let trial = typed::<StringArray>(&batch, column::TRIAL_ID, file)?;
+        let array = typed::<UInt8Array>(&batch, column::ARRAY_ID, file)?;
+        let time = typed::<TimestampNanosecondArray>(&batch, column::TIME, file)?;
+        let phase = typed::<StringArray>(&batch, column::PHASE, file)?;
+        let interpolated = typed::<BooleanArray>(&batch, column::INTERPOLATED, file)?;
+        let raw = typed::<FixedSizeListArray>(&batch, column::RAW, file)?;
+        let gas = typed::<FixedSizeListArray>(&batch, column::GAS, file)?;
+        for row in 0..batch.num_rows() {
+            out.trial_id.push(
+                present(trial, column::TRIAL_ID, row, file)?
+                    .value(row)
+                    .to_string(),
+            );
+            out.array_id
+                .push(present(array, column::ARRAY_ID, row, file)?.value(row));
+            let t = present(time, column::TIME, row, file)?.value(row);
+            out.time_ns.push(
+                u64::try_from(t).map_err(|_| bad(file, format!("row {row}: `time` is {t} ns")))?,
+            );
+            out.phase.push(if phase.is_null(row) {
+                None
+            } else {
+                let word = phase.value(row);
+                Some(
+                    Phase::ALL
+                        .into_iter()
+                        .find(|p| p.as_str() == word)
+                        .ok_or_else(|| {
+                            bad(file, format!("row {row}: `phase` is `{word}`, not a phase"))
+                        })?,
+                )
+            });
+            out.interpolated
+                .push(present(interpolated, column::INTERPOLATED, row, file)?.value(row));
+            out.raw.push(fixed_row(raw, column::RAW, row, file)?);
+            out.gas.push(fixed_row(gas, column::GAS, row, file)?);
         }
     }
     Ok(out)

@@ -1,0 +1,846 @@
+//! Does a dataset version pose the paper's problem at the paper's difficulty? The figures of
+//! the twin's calibration (`sim-physics.md` section 7), each beside its band: reference models
+//! scored with trial-grouped folds over every trial of the version (the project's random forest
+//! on static features, and a logistic regression on the section's features; the better of the
+//! two is the figure), single-array and six-array species and direction, how often the array
+//! reading strongest is the nearest one, the distance forest against the mean predictor, the
+//! leakage guards (models that must not beat chance), the confusion structure, and the real
+//! data's marginals. `scensory sim calibrate` runs a twin campaign into a version and judges it
+//! with this; the oracle ceiling, a property of the twin's mixtures, is the simulator's own.
+//!
+//! Map: [`set`] reads the version, [`folds`] the grouped cross-validation, [`logistic`] the
+//! second reference model, [`marginals`] the samples' marginals; this module the figures.
+
+pub mod folds;
+pub mod logistic;
+pub mod marginals;
+pub mod set;
+
+use crate::Result;
+use crate::baselines::rf::{RandomForest, RandomForestRegression, RfConfig};
+use crate::features::static_features;
+pub use marginals::Marginals;
+use serde::{Deserialize, Serialize};
+pub use set::Set;
+
+/// Chance on the five-species task (%).
+const SPECIES_CHANCE: f64 = 20.0;
+/// A guard may beat chance by this much (points).
+const GUARD_MARGIN: f64 = 5.0;
+/// The logistic regression fits on at most this many training rows per fold.
+const LINEAR_ROWS: usize = 1_500;
+
+/// How a calibration is computed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Options {
+    /// Folds of the trial-grouped cross-validation.
+    pub folds: usize,
+    /// Seeds the folds and the forests.
+    pub seed: u64,
+    /// The forests' settings.
+    pub forest: RfConfig,
+    /// At most this many windows of each table are used (evenly thinned; neighbouring windows
+    /// overlap, so little is lost and the forests stay affordable).
+    pub max_windows: usize,
+    /// Species expected to be confused with one another (the twin's closest mixtures).
+    pub confusable: Vec<String>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            folds: 5,
+            seed: 0,
+            forest: RfConfig::default(),
+            max_windows: 6_000,
+            confusable: Vec::new(),
+        }
+    }
+}
+
+/// Where a figure must lie.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Band {
+    /// Between `lo` and `hi`, both included.
+    Within {
+        /// Lowest passing value.
+        lo: f64,
+        /// Highest passing value.
+        hi: f64,
+    },
+    /// At least `lo`.
+    AtLeast {
+        /// Lowest passing value.
+        lo: f64,
+    },
+    /// At most `hi`.
+    AtMost {
+        /// Highest passing value.
+        hi: f64,
+    },
+    /// Reported, not judged (a part of another figure).
+    Reported,
+}
+
+impl Band {
+    /// Whether `v` lies in the band.
+    pub fn holds(self, v: f64) -> bool {
+        match self {
+            Band::Within { lo, hi } => (lo..=hi).contains(&v),
+            Band::AtLeast { lo } => v >= lo,
+            Band::AtMost { hi } => v <= hi,
+            Band::Reported => true,
+        }
+    }
+}
+
+impl std::fmt::Display for Band {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let p = f.precision().unwrap_or(1);
+        match *self {
+            Band::Within { lo, hi } => write!(f, "{lo:.p$}-{hi:.p$}"),
+            Band::AtLeast { lo } => write!(f, ">= {lo:.p$}"),
+            Band::AtMost { hi } => write!(f, "<= {hi:.p$}"),
+            Band::Reported => write!(f, "-"),
+        }
+    }
+}
+
+/// One figure of a calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Figure {
+    /// Stable name (the JSON key scripts read).
+    pub key: String,
+    /// What it is, for people.
+    pub label: String,
+    /// Its unit: `%`, `m`, `s`, `ppb`, `%RH`, `degC` or empty.
+    pub unit: String,
+    /// The value; `None` when the version holds nothing to compute it from (a FAIL).
+    pub value: Option<f64>,
+    /// Where it must lie.
+    pub band: Band,
+    /// What the band is measured against (chance, the majority class, the mean predictor),
+    /// when there is such a floor.
+    pub floor: Option<f64>,
+    /// Where the band comes from.
+    pub source: String,
+}
+
+impl Figure {
+    /// A figure named `key` with its value and band (no floor, no source).
+    pub fn new(key: &str, label: &str, unit: &str, value: Option<f64>, band: Band) -> Self {
+        Self {
+            key: key.into(),
+            label: label.into(),
+            unit: unit.into(),
+            value: value.filter(|v| v.is_finite()),
+            band,
+            floor: None,
+            source: String::new(),
+        }
+    }
+
+    /// With the floor it is measured against.
+    pub fn floor(mut self, floor: f64) -> Self {
+        self.floor = Some(floor);
+        self
+    }
+
+    /// With where its band comes from.
+    pub fn source(mut self, source: &str) -> Self {
+        self.source = source.into();
+        self
+    }
+
+    /// A judged figure passes when it was computed and lies in its band; a reported one always.
+    pub fn pass(&self) -> bool {
+        match self.band {
+            Band::Reported => true,
+            band => self.value.is_some_and(|v| band.holds(v)),
+        }
+    }
+}
+
+/// A row-normalised confusion matrix (%), rows the true class.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Confusion {
+    /// Class names, in row order.
+    pub classes: Vec<String>,
+    /// `rows[true][predicted]`, each row summing to 100 (or 0 for an unseen class).
+    pub rows: Vec<Vec<f64>>,
+}
+
+/// A calibration's result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// The version judged (`NAME@vN`).
+    pub dataset: String,
+    /// Trials in it.
+    pub trials: usize,
+    /// Single-array windows used (after thinning) and in the version.
+    pub windows_single: [usize; 2],
+    /// Multi-array windows used (after thinning) and in the version.
+    pub windows_multi: [usize; 2],
+    /// The options used.
+    pub options: Options,
+    /// The figures, in table order.
+    pub figures: Vec<Figure>,
+    /// The single-array species reference's confusion matrix.
+    pub confusion: Confusion,
+    /// The samples' marginals.
+    pub marginals: Option<Marginals>,
+}
+
+impl Report {
+    /// Whether every judged figure passes.
+    pub fn passed(&self) -> bool {
+        self.figures.iter().all(Figure::pass)
+    }
+
+    /// The figure named `key`.
+    pub fn figure(&self, key: &str) -> Option<&Figure> {
+        self.figures.iter().find(|f| f.key == key)
+    }
+}
+
+/// The stages a calibration reports as it goes (for a progress bar).
+pub const STAGES: [&str; 8] = [
+    "single-array species",
+    "single-array direction",
+    "six-array species",
+    "six-array direction",
+    "nearest array",
+    "distance",
+    "leakage guards",
+    "marginals",
+];
+
+/// Computes every figure of the version `set` holds (see the module docs); `stage` is told the
+/// index into [`STAGES`] of each stage as it starts.
+pub fn calibrate(
+    set: &Set,
+    dataset: &str,
+    options: &Options,
+    stage: &mut dyn FnMut(usize),
+) -> Result<Report> {
+    let trial_species: Vec<u8> = set.trials.iter().map(|t| t.species).collect();
+    let trial_fold = folds::assign(&trial_species, options.folds, options.seed);
+    let single = thinned(set.single.len(), options.max_windows);
+    let multi = thinned(set.multi.len(), options.max_windows);
+    let cv = Cv {
+        trial_fold: &trial_fold,
+        options,
+    };
+    let mut figures = Vec::new();
+
+    stage(0);
+    let s_rows = Rows::single(set, &single);
+    let species_majority = majority(&s_rows.species);
+    let (species, confusion_pred) = cv.best_classifier(&s_rows, &s_rows.species)?;
+    figures.extend(species.figures(
+        "single_species",
+        "single-array species",
+        Band::Within { lo: 60.0, hi: 80.0 },
+        species_majority,
+        "sim-physics.md section 7; paper 69.9 %",
+    ));
+    let confusion = confusion(&s_rows.species, &confusion_pred, &set.classes);
+    figures.push(confusable_share(&confusion, &options.confusable));
+
+    stage(1);
+    let (direction, _) = cv.best_classifier(&s_rows, &s_rows.bin)?;
+    figures.extend(direction.figures(
+        "single_direction",
+        "single-array direction",
+        Band::Within { lo: 50.0, hi: 70.0 },
+        majority(&s_rows.bin),
+        "sim-physics.md section 7; paper 57.0 %",
+    ));
+
+    let m_rows = Rows::multi(set, &multi);
+    stage(2);
+    let multi_species = if m_rows.len() > 0 {
+        cv.best_classifier(&m_rows, &m_rows.species)?.0
+    } else {
+        Scores::default()
+    };
+    figures.extend(multi_species.figures(
+        "multi_species",
+        "six-array species",
+        Band::AtLeast {
+            lo: species.best().unwrap_or(f64::NAN) + 5.0,
+        },
+        majority(&m_rows.species),
+        "one array + 5 pts (paper: + 9.7)",
+    ));
+    stage(3);
+    let multi_direction = if m_rows.len() > 0 {
+        cv.best_classifier(&m_rows, &m_rows.bin)?.0
+    } else {
+        Scores::default()
+    };
+    figures.extend(multi_direction.figures(
+        "multi_direction",
+        "six-array direction (bed quadrant)",
+        Band::AtLeast {
+            lo: direction.best().unwrap_or(f64::NAN) + 10.0,
+        },
+        majority(&m_rows.bin),
+        "one array + 10 pts (paper: + 18.7)",
+    ));
+
+    stage(4);
+    let (agreement, floor) = nearest_agreement(set, &single);
+    figures.push(
+        Figure::new(
+            "nearest_array",
+            "strongest-reading array is the nearest",
+            "%",
+            agreement,
+            Band::AtLeast { lo: 60.0 },
+        )
+        .floor(floor)
+        .source("a culture 0.1-0.65 m from a board: most of the time"),
+    );
+
+    stage(5);
+    let (mae, mean_mae) = cv.distance(&s_rows)?;
+    figures.push(
+        Figure::new(
+            "distance_mae",
+            "distance forest MAE",
+            "m",
+            mae,
+            Band::AtMost {
+                hi: mean_mae.unwrap_or(f64::NAN) * 0.85,
+            },
+        )
+        .floor(mean_mae.unwrap_or(f64::NAN))
+        .source("15 % below the mean predictor (paper 0.110-0.131 m)"),
+    );
+
+    stage(6);
+    figures.extend(cv.guards(set, &single, &s_rows, species_majority)?);
+
+    stage(7);
+    figures.extend(marginal_figures(set.marginals.as_ref()));
+
+    Ok(Report {
+        dataset: dataset.into(),
+        trials: set.trials.len(),
+        windows_single: [single.len(), set.single.len()],
+        windows_multi: [multi.len(), set.multi.len()],
+        options: options.clone(),
+        figures,
+        confusion,
+        marginals: set.marginals.clone(),
+    })
+}
+
+/// Every `k`-th of `n` rows, `k` the smallest step that keeps at most `max`.
+fn thinned(n: usize, max: usize) -> Vec<usize> {
+    let step = n.div_ceil(max.max(1)).max(1);
+    (0..n).step_by(step).collect()
+}
+
+/// The share (%) of the largest class.
+fn majority(labels: &[u8]) -> f64 {
+    let mut counts = [0usize; 256];
+    for &l in labels {
+        counts[usize::from(l)] += 1;
+    }
+    let top = counts.iter().copied().max().unwrap_or(0);
+    100.0 * top as f64 / labels.len().max(1) as f64
+}
+
+/// The windows a model sees: both feature sets, the labels, the trial of each.
+struct Rows {
+    /// Static features (mean, std, max per channel; per array for multi-array windows).
+    forest: Vec<f32>,
+    forest_dim: usize,
+    /// Section 7's features, likewise.
+    linear: Vec<f32>,
+    linear_dim: usize,
+    species: Vec<u8>,
+    bin: Vec<u8>,
+    distance_m: Vec<f32>,
+    trial: Vec<usize>,
+}
+
+impl Rows {
+    fn len(&self) -> usize {
+        self.species.len()
+    }
+
+    fn of(windows: &set::Rows, chosen: &[usize]) -> Self {
+        let shape = windows.shape;
+        let channels = shape.channels;
+        let arrays = shape.arrays.max(1);
+        let mut rows = Self {
+            forest: Vec::new(),
+            forest_dim: arrays * crate::features::PER_CHANNEL * channels,
+            linear: Vec::new(),
+            linear_dim: arrays * logistic::dim(channels),
+            species: Vec::new(),
+            bin: Vec::new(),
+            distance_m: Vec::new(),
+            trial: Vec::new(),
+        };
+        for &i in chosen {
+            let w = windows.window(i);
+            for a in 0..arrays {
+                // Time-major, then array, then channel: array a's own steps x channels window.
+                let own: Vec<f32> = (0..shape.steps)
+                    .flat_map(|t| {
+                        let at = (t * arrays + a) * channels;
+                        w[at..at + channels].iter().copied()
+                    })
+                    .collect();
+                rows.forest.extend(static_features(&own, channels));
+                rows.linear.extend(logistic::features(&own, channels));
+            }
+            rows.species.push(windows.species[i]);
+            rows.bin.push(windows.bin[i]);
+            rows.distance_m.push(windows.distance_m[i]);
+            rows.trial.push(windows.trial[i]);
+        }
+        rows
+    }
+
+    fn single(set: &Set, chosen: &[usize]) -> Self {
+        Self::of(&set.single, chosen)
+    }
+
+    fn multi(set: &Set, chosen: &[usize]) -> Self {
+        Self::of(&set.multi, chosen)
+    }
+}
+
+/// The two reference models' accuracies (%) on one task.
+#[derive(Debug, Clone, Copy, Default)]
+struct Scores {
+    forest: Option<f64>,
+    linear: Option<f64>,
+}
+
+impl Scores {
+    fn best(self) -> Option<f64> {
+        match (self.forest, self.linear) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// The banded figure (the better model) and the two models' rows.
+    fn figures(self, key: &str, label: &str, band: Band, floor: f64, source: &str) -> [Figure; 3] {
+        [
+            Figure::new(key, label, "%", self.best(), band)
+                .floor(floor)
+                .source(source),
+            Figure::new(
+                &format!("{key}_forest"),
+                "  random forest, static features",
+                "%",
+                self.forest,
+                Band::Reported,
+            ),
+            Figure::new(
+                &format!("{key}_logistic"),
+                "  logistic regression, section 7 features",
+                "%",
+                self.linear,
+                Band::Reported,
+            ),
+        ]
+    }
+}
+
+/// Accuracy (%) of out-of-fold predictions.
+fn accuracy(truth: &[u8], predicted: &[Option<usize>]) -> Option<f64> {
+    let scored: Vec<bool> = truth
+        .iter()
+        .zip(predicted)
+        .filter_map(|(&t, p)| p.map(|p| p == usize::from(t)))
+        .collect();
+    (!scored.is_empty())
+        .then(|| 100.0 * scored.iter().filter(|&&b| b).count() as f64 / scored.len() as f64)
+}
+
+/// The cross-validation every model goes through.
+struct Cv<'a> {
+    trial_fold: &'a [usize],
+    options: &'a Options,
+}
+
+impl Cv<'_> {
+    fn forest(
+        &self,
+        x: &[f32],
+        dim: usize,
+        row_trial: &[usize],
+        y: &[u8],
+    ) -> Result<Vec<Option<usize>>> {
+        folds::cross_predict(
+            row_trial,
+            self.trial_fold,
+            self.options.folds,
+            |train, test| {
+                let labels: Vec<u8> = train.iter().map(|&r| y[r]).collect();
+                let rf = RandomForest::fit(
+                    &folds::select(x, dim, train),
+                    dim,
+                    &labels,
+                    &self.options.forest,
+                    self.options.seed,
+                )?;
+                rf.predict(&folds::select(x, dim, test))
+            },
+        )
+    }
+
+    fn linear(
+        &self,
+        x: &[f32],
+        dim: usize,
+        row_trial: &[usize],
+        y: &[u8],
+    ) -> Result<Vec<Option<usize>>> {
+        folds::cross_predict(
+            row_trial,
+            self.trial_fold,
+            self.options.folds,
+            |train, test| {
+                // smartcore's L-BFGS reads its matrix element by element: fitted on an even
+                // thinning of the training rows it stays affordable, and a linear model has
+                // few parameters to fit.
+                let train: Vec<usize> = thinned(train.len(), LINEAR_ROWS)
+                    .into_iter()
+                    .map(|i| train[i])
+                    .collect();
+                let labels: Vec<u8> = train.iter().map(|&r| y[r]).collect();
+                let lr = logistic::Logistic::fit(&folds::select(x, dim, &train), dim, &labels)?;
+                lr.predict(&folds::select(x, dim, test))
+            },
+        )
+    }
+
+    /// Both models' accuracies on labels `y`, and the better model's predictions.
+    fn best_classifier(&self, rows: &Rows, y: &[u8]) -> Result<(Scores, Vec<Option<usize>>)> {
+        let f = self.forest(&rows.forest, rows.forest_dim, &rows.trial, y)?;
+        let l = self.linear(&rows.linear, rows.linear_dim, &rows.trial, y)?;
+        let scores = Scores {
+            forest: accuracy(y, &f),
+            linear: accuracy(y, &l),
+        };
+        let best = if scores.linear > scores.forest { l } else { f };
+        Ok((scores, best))
+    }
+
+    /// The distance forest's MAE and the mean predictor's (each fold's training mean), m.
+    fn distance(&self, rows: &Rows) -> Result<(Option<f64>, Option<f64>)> {
+        let (x, dim, y) = (&rows.forest, rows.forest_dim, &rows.distance_m);
+        let forest = folds::cross_predict(
+            &rows.trial,
+            self.trial_fold,
+            self.options.folds,
+            |train, test| {
+                let targets: Vec<f32> = train.iter().map(|&r| y[r]).collect();
+                let rf = RandomForestRegression::fit(
+                    &folds::select(x, dim, train),
+                    dim,
+                    &targets,
+                    &self.options.forest,
+                    self.options.seed,
+                )?;
+                rf.predict(&folds::select(x, dim, test))
+            },
+        )?;
+        let mean = folds::cross_predict(
+            &rows.trial,
+            self.trial_fold,
+            self.options.folds,
+            |train, test| {
+                let m = train.iter().map(|&r| f64::from(y[r])).sum::<f64>() / train.len() as f64;
+                Ok(vec![m as f32; test.len()])
+            },
+        )?;
+        let mae = |p: &[Option<f32>]| {
+            let errors: Vec<f64> = y
+                .iter()
+                .zip(p)
+                .filter_map(|(&t, p)| p.map(|p| f64::from((p - t).abs())))
+                .collect();
+            (!errors.is_empty()).then(|| errors.iter().sum::<f64>() / errors.len() as f64)
+        };
+        Ok((mae(&forest), mae(&mean)))
+    }
+
+    /// The leakage guards: forests on what must not identify the species.
+    fn guards(
+        &self,
+        set: &Set,
+        chosen: &[usize],
+        rows: &Rows,
+        majority: f64,
+    ) -> Result<Vec<Figure>> {
+        let w = &set.single;
+        let channels = w.shape.channels;
+        let mut baseline = Vec::new();
+        let mut climate = Vec::new();
+        let mut array = Vec::new();
+        let mut time = Vec::new();
+        let mut magnitude = Vec::new();
+        const DAY_NS: u64 = 86_400_000_000_000;
+        for &i in chosen {
+            let b = set.baselines.get(&(w.trial[i], w.array[i]));
+            baseline.extend(b.map_or([0.0; scensory_dataset::store::FEATURES], |b| *b));
+            let f = static_features(w.window(i), channels);
+            for c in [scensory_labeling::HUMIDITY, scensory_labeling::TEMPERATURE] {
+                climate.extend((0..crate::features::PER_CHANNEL).map(|k| f[k * channels + c]));
+            }
+            array.push(f32::from(w.array[i]));
+            time.push(((w.start_ns[i] % DAY_NS) as f64 / 3.6e12) as f32);
+            let mox: f32 = f[..6].iter().map(|m| m.max(0.0)).sum();
+            magnitude.push((mox + 1e-3).ln());
+        }
+        let chance_band = Band::AtMost {
+            hi: SPECIES_CHANCE + GUARD_MARGIN,
+        };
+        let guard = |key: &str,
+                     label: &str,
+                     x: &[f32],
+                     dim: usize,
+                     band: Band,
+                     source: &str|
+         -> Result<Figure> {
+            let p = self.forest(x, dim, &rows.trial, &rows.species)?;
+            Ok(
+                Figure::new(key, label, "%", accuracy(&rows.species, &p), band)
+                    .floor(majority)
+                    .source(source),
+            )
+        };
+        let chance = "chance (20 %) + 5 pts";
+        Ok(vec![
+            guard(
+                "guard_baseline",
+                "guard: species from the pre-trial baseline",
+                &baseline,
+                scensory_dataset::store::FEATURES,
+                chance_band,
+                chance,
+            )?,
+            guard(
+                "guard_climate",
+                "guard: species from T/RH alone",
+                &climate,
+                2 * crate::features::PER_CHANNEL,
+                chance_band,
+                chance,
+            )?,
+            guard(
+                "guard_array",
+                "guard: species from the array id",
+                &array,
+                1,
+                chance_band,
+                chance,
+            )?,
+            guard(
+                "guard_time",
+                "guard: species from the time of day",
+                &time,
+                1,
+                chance_band,
+                chance,
+            )?,
+            guard(
+                "guard_magnitude",
+                "guard: species from total magnitude",
+                &magnitude,
+                1,
+                Band::AtMost { hi: 35.0 },
+                "a weak legitimate cue: <= 35 %",
+            )?,
+        ])
+    }
+}
+
+/// Over the moments two or more arrays have a window (same trial, same start), the share (%)
+/// where the array whose summed baseline-corrected MOx mean is largest is the one nearest the
+/// source, and what guessing an array at random would score.
+fn nearest_agreement(set: &Set, chosen: &[usize]) -> (Option<f64>, f64) {
+    let w = &set.single;
+    let channels = w.shape.channels;
+    let mut moments: std::collections::BTreeMap<(usize, u64), Vec<(f32, f32)>> = Default::default();
+    for &i in chosen {
+        let f = static_features(w.window(i), channels);
+        let strength: f32 = f[..6].iter().sum();
+        moments
+            .entry((w.trial[i], w.start_ns[i]))
+            .or_default()
+            .push((strength, w.distance_m[i]));
+    }
+    let (mut hits, mut n, mut chance) = (0usize, 0usize, 0.0f64);
+    for arrays in moments.values().filter(|a| a.len() >= 2) {
+        let strongest = arrays
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.0.total_cmp(&b.1.0))
+            .map(|(i, _)| i);
+        let nearest = arrays
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.1.total_cmp(&b.1.1))
+            .map(|(i, _)| i);
+        hits += usize::from(strongest == nearest);
+        n += 1;
+        chance += 1.0 / arrays.len() as f64;
+    }
+    let share = (n > 0).then(|| 100.0 * hits as f64 / n as f64);
+    (share, 100.0 * chance / n.max(1) as f64)
+}
+
+/// The row-normalised confusion matrix of out-of-fold predictions.
+fn confusion(truth: &[u8], predicted: &[Option<usize>], classes: &[String]) -> Confusion {
+    let k = classes.len();
+    let mut counts = vec![vec![0usize; k]; k];
+    for (&t, p) in truth.iter().zip(predicted) {
+        if let Some(p) = p
+            && usize::from(t) < k
+            && *p < k
+        {
+            counts[usize::from(t)][*p] += 1;
+        }
+    }
+    let rows = counts
+        .into_iter()
+        .map(|row| {
+            let n: usize = row.iter().sum();
+            row.into_iter()
+                .map(|c| 100.0 * c as f64 / n.max(1) as f64)
+                .collect()
+        })
+        .collect();
+    Confusion {
+        classes: classes.to_vec(),
+        rows,
+    }
+}
+
+/// Of the confusable species' errors, the share (%) that go to another confusable species,
+/// against the share errors spread evenly over the other classes would give.
+fn confusable_share(c: &Confusion, group: &[String]) -> Figure {
+    let members: Vec<usize> = (0..c.classes.len())
+        .filter(|&i| group.contains(&c.classes[i]))
+        .collect();
+    let (mut inside, mut errors) = (0.0, 0.0);
+    for &t in &members {
+        for (p, share) in c.rows[t].iter().enumerate() {
+            if p != t {
+                errors += share;
+                if members.contains(&p) {
+                    inside += share;
+                }
+            }
+        }
+    }
+    let others = c.classes.len().saturating_sub(1).max(1) as f64;
+    let even = 100.0 * (members.len().saturating_sub(1)) as f64 / others;
+    let value = (members.len() >= 2 && errors > 0.0).then(|| 100.0 * inside / errors);
+    Figure::new(
+        "confusion_structure",
+        "confusable species' errors among themselves",
+        "%",
+        value,
+        Band::AtLeast { lo: 60.0 },
+    )
+    .floor(even)
+    .source(&format!(
+        "section 7: {} confused with each other",
+        group.join(", ")
+    ))
+}
+
+/// The marginals' figures.
+fn marginal_figures(m: Option<&Marginals>) -> Vec<Figure> {
+    let get = |f: fn(&Marginals) -> Option<f64>| m.and_then(f);
+    // ref/ has no real-data figure for the shapes: reported, for `--against` to set beside a
+    // lab's own.
+    let shape = "reported: no real-data figure in ref/";
+    vec![
+        Figure::new(
+            "mox_p99",
+            "MOx p99 after baseline",
+            "",
+            get(|m| Some(m.mox_p99)),
+            Band::Within { lo: 4.5, hi: 7.5 },
+        )
+        .source("real data: about 6"),
+        Figure::new(
+            "hcho_max",
+            "HCHO maximum",
+            "ppb",
+            get(|m| Some(m.hcho_max)),
+            Band::Within { lo: 20.0, hi: 40.0 },
+        )
+        .source("real data: about 31"),
+        Figure::new(
+            "rh_min",
+            "RH lowest",
+            "%RH",
+            get(|m| Some(m.rh_pct[0])),
+            Band::AtLeast { lo: 10.0 },
+        )
+        .source("real data: 10-21 %"),
+        Figure::new(
+            "rh_max",
+            "RH highest",
+            "%RH",
+            get(|m| Some(m.rh_pct[1])),
+            Band::AtMost { hi: 21.0 },
+        )
+        .source("real data: 10-21 %"),
+        Figure::new(
+            "t_min",
+            "T lowest",
+            "degC",
+            get(|m| Some(m.t_c[0])),
+            Band::AtLeast { lo: 27.7 },
+        )
+        .source("real data: 27.7-34 degC"),
+        Figure::new(
+            "t_max",
+            "T highest",
+            "degC",
+            get(|m| Some(m.t_c[1])),
+            Band::AtMost { hi: 34.0 },
+        )
+        .source("real data: 27.7-34 degC"),
+        Figure::new(
+            "autocorr_s",
+            "MOx autocorrelation time",
+            "s",
+            get(|m| m.autocorr_s),
+            Band::Reported,
+        )
+        .source(shape),
+        Figure::new(
+            "rise_s",
+            "MOx rise to 63 %",
+            "s",
+            get(|m| m.rise_s),
+            Band::Reported,
+        )
+        .source(shape),
+        Figure::new(
+            "decay_s",
+            "MOx decay to 37 % under the purge",
+            "s",
+            get(|m| m.decay_s),
+            Band::Reported,
+        )
+        .source(shape),
+    ]
+}
