@@ -48,7 +48,7 @@ fn main() -> ExitCode {
         // The reader of stdout went away (`| head`): nothing is left to tell it.
         Err(e) if output::is_closed_pipe(&e) => ExitCode::from(exit::OK),
         Err(e) => {
-            eprintln!("error: {e:#}");
+            tell!("error: {e:#}");
             ExitCode::from(exit::ERROR)
         }
     }

@@ -18,6 +18,19 @@ macro_rules! say {
     };
 }
 
+/// `eprintln!` that ignores a failed write: a message for the operator must never panic the
+/// command (stderr piped into `head`, a closed terminal) in the middle of a run that writes data.
+macro_rules! tell {
+    ($($arg:tt)*) => {
+        $crate::output::note(format_args!($($arg)*))
+    };
+}
+
+/// Writes one line to stderr; a failure is ignored (see [`tell!`]).
+pub fn note(text: std::fmt::Arguments) {
+    let _ = writeln!(std::io::stderr().lock(), "{text}");
+}
+
 /// Writes one line to stdout.
 pub fn line(text: std::fmt::Arguments) -> std::io::Result<()> {
     writeln!(std::io::stdout().lock(), "{text}")

@@ -50,7 +50,7 @@ pub use coverage::{Coverage, PLANNING_BOUNDARY_DEG, PLANNING_DISTANCE_SLICES, Po
 pub use filters::{DistanceBand, LabelRules, StablePose};
 pub use frames::{ArrayPose, Vec3};
 pub use id::{IdError, MAX_CAMPAIGN_LEN, MAX_ID_LEN, check_campaign_id, check_id, trial_id};
-pub use time::{CHANNELS, GAS_CHANNELS, HUMIDITY, TEMPERATURE, Timestamp};
+pub use time::{CHANNELS, GAS_CHANNELS, HCHO, HUMIDITY, MOX_CHANNELS, TEMPERATURE, Timestamp};
 pub use window::WindowLabel;
 
 /// Errors from labeling; every variant says which input was wrong.

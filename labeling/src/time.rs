@@ -74,6 +74,12 @@ pub const CHANNELS: [&str; 9] = [
 /// Number of gas channels (the first seven of [`CHANNELS`]).
 pub const GAS_CHANNELS: usize = 7;
 
+/// Number of MOx channels (the first six of [`CHANNELS`]; the seventh gas channel is HCHO).
+pub const MOX_CHANNELS: usize = 6;
+
+/// Index of the electrochemical HCHO channel in [`CHANNELS`].
+pub const HCHO: usize = 6;
+
 /// Index of humidity in [`CHANNELS`].
 pub const HUMIDITY: usize = 7;
 
@@ -98,6 +104,8 @@ mod tests {
     #[test]
     fn channel_order_is_the_papers() {
         assert_eq!(CHANNELS[GAS_CHANNELS - 1], "hcho");
+        assert_eq!(CHANNELS[HCHO], "hcho");
+        assert_eq!(CHANNELS[MOX_CHANNELS - 1], "tgs2602");
         assert_eq!(CHANNELS[HUMIDITY], "humidity");
         assert_eq!(CHANNELS[TEMPERATURE], "temperature");
     }

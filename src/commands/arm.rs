@@ -166,7 +166,7 @@ fn ik(args: IkArgs) -> Result<Outcome> {
             Ok(Outcome::Done)
         }
         Err(reason) => {
-            eprintln!("unreachable: {} ({frame} frame)", reason);
+            tell!("unreachable: {} ({frame} frame)", reason);
             out.unreachable = Some(reason);
             if args.json {
                 json(&out)?;

@@ -12,9 +12,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use scensory_collector::campaign::Campaign;
 use scensory_collector::session::{self, Options};
 use scensory_train::calibration::{self, Band, Figure, Report, Set};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
-/// The campaign calibrated when none is named, and the rig it names.
+/// The campaign calibrated when none is named (the built-in rig is written beside it).
 const EXAMPLE_CAMPAIGN: &str = include_str!("../../examples/campaign.toml");
 /// Cultures per species on each side of the oracle's Monte Carlo.
 const ORACLE_TRIALS: usize = 400;
@@ -34,7 +35,7 @@ pub fn run(args: CalibrateArgs) -> Result<Outcome> {
     let Some((campaign, plan)) = load_and_plan(&file)? else {
         return Ok(Outcome::Refused);
     };
-    eprintln!(
+    tell!(
         "calibration campaign: {} trials over {} days on the twin, in {}",
         plan.trials.len(),
         plan.days.len(),
@@ -51,9 +52,11 @@ pub fn run(args: CalibrateArgs) -> Result<Outcome> {
         false,
     )?;
     if !matches!(summary.ended, session::Ended::Finished) {
-        eprintln!(
-            "error: the calibration campaign did not finish; run again with the same --out to resume"
-        );
+        let again = match &args.out {
+            Some(_) => "run again with the same --out to resume",
+            None => "pass --out DIR to keep a calibration that can be resumed",
+        };
+        tell!("error: the calibration campaign did not finish; {again}");
         return Ok(Outcome::Incomplete);
     }
     let (version, manifest) = build(&folder, &out)?;
@@ -68,10 +71,22 @@ pub fn run(args: CalibrateArgs) -> Result<Outcome> {
         ProgressStyle::with_template("calibrate {bar:30.cyan/blue} {pos}/{len}  {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let mut report = calibration::calibrate(&set, &manifest.id(), &options, &mut |i| {
+    // Ctrl-C (which the collection turned into a stop request) ends the judging at its next
+    // stage: nothing it computes is written.
+    let judged = calibration::calibrate(&set, &manifest.id(), &options, &mut |i| {
         bar.set_position(i as u64);
         bar.set_message(calibration::STAGES[i]);
+        if super::collect::stop_requested() {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
     })?;
+    let Some(mut report) = judged else {
+        bar.finish_and_clear();
+        tell!("stopped before the figures were all computed; nothing was judged");
+        return Ok(Outcome::Incomplete);
+    };
     bar.set_message("oracle");
     report.figures.push(oracle(&campaign, args.seed));
     bar.finish_and_clear();
@@ -122,7 +137,13 @@ fn write_campaign(args: &CalibrateArgs, out: &Path) -> Result<PathBuf> {
     let rig = match source {
         // The rig stays where the user's file names it.
         Some(path) => {
-            let folder = path.parent().unwrap_or(Path::new("")).canonicalize()?;
+            let folder = match path.parent() {
+                Some(p) if !p.as_os_str().is_empty() => p,
+                _ => Path::new("."),
+            };
+            let folder = folder
+                .canonicalize()
+                .with_context(|| format!("the folder of {}", path.display()))?;
             let named = campaign
                 .get("rig")
                 .and_then(toml::Value::as_str)

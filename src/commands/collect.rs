@@ -21,6 +21,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// Raised by Ctrl-C; the engine polls it every tick.
 static STOP: AtomicBool = AtomicBool::new(false);
 
+/// Whether Ctrl-C was pressed since a session installed the handler (commands that go on after
+/// a collection, as `sim calibrate` does, stop at their next step).
+pub(super) fn stop_requested() -> bool {
+    STOP.load(Ordering::SeqCst)
+}
+
 /// The terminal view of a session: bars on a terminal, one line per trial otherwise.
 struct View {
     multi: MultiProgress,
@@ -66,7 +72,7 @@ impl View {
         if self.tty {
             let _ = self.multi.println(text);
         } else {
-            eprintln!("{text}");
+            tell!("{text}");
         }
     }
 
@@ -170,7 +176,7 @@ impl View {
             EngineEvent::Operator { trial, prompt } => {
                 if self.attended {
                     self.multi.suspend(|| {
-                        eprintln!("{trial}: {prompt}\n  press Enter when done");
+                        tell!("{trial}: {prompt}\n  press Enter when done");
                         let mut line = String::new();
                         let _ = std::io::stdin().lock().read_line(&mut line);
                     });
@@ -239,7 +245,7 @@ fn run_real(
 ) -> Result<Summary> {
     let hardware = Hardware::from_rig_toml(&campaign.rig_toml, &campaign.rig_file, &campaign.rig)?;
     let clock = SystemClock;
-    eprintln!(
+    tell!(
         "opening the rig: servo bus {}, {} arrays, fan",
         hardware.servos.port.display(),
         hardware.arrays.len()

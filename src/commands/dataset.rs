@@ -123,16 +123,14 @@ pub(super) fn build_with_progress(req: &Request<'_>, store: &Path) -> Result<(Pa
     let out = scensory_dataset::build(req, &Store::new(store), &|e| match e {
         BuildEvent::TookOverLock { lock, holder } => {
             read.suspend(|| {
-                eprintln!(
+                tell!(
                     "note: took over {} from process {holder}, which no longer runs (a build that was killed)",
                     lock.display()
                 )
             });
         }
         BuildEvent::DamagedVersion { version, reason } => {
-            read.suspend(|| {
-                eprintln!("warning: {version} is damaged, so not the parent: {reason}")
-            });
+            read.suspend(|| tell!("warning: {version} is damaged, so not the parent: {reason}"));
         }
         BuildEvent::Read { file } => {
             read.inc(1);
@@ -140,13 +138,13 @@ pub(super) fn build_with_progress(req: &Request<'_>, store: &Path) -> Result<(Pa
         }
         BuildEvent::Skipped { file, reason } => {
             read.inc(1);
-            read.suspend(|| eprintln!("skipped {}: {reason}", file.display()));
+            read.suspend(|| tell!("skipped {}: {reason}", file.display()));
         }
         BuildEvent::Warning { message } => {
-            read.suspend(|| eprintln!("warning: {message}"));
+            read.suspend(|| tell!("warning: {message}"));
         }
         BuildEvent::Note { trial_id, message } => {
-            read.suspend(|| eprintln!("note {trial_id}: {message}"));
+            read.suspend(|| tell!("note {trial_id}: {message}"));
         }
         BuildEvent::Wrote { trial_id } => {
             if write.is_hidden() {

@@ -34,7 +34,7 @@ fn wait_for_stop() {
     while !STOP.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(50));
     }
-    eprintln!("stopping");
+    tell!("stopping");
 }
 
 fn servos(args: EmulateServosArgs) -> Result<Outcome> {
@@ -45,7 +45,7 @@ fn servos(args: EmulateServosArgs) -> Result<Outcome> {
     };
     let bus = ServoEmulator::start(Emulator::wx200().with_faults(faults), args.link.as_deref())?;
     say!("servos {}", bus.path().display())?;
-    eprintln!("WidowX 200 servo bus (IDs 1-7, 1 Mbps) emulated; Ctrl-C stops");
+    tell!("WidowX 200 servo bus (IDs 1-7, 1 Mbps) emulated; Ctrl-C stops");
     wait_for_stop();
     Ok(Outcome::Done)
 }
@@ -68,12 +68,15 @@ fn array(args: EmulateArrayArgs) -> Result<Outcome> {
     let clock: Arc<dyn Clock> = Arc::new(SystemClock);
     let emulator = ArrayEmulator::start(&rig, array_config(args.id, link, &args.faults), clock)?;
     say!("array{} {}", args.id, emulator.path().display())?;
-    eprintln!("array {} streaming $SCN at 10 Hz; Ctrl-C stops", args.id);
+    tell!("array {} streaming $SCN at 10 Hz; Ctrl-C stops", args.id);
     wait_for_stop();
     let stats = emulator.stop()?;
-    eprintln!(
+    tell!(
         "sent {} sentences ({} bad checksums, {} garbage), {} drops",
-        stats.sent, stats.bad_checksum, stats.garbage, stats.drops
+        stats.sent,
+        stats.bad_checksum,
+        stats.garbage,
+        stats.drops
     );
     Ok(Outcome::Done)
 }
@@ -103,7 +106,7 @@ fn rig(args: EmulateRigArgs) -> Result<Outcome> {
             say!("{name:<8} {}", path.display())?;
         }
     }
-    eprintln!(
+    tell!(
         "emulated rig up under {} ({} arrays); Ctrl-C stops",
         args.links.display(),
         emulated.arrays.len()

@@ -15,7 +15,7 @@ pub(super) fn load_and_plan(path: &std::path::Path) -> Result<Option<(Campaign, 
     match planned {
         Ok(cp) => Ok(Some(cp)),
         Err(e @ CollectorError::Campaign { .. }) => {
-            eprintln!("error: {e}");
+            tell!("error: {e}");
             Ok(None)
         }
         Err(e) => Err(e.into()),

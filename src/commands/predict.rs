@@ -17,7 +17,7 @@ pub fn run(args: PredictArgs) -> Result<Outcome> {
         )
     })?;
     for w in &p.warnings {
-        eprintln!("warning: {w}");
+        tell!("warning: {w}");
     }
     if args.json {
         json(&p)?;

@@ -21,7 +21,7 @@ fn check(args: RigCheckArgs) -> Result<Outcome> {
     let (rig, text) = Rig::load_with_text(&args.rig)?;
     let hardware = Hardware::from_rig_toml(&text, &args.rig, &rig)?;
     if !args.json {
-        eprintln!(
+        tell!(
             "checking {} servos, {} arrays ({} s each) and the fan",
             scensory_arm::servo::WX200_SERVOS.len(),
             hardware.arrays.len(),

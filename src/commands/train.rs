@@ -90,7 +90,7 @@ impl Observer for Bars {
 
     fn ablation_step(&mut self, label: &str, index: usize, total: usize) {
         if !self.quiet {
-            eprintln!("== run {index} of {total}: {label}");
+            tell!("== run {index} of {total}: {label}");
         }
     }
 
@@ -120,7 +120,7 @@ impl Bars {
             } else {
                 format!(" ({epochs} epochs, best {})", best_epoch + 1)
             };
-            eprintln!("{line}{epochs}");
+            tell!("{line}{epochs}");
         }
     }
 }
@@ -271,16 +271,16 @@ fn compare(args: CompareArgs) -> Result<Outcome> {
             if args.json {
                 json(&serde_json::json!({ "compatible": false, "refused": refused }))?;
             }
-            eprintln!(
+            tell!(
                 "refused: {} and {} cannot be compared:",
                 args.a.display(),
                 args.b.display()
             );
             for reason in &refused.reasons {
-                eprintln!("  - {reason}");
+                tell!("  - {reason}");
             }
             for d in &refused.dropped {
-                eprintln!("  test trial {} left out: {}", d.trial, d.why.text());
+                tell!("  test trial {} left out: {}", d.trial, d.why.text());
             }
             return Ok(Outcome::Refused);
         }

@@ -99,9 +99,9 @@ pub fn run(args: WaypointsArgs) -> Result<Outcome> {
                 Ok(w) => ("list", w),
                 Err(bad) => {
                     for (i, reason) in &bad {
-                        eprintln!("point {i} {}: {reason}", xyz(args.points[*i]));
+                        tell!("point {i} {}: {reason}", xyz(args.points[*i]));
                     }
-                    eprintln!(
+                    tell!(
                         "{} of {} points cannot be reached",
                         bad.len(),
                         args.points.len()

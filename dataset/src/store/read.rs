@@ -359,12 +359,8 @@ pub fn read_samples(file: &Path) -> Result<StoredSamples> {
             } else {
                 let word = phase.value(row);
                 Some(
-                    Phase::ALL
-                        .into_iter()
-                        .find(|p| p.as_str() == word)
-                        .ok_or_else(|| {
-                            bad(file, format!("row {row}: `phase` is `{word}`, not a phase"))
-                        })?,
+                    word.parse::<Phase>()
+                        .map_err(|e| bad(file, format!("row {row}: `phase`: {e}")))?,
                 )
             });
             out.interpolated

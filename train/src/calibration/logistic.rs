@@ -3,11 +3,10 @@
 //! smartcore's L-BFGS fit; the L2 penalty keeps separable folds finite.
 
 use crate::{Result, TrainError};
+use scensory_labeling::MOX_CHANNELS as MOX;
 use smartcore::linalg::basic::matrix::DenseMatrix;
 use smartcore::linear::logistic_regression::{LogisticRegression, LogisticRegressionParameters};
 
-/// The MOx channels whose shares of the total the features include.
-const MOX: usize = 6;
 /// L2 penalty.
 const ALPHA: f64 = 1.0;
 

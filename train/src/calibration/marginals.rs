@@ -7,14 +7,10 @@
 
 use scensory_dataset::recording::Phase;
 use scensory_dataset::store::StoredSamples;
-use scensory_labeling::{HUMIDITY, TEMPERATURE};
+use scensory_labeling::{HCHO, HUMIDITY, MOX_CHANNELS as MOX, TEMPERATURE};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-/// MOx gas channels: the first six of the seven.
-const MOX: usize = 6;
-/// The HCHO channel.
-const HCHO: usize = 6;
 /// Grid step (s).
 const STEP_S: f64 = 0.1;
 /// A response smaller than this (summed baseline-corrected MOx) has no shape worth timing.

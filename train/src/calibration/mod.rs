@@ -20,8 +20,10 @@ use crate::Result;
 use crate::baselines::rf::{RandomForest, RandomForestRegression, RfConfig};
 use crate::features::static_features;
 pub use marginals::Marginals;
+use scensory_labeling::MOX_CHANNELS;
 use serde::{Deserialize, Serialize};
 pub use set::Set;
+use std::ops::ControlFlow;
 
 /// Chance on the five-species task (%).
 const SPECIES_CHANCE: f64 = 20.0;
@@ -217,13 +219,14 @@ pub const STAGES: [&str; 8] = [
 ];
 
 /// Computes every figure of the version `set` holds (see the module docs); `stage` is told the
-/// index into [`STAGES`] of each stage as it starts.
+/// index into [`STAGES`] of each stage as it starts, and stops the calibration there by
+/// returning `Break` (then `Ok(None)`).
 pub fn calibrate(
     set: &Set,
     dataset: &str,
     options: &Options,
-    stage: &mut dyn FnMut(usize),
-) -> Result<Report> {
+    stage: &mut dyn FnMut(usize) -> ControlFlow<()>,
+) -> Result<Option<Report>> {
     let trial_species: Vec<u8> = set.trials.iter().map(|t| t.species).collect();
     let trial_fold = folds::assign(&trial_species, options.folds, options.seed);
     let single = thinned(set.single.len(), options.max_windows);
@@ -234,7 +237,9 @@ pub fn calibrate(
     };
     let mut figures = Vec::new();
 
-    stage(0);
+    if stage(0).is_break() {
+        return Ok(None);
+    }
     let s_rows = Rows::single(set, &single);
     let species_majority = majority(&s_rows.species);
     let (species, confusion_pred) = cv.best_classifier(&s_rows, &s_rows.species)?;
@@ -248,7 +253,9 @@ pub fn calibrate(
     let confusion = confusion(&s_rows.species, &confusion_pred, &set.classes);
     figures.push(confusable_share(&confusion, &options.confusable));
 
-    stage(1);
+    if stage(1).is_break() {
+        return Ok(None);
+    }
     let (direction, _) = cv.best_classifier(&s_rows, &s_rows.bin)?;
     figures.extend(direction.figures(
         "single_direction",
@@ -259,7 +266,9 @@ pub fn calibrate(
     ));
 
     let m_rows = Rows::multi(set, &multi);
-    stage(2);
+    if stage(2).is_break() {
+        return Ok(None);
+    }
     let multi_species = if m_rows.len() > 0 {
         cv.best_classifier(&m_rows, &m_rows.species)?.0
     } else {
@@ -274,7 +283,9 @@ pub fn calibrate(
         majority(&m_rows.species),
         "one array + 5 pts (paper: + 9.7)",
     ));
-    stage(3);
+    if stage(3).is_break() {
+        return Ok(None);
+    }
     let multi_direction = if m_rows.len() > 0 {
         cv.best_classifier(&m_rows, &m_rows.bin)?.0
     } else {
@@ -290,8 +301,10 @@ pub fn calibrate(
         "one array + 10 pts (paper: + 18.7)",
     ));
 
-    stage(4);
-    let (agreement, floor) = nearest_agreement(set, &single);
+    if stage(4).is_break() {
+        return Ok(None);
+    }
+    let (agreement, floor) = nearest_agreement(set, &single, &s_rows);
     figures.push(
         Figure::new(
             "nearest_array",
@@ -304,7 +317,9 @@ pub fn calibrate(
         .source("a culture 0.1-0.65 m from a board: most of the time"),
     );
 
-    stage(5);
+    if stage(5).is_break() {
+        return Ok(None);
+    }
     let (mae, mean_mae) = cv.distance(&s_rows)?;
     figures.push(
         Figure::new(
@@ -320,13 +335,17 @@ pub fn calibrate(
         .source("15 % below the mean predictor (paper 0.110-0.131 m)"),
     );
 
-    stage(6);
+    if stage(6).is_break() {
+        return Ok(None);
+    }
     figures.extend(cv.guards(set, &single, &s_rows, species_majority)?);
 
-    stage(7);
+    if stage(7).is_break() {
+        return Ok(None);
+    }
     figures.extend(marginal_figures(set.marginals.as_ref()));
 
-    Ok(Report {
+    Ok(Some(Report {
         dataset: dataset.into(),
         trials: set.trials.len(),
         windows_single: [single.len(), set.single.len()],
@@ -335,7 +354,7 @@ pub fn calibrate(
         figures,
         confusion,
         marginals: set.marginals.clone(),
-    })
+    }))
 }
 
 /// Every `k`-th of `n` rows, `k` the smallest step that keeps at most `max`.
@@ -371,6 +390,11 @@ struct Rows {
 impl Rows {
     fn len(&self) -> usize {
         self.species.len()
+    }
+
+    /// The static features of row `row` (the forest's inputs).
+    fn static_features(&self, row: usize) -> &[f32] {
+        &self.forest[row * self.forest_dim..(row + 1) * self.forest_dim]
     }
 
     fn of(windows: &set::Rows, chosen: &[usize]) -> Self {
@@ -592,16 +616,16 @@ impl Cv<'_> {
         let mut time = Vec::new();
         let mut magnitude = Vec::new();
         const DAY_NS: u64 = 86_400_000_000_000;
-        for &i in chosen {
+        for (row, &i) in chosen.iter().enumerate() {
             let b = set.baselines.get(&(w.trial[i], w.array[i]));
             baseline.extend(b.map_or([0.0; scensory_dataset::store::FEATURES], |b| *b));
-            let f = static_features(w.window(i), channels);
+            let f = rows.static_features(row);
             for c in [scensory_labeling::HUMIDITY, scensory_labeling::TEMPERATURE] {
                 climate.extend((0..crate::features::PER_CHANNEL).map(|k| f[k * channels + c]));
             }
             array.push(f32::from(w.array[i]));
             time.push(((w.start_ns[i] % DAY_NS) as f64 / 3.6e12) as f32);
-            let mox: f32 = f[..6].iter().map(|m| m.max(0.0)).sum();
+            let mox: f32 = f[..MOX_CHANNELS].iter().map(|m| m.max(0.0)).sum();
             magnitude.push((mox + 1e-3).ln());
         }
         let chance_band = Band::AtMost {
@@ -670,13 +694,11 @@ impl Cv<'_> {
 /// Over the moments two or more arrays have a window (same trial, same start), the share (%)
 /// where the array whose summed baseline-corrected MOx mean is largest is the one nearest the
 /// source, and what guessing an array at random would score.
-fn nearest_agreement(set: &Set, chosen: &[usize]) -> (Option<f64>, f64) {
+fn nearest_agreement(set: &Set, chosen: &[usize], rows: &Rows) -> (Option<f64>, f64) {
     let w = &set.single;
-    let channels = w.shape.channels;
     let mut moments: std::collections::BTreeMap<(usize, u64), Vec<(f32, f32)>> = Default::default();
-    for &i in chosen {
-        let f = static_features(w.window(i), channels);
-        let strength: f32 = f[..6].iter().sum();
+    for (row, &i) in chosen.iter().enumerate() {
+        let strength: f32 = rows.static_features(row)[..MOX_CHANNELS].iter().sum();
         moments
             .entry((w.trial[i], w.start_ns[i]))
             .or_default()

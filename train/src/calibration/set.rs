@@ -78,8 +78,6 @@ pub struct Set {
     pub baselines: BTreeMap<(usize, u8), [f32; store::FEATURES]>,
     /// The samples' marginals (`None` without presented samples).
     pub marginals: Option<Marginals>,
-    /// The version's folder.
-    pub dir: PathBuf,
 }
 
 fn parquet_files(dir: &Path) -> Vec<PathBuf> {
@@ -111,7 +109,6 @@ impl Set {
             multi: Rows::default(),
             baselines: BTreeMap::new(),
             marginals: None,
-            dir: dir.to_path_buf(),
         };
         let mut tally = Tally::default();
         let mut index = BTreeMap::new();
