@@ -717,14 +717,67 @@ pub enum SimCommand {
     /// from T/RH, from the array id, from the time of day: <= 25 %; from total magnitude:
     /// <= 35 %); the species oracle given the true trial mixture (80-92 %); the confusion
     /// structure; the real data's marginals (MOx p99, HCHO max, RH and T ranges, response
-    /// time shapes). Exit code 5 when any figure is outside its band.
+    /// time shapes, clean-air noise). Exit code 5 when any figure is outside its band.
+    ///
+    /// With --against STORE/NAME@vN (a version built from a lab's real recordings), the twin
+    /// runs on the rig file those recordings were made on, and the version's marginals are
+    /// shown beside the twin's.
     ///
     /// Examples:
     ///   scensory sim calibrate                      the default campaign, 100 trials
     ///   scensory sim calibrate --trials 20 --json   quick and rough, for scripts
     ///   scensory sim calibrate --campaign mine.toml --out cal/   keep what it collected
+    ///   scensory sim calibrate --against lab/datasets/rig-a@v3   the twin beside a real rig
     #[command(verbatim_doc_comment)]
     Calibrate(CalibrateArgs),
+    /// Fit the twin's marginal knobs to a lab's real dataset version, and print the [sim]
+    /// table that makes the twin match it
+    ///
+    /// Runs the calibration campaign (as `sim calibrate` writes it: --campaign, --trials,
+    /// --seed) on the rig file of the version's recordings, measures the same marginals as the
+    /// version's, and moves each knob by what its marginal says, --iterations times: the
+    /// emission scale by the HCHO maximum (the HCHO cell is linear), the MOx output gain by
+    /// the MOx p99 after baseline, the MOx white noise by the clean-air noise (in quadrature
+    /// with the twin's other noise), the room temperature and humidity ranges by the T and RH
+    /// ranges, and the eddy diffusivity range by the rise time. It starts from the campaign's
+    /// own [sim] (the built-in twin if it has none) and prints the marginals before and after
+    /// beside the lab's, the knobs before and after, and the [sim] table to paste into a
+    /// campaign (also written to OUT/sim.toml). Exit code 5 when a fitted marginal is still
+    /// more than its tolerance from the lab's after the last iteration.
+    ///
+    /// Examples:
+    ///   scensory sim fit --against lab/datasets/rig-a@v3 --out fit/
+    ///   scensory sim fit --against lab/datasets/rig-a@v3 --trials 50 --iterations 6 --json
+    #[command(verbatim_doc_comment)]
+    Fit(FitArgs),
+}
+
+/// `sim fit` arguments.
+#[derive(Debug, Args)]
+pub struct FitArgs {
+    /// The lab's version the twin is fitted to (STORE/NAME@vN).
+    #[arg(long, value_name = "STORE/NAME@vN")]
+    pub against: String,
+    /// Campaign file whose species, trial template, gate and starting [sim] the fit runs
+    /// (default: the built-in examples/campaign.toml); its rig is replaced by the version's.
+    #[arg(long, value_name = "FILE")]
+    pub campaign: Option<PathBuf>,
+    /// Trials each iteration collects, rounded up to whole days.
+    #[arg(long, value_name = "N", default_value_t = 20, value_parser = clap::builder::RangedU64ValueParser::<u32>::new().range(1..=2000))]
+    pub trials: u32,
+    /// Seeds the twin's campaigns.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Fixed-point steps (each collects --trials trials).
+    #[arg(long, value_name = "K", default_value_t = 8, value_parser = clap::builder::RangedU64ValueParser::<u32>::new().range(1..=20))]
+    pub iterations: u32,
+    /// Keep every iteration's campaign and dataset, and sim.toml, in DIR (run again to resume);
+    /// default: a temporary folder, removed at the end (the [sim] table is still printed).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print the result as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `sim calibrate` arguments.
@@ -734,6 +787,10 @@ pub struct CalibrateArgs {
     /// (default: the built-in examples/campaign.toml).
     #[arg(long, value_name = "FILE")]
     pub campaign: Option<PathBuf>,
+    /// A lab's version (STORE/NAME@vN): run on the rig its recordings were made on and show
+    /// its marginals beside the twin's.
+    #[arg(long, value_name = "STORE/NAME@vN")]
+    pub against: Option<String>,
     /// Trials to collect, rounded up to whole days.
     #[arg(long, value_name = "N", default_value_t = 100, value_parser = clap::builder::RangedU64ValueParser::<u32>::new().range(5..=2000))]
     pub trials: u32,

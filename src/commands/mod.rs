@@ -7,6 +7,7 @@ mod collect;
 mod dataset;
 mod demo;
 mod emulate;
+mod fit;
 mod plan;
 mod predict;
 mod rig;

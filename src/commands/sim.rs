@@ -1,4 +1,5 @@
-//! `scensory sim probe`: scripted source presentations on the simulated testbed.
+//! `scensory sim probe`: scripted source presentations on the simulated testbed (and the
+//! dispatch of `sim calibrate` and `sim fit`).
 
 use super::load_rig;
 use crate::Outcome;
@@ -14,6 +15,7 @@ pub fn run(cmd: SimCommand) -> Result<Outcome> {
     match cmd {
         SimCommand::Probe(args) => probe(args),
         SimCommand::Calibrate(args) => super::calibrate::run(args),
+        SimCommand::Fit(args) => super::fit::run(args),
     }
 }
 

@@ -18,14 +18,14 @@ use scensory_train::run::{
 };
 use std::path::PathBuf;
 
-/// `STORE/NAME@vN` -> the store folder and the version.
-fn split_dataset(arg: &str) -> Result<(PathBuf, DatasetRef)> {
+/// `STORE/NAME@vN` (the value of `flag`) -> the store folder and the version.
+pub(crate) fn split_dataset(flag: &str, arg: &str) -> Result<(PathBuf, DatasetRef)> {
     let Some((store, name)) = arg.rsplit_once('/') else {
-        bail!("--dataset `{arg}`: expected STORE/NAME@vN (the store folder, a `/`, the version)");
+        bail!("{flag} `{arg}`: expected STORE/NAME@vN (the store folder, a `/`, the version)");
     };
     let r: DatasetRef = name
         .parse()
-        .map_err(|e: String| anyhow::anyhow!("--dataset: {e}"))?;
+        .map_err(|e: String| anyhow::anyhow!("{flag}: {e}"))?;
     let store = if store.is_empty() { "/" } else { store };
     Ok((PathBuf::from(store), r))
 }
@@ -142,7 +142,7 @@ struct Planned {
 fn plan(args: &RunArgs) -> Result<Planned> {
     let dataset = required(args.dataset.clone(), "--dataset")?;
     let out = required(args.out.clone(), "--out")?;
-    let (store, r) = split_dataset(&dataset)?;
+    let (store, r) = split_dataset("--dataset", &dataset)?;
     let task = match required(args.task, "--task")? {
         TaskArg::Species => Task::Species,
         TaskArg::Direction => Task::Direction,
@@ -407,10 +407,10 @@ mod tests {
 
     #[test]
     fn the_store_is_before_the_last_slash() {
-        let (store, r) = split_dataset("runs/a/datasets/demo@v2").unwrap();
+        let (store, r) = split_dataset("--dataset", "runs/a/datasets/demo@v2").unwrap();
         assert_eq!(store, PathBuf::from("runs/a/datasets"));
         assert_eq!(r, DatasetRef::new("demo", Some(2)));
-        assert!(split_dataset("demo@v1").is_err());
-        assert!(split_dataset("store/demo@x").is_err());
+        assert!(split_dataset("--dataset", "demo@v1").is_err());
+        assert!(split_dataset("--dataset", "store/demo@x").is_err());
     }
 }

@@ -442,6 +442,31 @@ impl Recording {
             damage: damage.map(|d| d.to_string()),
         })
     }
+
+    /// The body of the attachment `name` of a finished recording (every one of ours carries
+    /// the campaign and rig files it was recorded with), `None` if it has none by that name.
+    pub fn attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>> {
+        let bytes = read_file(path)?;
+        let broken = |e: mcap::McapError| DatasetError::Format {
+            file: path.to_path_buf(),
+            message: format!("attachment `{name}`: {e}"),
+        };
+        let Some(summary) = mcap::Summary::read(&bytes).map_err(broken)? else {
+            return Err(DatasetError::Format {
+                file: path.to_path_buf(),
+                message: "no summary section (an unfinished recording?)".into(),
+            });
+        };
+        match summary.attachment_indexes.iter().find(|a| a.name == name) {
+            Some(index) => Ok(Some(
+                mcap::read::attachment(&bytes, index)
+                    .map_err(broken)?
+                    .data
+                    .into_owned(),
+            )),
+            None => Ok(None),
+        }
+    }
 }
 
 /// Reads a finished MCAP file, of any layout, through `sink`; any damage, or a missing summary,

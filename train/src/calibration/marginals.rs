@@ -2,8 +2,8 @@
 //! version's `samples` table: the 99th percentile of the baseline-corrected MOx channels while
 //! the dish is presented, the largest HCHO reading, the humidity and temperature ranges, and the
 //! shapes in time of the summed MOx response (autocorrelation time and rise while presented,
-//! decay under the next purge's fan). Measured rows only: interpolated ones are the build's, not
-//! the sensors'.
+//! decay under the next purge's fan), and the MOx channels' noise in clean air. Measured rows
+//! only: interpolated ones are the build's, not the sensors'.
 
 use scensory_dataset::recording::Phase;
 use scensory_dataset::store::StoredSamples;
@@ -25,6 +25,11 @@ pub struct Marginals {
     pub mox_p99: f64,
     /// Largest baseline-corrected HCHO reading while presented (ppb).
     pub hcho_max: f64,
+    /// Median over trial-arrays and MOx channels of the raw channel's standard deviation over
+    /// the trial's baseline phase (clean air, fan off): the sensors' noise. `None` in reports
+    /// from before it was measured.
+    #[serde(default)]
+    pub mox_noise: Option<f64>,
     /// Relative humidity, lowest and highest (%).
     pub rh_pct: [f64; 2],
     /// Temperature, lowest and highest (degC).
@@ -43,11 +48,31 @@ pub struct Marginals {
     pub series: usize,
 }
 
+impl Marginals {
+    /// Every marginal as (key, value), in table order; the keys are the calibration figures'.
+    pub fn entries(&self) -> [(&'static str, Option<f64>); 10] {
+        let finite = |v: f64| Some(v).filter(|v| v.is_finite());
+        [
+            ("mox_p99", finite(self.mox_p99)),
+            ("hcho_max", finite(self.hcho_max)),
+            ("mox_noise", self.mox_noise),
+            ("rh_min", finite(self.rh_pct[0])),
+            ("rh_max", finite(self.rh_pct[1])),
+            ("t_min", finite(self.t_c[0])),
+            ("t_max", finite(self.t_c[1])),
+            ("autocorr_s", self.autocorr_s),
+            ("rise_s", self.rise_s),
+            ("decay_s", self.decay_s),
+        ]
+    }
+}
+
 /// Collects what the marginals need, trial by trial, so that no trial's samples are held.
 #[derive(Debug, Clone, Default)]
 pub struct Tally {
     mox: Vec<f32>,
     hcho_max: Option<f32>,
+    noise: Vec<f64>,
     rh: Option<[f32; 2]>,
     t: Option<[f32; 2]>,
     autocorr: Vec<f64>,
@@ -88,6 +113,17 @@ pub fn quantile(v: &mut [f32], q: f64) -> Option<f64> {
     let hi = (lo + 1).min(v.len() - 1);
     let frac = pos - lo as f64;
     Some(f64::from(v[lo]) * (1.0 - frac) + f64::from(v[hi]) * frac)
+}
+
+/// The sample standard deviation of `x`; `None` for fewer than two values.
+pub fn std_dev(x: &[f64]) -> Option<f64> {
+    let n = x.len();
+    if n < 2 {
+        return None;
+    }
+    let mean = x.iter().sum::<f64>() / n as f64;
+    let ss: f64 = x.iter().map(|v| (v - mean) * (v - mean)).sum();
+    Some((ss / (n - 1) as f64).sqrt())
 }
 
 /// The first lag (s) at which the autocorrelation of `x` (mean removed) is below 1/e; `None`
@@ -138,14 +174,24 @@ pub fn decay_time(x: &[f64]) -> Option<f64> {
 impl Tally {
     /// Adds one trial's samples.
     pub fn add(&mut self, s: &StoredSamples) {
-        // Per array, its measured rows in time order: (time, phase, summed MOx).
+        // Per array, its measured rows in time order: (time, phase, summed MOx), and the raw
+        // MOx channels of its baseline rows.
         let mut by_array: BTreeMap<u8, Vec<(u64, Option<Phase>, f64)>> = BTreeMap::new();
+        let mut baseline: BTreeMap<u8, [Vec<f64>; MOX]> = BTreeMap::new();
         for i in 0..s.trial_id.len() {
             if s.interpolated[i] {
                 continue;
             }
             widen(&mut self.rh, s.raw[i][HUMIDITY]);
             widen(&mut self.t, s.raw[i][TEMPERATURE]);
+            if s.phase[i] == Some(Phase::Baseline) {
+                let channels = baseline.entry(s.array_id[i]).or_default();
+                for (c, v) in channels.iter_mut().zip(&s.raw[i][..MOX]) {
+                    if v.is_finite() {
+                        c.push(f64::from(*v));
+                    }
+                }
+            }
             let gas = s.gas[i];
             if s.phase[i] == Some(Phase::Present) {
                 self.mox.extend(gas[..MOX].iter().filter(|v| v.is_finite()));
@@ -162,6 +208,10 @@ impl Tally {
                     f64::from(sum),
                 ));
             }
+        }
+        for channels in baseline.values() {
+            self.noise
+                .extend(channels.iter().filter_map(|c| std_dev(c)));
         }
         for rows in by_array.values_mut() {
             rows.sort_by_key(|r| r.0);
@@ -192,6 +242,7 @@ impl Tally {
         Some(Marginals {
             mox_p99,
             hcho_max: self.hcho_max.map_or(f64::NAN, f64::from),
+            mox_noise: median(self.noise),
             rh_pct: span(self.rh),
             t_c: span(self.t),
             autocorr_s: median(self.autocorr),
@@ -213,6 +264,14 @@ mod tests {
         assert!((quantile(&mut v, 0.99).unwrap_or(0.0) - 9.76).abs() < 1e-9);
         assert_eq!(quantile(&mut v, 0.5), Some(3.0));
         assert_eq!(quantile(&mut [], 0.5), None);
+    }
+
+    #[test]
+    fn standard_deviation_is_the_sample_one() {
+        // numpy.std([2, 4, 4, 4, 5, 5, 7, 9], ddof=1) = sqrt(32 / 7).
+        let x = [2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0];
+        assert!((std_dev(&x).unwrap_or(0.0) - (32.0f64 / 7.0).sqrt()).abs() < 1e-12);
+        assert_eq!(std_dev(&[1.0]), None);
     }
 
     #[test]

@@ -841,6 +841,14 @@ fn marginal_figures(m: Option<&Marginals>) -> Vec<Figure> {
         )
         .source("real data: 27.7-34 degC"),
         Figure::new(
+            "mox_noise",
+            "MOx noise in clean air (std)",
+            "",
+            get(|m| m.mox_noise),
+            Band::Reported,
+        )
+        .source(shape),
+        Figure::new(
             "autocorr_s",
             "MOx autocorrelation time",
             "s",

@@ -208,6 +208,19 @@ impl Set {
     }
 }
 
+/// The marginals of the version in `dir` whose manifest is `manifest`, from its `samples`
+/// table alone (what `--against` reads of a lab's version); `None` without presented samples.
+pub fn read_marginals(dir: &Path, manifest: &Manifest) -> Result<Option<Marginals>> {
+    let mut tally = Tally::default();
+    for s in &manifest.sources {
+        let file = store::table::samples_file(dir, &s.trial_id);
+        if file.exists() {
+            tally.add(&read_samples(&file)?);
+        }
+    }
+    Ok(tally.finish())
+}
+
 /// Per array, the mean of each raw channel over the baseline phase's rows (measured, not
 /// interpolated); arrays without such rows are left out.
 pub fn baseline_means(s: &StoredSamples) -> BTreeMap<u8, [f32; store::FEATURES]> {
