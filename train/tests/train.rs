@@ -494,7 +494,10 @@ fn the_multi_array_tasks_read_windows_multi_and_learn() {
         let acc = metrics.summary.accuracy.mean;
         // Chance is 1/3 for species, 1/4 for the bins.
         assert!(acc > 0.6, "{task:?} {model:?}: test accuracy {acc}");
-        assert_eq!(record.windows, [120, 36, 48]);
+        // Train and validation pooled (156) and redrawn per seed as the paper's task 1:
+        // floor(0.2 x 156) = 31 held for species, floor(0.3 x 156) = 46 for direction.
+        let held = if task == Task::MultiSpecies { 31 } else { 46 };
+        assert_eq!(record.windows, [156 - held, held, 48]);
         let inputs: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("inputs.json")).unwrap())
                 .unwrap();

@@ -3,7 +3,7 @@
 //! saved, and scored once on the test split, which is read after the first seed has trained;
 //! then the metrics over seeds, the report and the plots are written.
 
-use super::config::{RunConfig, Task};
+use super::config::{RunConfig, Task, Validation};
 use super::files::{self, io, json, save, write};
 use super::models::{WithClassifier, inputs, with_classifier};
 use super::observe::Observer;
@@ -17,6 +17,9 @@ use crate::metrics::{ClassMetrics, Confusion, MeanStd};
 use crate::models::Classifier;
 use crate::{Result, TrainError};
 use burn::prelude::*;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
 use scensory_dataset::store::DatasetRef;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -124,20 +127,48 @@ pub(super) fn train(
     let (tr, va) = (data.train(), data.validation());
     let (tx, dim) = inputs(&tr.features, tr.shape, config.model);
     let (vx, _) = inputs(&va.features, va.shape, config.model);
-    let train_s = Samples {
-        x: &tx,
-        dim,
-        labels: labels(tr, config.task),
-    };
-    let val_s = Samples {
-        x: &vx,
-        dim,
-        labels: labels(va, config.task),
+    let (ty, vy) = (labels(tr, config.task), labels(va, config.task));
+    let pooled = match config.task.validation() {
+        Validation::Redrawn { fraction } => {
+            Some((fraction, [tx.as_slice(), &vx].concat(), [ty, vy].concat()))
+        }
+        Validation::Version => None,
     };
 
     let mut test: Option<(Windows, Vec<f32>)> = None;
     let mut results = Vec::new();
+    let mut sizes = [ty.len(), vy.len()];
     for &seed in &config.seeds {
+        let drawn = pooled
+            .as_ref()
+            .map(|(fraction, x, y)| redraw(x, y, dim, *fraction, seed));
+        let (train_s, val_s) = match &drawn {
+            Some(d) => (
+                Samples {
+                    x: &d.train_x,
+                    dim,
+                    labels: &d.train_y,
+                },
+                Samples {
+                    x: &d.val_x,
+                    dim,
+                    labels: &d.val_y,
+                },
+            ),
+            None => (
+                Samples {
+                    x: &tx,
+                    dim,
+                    labels: ty,
+                },
+                Samples {
+                    x: &vx,
+                    dim,
+                    labels: vy,
+                },
+            ),
+        };
+        sizes = [train_s.labels.len(), val_s.labels.len()];
         let dir = out.join(format!("seed-{seed}"));
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
         progress.seed_started(seed, config.fit.epochs);
@@ -153,7 +184,7 @@ pub(super) fn train(
         let (trained, history, best_epoch) = match with_classifier(config, tr.shape, k, fit)? {
             Some(fitted) => fitted?,
             None => {
-                let rf = RandomForest::fit(&tx, dim, train_s.labels, &config.rf, seed)?;
+                let rf = RandomForest::fit(train_s.x, dim, train_s.labels, &config.rf, seed)?;
                 rf.save(&files::forest_file(out, seed))?;
                 (Trained::Forest(rf), Vec::new(), 0)
             }
@@ -198,6 +229,7 @@ pub(super) fn train(
 
     let test_w = test.map(|(w, _)| w).unwrap_or_default();
     let mut record = RunRecord::new(&data, manifest_blake3, &classes, config, &test_w);
+    [record.windows[0], record.windows[1]] = sizes;
     record.weights = files::hash_weights(out, &config.seeds)?;
     let metrics = RunMetrics {
         summary: summarise(&results, k),
@@ -210,6 +242,46 @@ pub(super) fn train(
     let report = report::classification(&record, &metrics) + &report::plots(&metrics);
     write(&out.join("report.md"), &report)?;
     Ok((record, metrics))
+}
+
+/// One seed's training and validation windows, redrawn from the pooled ones.
+#[derive(Debug, Clone, PartialEq)]
+struct Drawn {
+    train_x: Vec<f32>,
+    train_y: Vec<u8>,
+    val_x: Vec<f32>,
+    val_y: Vec<u8>,
+}
+
+/// The pooled windows (rows of `dim` values in `x`, their labels in `y`) shuffled with `seed`:
+/// the first floor(`fraction` x N) are held for validation, the rest train; each keeps the
+/// pool's order (training shuffles its own).
+fn redraw(x: &[f32], y: &[u8], dim: usize, fraction: f64, seed: u64) -> Drawn {
+    let n = y.len();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
+    let held = ((fraction.clamp(0.0, 1.0) * n as f64).floor() as usize).min(n);
+    let mut validation = vec![false; n];
+    for &i in &order[..held] {
+        validation[i] = true;
+    }
+    let mut d = Drawn {
+        train_x: Vec::with_capacity((n - held) * dim),
+        train_y: Vec::with_capacity(n - held),
+        val_x: Vec::with_capacity(held * dim),
+        val_y: Vec::with_capacity(held),
+    };
+    for (i, (&held, &label)) in validation.iter().zip(y).enumerate() {
+        let row = x.get(i * dim..(i + 1) * dim).unwrap_or(&[]);
+        let (xs, ys) = if held {
+            (&mut d.val_x, &mut d.val_y)
+        } else {
+            (&mut d.train_x, &mut d.train_y)
+        };
+        xs.extend_from_slice(row);
+        ys.push(label);
+    }
+    d
 }
 
 /// The test confusion of each trial (`trials[i]` is window `i`'s).
@@ -255,5 +327,58 @@ fn summarise(results: &[SeedResult], k: usize) -> Summary {
         recall: per_class(&|m| &m.recall),
         f1: per_class(&|m| &m.f1),
         confusion,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validation_is_redrawn_per_seed_from_the_pool() {
+        // Ten windows of two values, row i = (i, -i), labelled i % 3.
+        let x: Vec<f32> = (0..10).flat_map(|i| [i as f32, -(i as f32)]).collect();
+        let y: Vec<u8> = (0..10).map(|i| (i % 3) as u8).collect();
+        let a = redraw(&x, &y, 2, 0.3, 15795);
+        // floor(0.3 x 10) = 3 held, 7 train; every window in exactly one, rows kept whole.
+        assert_eq!((a.val_y.len(), a.train_y.len()), (3, 7));
+        let mut seen: Vec<i64> = a
+            .val_x
+            .iter()
+            .chain(&a.train_x)
+            .step_by(2)
+            .map(|v| *v as i64)
+            .collect();
+        seen.sort_unstable();
+        assert_eq!(seen, (0..10).collect::<Vec<_>>());
+        for (row, label) in a.val_x.chunks(2).zip(&a.val_y) {
+            assert_eq!(row[1], -row[0]);
+            assert_eq!(*label, (row[0] as u8) % 3);
+        }
+        // The same seed draws the same split; the paper's other seeds draw others.
+        assert_eq!(redraw(&x, &y, 2, 0.3, 15795), a);
+        let others: Vec<Drawn> = [860, 76820, 54886, 6265]
+            .iter()
+            .map(|&s| redraw(&x, &y, 2, 0.3, s))
+            .collect();
+        assert!(others.iter().any(|d| d.val_x != a.val_x));
+        // 20 % of 10 is 2; an empty pool holds nothing.
+        assert_eq!(redraw(&x, &y, 2, 0.2, 1).val_y.len(), 2);
+        assert_eq!(redraw(&[], &[], 2, 0.2, 1).val_y.len(), 0);
+    }
+
+    #[test]
+    fn only_the_multi_array_tasks_redraw() {
+        assert_eq!(
+            Task::MultiSpecies.validation(),
+            Validation::Redrawn { fraction: 0.2 }
+        );
+        assert_eq!(
+            Task::MultiDirection.validation(),
+            Validation::Redrawn { fraction: 0.3 }
+        );
+        for t in [Task::Species, Task::Direction, Task::Distance] {
+            assert_eq!(t.validation(), Validation::Version);
+        }
     }
 }

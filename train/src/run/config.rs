@@ -28,6 +28,18 @@ pub enum Task {
     MultiDirection,
 }
 
+/// Where a task's validation windows come from ([`Task::validation`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Validation {
+    /// The version's validation split.
+    Version,
+    /// Per seed, this fraction of the pooled train and validation windows, drawn at random.
+    Redrawn {
+        /// Of the pooled windows (0..1).
+        fraction: f64,
+    },
+}
+
 /// Which model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -86,6 +98,19 @@ impl Task {
             Scaling::MinMax
         } else {
             Scaling::Standard
+        }
+    }
+
+    /// Where the task's validation windows come from. The multi-array tasks redraw them per
+    /// seed as the paper's task 1 did (reference-code-facts.md section 1: per seed, the train
+    /// and validation windows pooled, shuffled with the run seed, the first 20 % (species) or
+    /// 30 % (direction) held for validation); the single-array tasks use the version's
+    /// validation split, as its task 2 used a fixed one.
+    pub fn validation(self) -> Validation {
+        match self {
+            Task::MultiSpecies => Validation::Redrawn { fraction: 0.2 },
+            Task::MultiDirection => Validation::Redrawn { fraction: 0.3 },
+            Task::Species | Task::Direction | Task::Distance => Validation::Version,
         }
     }
 

@@ -29,7 +29,9 @@ pub struct RunRecord {
     pub classes: Vec<String>,
     /// The resolved configuration.
     pub config: RunConfig,
-    /// Windows per split (train, validation, test).
+    /// Windows per split (train, validation, test), as trained: the multi-array tasks redraw
+    /// train and validation per seed ([`super::config::Task::validation`]), the same sizes
+    /// every seed.
     pub windows: [usize; 3],
     /// The test trials, sorted: two runs compare only on the ones they share.
     pub test_trials: Vec<String>,
