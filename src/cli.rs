@@ -708,7 +708,8 @@ pub enum SimCommand {
     /// built-in examples/campaign.toml) is collected on the twin for --trials trials (whole
     /// days of its trials_per_day; its pinned [[trials]] are dropped), built into a dataset,
     /// and judged with trial-grouped cross-validation over every trial: a random forest on
-    /// static features and a logistic regression on section 7's features, the better scoring.
+    /// static features, the same forest on the log-ratios of the gas channels (the window's
+    /// composition) and a logistic regression on section 7's features, the best scoring.
     ///
     /// Figures, each beside its band and floor: single-array species (60-80 %) and direction
     /// (50-70 %); six arrays (one array + 5 pts species, + 10 pts direction); how often the

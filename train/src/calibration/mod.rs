@@ -1,8 +1,8 @@
 //! Does a dataset version pose the paper's problem at the paper's difficulty? The figures of
 //! the twin's calibration (`sim-physics.md` section 7), each beside its band: reference models
 //! scored with trial-grouped folds over every trial of the version (the project's random forest
-//! on static features, and a logistic regression on the section's features; the better of the
-//! two is the figure), single-array and six-array species and direction, how often the array
+//! on static features, the same forest on the window's composition, and a logistic regression
+//! on the section's features; the best of the three is the figure), single-array and six-array species and direction, how often the array
 //! reading strongest is the nearest one, the distance forest against the mean predictor, the
 //! leakage guards (models that must not beat chance), the confusion structure, and the real
 //! data's marginals. `scensory sim calibrate` runs a twin campaign into a version and judges it
@@ -31,6 +31,35 @@ const SPECIES_CHANCE: f64 = 20.0;
 const GUARD_MARGIN: f64 = 5.0;
 /// The logistic regression fits on at most this many training rows per fold.
 const LINEAR_ROWS: usize = 1_500;
+/// Below this a stored gas value is taken as this (the build's shift keeps the training
+/// windows at or above zero; a test window may dip under it).
+const COMPOSITION_FLOOR: f32 = 1e-3;
+
+/// The composition of a window of `channels` channels: the centred log-ratios of its gas
+/// channels' means (each channel's log mean less their average) and that average, the log of
+/// their geometric mean. Section 7's second reference is a CNN or gradient boosting on the raw
+/// window, which learns the ratios between channels that carry a mixture; a forest's
+/// axis-aligned splits cannot form a ratio from raw channels, so it is given them in the
+/// coordinates of a composition (Aitchison's, as the oracle's).
+pub fn composition(window: &[f32], channels: usize) -> Vec<f32> {
+    let gas = scensory_labeling::GAS_CHANNELS.min(channels);
+    let steps = window.len() / channels.max(1);
+    let logs: Vec<f64> = (0..gas)
+        .map(|c| {
+            let sum: f64 = (0..steps)
+                .filter_map(|t| window.get(t * channels + c))
+                .map(|&v| f64::from(v))
+                .sum();
+            let mean = sum / steps.max(1) as f64;
+            mean.max(f64::from(COMPOSITION_FLOOR)).ln()
+        })
+        .collect();
+    let centre = logs.iter().sum::<f64>() / gas.max(1) as f64;
+    logs.iter()
+        .map(|l| (l - centre) as f32)
+        .chain([centre as f32])
+        .collect()
+}
 
 /// How a calibration is computed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -381,6 +410,9 @@ struct Rows {
     /// Section 7's features, likewise.
     linear: Vec<f32>,
     linear_dim: usize,
+    /// The composition ([`composition`]), likewise.
+    ratios: Vec<f32>,
+    ratios_dim: usize,
     species: Vec<u8>,
     bin: Vec<u8>,
     distance_m: Vec<f32>,
@@ -406,6 +438,8 @@ impl Rows {
             forest_dim: arrays * crate::features::PER_CHANNEL * channels,
             linear: Vec::new(),
             linear_dim: arrays * logistic::dim(channels),
+            ratios: Vec::new(),
+            ratios_dim: arrays * (scensory_labeling::GAS_CHANNELS.min(channels) + 1),
             species: Vec::new(),
             bin: Vec::new(),
             distance_m: Vec::new(),
@@ -423,6 +457,7 @@ impl Rows {
                     .collect();
                 rows.forest.extend(static_features(&own, channels));
                 rows.linear.extend(logistic::features(&own, channels));
+                rows.ratios.extend(composition(&own, channels));
             }
             rows.species.push(windows.species[i]);
             rows.bin.push(windows.bin[i]);
@@ -441,23 +476,24 @@ impl Rows {
     }
 }
 
-/// The two reference models' accuracies (%) on one task.
+/// The three reference models' accuracies (%) on one task.
 #[derive(Debug, Clone, Copy, Default)]
 struct Scores {
     forest: Option<f64>,
+    composition: Option<f64>,
     linear: Option<f64>,
 }
 
 impl Scores {
     fn best(self) -> Option<f64> {
-        match (self.forest, self.linear) {
-            (Some(a), Some(b)) => Some(a.max(b)),
-            (a, b) => a.or(b),
-        }
+        [self.forest, self.composition, self.linear]
+            .into_iter()
+            .flatten()
+            .reduce(f64::max)
     }
 
-    /// The banded figure (the better model) and the two models' rows.
-    fn figures(self, key: &str, label: &str, band: Band, floor: f64, source: &str) -> [Figure; 3] {
+    /// The banded figure (the best model) and the three models' rows.
+    fn figures(self, key: &str, label: &str, band: Band, floor: f64, source: &str) -> [Figure; 4] {
         [
             Figure::new(key, label, "%", self.best(), band)
                 .floor(floor)
@@ -467,6 +503,13 @@ impl Scores {
                 "  random forest, static features",
                 "%",
                 self.forest,
+                Band::Reported,
+            ),
+            Figure::new(
+                &format!("{key}_composition"),
+                "  random forest, log channel ratios",
+                "%",
+                self.composition,
                 Band::Reported,
             ),
             Figure::new(
@@ -549,15 +592,24 @@ impl Cv<'_> {
         )
     }
 
-    /// Both models' accuracies on labels `y`, and the better model's predictions.
+    /// The three models' accuracies on labels `y`, and the best model's predictions.
     fn best_classifier(&self, rows: &Rows, y: &[u8]) -> Result<(Scores, Vec<Option<usize>>)> {
         let f = self.forest(&rows.forest, rows.forest_dim, &rows.trial, y)?;
+        let c = self.forest(&rows.ratios, rows.ratios_dim, &rows.trial, y)?;
         let l = self.linear(&rows.linear, rows.linear_dim, &rows.trial, y)?;
         let scores = Scores {
             forest: accuracy(y, &f),
+            composition: accuracy(y, &c),
             linear: accuracy(y, &l),
         };
-        let best = if scores.linear > scores.forest { l } else { f };
+        let best = [
+            (scores.forest, f),
+            (scores.composition, c),
+            (scores.linear, l),
+        ]
+        .into_iter()
+        .reduce(|a, b| if b.0 > a.0 { b } else { a })
+        .map_or_else(Vec::new, |(_, p)| p);
         Ok((scores, best))
     }
 
@@ -873,4 +925,48 @@ fn marginal_figures(m: Option<&Marginals>) -> Vec<Figure> {
         )
         .source(shape),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn composition_is_the_centred_log_ratios_and_the_log_geometric_mean() {
+        // Two steps of nine channels; the gas channels' means are e^0 .. e^6, so their logs are
+        // 0..6, centred on 3. Humidity and temperature (the last two) are not gas.
+        let e = std::f32::consts::E;
+        let step: Vec<f32> = (0..7).map(|c| e.powi(c)).chain([15.0, 30.0]).collect();
+        let window: Vec<f32> = step.iter().chain(&step).copied().collect();
+        let c = composition(&window, 9);
+        let want = [-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 3.0];
+        assert_eq!(c.len(), want.len());
+        for (got, want) in c.iter().zip(want) {
+            assert!((got - want).abs() < 1e-4, "{c:?}");
+        }
+        // Scaling every gas channel moves only the last coordinate; a channel at or below zero
+        // counts as the floor.
+        let doubled: Vec<f32> = window
+            .iter()
+            .enumerate()
+            .map(|(i, v)| if i % 9 < 7 { 2.0 * v } else { *v })
+            .collect();
+        let d = composition(&doubled, 9);
+        assert!(
+            c[..7]
+                .iter()
+                .zip(&d[..7])
+                .all(|(a, b)| (a - b).abs() < 1e-4)
+        );
+        assert!((d[7] - c[7] - 2.0f32.ln()).abs() < 1e-4);
+        let mut dark = window.clone();
+        dark[0] = -1.0;
+        dark[9] = -1.0;
+        let k = composition(&dark, 9);
+        let logs: Vec<f64> = std::iter::once(f64::from(COMPOSITION_FLOOR).ln())
+            .chain((1..7).map(f64::from))
+            .collect();
+        let centre = logs.iter().sum::<f64>() / 7.0;
+        assert!((f64::from(k[0]) - (logs[0] - centre)).abs() < 1e-4);
+    }
 }
