@@ -11,19 +11,19 @@ use common::{example, scensory, text};
 use serde_json::Value;
 use std::path::Path;
 
-/// The knobs the lab's twin runs with, against the built-in 12 ug/min, gain 3, about 2.45 mV,
-/// room 26-28 degC, RH 12.5-17 % and D 0.002-0.010 m^2/s.
+/// The knobs the lab's twin runs with, against the built-in 15 ug/min, gain 3.6, about 2.45
+/// mV, room 26-28 degC, RH 12.5-17 % and D 0.004-0.008 m^2/s.
 const LAB_SIM: &str = "
 [sim.emission]
-scale_ug_min = 16.0
+scale_ug_min = 20.0
 [sim.sensors]
-mox_output_gain = 3.6
+mox_output_gain = 4.3
 mox_white_mv = 4.0
 [sim.env]
 room_c = [24.5, 27.0]
 rh_pct = [15.0, 19.0]
 [sim.transport]
-d_eff_m2_s = [0.003, 0.015]
+d_eff_m2_s = [0.006, 0.012]
 ";
 
 /// The example campaign at five trials a day and three waypoints a trial, with `extra` after
@@ -114,22 +114,22 @@ fn the_fit_recovers_a_twin_with_known_knobs() {
     let v: Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["passed"], true);
     let before = &v["before"]["knobs"];
-    assert_eq!(before["scale_ug_min"], 12.0);
+    assert_eq!(before["scale_ug_min"], 15.0);
     let k = &v["after"]["knobs"];
     let at = |key: &str| k[key].as_f64().unwrap();
     let pair = |key: &str, i: usize| k[key][i].as_f64().unwrap();
     // Tolerances: the amplitudes within 3 %, the white noise 5 %, the climate ends 0.2 degC
     // or %RH; the diffusivity is only weakly set by the rise time (the sensors' own time
     // constants take most of it): 25 %.
-    close(at("scale_ug_min"), 16.0, 0.48, "emission scale");
-    close(at("mox_output_gain"), 3.6, 0.108, "MOx output gain");
+    close(at("scale_ug_min"), 20.0, 0.6, "emission scale");
+    close(at("mox_output_gain"), 4.3, 0.129, "MOx output gain");
     close(at("mox_white_mv"), 4.0, 0.2, "MOx white noise");
     close(pair("room_c", 0), 24.5, 0.2, "room low");
     close(pair("room_c", 1), 27.0, 0.2, "room high");
     close(pair("rh_pct", 0), 15.0, 0.2, "RH low");
     close(pair("rh_pct", 1), 19.0, 0.2, "RH high");
-    close(pair("d_eff_m2_s", 0), 0.003, 0.00075, "diffusivity low");
-    close(pair("d_eff_m2_s", 1), 0.015, 0.00375, "diffusivity high");
+    close(pair("d_eff_m2_s", 0), 0.006, 0.0015, "diffusivity low");
+    close(pair("d_eff_m2_s", 1), 0.012, 0.003, "diffusivity high");
     // The table written is the one printed, and a campaign takes it as it is.
     let table = std::fs::read_to_string(fit_out.join("sim.toml")).unwrap();
     assert_eq!(v["sim_toml"], table.as_str());

@@ -135,15 +135,24 @@ impl Default for SimConfig {
 impl Default for EmissionConfig {
     fn default() -> Self {
         Self {
-            scale_ug_min: 12.0,
-            sigma_e: 0.6,
+            // Section 7, step 7 (match the real data's marginals before the difficulty): 12
+            // ug/min left the baseline-corrected MOx p99 at 4.4 against the real data's 6; 15,
+            // with the output gain at 3.6, gives 5.6, and an HCHO maximum of 25 ppb (real 31).
+            scale_ug_min: 15.0,
+            // Section 7, step 5's floor: below 0.5 the total magnitude would start to tell the
+            // species (it stays at chance, 21 %); 0.6 spread the 1/r magnitude that tells a
+            // board its distance wider than the species' medians needed.
+            sigma_e: 0.5,
             kappa: None,
             // Calibrated (sim-physics.md section 7, species knobs): with the section 3.2 table,
             // phi 0.3-0.6 and a 0.25 sensitivity spread, a gradient-boosting reference on
             // channel/sum ratios reached 36 % on one array's windows, against a 60-80 % target;
             // these four values give 65 % with the table's confusion structure kept. The
-            // measurement is in the README.
-            kappa_plate: 1000.0,
+            // measurement is in the README. kappa_plate is section 7's cross-plate knob: at 1000
+            // (the range's tight end) plates of one species were near copies, and the oracle
+            // told the species from the mixture of a plate it had not seen 96.5 % of the time
+            // (ceiling 92 %); plates cultured apart differ more: 150 gives 89.5 %.
+            kappa_plate: 150.0,
             contrast: 3.0,
             phi: [0.1, 0.2],
             burst_equiv_s: 60.0,
@@ -155,7 +164,11 @@ impl Default for EmissionConfig {
 impl Default for TransportConfig {
     fn default() -> Self {
         Self {
-            d_eff_m2_s: [0.002, 0.010],
+            // A trial runs with the fan off in a sealed box, so its mixing comes from the same
+            // arm moves and board heating every trial: the eddy diffusivity varies less from
+            // trial to trial than section 2's 2-10e-3 (open setups). Same mean; the 5x spread
+            // scaled the near-field level by up to 5x, hiding a board's distance in its level.
+            d_eff_m2_s: [0.004, 0.008],
             bulk_m_s: None,
             fan_m3_h: 60.0,
             wall_per_h: 0.2,
@@ -169,7 +182,9 @@ impl Default for SensorConfig {
     fn default() -> Self {
         Self {
             mox_k_scale: 8_000.0,
-            mox_output_gain: 3.0,
+            // With 15 ug/min, the real data's MOx p99 of about 6 (5.6 measured). A gain scales
+            // signal and noise alike: it moves the marginal, not what a model can tell.
+            mox_output_gain: 3.6,
             mox_white_mv: None,
             sensitivity_spread: 0.1,
             drift_day: 0.03,
@@ -295,11 +310,15 @@ impl SimConfig {
             .unwrap_or_else(|| knob(self.difficulty, 1000.0, 60.0))
     }
 
-    /// Bulk meander std (m/s) (1 .. 6 cm/s).
+    /// Bulk meander std (m/s) (0.5 .. 4.5 cm/s; section 7 maps 1 .. 6). The fan is off while
+    /// the dish is presented, so the sealed box's air moves only by convection off the boards
+    /// and the dish: 1.5 cm/s at the paper's difficulty, not 2.4. A meander that large swung
+    /// the plume past the boards and flattened the near-field gradient a board's distance is
+    /// read from (the distance forest stayed within 15 % of the mean predictor).
     pub fn bulk_m_s(&self) -> f64 {
         self.transport
             .bulk_m_s
-            .unwrap_or_else(|| knob(self.difficulty, 0.01, 0.06))
+            .unwrap_or_else(|| knob(self.difficulty, 0.005, 0.045))
     }
 
     /// MOx white noise (V) (1 .. 6 mV).

@@ -20,8 +20,14 @@ const ORACLE: u64 = 0x6f72_6163_6c65;
 /// for at least eight in a calibration set).
 const PLATES: usize = 8;
 
+/// A class fraction below this counts as this in a log-ratio: a Dirichlet draw with a small
+/// concentration (a minor class of a loose plate) can underflow to exactly 0, whose log would
+/// leave a class without a covariance; a billionth of the emission is none either way.
+const FRACTION_FLOOR: f64 = 1e-9;
+
 fn alr(w: &[f64; K]) -> Alr {
-    Alr::from_fn(|k, _| libm::log(w[k] / w[K - 1]))
+    let at = |k: usize| w[k].max(FRACTION_FLOOR);
+    Alr::from_fn(|k, _| libm::log(at(k) / at(K - 1)))
 }
 
 /// `trials` cultures of `sp`, spread over [`PLATES`] plates of the half `half`.

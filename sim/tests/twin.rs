@@ -233,7 +233,7 @@ fn unsafe_and_invalid_commands_are_refused() {
 /// It pins the simulator's output across platforms and dependency updates (libm, ChaCha): a
 /// change here is a change to every simulated dataset. If a model change is intended, replace
 /// the constant with the value the failure prints, and say so in the commit.
-const GOLDEN: u64 = 0xe534_cc6f_173b_474a;
+const GOLDEN: u64 = 0x485c_bf8d_5937_c7a9;
 
 #[test]
 fn the_example_probe_is_bit_stable() {

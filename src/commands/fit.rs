@@ -299,7 +299,11 @@ mod tests {
 
     #[test]
     fn a_step_moves_each_knob_by_its_own_marginal() {
-        let sim = SimConfig::default();
+        // Pinned here, so that the twin's defaults can move without this test.
+        let mut sim = SimConfig::default();
+        sim.emission.scale_ug_min = 12.0;
+        sim.sensors.mox_output_gain = 3.0;
+        sim.transport.d_eff_m2_s = [0.002, 0.010];
         let twin = marginals(4.0, 20.0, 0.010, [28.0, 32.0], [12.0, 18.0], 40.0);
         let lab = marginals(6.0, 30.0, 0.010, [27.0, 34.0], [11.0, 19.0], 20.0);
         let next = step(&sim, &twin, &lab);
@@ -331,7 +335,8 @@ mod tests {
         // A lab a hundred times hotter in HCHO moves the emission by MAX_FACTOR only.
         let far = marginals(4.0, 2000.0, 0.010, [28.0, 32.0], [12.0, 18.0], 40.0);
         let next = step(&sim, &twin, &far);
-        assert!((next.emission.scale_ug_min - 12.0 * MAX_FACTOR).abs() < 1e-9);
+        let start = sim.emission.scale_ug_min;
+        assert!((next.emission.scale_ug_min - start * MAX_FACTOR).abs() < 1e-9);
         assert!(!matched(&twin, &far));
         // Crossed climate ends meet in the middle: 26 + 40 - 28 = 38 and 28 + 20 - 30 = 18.
         assert_eq!(
