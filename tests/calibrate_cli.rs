@@ -1,7 +1,9 @@
-//! `scensory sim calibrate` end to end on a campaign small enough for CI (one day of the
+//! `scensory sim calibrate` end to end on a campaign small enough for CI (two days of the
 //! default campaign, two folds): every figure is computed (the guards among them), the JSON
-//! carries what scripts read, the exit code says whether every figure is in its band, and a
-//! second run on the same folder resumes rather than collecting again.
+//! carries what scripts read, the exit code says whether every figure is in its band, the
+//! twin's spatial information shows on this fixed seed (six arrays beat one on direction, the
+//! nearest array reads strongest far more often than a random one), and a second run on the
+//! same folder resumes rather than collecting again.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
@@ -17,7 +19,7 @@ fn a_tiny_calibration_computes_every_figure_and_judges_it() {
         "sim",
         "calibrate",
         "--trials",
-        "10",
+        "20",
         "--folds",
         "2",
         "--seed",
@@ -35,7 +37,7 @@ fn a_tiny_calibration_computes_every_figure_and_judges_it() {
     );
     let v: Value = serde_json::from_slice(&o.stdout).unwrap();
     let report = &v["report"];
-    assert_eq!(report["trials"], 10);
+    assert_eq!(report["trials"], 20);
     let figures = report["figures"].as_array().unwrap();
     let key = |k: &str| {
         figures
@@ -73,6 +75,16 @@ fn a_tiny_calibration_computes_every_figure_and_judges_it() {
         let v = key(k)["value"].as_f64().unwrap();
         assert!((0.0..=100.0).contains(&v), "{k}: {v}");
     }
+    // Seed 3, 20 trials, on the retuned twin: direction 52.5 % from one array, 66.0 % from
+    // six; the nearest array reads strongest 63.8 % of the time against 23.2 % for a random
+    // one. A twin whose arrays all read the same air would fail both.
+    let at = |k: &str| key(k)["value"].as_f64().unwrap();
+    let single = at("single_direction");
+    let multi = at("multi_direction");
+    assert!(multi >= single + 8.0, "six arrays {multi} vs one {single}");
+    let nearest = key("nearest_array");
+    let floor = nearest["floor"].as_f64().unwrap();
+    assert!(at("nearest_array") >= floor + 25.0, "nearest {nearest}");
     let mae = key("distance_mae")["value"].as_f64().unwrap();
     assert!(mae > 0.0 && mae < 1.0, "{mae}");
     // The exit code is the verdict over the judged figures.
