@@ -5,7 +5,7 @@
 
 use scensory_arm::nalgebra::Point3;
 use scensory_arm::{ArmModel, Joints, Planner, Rig};
-use scensory_labeling::{ArrayPose, Coverage, Vec3};
+use scensory_labeling::{ArrayPose, BedBins, Coverage, Vec3};
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
@@ -53,7 +53,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .iter()
         .map(|m| ArrayPose::new(m.id, Vec3::from_array(m.position_m), m.yaw_rad))
         .collect();
-    let cov = Coverage::for_planning(arrays);
+    let cov = Coverage::for_planning(arrays, BedBins::testbed_centre(rig.testbed_m));
     for count in [40, 1000] {
         let mut planner = Planner::new(&rig)?;
         let start = Instant::now();

@@ -185,6 +185,14 @@ fn waypoints_stratified_json_covers_every_bin() {
             assert!(n.as_u64().unwrap() >= 4, "{c}");
         }
     }
+    // The testbed's quadrants are cells too: 40 over four, within the boundary margin.
+    let bed: Vec<u64> = v["testbed_bins"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_u64().unwrap())
+        .collect();
+    assert!(bed.iter().all(|&n| (8..=12).contains(&n)), "{bed:?}");
     // Deterministic: the same seed prints the same plan.
     let again = scensory(&["waypoints", "--count", "40", "--seed", "1", "--json"]);
     assert_eq!(o.stdout, again.stdout);

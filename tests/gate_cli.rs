@@ -36,11 +36,20 @@ fn the_last_pass_reference_runs_the_late_trials_the_mornings_skips() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
 
-    // The morning's reference for the whole day: the last slot fails on offset.
+    // The morning's reference for the whole day: the late slots fail on offset (on the retuned
+    // twin, s07-s10), and only late ones.
     let (_, before) = day_one(dir, "day", "day", "fixed");
-    let skipped = before["skipped"].as_array().unwrap();
-    assert_eq!(skipped.len(), 1, "{before}");
-    assert_eq!(skipped[0], "d01-s10");
+    let skipped: Vec<&str> = before["skipped"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s.as_str().unwrap())
+        .collect();
+    assert!(skipped.contains(&"d01-s10"), "{before}");
+    assert!(
+        skipped.iter().all(|s| s >= &"d01-s06"),
+        "an early trial was skipped: {before}"
+    );
 
     // The default, the last pass, with the adaptive purge: all ten run.
     let (out, after) = day_one(dir, "last", "last_pass", "adaptive");

@@ -17,7 +17,8 @@
 //!   keep-out box and the arm's own base, sampled along whole paths ([`Workcell`],
 //!   [`Collision`]).
 //! - Plans: waypoint generators (`list`, `grid`, `stratified`), ordering and routing
-//!   ([`Planner`], [`Plan`], [`Waypoint`]).
+//!   ([`Planner`], [`Plan`], [`Waypoint`]); the stratified draw's balancer, whose pool and
+//!   tallies many draws can share ([`Pool`], [`Tally`]).
 //! - The servo bus ([`servo`]): Protocol 2.0 packets, the X-series control table, a byte-level
 //!   emulated WidowX bus, and the driver ([`servo::WidowX`]) over a byte-level transport (the
 //!   serial line, or the emulator in process).
@@ -34,6 +35,7 @@
 //! assert!((home.base_from_ee.translation.vector.x - 0.408575).abs() < 1e-9);
 //! ```
 
+mod balance;
 mod clearance;
 mod error;
 mod ik;
@@ -43,6 +45,7 @@ mod plan;
 pub mod rig;
 pub mod servo;
 
+pub use balance::{Candidate, Pool, Tally};
 pub use clearance::{Collision, Obstacle, PATH_STEP_RAD, Part, Workcell};
 pub use error::{ArmError, PlanFailure, ReplyProblem, Result, RouteTarget, TransportError};
 pub use ik::{IK_LEVEL_TOLERANCE_RAD, IK_POSITION_TOLERANCE_M, Unreachable};
@@ -52,7 +55,7 @@ pub use model::{
 };
 pub use motion::{MotionLimits, Move};
 pub use plan::{
-    GridOutcome, MAX_GRID_HEIGHTS, MAX_GRID_POINTS, MAX_STRATIFIED, Plan, Planner,
+    GridOutcome, MAX_GRID_HEIGHTS, MAX_GRID_POINTS, MAX_POOL, MAX_STRATIFIED, Plan, Planner,
     StratifiedOutcome, Waypoint,
 };
 pub use rig::{MotionSettings, Rig};

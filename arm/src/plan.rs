@@ -9,6 +9,7 @@
 //! every leg: straight in joint space when that path is clear, otherwise up to a transit height
 //! above every keep-out box, across, and down.
 
+use crate::balance::{Candidate, Pool, Tally};
 use crate::clearance::{Collision, Workcell};
 use crate::ik::Unreachable;
 use crate::model::{ArmModel, Joints};
@@ -78,6 +79,8 @@ pub struct StratifiedOutcome {
 /// Most waypoints one stratified draw may ask for: its candidate pool grows with the count, and a
 /// thousand waypoints is already hours of dwelling.
 pub const MAX_STRATIFIED: usize = 1000;
+/// Most candidates one pool holds (a campaign's pool serves all its trials).
+pub const MAX_POOL: usize = 100_000;
 /// Most dish heights one grid may stack.
 pub const MAX_GRID_HEIGHTS: usize = 50;
 /// Most lattice points one grid may try (each is an IK solve and a collision check).
@@ -350,12 +353,8 @@ impl Planner {
 
     /// Draws `count` waypoints so the cells named by `cells_of` (a `bed` point -> the indices of
     /// the cells it fills) are covered as evenly as the geometry allows, each cell `c` relative
-    /// to its wanted fill `targets[c]`.
-    ///
-    /// A seeded pool of reachable, collision-free candidates is drawn uniformly over the arm's
-    /// workspace; then, greedily, the candidate whose cells are rarest so far is taken, keeping
-    /// waypoints `MIN_SEPARATION_M` (0.04 m) apart and only those the arm can reach from its
-    /// park pose.
+    /// to its wanted fill `targets[c]`: a [`Planner::candidate_pool`] for `count` waypoints, and
+    /// one [`Planner::draw`] from it.
     pub fn stratified(
         &mut self,
         count: usize,
@@ -363,19 +362,39 @@ impl Planner {
         targets: &[f64],
         cells_of: impl Fn([f64; 3], &mut Vec<usize>),
     ) -> Result<StratifiedOutcome> {
-        if !(1..=MAX_STRATIFIED).contains(&count) {
-            return Err(ArmError::InvalidValue {
-                field: "count".into(),
-                reason: format!("must be 1 to {MAX_STRATIFIED}, got {count}"),
-            });
-        }
-        let cell_count = targets.len();
+        check_count(count)?;
+        let mut pool = self.candidate_pool(count, targets.len(), seed, cells_of);
+        let mut counts = vec![0; targets.len()];
+        let waypoints = self.draw(
+            &mut pool,
+            count,
+            &mut [Tally {
+                counts: &mut counts,
+                targets,
+            }],
+        )?;
+        Ok(StratifiedOutcome {
+            waypoints,
+            reachable_cells: pool.reachable_cells().to_vec(),
+            pool_size: pool.len(),
+        })
+    }
+
+    /// A seeded pool of reachable, collision-free candidates for `waypoints` waypoints in all
+    /// (25 per waypoint, at least 3000 and at most [`MAX_POOL`]), drawn uniformly over the arm's
+    /// workspace, with the cells (of `cell_count`) `cells_of` says each fills; points that fill
+    /// none are not kept. The seed sets the candidates and the pool's tie-breaks.
+    pub fn candidate_pool(
+        &mut self,
+        waypoints: usize,
+        cell_count: usize,
+        seed: u64,
+        cells_of: impl Fn([f64; 3], &mut Vec<usize>),
+    ) -> Pool {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let pool_target = (25 * count).max(3000);
-        let mut pool: Vec<(Waypoint, Vec<usize>)> = Vec::with_capacity(pool_target);
-        let mut reachable_cells = vec![false; cell_count];
+        let pool_target = waypoints.saturating_mul(25).clamp(3000, MAX_POOL);
+        let mut pool = Vec::with_capacity(pool_target);
         let mut scratch = Vec::new();
-        let z_lo = 0.0;
         let z_hi = self.testbed_m[2];
         let base = self.cell.bed_from_base().translation.vector;
         let (r0, r1) = CANDIDATE_RADIUS_M;
@@ -385,7 +404,7 @@ impl Planner {
             }
             let r = rng.random_range(r0 * r0..r1 * r1).sqrt();
             let a = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-            let z = rng.random_range(z_lo..z_hi);
+            let z = rng.random_range(0.0..z_hi);
             let p = [base.x + r * a.cos(), base.y + r * a.sin(), z];
             scratch.clear();
             cells_of(p, &mut scratch);
@@ -393,98 +412,40 @@ impl Planner {
                 continue;
             }
             if let Ok(q) = self.reach(p, &Joints::HOME) {
-                for &c in &scratch {
-                    if let Some(slot) = reachable_cells.get_mut(c) {
-                        *slot = true;
-                    }
-                }
-                pool.push((
-                    Waypoint {
+                pool.push(Candidate {
+                    waypoint: Waypoint {
                         p_in_bed_m: p,
                         joints: q,
                     },
-                    scratch.clone(),
-                ));
+                    cells: scratch.clone(),
+                });
             }
         }
-        let pool_size = pool.len();
-        let mut counts = vec![0usize; cell_count];
-        let mut chosen: Vec<Waypoint> = Vec::with_capacity(count);
-        let mut alive = vec![true; pool.len()];
-        // Tie-breaks are seeded too, so equal scores do not fall back to pool order.
-        let jitter: Vec<f64> = (0..pool.len())
-            .map(|_| rng.random_range(0.0..1e-6))
-            .collect();
-        while chosen.len() < count {
-            // The rarest cell that some live candidate can still fill decides what is needed
-            // next; among the candidates that fill it, the one whose other cells are rarest wins.
-            let mut fillable = vec![false; cell_count];
-            for (i, (_, cells)) in pool.iter().enumerate() {
-                if alive[i] {
-                    for &c in cells {
-                        if let Some(f) = fillable.get_mut(c) {
-                            *f = true;
-                        }
-                    }
-                }
-            }
-            let fill = |c: usize| counts[c] as f64 / targets[c].max(1e-9);
-            let Some(needed) = (0..cell_count)
-                .filter(|&c| fillable[c])
-                .min_by(|&a, &b| fill(a).total_cmp(&fill(b)))
-            else {
-                break;
-            };
-            let mut best: Option<(usize, f64)> = None;
-            for (i, (_, cells)) in pool.iter().enumerate() {
-                if !alive[i] || !cells.contains(&needed) {
-                    continue;
-                }
-                let score: f64 = cells
-                    .iter()
-                    .map(|&c| {
-                        let n = counts.get(c).copied().unwrap_or(0) as f64;
-                        1.0 / ((1.0 + n) * (1.0 + n))
-                    })
-                    .sum::<f64>()
-                    + jitter[i];
-                if best.is_none_or(|(_, s)| score > s) {
-                    best = Some((i, score));
-                }
-            }
-            let Some((i, _)) = best else { break };
-            alive[i] = false;
-            let (wp, cells) = &pool[i];
-            let (wp, cells) = (*wp, cells.clone());
-            // The way down from the transit height must be clear, so any leg can fall back on it.
-            if !self.descends_clear(&wp.joints) {
-                continue;
-            }
-            for (j, (other, _)) in pool.iter().enumerate() {
-                if alive[j] && dist(other.p_in_bed_m, wp.p_in_bed_m) < MIN_SEPARATION_M {
-                    alive[j] = false;
-                }
-            }
-            for c in cells {
-                if let Some(n) = counts.get_mut(c) {
-                    *n += 1;
-                }
-            }
-            chosen.push(wp);
-        }
+        Pool::new(pool, cell_count, &mut rng)
+    }
+
+    /// Draws `count` (1 to [`MAX_STRATIFIED`]) waypoints from `pool`, [`MIN_SEPARATION_M`]
+    /// (0.04 m) apart and each with a clear way down from the transit height (so any leg can
+    /// fall back on it), balancing the cells by `tallies` ([`Pool::draw`]).
+    pub fn draw(
+        &mut self,
+        pool: &mut Pool,
+        count: usize,
+        tallies: &mut [Tally<'_>],
+    ) -> Result<Vec<Waypoint>> {
+        check_count(count)?;
+        let chosen = pool.draw(count, tallies, MIN_SEPARATION_M, |w| {
+            self.descends_clear(&w.joints)
+        });
         if chosen.len() < count {
             return Err(ArmError::Plan(PlanFailure::TooFewWaypoints {
                 placed: chosen.len(),
                 requested: count,
                 min_separation_m: MIN_SEPARATION_M,
-                pool_size,
+                pool_size: pool.len(),
             }));
         }
-        Ok(StratifiedOutcome {
-            waypoints: chosen,
-            reachable_cells,
-            pool_size,
-        })
+        Ok(chosen)
     }
 
     /// Orders `waypoints` for short joint travel and routes every leg, from park and back.
@@ -566,6 +527,13 @@ impl Planner {
     }
 }
 
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+fn check_count(count: usize) -> Result<()> {
+    if (1..=MAX_STRATIFIED).contains(&count) {
+        Ok(())
+    } else {
+        Err(ArmError::InvalidValue {
+            field: "count".into(),
+            reason: format!("must be 1 to {MAX_STRATIFIED}, got {count}"),
+        })
+    }
 }

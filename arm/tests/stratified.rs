@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use scensory_arm::{Planner, Rig, Workcell};
-use scensory_labeling::{ArrayPose, Coverage, DirectionBin, LabelRules, PointLabel, Vec3};
+use scensory_labeling::{ArrayPose, BedBins, Coverage, DirectionBin, LabelRules, PointLabel, Vec3};
 
 const RIG: &str = include_str!("../../examples/rig.toml");
 
@@ -15,7 +15,7 @@ fn coverage(rig: &Rig) -> Coverage {
         .iter()
         .map(|m| ArrayPose::new(m.id, Vec3::from_array(m.position_m), m.yaw_rad))
         .collect();
-    Coverage::for_planning(arrays)
+    Coverage::for_planning(arrays, BedBins::testbed_centre(rig.testbed_m))
 }
 
 #[test]

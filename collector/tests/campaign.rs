@@ -194,7 +194,7 @@ fn the_sim_example_loads_and_plans() {
         p.days[1].start.as_ns(),
         day2 + (13 * 3600 + 30 * 60) * 1_000_000_000
     );
-    // One trial's waypoints do not depend on the others.
+    // Trials of the campaign draw different waypoints from its one pool.
     assert_ne!(p.trials[0].plan.waypoints, p.trials[1].plan.waypoints);
 }
 
@@ -229,6 +229,33 @@ fn the_rig_example_loads_and_plans() {
         .filter(|t| t.slot.sample == "x510-a")
         .count();
     assert_eq!(a, 5);
+
+    // Balanced across the campaign, not trial by trial: each testbed quadrant (the multi-array
+    // labels' bins) holds 20-30 % of the 300 waypoints, and of each species' 60.
+    let cov = &p.coverage;
+    assert_eq!(cov.campaign.waypoints, 300);
+    assert!(cov.unreachable.is_empty(), "{:?}", cov.unreachable);
+    for counts in cov.species.iter().chain([&cov.campaign]) {
+        let n = counts.waypoints as f64;
+        for (bin, &k) in counts.testbed_bins.iter().enumerate() {
+            let share = k as f64 / n;
+            assert!(
+                (0.2..=0.3).contains(&share),
+                "{} quadrant {bin}: {k} of {n}",
+                counts.species
+            );
+        }
+    }
+    // Every array's every bin and slice is used by every species.
+    for counts in &cov.species {
+        for a in &counts.arrays {
+            assert!(
+                a.bins.iter().chain(&a.slices).all(|&k| k >= 3),
+                "{} {a:?}",
+                counts.species
+            );
+        }
+    }
 }
 
 #[test]

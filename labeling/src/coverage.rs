@@ -1,7 +1,8 @@
 //! What a single source point would be labelled for each array, and the coverage cells a
-//! waypoint planner balances (each array's four bins and slices of its distance band).
+//! waypoint planner balances (each array's four bins and slices of its distance band, and the
+//! testbed's four quadrants that the multi-array labels use).
 
-use crate::bins::{DirectionBin, bearing_rad};
+use crate::bins::{BedBins, DirectionBin, bearing_rad};
 use crate::filters::LabelRules;
 use crate::frames::{ArrayPose, Vec3};
 
@@ -53,12 +54,15 @@ impl PointLabel {
 }
 
 /// Coverage cells over a set of arrays: per array, its four bins and `distance_slices` equal
-/// slices of the distance band. A point fills a cell only if it would survive the filters.
+/// slices of the distance band, then (with [`Coverage::with_bed_bins`]) the four multi-array
+/// bins about the testbed. A point fills a cell only if it would survive the filters (the
+/// boundary filter in both frames, the band for an array's cells).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Coverage {
     arrays: Vec<ArrayPose>,
     rules: LabelRules,
     distance_slices: usize,
+    bed: Option<BedBins>,
 }
 
 /// Waypoints keep this far from bin boundaries (deg): the dataset's 10 deg plus a margin for
@@ -69,13 +73,14 @@ pub const PLANNING_DISTANCE_SLICES: usize = 5;
 
 impl Coverage {
     /// The coverage waypoint planners balance: the paper's band, a boundary margin of
-    /// [`PLANNING_BOUNDARY_DEG`] and [`PLANNING_DISTANCE_SLICES`] slices.
-    pub fn for_planning(arrays: Vec<ArrayPose>) -> Self {
+    /// [`PLANNING_BOUNDARY_DEG`], [`PLANNING_DISTANCE_SLICES`] slices and the multi-array bins
+    /// `bed`.
+    pub fn for_planning(arrays: Vec<ArrayPose>, bed: BedBins) -> Self {
         let rules = LabelRules {
             boundary_rad: PLANNING_BOUNDARY_DEG.to_radians(),
             ..LabelRules::default()
         };
-        Self::new(arrays, rules, PLANNING_DISTANCE_SLICES)
+        Self::new(arrays, rules, PLANNING_DISTANCE_SLICES).with_bed_bins(bed)
     }
 
     /// Coverage over `arrays`; `rules.boundary_rad` may be set wider than the dataset's so
@@ -85,7 +90,21 @@ impl Coverage {
             arrays,
             rules,
             distance_slices: distance_slices.max(1),
+            bed: None,
         }
+    }
+
+    /// The same cells and the four multi-array bins about `bed` after them.
+    pub fn with_bed_bins(self, bed: BedBins) -> Self {
+        Self {
+            bed: Some(bed),
+            ..self
+        }
+    }
+
+    /// The multi-array bins, if they are cells.
+    pub fn bed_bins(&self) -> Option<&BedBins> {
+        self.bed.as_ref()
     }
 
     /// The arrays, in the order cells are numbered.
@@ -110,6 +129,11 @@ impl Coverage {
     /// Total number of cells.
     pub fn cell_count(&self) -> usize {
         self.arrays.len() * self.cells_per_array()
+            + if self.bed.is_some() {
+                DirectionBin::ALL.len()
+            } else {
+                0
+            }
     }
 
     /// Cell index of an array's bin.
@@ -122,13 +146,19 @@ impl Coverage {
         array_index * self.cells_per_array() + DirectionBin::ALL.len() + slice
     }
 
+    /// Cell index of a multi-array bin (meaningful with [`Coverage::with_bed_bins`]).
+    pub fn bed_cell(&self, bin: DirectionBin) -> usize {
+        self.arrays.len() * self.cells_per_array() + usize::from(bin.index())
+    }
+
     /// How many of `count` waypoints each cell should get if coverage were perfectly even: a
     /// quarter for each bin, an equal share for each distance slice.
     pub fn targets(&self, count: usize) -> Vec<f64> {
         let n = count as f64;
+        let array_cells = self.arrays.len() * self.cells_per_array();
         (0..self.cell_count())
             .map(|c| {
-                if c % self.cells_per_array() < DirectionBin::ALL.len() {
+                if c >= array_cells || c % self.cells_per_array() < DirectionBin::ALL.len() {
                     n / DirectionBin::ALL.len() as f64
                 } else {
                     n / self.distance_slices as f64
@@ -164,6 +194,14 @@ impl Coverage {
                 out.push(self.slice_cell(i, s));
             }
         }
+        if let Some(bed) = &self.bed {
+            let bearing = bed.bearing_rad(p_in_bed);
+            if let Some(bin) =
+                DirectionBin::from_bearing(bearing).filter(|_| self.rules.passes_boundary(bearing))
+            {
+                out.push(self.bed_cell(bin));
+            }
+        }
     }
 }
 
@@ -192,5 +230,22 @@ mod tests {
         );
         assert_eq!(cov.slice_of(0.1), None);
         assert_eq!(cov.slice_of(0.64999), Some(4));
+
+        // With the multi-array bins about (0.5, 0.5): the point lies at bearing -135 deg from
+        // there (back-right, 45 deg from either boundary); (0.5, 0.6) at exactly 90 deg is on a
+        // boundary and fills no bed cell.
+        let cov = cov.with_bed_bins(BedBins::new(Vec3::new(0.5, 0.5, 0.0)));
+        assert_eq!(cov.cell_count(), 22);
+        assert_eq!(cov.bed_cell(DirectionBin::ALL[0]), 18);
+        out.clear();
+        cov.cells(Vec3::new(0.2, 0.2, 0.0), &mut out);
+        let back_right = DirectionBin::from_bearing((-135.0f64).to_radians());
+        assert_eq!(out.last().copied(), back_right.map(|b| cov.bed_cell(b)));
+        assert_eq!(out.len(), 3);
+        out.clear();
+        cov.cells(Vec3::new(0.5, 0.6, 0.0), &mut out);
+        assert!(out.iter().all(|&c| c < 18), "{out:?}");
+        let t = cov.targets(8);
+        assert_eq!((t[0], t[4], t[18], t[21]), (2.0, 1.6, 2.0, 2.0));
     }
 }

@@ -6,7 +6,7 @@ use crate::cli::PlanArgs;
 use crate::output::json;
 use anyhow::Result;
 use scensory_collector::CollectorError;
-use scensory_collector::campaign::{self, Campaign, CampaignPlan};
+use scensory_collector::campaign::{self, Campaign, CampaignPlan, CoverageBalance};
 
 /// Loads and plans `path`; a campaign with problems is reported on stderr (every problem, one
 /// per line) and gives `Ok(None)`.
@@ -102,5 +102,53 @@ pub fn run(args: PlanArgs) -> Result<Outcome> {
             say!("  {species:<width$}{cells}")?;
         }
     }
+    coverage_tables(&plan.coverage)?;
     Ok(Outcome::Done)
+}
+
+/// Per species and for the campaign: waypoints per testbed quadrant, per array bin and per band
+/// slice, with the even share.
+fn coverage_tables(c: &CoverageBalance) -> Result<()> {
+    let edges: Vec<String> = c.slice_edges_m.iter().map(|e| format!("{e:.2}")).collect();
+    say!()?;
+    say!(
+        "coverage: waypoints per cell, {:.0} deg clear of the bin boundaries; bins          back-left (BL), front-left (FL), back-right (BR), front-right (FR); testbed bins about          its centre; band slices {} m",
+        c.boundary_deg,
+        edges.join("-")
+    )?;
+    let row = |name: &str, bins: &[usize; 4], slices: &[usize]| {
+        let b: String = bins.iter().map(|n| format!(" {n:>4}")).collect();
+        let s: String = slices.iter().map(|n| format!(" {n:>4}")).collect();
+        format!("    {name:<9}{b}   {s}").trim_end().to_string()
+    };
+    for counts in c.species.iter().chain(std::iter::once(&c.campaign)) {
+        say!()?;
+        say!(
+            "  {} ({} waypoints; even share {:.1} a bin, {:.1} a slice)",
+            counts.species,
+            counts.waypoints,
+            counts.bin_target,
+            counts.slice_target
+        )?;
+        let slices = counts.arrays.first().map_or(0, |a| a.slices.len());
+        let numbers: String = (1..=slices)
+            .map(|k| format!(" {:>4}", format!("s{k}")))
+            .collect();
+        say!("    {:<9}   BL   FL   BR   FR   {numbers}", "")?;
+        say!("{}", row("testbed", &counts.testbed_bins, &[]))?;
+        for a in &counts.arrays {
+            say!(
+                "{}",
+                row(&format!("array {}", a.array_id), &a.bins, &a.slices)
+            )?;
+        }
+    }
+    if !c.unreachable.is_empty() {
+        say!()?;
+        say!(
+            "cells no waypoint can fill on this rig: {}",
+            c.unreachable.join(", ")
+        )?;
+    }
+    Ok(())
 }

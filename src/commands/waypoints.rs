@@ -7,7 +7,7 @@ use crate::cli::{Generator, WaypointsArgs};
 use crate::output::{json, xyz, xyz_signed};
 use anyhow::{Context, Result};
 use scensory_arm::Planner;
-use scensory_labeling::{Coverage, DirectionBin, LabelRules, PointLabel, Vec3};
+use scensory_labeling::{BedBins, Coverage, DirectionBin, LabelRules, PointLabel, Vec3};
 use serde::Serialize;
 
 #[derive(Serialize)]
@@ -60,6 +60,9 @@ struct WaypointsOut {
     return_move_s: f64,
     total_move_s: f64,
     coverage: Vec<ArrayCoverage>,
+    /// Waypoints per multi-array bin 0..=3 (about the testbed centre) that pass the boundary
+    /// filter.
+    testbed_bins: [usize; 4],
     /// Grid points skipped, by reason.
     #[serde(skip_serializing_if = "Option::is_none")]
     skipped: Option<std::collections::BTreeMap<String, usize>>,
@@ -69,7 +72,8 @@ pub fn run(args: WaypointsArgs) -> Result<Outcome> {
     let rig = load_rig(&args.rig)?;
     let mut planner = Planner::new(&rig)?;
     let dataset_rules = LabelRules::default();
-    let coverage = Coverage::for_planning(array_poses(&rig));
+    let coverage =
+        Coverage::for_planning(array_poses(&rig), BedBins::testbed_centre(rig.testbed_m));
 
     let mut reachable_cells = None;
     let mut skipped = None;
@@ -190,6 +194,16 @@ pub fn run(args: WaypointsArgs) -> Result<Outcome> {
         })
         .collect();
 
+    let bed = BedBins::testbed_centre(rig.testbed_m);
+    let mut testbed_bins = [0; 4];
+    for w in &plan.waypoints {
+        let bearing = bed.bearing_rad(Vec3::from_array(w.p_in_bed_m));
+        if let Some(b) =
+            DirectionBin::from_bearing(bearing).filter(|_| dataset_rules.passes_boundary(bearing))
+        {
+            testbed_bins[usize::from(b.index())] += 1;
+        }
+    }
     let n = views.len();
     let out = WaypointsOut {
         generator,
@@ -204,6 +218,7 @@ pub fn run(args: WaypointsArgs) -> Result<Outcome> {
         total_move_s: plan.total_move_s(),
         waypoints: views,
         coverage: table,
+        testbed_bins,
         skipped,
     };
     if args.json {
@@ -272,6 +287,14 @@ fn print_text(out: &WaypointsOut) -> std::io::Result<()> {
             slices.join(" ")
         )?;
     }
+    let t = out.testbed_bins;
+    say!(
+        "  testbed {:>5.0}% {:>5.0}% {:>5.0}% {:>5.0}%   (the multi-array bins, about its centre)",
+        pct(t[0]),
+        pct(t[1]),
+        pct(t[2]),
+        pct(t[3])
+    )?;
     let blocked: Vec<String> = out
         .coverage
         .iter()

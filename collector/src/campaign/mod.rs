@@ -43,7 +43,10 @@ mod trial;
 pub use date::{Date, TimeOfDay};
 pub use file::Campaign;
 pub use operator::{OperatorSpec, PLACEHOLDERS};
-pub use plan::{Balance, CampaignPlan, DayPlan, Estimate, PlannedTrial, plan};
+pub use plan::{
+    ArrayCells, Balance, CampaignPlan, CellCounts, CoverageBalance, DayPlan, Estimate,
+    PlannedTrial, plan,
+};
 pub use rules::{
     Bounds, DRIFT_BUDGET, GateRules, OnTimeout, PurgeMode, PurgeRules, ReferencePolicy,
 };

@@ -4,17 +4,20 @@
 //!
 //! Every waypoint goes through the arm [`Planner`]: reachable with the dish level and within the
 //! joint limits, clear of the testbed, the arrays and the base, and every leg from park, between
-//! waypoints and back is routed and checked along its whole path. Trials are independent (each
-//! draws from its own seed), so they are planned on all cores and the result does not depend on
-//! how many there are. Nothing here runs a trial or reads a clock.
+//! waypoints and back is routed and checked along its whole path. A stratified campaign's
+//! waypoints are drawn for all its trials at once, from one seeded candidate pool, so that the
+//! coverage cells are balanced across the campaign and within each species
+//! ([`CoverageBalance`] reports them); a grid trial draws from its own seed. Routing is per
+//! trial, on all cores, and the result does not depend on how many there are. Nothing here
+//! runs a trial or reads a clock.
 
 use super::file::Campaign;
 use super::order::choose;
 use super::slots::TrialSlot;
 use super::trial::Generator;
 use crate::{CollectorError, Problem, Result};
-use scensory_arm::{ArmError, Plan, Planner, Rig, Waypoint};
-use scensory_labeling::{ArrayPose, Coverage, Timestamp, Vec3};
+use scensory_arm::{ArmError, Plan, Planner, Rig, Tally, Waypoint};
+use scensory_labeling::{ArrayPose, BedBins, Coverage, DirectionBin, Timestamp, Vec3};
 use scensory_sim::random::{Stream, derive};
 use serde::{Serialize, Serializer};
 
@@ -22,6 +25,11 @@ use serde::{Serialize, Serializer};
 const DWELL_STREAM: u64 = 0x0064_7765_6c6c; // "dwell"
 /// Key of the grid-subset stream under a trial's seed.
 const GRID_STREAM: u64 = 0x6772_6964; // "grid"
+/// Key of the campaign's stratified candidate pool under `trial.seed`.
+const POOL_STREAM: u64 = 0x706f_6f6c; // "pool"
+/// Most waypoints a stratified campaign draws in all: every draw scans the campaign's candidate
+/// pool, which is capped at `scensory_arm::MAX_POOL`; a longer programme is several campaigns.
+const MAX_CAMPAIGN_WAYPOINTS: usize = 5000;
 
 /// How long a trial is expected to take, phase by phase (s).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -99,6 +107,55 @@ pub struct CampaignPlan {
     pub total_s: f64,
     /// Species per day and per slot.
     pub balance: Balance,
+    /// Waypoints per coverage cell, per species and in all, against the targets.
+    pub coverage: CoverageBalance,
+}
+
+/// How a campaign's waypoints fill the coverage cells a stratified plan balances (each array's
+/// bins and band slices, the testbed's quadrants about its centre that the multi-array labels
+/// use; [`Coverage::for_planning`]), per species and for the whole campaign.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CoverageBalance {
+    /// The margin a waypoint keeps from every bin boundary to count for a bin (deg).
+    pub boundary_deg: f64,
+    /// The band slices' edges (m), `slices + 1` of them.
+    pub slice_edges_m: Vec<f64>,
+    /// Per species, in the balance's species order.
+    pub species: Vec<CellCounts>,
+    /// All species together.
+    pub campaign: CellCounts,
+    /// Cells no reachable, collision-free waypoint fills on this rig (stratified plans only):
+    /// `testbed back-left`, `array 3 front-right`, `array 2 slice 5`.
+    pub unreachable: Vec<String>,
+}
+
+/// Waypoints per cell of one species (or of the campaign) and what an even plan would give.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CellCounts {
+    /// Species id, or `all`.
+    pub species: String,
+    /// Waypoints.
+    pub waypoints: usize,
+    /// Waypoints per testbed quadrant (bins 0..=3 about the testbed centre), clear of the
+    /// boundaries.
+    pub testbed_bins: [usize; 4],
+    /// Each quadrant's even share.
+    pub bin_target: f64,
+    /// Each slice's even share.
+    pub slice_target: f64,
+    /// Per array, in the rig's order.
+    pub arrays: Vec<ArrayCells>,
+}
+
+/// One array's cells.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ArrayCells {
+    /// The array's id.
+    pub array_id: u8,
+    /// Usable waypoints per bin 0..=3 (clear of the boundaries, inside the band).
+    pub bins: [usize; 4],
+    /// Waypoints per band slice.
+    pub slices: Vec<usize>,
 }
 
 fn as_ns<S: Serializer>(t: &Timestamp, s: S) -> Result<S::Ok, S::Error> {
@@ -114,20 +171,22 @@ enum Prepared {
     },
     /// `grid`: the reachable lattice points to draw from.
     Grid { pool: Vec<Waypoint>, count: usize },
-    /// `stratified`: the coverage cells and their targets.
-    Stratified {
-        coverage: Coverage,
-        targets: Vec<f64>,
-        count: usize,
+    /// `stratified`: every trial's waypoints (by slot index), drawn for the whole campaign at
+    /// once, and the cells no candidate could fill.
+    Drawn {
+        waypoints: Vec<std::result::Result<Vec<Waypoint>, String>>,
+        unreachable: Vec<bool>,
     },
 }
 
-/// The array poses the coverage cells are defined on.
-fn array_poses(rig: &Rig) -> Vec<ArrayPose> {
-    rig.arrays
+/// The coverage cells a campaign's waypoints are balanced and reported on.
+fn coverage(rig: &Rig) -> Coverage {
+    let arrays = rig
+        .arrays
         .iter()
         .map(|m| ArrayPose::new(m.id, Vec3::from_array(m.position_m), m.yaw_rad))
-        .collect()
+        .collect();
+    Coverage::for_planning(arrays, BedBins::testbed_centre(rig.testbed_m))
 }
 
 /// An arm error as a problem message (a plan failure says what failed, without the error's
@@ -139,7 +198,7 @@ fn arm_message(e: ArmError) -> String {
     }
 }
 
-fn prepare(c: &Campaign) -> std::result::Result<Prepared, Vec<Problem>> {
+fn prepare(c: &Campaign, slots: &[TrialSlot]) -> std::result::Result<Prepared, Vec<Problem>> {
     let mut planner = Planner::new(&c.rig).map_err(|e| {
         vec![Problem::new(
             "campaign.rig",
@@ -200,42 +259,111 @@ fn prepare(c: &Campaign) -> std::result::Result<Prepared, Vec<Problem>> {
                 count: *waypoints,
             })
         }
-        Generator::Stratified { waypoints } => {
-            let coverage = Coverage::for_planning(array_poses(&c.rig));
-            let targets = coverage.targets(*waypoints);
-            Ok(Prepared::Stratified {
-                coverage,
-                targets,
-                count: *waypoints,
-            })
+        Generator::Stratified { waypoints } => draw_campaign(c, &mut planner, *waypoints, slots),
+    }
+}
+
+/// Every trial's waypoints from one seeded candidate pool, in campaign order, so that across
+/// the campaign each species' waypoints fill the coverage cells evenly (the species' own tally
+/// decides) and the campaign's do too (its tally breaks the ties): with six waypoints a trial
+/// cannot balance 58 cells on its own, and trials of one species must not all favour the same
+/// ones. Routing stays per trial.
+fn draw_campaign(
+    c: &Campaign,
+    planner: &mut Planner,
+    per_trial: usize,
+    slots: &[TrialSlot],
+) -> std::result::Result<Prepared, Vec<Problem>> {
+    let total = per_trial.saturating_mul(slots.len());
+    if total > MAX_CAMPAIGN_WAYPOINTS {
+        return Err(vec![Problem::new(
+            "trial.waypoints",
+            format!(
+                "{} trials x {per_trial} waypoints is {total} stratified waypoints; a campaign                  draws at most {MAX_CAMPAIGN_WAYPOINTS}: split it into campaigns",
+                slots.len()
+            ),
+        )]);
+    }
+    let coverage = coverage(&c.rig);
+    let cells = coverage.cell_count();
+    let species = species_order(c, slots);
+    let of_species: Vec<usize> = species
+        .iter()
+        .map(|s| slots.iter().filter(|t| t.species == *s).count())
+        .collect();
+    let targets: Vec<Vec<f64>> = of_species
+        .iter()
+        .map(|n| coverage.targets(per_trial * n))
+        .collect();
+    let campaign_targets = coverage.targets(total);
+    let mut tallies = vec![vec![0usize; cells]; species.len()];
+    let mut campaign_tally = vec![0usize; cells];
+    let mut pool = planner.candidate_pool(
+        total,
+        cells,
+        derive(c.trial.seed, &[POOL_STREAM]),
+        |p, out| coverage.cells(Vec3::from_array(p), out),
+    );
+    let waypoints = slots
+        .iter()
+        .map(|slot| {
+            let g = species.iter().position(|s| *s == slot.species).unwrap_or(0);
+            let Some(tally) = tallies.get_mut(g) else {
+                return Err("no tally for the trial's species".to_string());
+            };
+            let mut both = [
+                Tally {
+                    counts: tally,
+                    targets: targets.get(g).map_or(&campaign_targets, |t| t),
+                },
+                Tally {
+                    counts: &mut campaign_tally,
+                    targets: &campaign_targets,
+                },
+            ];
+            planner
+                .draw(&mut pool, per_trial, &mut both)
+                .map_err(arm_message)
+        })
+        .collect();
+    let unreachable = pool.reachable_cells().iter().map(|r| !r).collect();
+    Ok(Prepared::Drawn {
+        waypoints,
+        unreachable,
+    })
+}
+
+/// The schedule's species, then any only pinned by `[[trials]]`, as the balance tables list
+/// them.
+fn species_order(c: &Campaign, slots: &[TrialSlot]) -> Vec<String> {
+    let mut species = c.schedule.species.clone();
+    for t in slots {
+        if !species.contains(&t.species) {
+            species.push(t.species.clone());
         }
     }
+    species
 }
 
 /// One trial's routed plan.
 fn trial_plan(
     planner: &mut Planner,
     prepared: &Prepared,
-    seed: u64,
+    slot: &TrialSlot,
 ) -> std::result::Result<Plan, String> {
     match prepared {
         Prepared::Fixed { plan, .. } => Ok(plan.clone()),
         Prepared::Grid { pool, count } => {
-            let pick = choose(pool.len(), *count, derive(seed, &[GRID_STREAM]));
+            let pick = choose(pool.len(), *count, derive(slot.seed, &[GRID_STREAM]));
             let waypoints = pick.iter().filter_map(|&i| pool.get(i).copied()).collect();
             planner.sequence(waypoints).map_err(arm_message)
         }
-        Prepared::Stratified {
-            coverage,
-            targets,
-            count,
-        } => {
-            let drawn = planner
-                .stratified(*count, seed, targets, |p, cells| {
-                    coverage.cells(Vec3::from_array(p), cells)
-                })
-                .map_err(arm_message)?;
-            planner.sequence(drawn.waypoints).map_err(arm_message)
+        Prepared::Drawn { waypoints, .. } => {
+            let drawn = waypoints
+                .get(slot.index)
+                .cloned()
+                .unwrap_or_else(|| Err("no waypoints were drawn for this trial".into()))?;
+            planner.sequence(drawn).map_err(arm_message)
         }
     }
 }
@@ -266,7 +394,7 @@ fn plan_all(
                         .step_by(workers)
                         .map(|(i, slot)| {
                             let r = match &mut planner {
-                                Ok(p) => trial_plan(p, prepared, slot.seed),
+                                Ok(p) => trial_plan(p, prepared, slot),
                                 Err(e) => Err(e.clone()),
                             };
                             (i, r)
@@ -344,7 +472,7 @@ pub fn plan(c: &Campaign) -> Result<CampaignPlan> {
         problems,
     };
     let slots = c.slots()?;
-    let prepared = prepare(c).map_err(fail)?;
+    let prepared = prepare(c, &slots).map_err(fail)?;
     let plans = plan_all(c, &prepared, &slots);
     let mut problems = Vec::new();
     let mut trials = Vec::with_capacity(slots.len());
@@ -363,6 +491,7 @@ pub fn plan(c: &Campaign) -> Result<CampaignPlan> {
 
     let days = day_plans(c, &trials);
     let balance = balance(c, &trials);
+    let coverage = coverage_balance(&c.rig, &prepared, &balance.species, &trials);
     Ok(CampaignPlan {
         campaign: c.name.clone(),
         seed: c.seed,
@@ -371,6 +500,7 @@ pub fn plan(c: &Campaign) -> Result<CampaignPlan> {
         trials,
         days,
         balance,
+        coverage,
     })
 }
 
@@ -395,12 +525,8 @@ fn day_plans(c: &Campaign, trials: &[PlannedTrial]) -> Vec<DayPlan> {
 /// How often each species falls on each day and in each slot (the schedule's species first,
 /// then any only pinned by `[[trials]]`).
 fn balance(c: &Campaign, trials: &[PlannedTrial]) -> Balance {
-    let mut species = c.schedule.species.clone();
-    for t in trials {
-        if !species.contains(&t.slot.species) {
-            species.push(t.slot.species.clone());
-        }
-    }
+    let slots: Vec<TrialSlot> = trials.iter().map(|t| t.slot.clone()).collect();
+    let species = species_order(c, &slots);
     let mut by_day = vec![vec![0; c.schedule.days as usize]; species.len()];
     let mut by_slot = vec![vec![0; c.schedule.trials_per_day as usize]; species.len()];
     for t in trials {
@@ -423,4 +549,101 @@ fn balance(c: &Campaign, trials: &[PlannedTrial]) -> Balance {
         by_day,
         by_slot,
     }
+}
+
+/// Waypoints per coverage cell, per species (in `species` order) and in all.
+fn coverage_balance(
+    rig: &Rig,
+    prepared: &Prepared,
+    species: &[String],
+    trials: &[PlannedTrial],
+) -> CoverageBalance {
+    let coverage = coverage(rig);
+    let counts_of = |name: &str, of: &mut dyn Iterator<Item = &PlannedTrial>| {
+        let mut per_cell = vec![0usize; coverage.cell_count()];
+        let mut waypoints = 0;
+        let mut cells = Vec::new();
+        for w in of.flat_map(|t| &t.plan.waypoints) {
+            waypoints += 1;
+            cells.clear();
+            coverage.cells(Vec3::from_array(w.p_in_bed_m), &mut cells);
+            for &c in &cells {
+                if let Some(n) = per_cell.get_mut(c) {
+                    *n += 1;
+                }
+            }
+        }
+        cell_counts(&coverage, name, waypoints, &per_cell)
+    };
+    let unreachable = match prepared {
+        Prepared::Drawn { unreachable, .. } => cell_names(&coverage)
+            .into_iter()
+            .zip(unreachable)
+            .filter(|(_, u)| **u)
+            .map(|(name, _)| name)
+            .collect(),
+        _ => Vec::new(),
+    };
+    let band = coverage.rules().distance_band;
+    let slices = coverage.distance_slices();
+    CoverageBalance {
+        boundary_deg: coverage.rules().boundary_rad.to_degrees(),
+        slice_edges_m: (0..=slices)
+            .map(|k| band.min_m + (band.max_m - band.min_m) * k as f64 / slices as f64)
+            .collect(),
+        species: species
+            .iter()
+            .map(|s| counts_of(s, &mut trials.iter().filter(|t| t.slot.species == *s)))
+            .collect(),
+        campaign: counts_of("all", &mut trials.iter()),
+        unreachable,
+    }
+}
+
+fn cell_counts(
+    coverage: &Coverage,
+    name: &str,
+    waypoints: usize,
+    per_cell: &[usize],
+) -> CellCounts {
+    let at = |c: usize| per_cell.get(c).copied().unwrap_or(0);
+    let bins = |cell: &dyn Fn(DirectionBin) -> usize| DirectionBin::ALL.map(|b| at(cell(b)));
+    CellCounts {
+        species: name.to_string(),
+        waypoints,
+        testbed_bins: bins(&|b| coverage.bed_cell(b)),
+        bin_target: waypoints as f64 / DirectionBin::ALL.len() as f64,
+        slice_target: waypoints as f64 / coverage.distance_slices() as f64,
+        arrays: coverage
+            .arrays()
+            .iter()
+            .enumerate()
+            .map(|(ai, a)| ArrayCells {
+                array_id: a.id,
+                bins: bins(&|b| coverage.bin_cell(ai, b)),
+                slices: (0..coverage.distance_slices())
+                    .map(|s| at(coverage.slice_cell(ai, s)))
+                    .collect(),
+            })
+            .collect(),
+    }
+}
+
+/// Every cell's name, in cell order.
+fn cell_names(coverage: &Coverage) -> Vec<String> {
+    let mut names = vec![String::new(); coverage.cell_count()];
+    for (ai, a) in coverage.arrays().iter().enumerate() {
+        for b in DirectionBin::ALL {
+            names[coverage.bin_cell(ai, b)] = format!("array {} {}", a.id, b.name());
+        }
+        for s in 0..coverage.distance_slices() {
+            names[coverage.slice_cell(ai, s)] = format!("array {} slice {}", a.id, s + 1);
+        }
+    }
+    for b in DirectionBin::ALL {
+        if let Some(n) = names.get_mut(coverage.bed_cell(b)) {
+            *n = format!("testbed {}", b.name());
+        }
+    }
+    names
 }

@@ -17,7 +17,7 @@ const MAX_DWELL_S: f64 = 600.0;
 /// Default waypoints per trial.
 const WAYPOINTS: usize = 6;
 
-/// Most waypoints per trial; more would take the stratified pool past its 3000 candidates.
+/// Most waypoints per trial (hours of dwelling already).
 const MAX_WAYPOINTS: usize = 120;
 
 /// Default grid spacing (m) and heights (m).
@@ -127,7 +127,9 @@ pub struct TrialTemplate {
     pub generator: Generator,
     /// Dwell range per waypoint (s), `[lo, hi]`; each dwell is a seeded uniform draw.
     pub dwell_s: [f64; 2],
-    /// Seed of the waypoint and dwell draws (each trial's seed derives from it and its index).
+    /// Seed of the waypoint and dwell draws: a stratified campaign's candidate pool derives
+    /// from it, a trial's grid subset and dwells from its own seed (derived from this and its
+    /// index).
     pub seed: u64,
     /// Move timing in effect (the rig's `[arm]` values with the trial's overrides).
     pub motion: MotionSettings,
