@@ -55,9 +55,16 @@ pub enum Command {
     /// within joint limits, clear of the testbed and every array along each routed move. All
     /// problems are listed at once (exit code 3).
     ///
+    /// --fill STORE/NAME@vN plans a follow-up of a dataset version: the stratified waypoints go
+    /// where the version's training windows are thin (per species, array bin and band slice,
+    /// testbed quadrant), and the plan shows the cells before and expected after. Collect the
+    /// follow-up with the same --fill, then build it with the version as parent: every old
+    /// trial keeps its split.
+    ///
     /// Examples:
     ///   scensory plan examples/campaign-sim.toml
     ///   scensory plan examples/campaign.toml --json > plan.json
+    ///   scensory plan follow-up.toml --fill datasets/default@v1
     #[command(verbatim_doc_comment)]
     Plan(PlanArgs),
     /// Run a campaign: purge, baseline gate, load, present, unload, one MCAP file per trial
@@ -285,6 +292,9 @@ pub struct PlanArgs {
     /// Print the whole plan as JSON (the same document `collect` writes to plan.json).
     #[arg(long)]
     pub json: bool,
+    /// Plan a follow-up that fills what this dataset version lacks.
+    #[arg(long, value_name = "STORE/NAME@vN")]
+    pub fill: Option<String>,
 }
 
 /// `collect` arguments.
@@ -314,6 +324,10 @@ pub struct CollectArgs {
     /// Print the session summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Run the follow-up plan that fills what this dataset version lacks (as `plan --fill`;
+    /// a resume needs it again, the plan's hash pins it).
+    #[arg(long, value_name = "STORE/NAME@vN")]
+    pub fill: Option<String>,
 }
 
 /// Campaign directory commands.

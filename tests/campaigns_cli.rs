@@ -93,6 +93,56 @@ fn two_campaigns_build_retrain_and_compare_on_what_they_share() {
         text(&o.stderr)
     );
 
+    // The second campaign planned as a follow-up of v1: the plan starts from v1's training and
+    // validation windows per cell (in the manifest) and adds its own waypoints' worth.
+    let follow = dir.join("lab-b-8.toml");
+    let fill_arg = format!("{}/fungi@v1", store.display());
+    let args = ["plan", follow.to_str().unwrap(), "--fill", &fill_arg];
+    let o = scensory(&[&args[..], &["--json"]].concat());
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let p: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let fill = &p["coverage"]["fill"];
+    assert_eq!(fill["version"], "fungi@v1");
+    let sum = |v: &Value| -> f64 {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .sum()
+    };
+    let held: f64 = ["train", "validation"]
+        .iter()
+        .flat_map(|s| v1["coverage"][s].as_object().unwrap().values())
+        .map(|c| sum(&c["testbed_bins"]))
+        .sum();
+    assert!(held > 0.0);
+    assert_eq!(sum(&fill["campaign"]["before"]["testbed_bins"]), held);
+    let added: f64 = fill["species"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(p["coverage"]["species"].as_array().unwrap())
+        .map(|(f, planned)| {
+            f["windows_per_waypoint"].as_f64().unwrap() * sum(&planned["testbed_bins"])
+        })
+        .sum();
+    let after = sum(&fill["campaign"]["after"]["testbed_bins"]);
+    assert!(
+        (after - held - added).abs() < 1e-6,
+        "{after} vs {held} + {added}"
+    );
+    let o = scensory(&args);
+    let shown = text(&o.stdout);
+    assert!(
+        shown.contains("filling fungi@v1") && shown.contains("majority floor"),
+        "{shown}"
+    );
+    // A fill plan is not the plain plan: it starts from what v1 holds.
+    let plain = scensory(&["plan", follow.to_str().unwrap(), "--json"]);
+    let plain: Value = serde_json::from_slice(&plain.stdout).unwrap();
+    assert!(plain["coverage"].get("fill").is_none());
+    assert_ne!(plain["trials"], p["trials"]);
+
     // v2 from both, given in the other order and with no split flag: every trial of both
     // campaigns, v1's rule inherited, v1's splits kept for the same recordings only.
     let (o, v2) = build(&store, &["--recordings", b_s, a_s]);
@@ -139,10 +189,14 @@ fn two_campaigns_build_retrain_and_compare_on_what_they_share() {
         assert!(out.contains(want), "{want} missing from\n{out}");
     }
     let o = scensory(&["dataset", "show", "fungi@v2", "--store", store_s]);
+    let shown = text(&o.stdout);
+    assert!(shown.contains("lab-b.d02-s03 lab-b"), "{shown}");
+    // The training windows per coverage cell, what a follow-up campaign would fill.
     assert!(
-        text(&o.stdout).contains("lab-b.d02-s03 lab-b"),
-        "{}",
-        text(&o.stdout)
+        shown.contains("training windows (train + validation) per coverage cell")
+            && shown.contains("per testbed bin")
+            && shown.contains("    a5 "),
+        "{shown}"
     );
 
     // Retrain and compare: only the test trials both scored, the same recordings.

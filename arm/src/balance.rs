@@ -65,6 +65,20 @@ impl Pool {
         &self.reachable
     }
 
+    /// The share of the candidates that fill at least one of `cells` (0 for an empty pool):
+    /// what part of a draw a group of cells can expect.
+    pub fn share_filling(&self, cells: &[usize]) -> f64 {
+        if self.candidates.is_empty() {
+            return 0.0;
+        }
+        let n = self
+            .candidates
+            .iter()
+            .filter(|c| c.cells.iter().any(|x| cells.contains(x)))
+            .count();
+        n as f64 / self.candidates.len() as f64
+    }
+
     /// Draws up to `count` waypoints at least `min_separation_m` apart, filling the cells as
     /// evenly as the pool allows, and adds their cells to every tally.
     ///
@@ -285,6 +299,22 @@ mod tests {
             all.extend(pool.draw(2, &mut [tally(&mut groups[g], &[1.5; 4])], 0.01, |_| true));
         }
         assert_eq!(quadrants(&all), [4, 3, 3, 2]);
+    }
+
+    #[test]
+    fn a_tally_that_starts_full_in_one_cell_fills_the_others() {
+        // What a dataset already holds: 4 in quadrant 0. Six more, targets 6/4 + 4/4 = 2.5:
+        // fills 1.6 / 0 / 0 / 0, so quadrants 1, 2, 3 are needed in turn, twice.
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut pool = Pool::new(lopsided(), 4, &mut rng);
+        let mut counts = [4, 0, 0, 0];
+        let w = pool.draw(6, &mut [tally(&mut counts, &[2.5; 4])], 0.01, |_| true);
+        assert_eq!(quadrants(&w), [0, 2, 2, 2]);
+        assert_eq!(counts, [4, 2, 2, 2]);
+        // Of the 21 candidates, 12 fill quadrant 0 and 6 quadrants 1 or 2.
+        assert_eq!(pool.share_filling(&[0]), 12.0 / 21.0);
+        assert_eq!(pool.share_filling(&[1, 2]), 6.0 / 21.0);
+        assert_eq!(pool.share_filling(&[4]), 0.0);
     }
 
     #[test]

@@ -306,3 +306,110 @@ fn window_level_validation_is_stratified_and_builds_repeat_exactly() {
     assert_eq!(sc.count, train * 30);
     assert!(ma.shift.iter().all(|s| *s >= 0.0));
 }
+
+#[test]
+fn the_manifest_counts_every_window_in_its_coverage_cells() {
+    let dir = tempfile::tempdir().unwrap();
+    let files: Vec<PathBuf> = (0..4)
+        .map(|i| {
+            write_trial(
+                dir.path(),
+                &format!("d1-t{i}"),
+                1,
+                ["black", "green"][i % 2],
+                None,
+            )
+        })
+        .collect();
+    let c = config(TestSplit::Trials {
+        trials: vec!["d1-t3".into()],
+    });
+    let (v, m) = build_in(&dir.path().join("s"), &files, &c, Parent::None, None, false).unwrap();
+    // Recounted from the Parquet rows: single-array windows by (split, species, array, bin,
+    // slice of five over the band (0.1, 0.65) m, 0.11 m each), multi-array by (split, species,
+    // bin).
+    type Cell = (String, String, u8);
+    let mut single: BTreeMap<Cell, ([u64; 4], [u64; 5])> = BTreeMap::new();
+    let mut multi: BTreeMap<(String, String), [u64; 4]> = BTreeMap::new();
+    for table in ["windows_single", "windows_multi"] {
+        for rel in files_of(&v.join(table)).keys() {
+            let split = rel.split('/').next().unwrap().trim_start_matches("split=");
+            let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(
+                std::fs::File::open(v.join(table).join(rel)).unwrap(),
+            )
+            .unwrap()
+            .build()
+            .unwrap();
+            for batch in reader {
+                let batch = batch.unwrap();
+                let col = |n: &str| batch.column_by_name(n).unwrap().clone();
+                let species = col("species");
+                let species = species
+                    .as_any()
+                    .downcast_ref::<arrow::array::StringArray>()
+                    .unwrap();
+                let bins = col("bin");
+                let bins = bins
+                    .as_any()
+                    .downcast_ref::<arrow::array::UInt8Array>()
+                    .unwrap();
+                for i in 0..batch.num_rows() {
+                    let (s, b) = (species.value(i).to_string(), usize::from(bins.value(i)));
+                    if table == "windows_multi" {
+                        multi.entry((split.to_string(), s)).or_default()[b] += 1;
+                        continue;
+                    }
+                    let arrays = col("array_id");
+                    let array = arrays
+                        .as_any()
+                        .downcast_ref::<arrow::array::UInt8Array>()
+                        .unwrap()
+                        .value(i);
+                    let d = col("distance_m");
+                    let d = d
+                        .as_any()
+                        .downcast_ref::<arrow::array::Float64Array>()
+                        .unwrap()
+                        .value(i);
+                    let e = single.entry((split.to_string(), s, array)).or_default();
+                    e.0[b] += 1;
+                    e.1[(((d - 0.1) / 0.11) as usize).min(4)] += 1;
+                }
+            }
+        }
+    }
+    assert!(
+        single.len() >= 4 && !multi.is_empty(),
+        "{single:?} {multi:?}"
+    );
+    let mut seen = 0;
+    for (split, by) in &m.coverage {
+        for (species, cells) in by {
+            for (id, a) in &cells.arrays {
+                let (bins, slices) = single[&(split.to_string(), species.clone(), *id)];
+                assert_eq!(
+                    (a.bins, a.slices.as_slice()),
+                    (bins, &slices[..]),
+                    "{split} {species} {id}"
+                );
+                seen += 1;
+            }
+            let want = multi.get(&(split.to_string(), species.clone())).copied();
+            assert_eq!(
+                cells.testbed_bins,
+                want.unwrap_or_default(),
+                "{split} {species}"
+            );
+        }
+    }
+    assert_eq!(seen, single.len());
+    // And they add up to the manifest's other counts.
+    for (split, by) in &m.coverage {
+        let total: u64 = by
+            .values()
+            .flat_map(|c| c.arrays.values())
+            .map(|a| a.bins.iter().sum::<u64>())
+            .sum();
+        assert_eq!(total, m.rows_of(Table::WindowsSingle, *split), "{split}");
+    }
+}

@@ -151,6 +151,34 @@ impl Coverage {
         self.arrays.len() * self.cells_per_array() + usize::from(bin.index())
     }
 
+    /// The cells that share an even share, in this order: each array's bins, then its slices
+    /// (array by array), then the testbed's bins (with [`Coverage::with_bed_bins`]).
+    pub fn families(&self) -> Vec<Vec<usize>> {
+        let mut out = Vec::with_capacity(2 * self.arrays.len() + 1);
+        for ai in 0..self.arrays.len() {
+            out.push(
+                DirectionBin::ALL
+                    .iter()
+                    .map(|b| self.bin_cell(ai, *b))
+                    .collect(),
+            );
+            out.push(
+                (0..self.distance_slices)
+                    .map(|s| self.slice_cell(ai, s))
+                    .collect(),
+            );
+        }
+        if self.bed.is_some() {
+            out.push(
+                DirectionBin::ALL
+                    .iter()
+                    .map(|b| self.bed_cell(*b))
+                    .collect(),
+            );
+        }
+        out
+    }
+
     /// How many of `count` waypoints each cell should get if coverage were perfectly even: a
     /// quarter for each bin, an equal share for each distance slice.
     pub fn targets(&self, count: usize) -> Vec<f64> {
@@ -169,12 +197,7 @@ impl Coverage {
 
     /// Which distance slice `d` falls in, if it is inside the band.
     pub fn slice_of(&self, d_m: f64) -> Option<usize> {
-        let band = self.rules.distance_band;
-        if !band.contains(d_m) {
-            return None;
-        }
-        let f = (d_m - band.min_m) / (band.max_m - band.min_m);
-        Some(((f * self.distance_slices as f64) as usize).min(self.distance_slices - 1))
+        self.rules.distance_band.slice_of(d_m, self.distance_slices)
     }
 
     /// Labels of `p_in_bed` for every array, in array order.
@@ -247,5 +270,15 @@ mod tests {
         assert!(out.iter().all(|&c| c < 18), "{out:?}");
         let t = cov.targets(8);
         assert_eq!((t[0], t[4], t[18], t[21]), (2.0, 1.6, 2.0, 2.0));
+        let f = cov.families();
+        assert_eq!(f.len(), 5);
+        assert_eq!(
+            (f[0].clone(), f[1].clone()),
+            (vec![0, 1, 2, 3], vec![4, 5, 6, 7, 8])
+        );
+        assert_eq!(
+            (f[2][0], f[3][4], f[4].clone()),
+            (9, 17, vec![18, 19, 20, 21])
+        );
     }
 }

@@ -36,6 +36,16 @@ impl DistanceBand {
     pub fn contains(&self, d_m: f64) -> bool {
         d_m > self.min_m && d_m < self.max_m
     }
+
+    /// Which of `slices` equal slices of the band `d` falls in (0-based), if it is inside.
+    pub fn slice_of(&self, d_m: f64, slices: usize) -> Option<usize> {
+        let slices = slices.max(1);
+        if !self.contains(d_m) {
+            return None;
+        }
+        let f = (d_m - self.min_m) / (self.max_m - self.min_m);
+        Some(((f * slices as f64) as usize).min(slices - 1))
+    }
 }
 
 /// The stable-pose rule: every two source positions within `window_ns` before a window's last

@@ -178,7 +178,7 @@ pub(crate) enum Ran {
 pub(crate) fn collect_and_build(spec: &Spec, out: &Path, kept: bool) -> Result<Ran> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let file = write_campaign(spec, out)?;
-    let Some((campaign, plan)) = load_and_plan(&file)? else {
+    let Some((campaign, plan)) = load_and_plan(&file, None)? else {
         return Ok(Ran::Stopped(Outcome::Refused));
     };
     tell!(

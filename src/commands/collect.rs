@@ -261,7 +261,7 @@ fn run_real(
 }
 
 pub fn run(args: CollectArgs) -> Result<Outcome> {
-    let Some((campaign, plan)) = load_and_plan(&args.campaign)? else {
+    let Some((campaign, plan)) = load_and_plan(&args.campaign, args.fill.as_deref())? else {
         return Ok(Outcome::Refused);
     };
     let options = Options {

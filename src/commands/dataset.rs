@@ -8,11 +8,12 @@ use crate::output::json;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_collector::campaign::Date;
-use scensory_dataset::store::{Store, short_blake3};
+use scensory_dataset::store::{SpeciesCells, Store, short_blake3};
 use scensory_dataset::{
     BuildConfig, BuildEvent, BuildRequest as Request, Manifest, Parent, ReRecorded, RuleFlags,
     Split, SplitPolicy, SplitsFile, Table, TestSplit,
 };
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 pub fn run(cmd: DatasetCommand) -> Result<Outcome> {
@@ -407,7 +408,66 @@ fn show(args: &ShowArgs) -> Result<Outcome> {
     }
     let shift: Vec<String> = m.shift.iter().map(|v| format!("{v:.4}")).collect();
     say!("  shift (gas channels): [{}]", shift.join(", "))?;
+    show_coverage(&m)?;
     Ok(Outcome::Done)
+}
+
+/// The training windows (train and validation) per coverage cell: the multi-array windows per
+/// testbed bin for each species, and each array's single-array windows per bin and band slice
+/// over all species. A version built before the cells were counted shows nothing.
+fn show_coverage(m: &Manifest) -> Result<()> {
+    let mut per_species: BTreeMap<&str, SpeciesCells> = BTreeMap::new();
+    for (split, by) in &m.coverage {
+        if *split == Split::Test {
+            continue;
+        }
+        for (species, cells) in by {
+            per_species.entry(species).or_default().add(cells);
+        }
+    }
+    if per_species.is_empty() {
+        return Ok(());
+    }
+    let mut all = SpeciesCells::default();
+    for cells in per_species.values() {
+        all.add(cells);
+    }
+    let width = per_species
+        .keys()
+        .map(|s| s.len())
+        .max()
+        .unwrap_or(7)
+        .max(7);
+    let row = |v: &[u64]| v.iter().map(|n| format!(" {n:>6}")).collect::<String>();
+    say!("  training windows (train + validation) per coverage cell")?;
+    say!(
+        "    {:<width$} {:>6} {:>6} {:>6} {:>6}   multi-array, per testbed bin",
+        "species",
+        "BL",
+        "FL",
+        "BR",
+        "FR"
+    )?;
+    for (species, cells) in &per_species {
+        say!("    {species:<width$}{}", row(&cells.testbed_bins))?;
+    }
+    say!(
+        "    {:<width$} {:>6} {:>6} {:>6} {:>6}   single-array per bin | per band slice",
+        "array",
+        "BL",
+        "FL",
+        "BR",
+        "FR"
+    )?;
+    for (id, a) in &all.arrays {
+        say!(
+            "    {:<width$}{} |{}",
+            format!("a{id}"),
+            row(&a.bins),
+            row(&a.slices)
+        )?;
+    }
+    Ok(())
 }
 
 /// How `show` names where a trial's split came from.

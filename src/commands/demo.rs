@@ -15,7 +15,7 @@ use std::path::Path;
 const DEMO_SEED: u64 = 860;
 
 pub fn run(args: DemoArgs) -> Result<Outcome> {
-    let Some((campaign, plan)) = load_and_plan(&args.campaign)? else {
+    let Some((campaign, plan)) = load_and_plan(&args.campaign, None)? else {
         return Ok(Outcome::Refused);
     };
     say!(

@@ -4,14 +4,28 @@
 use crate::Outcome;
 use crate::cli::PlanArgs;
 use crate::output::json;
-use anyhow::Result;
+use anyhow::{Result, anyhow};
 use scensory_collector::CollectorError;
-use scensory_collector::campaign::{self, Campaign, CampaignPlan, CoverageBalance};
+use scensory_collector::campaign::{
+    self, Campaign, CampaignPlan, CoverageBalance, FillBalance, Holdings,
+};
+use scensory_dataset::store::{MANIFEST_FILE, Manifest, Store};
 
-/// Loads and plans `path`; a campaign with problems is reported on stderr (every problem, one
-/// per line) and gives `Ok(None)`.
-pub(super) fn load_and_plan(path: &std::path::Path) -> Result<Option<(Campaign, CampaignPlan)>> {
-    let planned = Campaign::load(path).and_then(|c| campaign::plan(&c).map(|p| (c, p)));
+/// Loads and plans `path` (a follow-up of `--fill STORE/NAME@vN`'s version, if given); a
+/// campaign with problems is reported on stderr (every problem, one per line) and gives
+/// `Ok(None)`.
+pub(super) fn load_and_plan(
+    path: &std::path::Path,
+    fill: Option<&str>,
+) -> Result<Option<(Campaign, CampaignPlan)>> {
+    let held = fill.map(holdings).transpose()?;
+    let planned = Campaign::load(path).and_then(|c| {
+        match &held {
+            Some(h) => campaign::plan_fill(&c, h),
+            None => campaign::plan(&c),
+        }
+        .map(|p| (c, p))
+    });
     match planned {
         Ok(cp) => Ok(Some(cp)),
         Err(e @ CollectorError::Campaign { .. }) => {
@@ -20,6 +34,14 @@ pub(super) fn load_and_plan(path: &std::path::Path) -> Result<Option<(Campaign, 
         }
         Err(e) => Err(e.into()),
     }
+}
+
+/// What the version `arg` (`STORE/NAME@vN`) holds, to fill.
+fn holdings(arg: &str) -> Result<Holdings> {
+    let (store, r) = super::train::split_dataset("--fill", arg)?;
+    let (_, dir) = Store::new(&store).resolve(&r)?;
+    let manifest = Manifest::load(&dir.join(MANIFEST_FILE))?;
+    Holdings::from_manifest(&manifest).map_err(|e| anyhow!(e))
 }
 
 /// `1 h 05 min`, `12 min`, `45 s`.
@@ -39,7 +61,7 @@ fn clock_time(ns: u64) -> String {
 }
 
 pub fn run(args: PlanArgs) -> Result<Outcome> {
-    let Some((_, plan)) = load_and_plan(&args.campaign)? else {
+    let Some((_, plan)) = load_and_plan(&args.campaign, args.fill.as_deref())? else {
         return Ok(Outcome::Refused);
     };
     if args.json {
@@ -112,7 +134,9 @@ fn coverage_tables(c: &CoverageBalance) -> Result<()> {
     let edges: Vec<String> = c.slice_edges_m.iter().map(|e| format!("{e:.2}")).collect();
     say!()?;
     say!(
-        "coverage: waypoints per cell, {:.0} deg clear of the bin boundaries; bins          back-left (BL), front-left (FL), back-right (BR), front-right (FR); testbed bins about          its centre; band slices {} m",
+        "coverage: waypoints per cell, {:.0} deg clear of the bin boundaries; bins \
+         back-left (BL), front-left (FL), back-right (BR), front-right (FR); testbed bins about \
+         its centre; band slices {} m",
         c.boundary_deg,
         edges.join("-")
     )?;
@@ -149,6 +173,62 @@ fn coverage_tables(c: &CoverageBalance) -> Result<()> {
             "cells no waypoint can fill on this rig: {}",
             c.unreachable.join(", ")
         )?;
+    }
+    if let Some(f) = &c.fill {
+        fill_table(f)?;
+    }
+    Ok(())
+}
+
+/// A follow-up's windows before and expected after: per species, the testbed quadrants' shares
+/// (the largest is the multi-array direction majority floor) and the emptiest array cell.
+fn fill_table(f: &FillBalance) -> Result<()> {
+    say!()?;
+    say!(
+        "filling {}: its training and validation windows per cell, before -> expected after \
+         this campaign",
+        f.version
+    )?;
+    say!(
+        "  {:<12} {:>9}   {:<27}   {:<15}   {}",
+        "species",
+        "win/wpt",
+        "testbed BL/FL/BR/FR %",
+        "majority floor",
+        "emptiest array cell (of even)"
+    )?;
+    let shares = |b: &[f64; 4]| {
+        let total: f64 = b.iter().sum::<f64>().max(1e-9);
+        b.iter()
+            .map(|x| format!("{:.0}", 100.0 * x / total))
+            .collect::<Vec<_>>()
+            .join("/")
+    };
+    for s in f.species.iter().chain(std::iter::once(&f.campaign)) {
+        let per = s
+            .windows_per_waypoint
+            .map_or_else(|| "-".to_string(), |p| format!("{p:.0}"));
+        say!(
+            "  {:<12} {:>9}   {:<27}   {:<15}   {:.2} -> {:.2}",
+            s.species,
+            per,
+            format!(
+                "{} -> {}",
+                shares(&s.before.testbed_bins),
+                shares(&s.after.testbed_bins)
+            ),
+            format!(
+                "{:.1} -> {:.1} %",
+                100.0 * s.before.largest_testbed_share,
+                100.0 * s.after.largest_testbed_share
+            ),
+            s.before.emptiest_array_cell,
+            s.after.emptiest_array_cell
+        )?;
+    }
+    if let Some(note) = &f.test_note {
+        say!()?;
+        say!("note: {note}")?;
     }
     Ok(())
 }

@@ -200,6 +200,7 @@ fn source(trial: &Trial, split: Split) -> Source {
         split,
         split_from: scensory_dataset::Origin::Rule,
         samples: 0,
+        waypoints: 0,
         windows_single: trial.windows.len() as u64,
         windows_multi: 0,
         filters: BTreeMap::new(),

@@ -31,6 +31,7 @@
 mod checks;
 mod date;
 mod file;
+mod fill;
 mod operator;
 mod order;
 mod plan;
@@ -42,10 +43,11 @@ mod trial;
 
 pub use date::{Date, TimeOfDay};
 pub use file::Campaign;
+pub use fill::{ArrayWindowCells, FillBalance, Filled, Holdings, WindowCells};
 pub use operator::{OperatorSpec, PLACEHOLDERS};
 pub use plan::{
     ArrayCells, Balance, CampaignPlan, CellCounts, CoverageBalance, DayPlan, Estimate,
-    PlannedTrial, plan,
+    PlannedTrial, plan, plan_fill,
 };
 pub use rules::{
     Bounds, DRIFT_BUDGET, GateRules, OnTimeout, PurgeMode, PurgeRules, ReferencePolicy,

@@ -12,6 +12,7 @@
 //! runs a trial or reads a clock.
 
 use super::file::Campaign;
+use super::fill::{FillBalance, Filled, Holdings, WindowCells};
 use super::order::choose;
 use super::slots::TrialSlot;
 use super::trial::Generator;
@@ -127,6 +128,10 @@ pub struct CoverageBalance {
     /// Cells no reachable, collision-free waypoint fills on this rig (stratified plans only):
     /// `testbed back-left`, `array 3 front-right`, `array 2 slice 5`.
     pub unreachable: Vec<String>,
+    /// A follow-up's windows per cell before and expected after (plans that fill a dataset
+    /// version, [`plan_fill`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fill: Option<FillBalance>,
 }
 
 /// Waypoints per cell of one species (or of the campaign) and what an even plan would give.
@@ -198,7 +203,11 @@ fn arm_message(e: ArmError) -> String {
     }
 }
 
-fn prepare(c: &Campaign, slots: &[TrialSlot]) -> std::result::Result<Prepared, Vec<Problem>> {
+fn prepare(
+    c: &Campaign,
+    slots: &[TrialSlot],
+    held: Option<&Holdings>,
+) -> std::result::Result<Prepared, Vec<Problem>> {
     let mut planner = Planner::new(&c.rig).map_err(|e| {
         vec![Problem::new(
             "campaign.rig",
@@ -259,7 +268,9 @@ fn prepare(c: &Campaign, slots: &[TrialSlot]) -> std::result::Result<Prepared, V
                 count: *waypoints,
             })
         }
-        Generator::Stratified { waypoints } => draw_campaign(c, &mut planner, *waypoints, slots),
+        Generator::Stratified { waypoints } => {
+            draw_campaign(c, &mut planner, *waypoints, slots, held)
+        }
     }
 }
 
@@ -267,19 +278,22 @@ fn prepare(c: &Campaign, slots: &[TrialSlot]) -> std::result::Result<Prepared, V
 /// the campaign each species' waypoints fill the coverage cells evenly (the species' own tally
 /// decides) and the campaign's do too (its tally breaks the ties): with six waypoints a trial
 /// cannot balance 58 cells on its own, and trials of one species must not all favour the same
-/// ones. Routing stays per trial.
+/// ones. Routing stays per trial. With `held`, each tally starts from what the dataset version
+/// holds, so the campaign fills the cells it is thin in.
 fn draw_campaign(
     c: &Campaign,
     planner: &mut Planner,
     per_trial: usize,
     slots: &[TrialSlot],
+    held: Option<&Holdings>,
 ) -> std::result::Result<Prepared, Vec<Problem>> {
     let total = per_trial.saturating_mul(slots.len());
     if total > MAX_CAMPAIGN_WAYPOINTS {
         return Err(vec![Problem::new(
             "trial.waypoints",
             format!(
-                "{} trials x {per_trial} waypoints is {total} stratified waypoints; a campaign                  draws at most {MAX_CAMPAIGN_WAYPOINTS}: split it into campaigns",
+                "{} trials x {per_trial} waypoints is {total} stratified waypoints; a campaign \
+                 draws at most {MAX_CAMPAIGN_WAYPOINTS}: split it into campaigns",
                 slots.len()
             ),
         )]);
@@ -291,19 +305,29 @@ fn draw_campaign(
         .iter()
         .map(|s| slots.iter().filter(|t| t.species == *s).count())
         .collect();
-    let targets: Vec<Vec<f64>> = of_species
+    let mut tallies: Vec<Vec<usize>> = species
         .iter()
-        .map(|n| coverage.targets(per_trial * n))
+        .map(|s| held.map_or_else(|| vec![0; cells], |h| h.prior(s, &coverage)))
         .collect();
-    let campaign_targets = coverage.targets(total);
-    let mut tallies = vec![vec![0usize; cells]; species.len()];
     let mut campaign_tally = vec![0usize; cells];
+    for t in &tallies {
+        for (all, n) in campaign_tally.iter_mut().zip(t) {
+            *all += n;
+        }
+    }
     let mut pool = planner.candidate_pool(
         total,
         cells,
         derive(c.trial.seed, &[POOL_STREAM]),
         |p, out| coverage.cells(Vec3::from_array(p), out),
     );
+    let share = |family: &[usize]| pool.share_filling(family);
+    let targets: Vec<Vec<f64>> = of_species
+        .iter()
+        .zip(&tallies)
+        .map(|(n, prior)| cell_targets(&coverage, per_trial * n, prior, share))
+        .collect();
+    let campaign_targets = cell_targets(&coverage, total, &campaign_tally, share);
     let waypoints = slots
         .iter()
         .map(|slot| {
@@ -331,6 +355,35 @@ fn draw_campaign(
         waypoints,
         unreachable,
     })
+}
+
+/// Each cell's wanted fill after `count` more waypoints over `prior`: per family of cells (one
+/// array's bins, its slices, the testbed's bins; [`Coverage::families`]) the share of the
+/// candidates that can fill it (`share`) of `count`, spread evenly, plus the family's mean
+/// prior. Most waypoints miss a given array's band, so its cells want only what they can get,
+/// and the fills of different families compare: the testbed's bins, which nearly every
+/// waypoint fills, are not always ahead of the arrays' and so are balanced too.
+fn cell_targets(
+    coverage: &Coverage,
+    count: usize,
+    prior: &[usize],
+    share: impl Fn(&[usize]) -> f64,
+) -> Vec<f64> {
+    let mut out = vec![0.0; coverage.cell_count()];
+    for family in coverage.families() {
+        let n = family.len().max(1) as f64;
+        let held: usize = family
+            .iter()
+            .map(|&c| prior.get(c).copied().unwrap_or(0))
+            .sum();
+        let each = (count as f64 * share(&family) + held as f64) / n;
+        for c in family {
+            if let Some(t) = out.get_mut(c) {
+                *t = each;
+            }
+        }
+    }
+    out
 }
 
 /// The schedule's species, then any only pinned by `[[trials]]`, as the balance tables list
@@ -467,12 +520,36 @@ fn finish(c: &Campaign, prepared: &Prepared, slot: TrialSlot, plan: Plan) -> Pla
 /// placed or routed is reported (the `list` generator's bad points once each, not per trial),
 /// all in one [`CollectorError::Campaign`].
 pub fn plan(c: &Campaign) -> Result<CampaignPlan> {
+    plan_with(c, None)
+}
+
+/// [`plan()`] for a follow-up of the dataset version `held`: a stratified campaign's tallies
+/// start from the version's training windows per cell (in waypoints' worth), so its waypoints
+/// go where the version is thin, and the plan's coverage says what the cells hold before and
+/// are expected to hold after (see [`FillBalance`]). The same campaign and version give the
+/// same plan, to the bit.
+pub fn plan_fill(c: &Campaign, held: &Holdings) -> Result<CampaignPlan> {
+    if !matches!(c.trial.generator, Generator::Stratified { .. }) {
+        return Err(CollectorError::InvalidValue {
+            field: "trial.generator".into(),
+            reason: format!(
+                "filling {} needs the stratified generator (this campaign's is `{}`, which \
+                 does not choose its waypoints by coverage)",
+                held.version,
+                c.trial.generator.name()
+            ),
+        });
+    }
+    plan_with(c, Some(held))
+}
+
+fn plan_with(c: &Campaign, held: Option<&Holdings>) -> Result<CampaignPlan> {
     let fail = |problems| CollectorError::Campaign {
         file: c.file.clone(),
         problems,
     };
     let slots = c.slots()?;
-    let prepared = prepare(c, &slots).map_err(fail)?;
+    let prepared = prepare(c, &slots, held).map_err(fail)?;
     let plans = plan_all(c, &prepared, &slots);
     let mut problems = Vec::new();
     let mut trials = Vec::with_capacity(slots.len());
@@ -491,7 +568,8 @@ pub fn plan(c: &Campaign) -> Result<CampaignPlan> {
 
     let days = day_plans(c, &trials);
     let balance = balance(c, &trials);
-    let coverage = coverage_balance(&c.rig, &prepared, &balance.species, &trials);
+    let mut coverage = coverage_balance(&c.rig, &prepared, &balance.species, &trials);
+    coverage.fill = held.map(|h| fill_balance(&c.rig, h, &balance.species, &trials));
     Ok(CampaignPlan {
         campaign: c.name.clone(),
         seed: c.seed,
@@ -560,19 +638,7 @@ fn coverage_balance(
 ) -> CoverageBalance {
     let coverage = coverage(rig);
     let counts_of = |name: &str, of: &mut dyn Iterator<Item = &PlannedTrial>| {
-        let mut per_cell = vec![0usize; coverage.cell_count()];
-        let mut waypoints = 0;
-        let mut cells = Vec::new();
-        for w in of.flat_map(|t| &t.plan.waypoints) {
-            waypoints += 1;
-            cells.clear();
-            coverage.cells(Vec3::from_array(w.p_in_bed_m), &mut cells);
-            for &c in &cells {
-                if let Some(n) = per_cell.get_mut(c) {
-                    *n += 1;
-                }
-            }
-        }
+        let (waypoints, per_cell) = waypoints_per_cell(&coverage, of);
         cell_counts(&coverage, name, waypoints, &per_cell)
     };
     let unreachable = match prepared {
@@ -597,6 +663,92 @@ fn coverage_balance(
             .collect(),
         campaign: counts_of("all", &mut trials.iter()),
         unreachable,
+        fill: None,
+    }
+}
+
+/// The waypoints of `trials`, and how many fill each cell of `coverage`.
+fn waypoints_per_cell(
+    coverage: &Coverage,
+    trials: &mut dyn Iterator<Item = &PlannedTrial>,
+) -> (usize, Vec<usize>) {
+    let mut per_cell = vec![0usize; coverage.cell_count()];
+    let mut waypoints = 0;
+    let mut cells = Vec::new();
+    for w in trials.flat_map(|t| &t.plan.waypoints) {
+        waypoints += 1;
+        cells.clear();
+        coverage.cells(Vec3::from_array(w.p_in_bed_m), &mut cells);
+        for &c in &cells {
+            if let Some(n) = per_cell.get_mut(c) {
+                *n += 1;
+            }
+        }
+    }
+    (waypoints, per_cell)
+}
+
+/// Per species (in `species` order) and in all: the version's windows per cell and those
+/// expected after the campaign, each planned waypoint adding the windows a waypoint gave the
+/// species in the version (a species new to it: the mean of the others').
+fn fill_balance(
+    rig: &Rig,
+    held: &Holdings,
+    species: &[String],
+    trials: &[PlannedTrial],
+) -> FillBalance {
+    let coverage = coverage(rig);
+    let known: Vec<f64> = species
+        .iter()
+        .filter_map(|s| held.windows_per_waypoint(s))
+        .collect();
+    let mean = if known.is_empty() {
+        1.0
+    } else {
+        known.iter().sum::<f64>() / known.len() as f64
+    };
+    let cells = coverage.cell_count();
+    let mut all_before = vec![0.0; cells];
+    let mut all_after = vec![0.0; cells];
+    let per_species = species
+        .iter()
+        .map(|s| {
+            let before = held.windows(s, &coverage);
+            let per = held.windows_per_waypoint(s);
+            let (_, planned) = waypoints_per_cell(
+                &coverage,
+                &mut trials.iter().filter(|t| t.slot.species == *s),
+            );
+            let after: Vec<f64> = before
+                .iter()
+                .zip(&planned)
+                .map(|(b, n)| b + *n as f64 * per.unwrap_or(mean))
+                .collect();
+            for (all, x) in all_before.iter_mut().zip(&before) {
+                *all += x;
+            }
+            for (all, x) in all_after.iter_mut().zip(&after) {
+                *all += x;
+            }
+            Filled {
+                species: s.clone(),
+                windows_per_waypoint: per,
+                before: WindowCells::new(&coverage, &before),
+                after: WindowCells::new(&coverage, &after),
+            }
+        })
+        .collect();
+    let slots: Vec<TrialSlot> = trials.iter().map(|t| t.slot.clone()).collect();
+    FillBalance {
+        version: held.version.clone(),
+        species: per_species,
+        campaign: Filled {
+            species: "all".into(),
+            windows_per_waypoint: None,
+            before: WindowCells::new(&coverage, &all_before),
+            after: WindowCells::new(&coverage, &all_after),
+        },
+        test_note: held.test_note(&slots),
     }
 }
 
@@ -646,4 +798,30 @@ fn cell_names(coverage: &Coverage) -> Vec<String> {
         }
     }
     names
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_family_wants_its_share_of_the_draw_and_its_prior_spread_evenly() {
+        // One array (cells 0-3 its bins, 4-8 its slices) and the testbed's bins (9-12); of the
+        // pool, half fills the array's bins, 40 % its slices and 80 % the testbed's.
+        let cov = Coverage::for_planning(
+            vec![ArrayPose::new(3, Vec3::new(0.0, 0.0, 0.0), 0.0)],
+            BedBins::new(Vec3::new(0.5, 0.5, 0.0)),
+        );
+        let share = |f: &[usize]| match f[0] {
+            0 => 0.5,
+            4 => 0.4,
+            _ => 0.8,
+        };
+        let prior = [2, 0, 0, 0, 0, 0, 0, 0, 0, 5, 0, 1, 0];
+        let t = cell_targets(&cov, 8, &prior, share);
+        // Bins (8 x 0.5 + 2) / 4, slices 8 x 0.4 / 5, the testbed (8 x 0.8 + 6) / 4.
+        assert_eq!(t[..4], [1.5; 4]);
+        assert_eq!(t[4..9], [0.64; 5]);
+        assert_eq!(t[9..], [3.1; 4]);
+    }
 }

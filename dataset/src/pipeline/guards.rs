@@ -136,6 +136,7 @@ mod tests {
                 split,
                 split_from: Origin::Rule,
                 samples: 0,
+                waypoints: 0,
                 windows_single: n,
                 windows_multi: 0,
                 filters: BTreeMap::new(),

@@ -357,6 +357,7 @@ struct Cut {
     filters: BTreeMap<u8, crate::store::manifest::FilterCounts>,
     multi: multi::MultiWindows,
     campaign: Option<String>,
+    waypoints: usize,
     assigned: crate::split::Assigned,
     blake3: String,
 }
@@ -406,6 +407,7 @@ fn cut_trial(
         filters,
         multi,
         campaign: info.campaign,
+        waypoints: info.waypoints.len(),
         assigned,
         blake3,
     })
@@ -461,6 +463,7 @@ fn spill_trial(
         split: cut.assigned.split,
         split_from: cut.assigned.from,
         samples: samples.num_rows() as u64,
+        waypoints: cut.waypoints as u64,
         windows_single: cut.single.len() as u64,
         windows_multi: cut.multi.windows.len() as u64,
         filters: cut.filters,
@@ -735,6 +738,7 @@ fn second_pass(
                             trial: p.source.split,
                             draw: draws.get(&table),
                             seed: req.config.split.seed,
+                            band: req.config.windows.rules.distance_band,
                         },
                         shift,
                     )
@@ -818,6 +822,17 @@ fn add_routed(manifest: &mut Manifest, table: Table, part: &Routed) {
         let into = bins.entry(*split).or_default();
         for (x, y) in into.iter_mut().zip(b) {
             *x += y;
+        }
+    }
+    for (split, by) in &part.cells {
+        for (species, cells) in by {
+            manifest
+                .coverage
+                .entry(*split)
+                .or_default()
+                .entry(species.clone())
+                .or_default()
+                .add(cells);
         }
     }
 }

@@ -5,16 +5,17 @@
 
 use super::spill;
 use crate::split::{Split, WindowDraw, hash};
-use crate::store::Stats;
 use crate::store::table::{FEATURES, Table, close_parquet, column, parquet_writer};
+use crate::store::{SpeciesCells, Stats};
 use crate::{DatasetError, Result};
 use arrow::array::{
-    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, StringArray, UInt8Array,
+    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, StringArray,
+    UInt8Array,
 };
 use arrow::compute::filter_record_batch;
 use arrow::datatypes::DataType;
 use arrow::record_batch::RecordBatch;
-use scensory_labeling::GAS_CHANNELS;
+use scensory_labeling::{DistanceBand, GAS_CHANNELS, PLANNING_DISTANCE_SLICES};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
@@ -28,6 +29,8 @@ pub struct Routing<'a> {
     pub draw: Option<&'a WindowDraw>,
     /// The split seed (window hashes).
     pub seed: u64,
+    /// The distance band, which the coverage cells slice.
+    pub band: DistanceBand,
 }
 
 /// The class a window is stratified by: species and bin.
@@ -49,6 +52,8 @@ pub struct Routed {
     pub classes: BTreeMap<Split, BTreeMap<String, u64>>,
     /// Rows per split and bin.
     pub bins: BTreeMap<Split, [u64; 4]>,
+    /// Rows per split, species and coverage cell.
+    pub cells: BTreeMap<Split, BTreeMap<String, SpeciesCells>>,
     /// Statistics of the training rows.
     pub train: Stats,
 }
@@ -60,6 +65,38 @@ fn typed<'a, T: 'static>(b: &'a RecordBatch, name: &str, file: &Path) -> Result<
             file: file.to_path_buf(),
             message: format!("spill file lacks column `{name}` of the expected type"),
         })
+}
+
+/// Counts row `i` in its coverage cells: a single-array row (`single`: its array ids and mean
+/// distances) in its array's bin and band slice, a multi-array row in its testbed bin.
+fn count_cell(
+    cells: &mut SpeciesCells,
+    bin: u8,
+    single: Option<(&UInt8Array, &Float64Array)>,
+    i: usize,
+    band: &DistanceBand,
+) {
+    let bin = usize::from(bin);
+    match single {
+        Some((arrays, distances)) => {
+            let a = cells.arrays.entry(arrays.value(i)).or_default();
+            a.slices.resize(PLANNING_DISTANCE_SLICES, 0);
+            if let Some(n) = a.bins.get_mut(bin) {
+                *n += 1;
+            }
+            if let Some(n) = band
+                .slice_of(distances.value(i), PLANNING_DISTANCE_SLICES)
+                .and_then(|s| a.slices.get_mut(s))
+            {
+                *n += 1;
+            }
+        }
+        None => {
+            if let Some(n) = cells.testbed_bins.get_mut(bin) {
+                *n += 1;
+            }
+        }
+    }
 }
 
 /// Adds `shift` to the gas channels of every time step of `features`.
@@ -131,6 +168,13 @@ pub fn route(
         let ids = typed::<StringArray>(&batch, column::WINDOW_ID, spill)?;
         let species = typed::<StringArray>(&batch, column::SPECIES, spill)?;
         let bins = typed::<UInt8Array>(&batch, column::BIN, spill)?;
+        let single = match table {
+            Table::WindowsSingle => Some((
+                typed::<UInt8Array>(&batch, column::ARRAY_ID, spill)?,
+                typed::<Float64Array>(&batch, column::DISTANCE_M, spill)?,
+            )),
+            _ => None,
+        };
         let splits: Vec<Split> = (0..batch.num_rows())
             .map(|i| match (route.trial, route.draw) {
                 (Split::Train, Some(draw))
@@ -172,6 +216,13 @@ pub fn route(
                 {
                     *b += 1;
                 }
+                let cells = out
+                    .cells
+                    .entry(split)
+                    .or_default()
+                    .entry(species.value(i).to_string())
+                    .or_default();
+                count_cell(cells, bins.value(i), single, i, &route.band);
                 if split == Split::Train
                     && let Some(row) = values.get(i * per_row..(i + 1) * per_row)
                 {

@@ -55,6 +55,47 @@ pub struct MultiCounts {
     pub kept: u64,
 }
 
+/// One species' windows per coverage cell, the cells a stratified plan balances (see
+/// `scensory_labeling::Coverage`): what a follow-up campaign can fill.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SpeciesCells {
+    /// Single-array windows per array id.
+    pub arrays: BTreeMap<u8, ArrayWindows>,
+    /// Multi-array windows per bin 0..=3 about the testbed centre.
+    pub testbed_bins: [u64; 4],
+}
+
+/// One array's single-array windows per cell.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ArrayWindows {
+    /// Per direction bin 0..=3.
+    pub bins: [u64; 4],
+    /// Per equal slice of the distance band
+    /// (`scensory_labeling::PLANNING_DISTANCE_SLICES` of them), by the window's mean distance.
+    pub slices: Vec<u64>,
+}
+
+impl SpeciesCells {
+    /// Adds `other`'s windows to these.
+    pub fn add(&mut self, other: &SpeciesCells) {
+        for (id, a) in &other.arrays {
+            let into = self.arrays.entry(*id).or_default();
+            add_counts(&mut into.bins, &a.bins);
+            if into.slices.len() < a.slices.len() {
+                into.slices.resize(a.slices.len(), 0);
+            }
+            add_counts(&mut into.slices, &a.slices);
+        }
+        add_counts(&mut self.testbed_bins, &other.testbed_bins);
+    }
+}
+
+fn add_counts(into: &mut [u64], from: &[u64]) {
+    for (x, y) in into.iter_mut().zip(from) {
+        *x += y;
+    }
+}
+
 /// One trial recording that went into the version.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Source {
@@ -83,6 +124,10 @@ pub struct Source {
     pub split_from: Origin,
     /// Rows in `samples`.
     pub samples: u64,
+    /// Waypoints the trial's plan visits (0 in versions from before it was recorded): what a
+    /// follow-up plan measures its windows per waypoint by.
+    #[serde(default)]
+    pub waypoints: u64,
     /// Kept single-array windows.
     pub windows_single: u64,
     /// Kept multi-array windows.
@@ -152,6 +197,10 @@ pub struct Manifest {
     pub classes: BTreeMap<Table, BTreeMap<Split, BTreeMap<String, u64>>>,
     /// Windows per table, split and direction bin (0..=3).
     pub bins: BTreeMap<Table, BTreeMap<Split, [u64; 4]>>,
+    /// Windows per split, species and coverage cell (empty in versions built before it was
+    /// counted).
+    #[serde(default)]
+    pub coverage: BTreeMap<Split, BTreeMap<String, SpeciesCells>>,
     /// Added to each gas channel of the window features: `max(0, -min)` over the training
     /// trials' samples.
     pub shift: [f64; GAS_CHANNELS],
@@ -182,6 +231,7 @@ impl Manifest {
             rows: BTreeMap::new(),
             classes: BTreeMap::new(),
             bins: BTreeMap::new(),
+            coverage: BTreeMap::new(),
             shift: [0.0; GAS_CHANNELS],
             scalers: BTreeMap::new(),
             schema: BTreeMap::new(),

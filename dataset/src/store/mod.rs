@@ -15,7 +15,7 @@ pub mod rows;
 pub mod scaler;
 pub mod table;
 
-pub use manifest::{Diff, Manifest, Source};
+pub use manifest::{ArrayWindows, Diff, Manifest, Source, SpeciesCells};
 pub use read::{
     ReadOptions, Shape, StoredLabels, StoredSamples, StoredWindows, read_samples, read_windows,
 };
