@@ -26,15 +26,15 @@ sed -e 's/^name = "fungi-2026-12"/name = "fungi-2026-12-b"/' -e 's/^seed = 7/see
     -e "s|^rig = \"rig.toml\"|rig = \"$RIG\"|" "$ROOT/examples/campaign.toml" > "$W/follow.toml"
 
 step collect v1
-"$B" collect "$W/v1.toml" --sim --unattended --out "$W/c1" > /dev/null
+"$B" collect "$W/v1.toml" --sim --unattended --out "$W/c1" > /dev/null 2> "$W/collect-v1.log"
 for name in fill plain; do
   "$B" dataset build --store "$W/store" --name $name --recordings "$W/c1" --test-days 5 --seed 2 \
     --json > "$W/$name-v1.json"
 done
 step plan and collect the follow-ups
 "$B" plan "$W/follow.toml" --fill "$W/store/fill@v1" > "$W/plan-fill.txt"
-"$B" collect "$W/follow.toml" --sim --unattended --out "$W/c2" --fill "$W/store/fill@v1" > /dev/null
-"$B" collect "$W/follow.toml" --sim --unattended --out "$W/c3" > /dev/null
+"$B" collect "$W/follow.toml" --sim --unattended --out "$W/c2" --fill "$W/store/fill@v1" > /dev/null 2> "$W/collect-fill.log"
+"$B" collect "$W/follow.toml" --sim --unattended --out "$W/c3" > /dev/null 2> "$W/collect-plain.log"
 "$B" dataset build --store "$W/store" --name fill --recordings "$W/c1" "$W/c2" --json > "$W/fill-v2.json"
 "$B" dataset build --store "$W/store" --name plain --recordings "$W/c1" "$W/c3" --json > "$W/plain-v2.json"
 for run in fill@v1 fill@v2 plain@v2; do

@@ -325,7 +325,7 @@ pub(super) fn print_summary(s: &Summary) -> std::io::Result<()> {
     }
     if s.remaining > 0 {
         say!(
-            "continue with: scensory collect CAMPAIGN --out DIR --resume (and --sim if simulated)"
+            "continue with: scensory collect CAMPAIGN --out DIR --resume (and --sim, --fill as this run had them)"
         )?;
     }
     say!("recordings: {}", s.recordings.display())?;

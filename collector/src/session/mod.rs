@@ -317,7 +317,7 @@ fn open_journal(
         if first_hash.as_deref() != Some(plan_hash) {
             return Err(CollectorError::Journal {
                 file: layout.plan(),
-                message: "the campaign plans differently from the run in this directory (campaign, rig or software changed): resume with the same files, or start a new --out".into(),
+                message: "the campaign plans differently from the run in this directory (campaign, rig, --fill version or software changed): resume with the same files and flags, or start a new --out".into(),
             });
         }
         (j, entries)
