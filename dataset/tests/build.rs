@@ -47,6 +47,33 @@ fn build_in(
     build(&req, &Store::new(store), &|_: BuildEvent| {})
 }
 
+/// Every record batch of the version's `table` with the split its partition names, read with
+/// the parquet crate directly.
+fn batches_of(version: &Path, table: &str) -> Vec<(String, arrow::record_batch::RecordBatch)> {
+    let mut out = Vec::new();
+    for rel in files_of(&version.join(table)).keys() {
+        let split = rel.split('/').next().unwrap().trim_start_matches("split=");
+        let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(
+            std::fs::File::open(version.join(table).join(rel)).unwrap(),
+        )
+        .unwrap()
+        .build()
+        .unwrap();
+        out.extend(reader.map(|b| (split.to_string(), b.unwrap())));
+    }
+    out
+}
+
+/// Column `name` of `batch` as `T`.
+fn column<'a, T: 'static>(batch: &'a arrow::record_batch::RecordBatch, name: &str) -> &'a T {
+    batch
+        .column_by_name(name)
+        .unwrap()
+        .as_any()
+        .downcast_ref::<T>()
+        .unwrap()
+}
+
 /// Every file under `dir` with its bytes.
 fn files_of(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     let mut out = BTreeMap::new();
@@ -249,41 +276,17 @@ fn window_level_validation_is_stratified_and_builds_repeat_exactly() {
     // Per class (species x bin) of the training trials' windows: round(n / 4) validation.
     for table in ["windows_single", "windows_multi"] {
         let mut per_class: BTreeMap<(String, u8), [u64; 2]> = BTreeMap::new();
-        for rel in files_of(&va.join(table)).keys() {
-            let split = rel
-                .split('/')
-                .next()
-                .unwrap()
-                .trim_start_matches("split=")
-                .to_string();
+        for (split, batch) in batches_of(&va, table) {
             if split == "test" {
                 continue;
             }
-            let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(
-                std::fs::File::open(va.join(table).join(rel)).unwrap(),
-            )
-            .unwrap()
-            .build()
-            .unwrap();
-            for batch in reader {
-                let batch = batch.unwrap();
-                let col = |n: &str| batch.column_by_name(n).unwrap().clone();
-                let species = col("species");
-                let species = species
-                    .as_any()
-                    .downcast_ref::<arrow::array::StringArray>()
-                    .unwrap();
-                let bins = col("bin");
-                let bins = bins
-                    .as_any()
-                    .downcast_ref::<arrow::array::UInt8Array>()
-                    .unwrap();
-                for i in 0..batch.num_rows() {
-                    let e = per_class
-                        .entry((species.value(i).to_string(), bins.value(i)))
-                        .or_default();
-                    e[usize::from(split == "validation")] += 1;
-                }
+            let species = column::<arrow::array::StringArray>(&batch, "species");
+            let bins = column::<arrow::array::UInt8Array>(&batch, "bin");
+            for i in 0..batch.num_rows() {
+                let e = per_class
+                    .entry((species.value(i).to_string(), bins.value(i)))
+                    .or_default();
+                e[usize::from(split == "validation")] += 1;
             }
         }
         assert!(per_class.len() >= 4, "{table}: {per_class:?}");
@@ -332,49 +335,20 @@ fn the_manifest_counts_every_window_in_its_coverage_cells() {
     let mut single: BTreeMap<Cell, ([u64; 4], [u64; 5])> = BTreeMap::new();
     let mut multi: BTreeMap<(String, String), [u64; 4]> = BTreeMap::new();
     for table in ["windows_single", "windows_multi"] {
-        for rel in files_of(&v.join(table)).keys() {
-            let split = rel.split('/').next().unwrap().trim_start_matches("split=");
-            let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(
-                std::fs::File::open(v.join(table).join(rel)).unwrap(),
-            )
-            .unwrap()
-            .build()
-            .unwrap();
-            for batch in reader {
-                let batch = batch.unwrap();
-                let col = |n: &str| batch.column_by_name(n).unwrap().clone();
-                let species = col("species");
-                let species = species
-                    .as_any()
-                    .downcast_ref::<arrow::array::StringArray>()
-                    .unwrap();
-                let bins = col("bin");
-                let bins = bins
-                    .as_any()
-                    .downcast_ref::<arrow::array::UInt8Array>()
-                    .unwrap();
-                for i in 0..batch.num_rows() {
-                    let (s, b) = (species.value(i).to_string(), usize::from(bins.value(i)));
-                    if table == "windows_multi" {
-                        multi.entry((split.to_string(), s)).or_default()[b] += 1;
-                        continue;
-                    }
-                    let arrays = col("array_id");
-                    let array = arrays
-                        .as_any()
-                        .downcast_ref::<arrow::array::UInt8Array>()
-                        .unwrap()
-                        .value(i);
-                    let d = col("distance_m");
-                    let d = d
-                        .as_any()
-                        .downcast_ref::<arrow::array::Float64Array>()
-                        .unwrap()
-                        .value(i);
-                    let e = single.entry((split.to_string(), s, array)).or_default();
-                    e.0[b] += 1;
-                    e.1[(((d - 0.1) / 0.11) as usize).min(4)] += 1;
+        for (split, batch) in batches_of(&v, table) {
+            let species = column::<arrow::array::StringArray>(&batch, "species");
+            let bins = column::<arrow::array::UInt8Array>(&batch, "bin");
+            for i in 0..batch.num_rows() {
+                let (s, b) = (species.value(i).to_string(), usize::from(bins.value(i)));
+                if table == "windows_multi" {
+                    multi.entry((split.clone(), s)).or_default()[b] += 1;
+                    continue;
                 }
+                let array = column::<arrow::array::UInt8Array>(&batch, "array_id").value(i);
+                let d = column::<arrow::array::Float64Array>(&batch, "distance_m").value(i);
+                let e = single.entry((split.clone(), s, array)).or_default();
+                e.0[b] += 1;
+                e.1[(((d - 0.1) / 0.11) as usize).min(4)] += 1;
             }
         }
     }

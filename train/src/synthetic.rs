@@ -20,7 +20,6 @@ use scensory_dataset::store::{
 };
 use scensory_dataset::{BuildConfig, Split};
 use scensory_labeling::{DirectionBin, Vec3, WindowLabel};
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Steps per window.
@@ -190,24 +189,10 @@ fn source(trial: &Trial, split: Split) -> Source {
     }
     Source {
         file: format!("{}.synthetic", trial.id),
-        path: String::new(),
-        campaign: None,
         blake3: h.finalize().to_hex().to_string(),
-        trial_id: trial.id.clone(),
         day: 0,
-        species: trial.species.clone(),
-        sample: String::new(),
-        split,
-        split_from: scensory_dataset::Origin::Rule,
-        samples: 0,
-        waypoints: 0,
         windows_single: trial.windows.len() as u64,
-        windows_multi: 0,
-        filters: BTreeMap::new(),
-        multi_filters: Default::default(),
-        multi_missing: None,
-        unusable_arrays: BTreeMap::new(),
-        short_segments: 0,
+        ..Source::unrecorded(&trial.id, &trial.species, split)
     }
 }
 

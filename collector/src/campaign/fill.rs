@@ -4,6 +4,7 @@
 //! them and fills the cells the version is thin in. Test windows do not count: they train
 //! nothing, and a build with the version as parent keeps every old trial's split.
 
+use super::cells::{ArrayCells, testbed_bins};
 use super::slots::TrialSlot;
 use scensory_dataset::store::SpeciesCells;
 use scensory_dataset::{Manifest, Split, TestSplit};
@@ -193,27 +194,15 @@ pub struct WindowCells {
     /// The emptiest array cell against its even share (its array's bins, or slices, mean): 1
     /// is even, 0 an empty cell.
     pub emptiest_array_cell: f64,
-    /// Per array, in the rig's order: windows per bin, then per band slice.
-    pub arrays: Vec<ArrayWindowCells>,
-}
-
-/// One array's single-array windows per cell.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ArrayWindowCells {
-    /// The array's id.
-    pub array_id: u8,
-    /// Per bin 0..=3.
-    pub bins: [f64; 4],
-    /// Per band slice.
-    pub slices: Vec<f64>,
+    /// Per array, in the rig's order: single-array windows per bin and per band slice.
+    pub arrays: Vec<ArrayCells<f64>>,
 }
 
 impl WindowCells {
     /// The cells of `coverage` from per-cell windows.
     pub(crate) fn new(coverage: &Coverage, per_cell: &[f64]) -> Self {
         let at = |c: usize| per_cell.get(c).copied().unwrap_or(0.0);
-        let bins = |cell: &dyn Fn(DirectionBin) -> usize| DirectionBin::ALL.map(|b| at(cell(b)));
-        let testbed_bins = bins(&|b| coverage.bed_cell(b));
+        let testbed_bins = testbed_bins(coverage, per_cell);
         let total: f64 = testbed_bins.iter().sum();
         let largest = testbed_bins.iter().copied().fold(0.0, f64::max);
         // `families` lists each array's two first, the testbed's last.
@@ -230,18 +219,7 @@ impl WindowCells {
             testbed_bins,
             largest_testbed_share: if total > 0.0 { largest / total } else { 0.0 },
             emptiest_array_cell: if emptiest == f64::MAX { 0.0 } else { emptiest },
-            arrays: coverage
-                .arrays()
-                .iter()
-                .enumerate()
-                .map(|(ai, a)| ArrayWindowCells {
-                    array_id: a.id,
-                    bins: bins(&|b| coverage.bin_cell(ai, b)),
-                    slices: (0..coverage.distance_slices())
-                        .map(|s| at(coverage.slice_cell(ai, s)))
-                        .collect(),
-                })
-                .collect(),
+            arrays: ArrayCells::all(coverage, per_cell),
         }
     }
 }
@@ -257,25 +235,8 @@ mod tests {
 
     fn source(species: &str, split: Split, waypoints: u64) -> Source {
         Source {
-            file: String::new(),
-            path: String::new(),
-            campaign: None,
-            blake3: String::new(),
-            trial_id: format!("{species}-{split}"),
-            day: 1,
-            species: species.into(),
-            sample: String::new(),
-            split,
-            split_from: scensory_dataset::Origin::Rule,
-            samples: 0,
             waypoints,
-            windows_single: 0,
-            windows_multi: 0,
-            filters: BTreeMap::new(),
-            multi_filters: Default::default(),
-            multi_missing: None,
-            unusable_arrays: BTreeMap::new(),
-            short_segments: 0,
+            ..Source::unrecorded(&format!("{species}-{split}"), species, split)
         }
     }
 

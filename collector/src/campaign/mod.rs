@@ -13,7 +13,8 @@
 //! - [`plan()`] expands the campaign into concrete, seeded trials and checks every waypoint and
 //!   every leg with the arm planner; the same file gives byte-identical plans.
 //!
-//! The modules depend one way: `checks`, `date`; the sections; `order`, `slots`; `file`; `plan`.
+//! The modules depend one way: `checks`, `date`, `cells`; the sections; `order`, `slots`; `file`;
+//! `fill` (planning from a dataset version); `plan`.
 //!
 //! This module runs nothing: the run engine executes a [`CampaignPlan`], and the CLI renders it.
 //!
@@ -28,6 +29,7 @@
 //! # Ok::<(), scensory_collector::CollectorError>(())
 //! ```
 
+mod cells;
 mod checks;
 mod date;
 mod file;
@@ -41,13 +43,14 @@ mod slots;
 mod species;
 mod trial;
 
+pub use cells::ArrayCells;
 pub use date::{Date, TimeOfDay};
 pub use file::Campaign;
-pub use fill::{ArrayWindowCells, FillBalance, Filled, Holdings, WindowCells};
+pub use fill::{FillBalance, Filled, Holdings, WindowCells};
 pub use operator::{OperatorSpec, PLACEHOLDERS};
 pub use plan::{
-    ArrayCells, Balance, CampaignPlan, CellCounts, CoverageBalance, DayPlan, Estimate,
-    PlannedTrial, plan, plan_fill,
+    Balance, CampaignPlan, CellCounts, CoverageBalance, DayPlan, Estimate, PlannedTrial, plan,
+    plan_fill,
 };
 pub use rules::{
     Bounds, DRIFT_BUDGET, GateRules, OnTimeout, PurgeMode, PurgeRules, ReferencePolicy,

@@ -11,6 +11,7 @@
 //! trial, on all cores, and the result does not depend on how many there are. Nothing here
 //! runs a trial or reads a clock.
 
+use super::cells::{ArrayCells, testbed_bins};
 use super::file::Campaign;
 use super::fill::{FillBalance, Filled, Holdings, WindowCells};
 use super::order::choose;
@@ -150,17 +151,6 @@ pub struct CellCounts {
     pub slice_target: f64,
     /// Per array, in the rig's order.
     pub arrays: Vec<ArrayCells>,
-}
-
-/// One array's cells.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ArrayCells {
-    /// The array's id.
-    pub array_id: u8,
-    /// Usable waypoints per bin 0..=3 (clear of the boundaries, inside the band).
-    pub bins: [usize; 4],
-    /// Waypoints per band slice.
-    pub slices: Vec<usize>,
 }
 
 fn as_ns<S: Serializer>(t: &Timestamp, s: S) -> Result<S::Ok, S::Error> {
@@ -758,26 +748,13 @@ fn cell_counts(
     waypoints: usize,
     per_cell: &[usize],
 ) -> CellCounts {
-    let at = |c: usize| per_cell.get(c).copied().unwrap_or(0);
-    let bins = |cell: &dyn Fn(DirectionBin) -> usize| DirectionBin::ALL.map(|b| at(cell(b)));
     CellCounts {
         species: name.to_string(),
         waypoints,
-        testbed_bins: bins(&|b| coverage.bed_cell(b)),
+        testbed_bins: testbed_bins(coverage, per_cell),
         bin_target: waypoints as f64 / DirectionBin::ALL.len() as f64,
         slice_target: waypoints as f64 / coverage.distance_slices() as f64,
-        arrays: coverage
-            .arrays()
-            .iter()
-            .enumerate()
-            .map(|(ai, a)| ArrayCells {
-                array_id: a.id,
-                bins: bins(&|b| coverage.bin_cell(ai, b)),
-                slices: (0..coverage.distance_slices())
-                    .map(|s| at(coverage.slice_cell(ai, s)))
-                    .collect(),
-            })
-            .collect(),
+        arrays: ArrayCells::all(coverage, per_cell),
     }
 }
 

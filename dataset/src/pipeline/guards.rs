@@ -104,7 +104,6 @@ pub(super) fn guards(manifest: &Manifest) -> Vec<String> {
 mod tests {
     use super::*;
     use crate::config::BuildConfig;
-    use crate::split::Origin;
     use crate::store::Source;
 
     /// A version of `trials` (id, species, split, single-array windows), its counts summed.
@@ -125,25 +124,8 @@ mod tests {
                 .or_default() += n;
             m.splits.insert(id.into(), split);
             m.sources.push(Source {
-                file: String::new(),
-                path: String::new(),
-                campaign: None,
-                blake3: String::new(),
-                trial_id: id.into(),
-                day: 1,
-                species: species.into(),
-                sample: String::new(),
-                split,
-                split_from: Origin::Rule,
-                samples: 0,
-                waypoints: 0,
                 windows_single: n,
-                windows_multi: 0,
-                filters: BTreeMap::new(),
-                multi_filters: Default::default(),
-                multi_missing: None,
-                unusable_arrays: BTreeMap::new(),
-                short_segments: 0,
+                ..Source::unrecorded(id, species, split)
             });
         }
         m

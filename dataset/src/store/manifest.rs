@@ -144,6 +144,34 @@ pub struct Source {
     pub short_segments: u64,
 }
 
+impl Source {
+    /// A trial of day 1 with no recording behind it (synthetic versions, tests): no file, every
+    /// count zero, its split from the rule.
+    pub fn unrecorded(trial_id: &str, species: &str, split: Split) -> Self {
+        Self {
+            file: String::new(),
+            path: String::new(),
+            campaign: None,
+            blake3: String::new(),
+            trial_id: trial_id.to_string(),
+            day: 1,
+            species: species.to_string(),
+            sample: String::new(),
+            split,
+            split_from: Origin::Rule,
+            samples: 0,
+            waypoints: 0,
+            windows_single: 0,
+            windows_multi: 0,
+            filters: BTreeMap::new(),
+            multi_filters: MultiCounts::default(),
+            multi_missing: None,
+            unusable_arrays: BTreeMap::new(),
+            short_segments: 0,
+        }
+    }
+}
+
 /// A file given to the build that could not be used.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Skipped {
