@@ -165,6 +165,33 @@ pub enum Command {
     ///   scensory predict --model runs/species-v2 --input windows.parquet --seed 6265 --json
     #[command(verbatim_doc_comment)]
     Predict(PredictArgs),
+    /// Run trained models on a live array, a replayed recording or the twin: one prediction
+    /// per sample
+    ///
+    /// Loads a run set (--species, --direction, --distance run folders, or one --models file
+    /// naming them) and preprocesses each array's stream causally with its dataset's settings:
+    /// the trailing mean and the Savitzky-Golay filter evaluated at the newest sample, the
+    /// baseline from the first --startup seconds (clean air; nothing is predicted then) with
+    /// slow drift tracking after. From then on every 100 ms sample completes a 3 s window and
+    /// gets the species (with its probability), the direction bin and the distance from the
+    /// predicted species' regressor. Prints one line per update (--json: one JSON object per
+    /// line, then a summary object), with --out logs the samples and the predictions
+    /// (/scensory/perception/prediction, scensory_msgs/msg/Prediction) to an MCAP file, and
+    /// ends with the latency per update on one thread against the 10 ms that 10 Hz allows.
+    ///
+    /// Sources (one):
+    ///   --live --rig FILE --array N   the array's link in the rig file's [hardware] section
+    ///   --recording FILE              a trial recording replayed (--speed 1 paces it in real time)
+    ///   --sim --culture ID --at X,Y,Z the twin: clean air for the start-up, then a culture on
+    ///                                 a stand at the point (bed frame, m) for --duration s
+    ///
+    /// Examples:
+    ///   scensory perceive --models runs/perceive.toml --live --rig examples/rig-emulated.toml --array 3
+    ///   scensory perceive --species runs/species --direction runs/dir --recording rec/d01-s03.mcap --array 2
+    ///   scensory perceive --species runs/species --sim --culture p513 --at 0.6,0.5,0.25 --duration 60 --out p.mcap
+    ///   scensory perceive --models runs/perceive.toml --sim --culture x510 --at 0.4,0.3,0.2 --json
+    #[command(verbatim_doc_comment)]
+    Perceive(PerceiveArgs),
 }
 
 /// Emulators.
@@ -174,7 +201,7 @@ pub enum EmulateCommand {
     /// joints over time, and an injectable hardware error.
     Servos(EmulateServosArgs),
     /// One sensor array streaming `$SCN` sentences at 10 Hz, in real time, from the simulated
-    /// testbed (clean air).
+    /// testbed (clean air, or a culture on a stand with --species and --at).
     Array(EmulateArrayArgs),
     /// A whole rig: the servo bus at DIR/ttyDXL, every array at DIR/array0..., a serial fan
     /// relay at DIR/fan.
@@ -219,6 +246,13 @@ pub struct EmulateArrayArgs {
     /// Which of the rig's arrays it plays.
     #[arg(long, value_name = "N")]
     pub id: u8,
+    /// A culture of this species (DESIGN section 3) in the box from the start (default: clean
+    /// air).
+    #[arg(long, value_name = "ID", requires = "at")]
+    pub species: Option<String>,
+    /// Where its dish stands, `x,y,z` in the bed frame (m).
+    #[arg(long, value_name = "X,Y,Z", value_parser = point, allow_hyphen_values = true, requires = "species")]
+    pub at: Option<[f64; 3]>,
     /// A stable name for the device (default /tmp/scensory-array<N>).
     #[arg(long, value_name = "PATH")]
     pub link: Option<PathBuf>,
@@ -593,6 +627,67 @@ pub struct PredictArgs {
     #[arg(long, value_name = "FILE", requires = "topic_map")]
     pub rig: Option<PathBuf>,
     /// Print one JSON document (the run, the seed and one object per window).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `perceive` arguments.
+#[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["live", "recording", "sim"])))]
+pub struct PerceiveArgs {
+    /// The species run folder.
+    #[arg(long, value_name = "RUN", conflicts_with = "models")]
+    pub species: Option<PathBuf>,
+    /// The direction run folder.
+    #[arg(long, value_name = "RUN", conflicts_with = "models")]
+    pub direction: Option<PathBuf>,
+    /// The distance run folder (needs --species: its regressor is the predicted species').
+    #[arg(long, value_name = "RUN", conflicts_with = "models")]
+    pub distance: Option<PathBuf>,
+    /// A TOML file naming the runs: species, direction, distance (paths relative to it), seed.
+    #[arg(long, value_name = "FILE")]
+    pub models: Option<PathBuf>,
+    /// Whose weights to use (a seed every run has; default: each run's first).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Read a live array: the link --rig's [hardware] section gives array --array.
+    #[arg(long, requires_all = ["rig", "array"])]
+    pub live: bool,
+    /// Replay a trial recording (.mcap).
+    #[arg(long, value_name = "FILE")]
+    pub recording: Option<PathBuf>,
+    /// Run the twin with a culture on a stand (--culture, --at).
+    #[arg(long, requires_all = ["culture", "at"])]
+    pub sim: bool,
+    /// With --sim: the culture's species id (DESIGN section 3), e.g. p513.
+    #[arg(long, value_name = "ID", requires = "sim")]
+    pub culture: Option<String>,
+    /// With --sim: where its dish stands, `x,y,z` in the bed frame (m).
+    #[arg(long, value_name = "X,Y,Z", value_parser = point, allow_hyphen_values = true, requires = "sim")]
+    pub at: Option<[f64; 3]>,
+    /// With --sim: the twin's seed.
+    #[arg(long, value_name = "N", default_value_t = 0, requires = "sim")]
+    pub sim_seed: u64,
+    /// The rig file: the arrays' link with --live, the geometry with --sim (default: the
+    /// built-in examples/rig.toml).
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
+    /// Only this array (required with --live; default: every array of the source).
+    #[arg(long, value_name = "N")]
+    pub array: Option<u8>,
+    /// Seconds to run after the start-up (--live: default until Ctrl-C; --sim: default 60).
+    #[arg(long, value_name = "S", value_parser = positive)]
+    pub duration: Option<f64>,
+    /// Pace a replay or the twin at this multiple of real time (default: as fast as it goes).
+    #[arg(long, value_name = "X", value_parser = positive, conflicts_with = "live")]
+    pub speed: Option<f64>,
+    /// Clean air at the start (s): filters warm up, the baseline is taken; no predictions.
+    #[arg(long, value_name = "S", value_parser = positive, default_value_t = 10.0)]
+    pub startup: f64,
+    /// Log the samples and the predictions to this MCAP file.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// One JSON object per update (then one summary object) instead of the text lines.
     #[arg(long)]
     pub json: bool,
 }

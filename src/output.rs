@@ -42,6 +42,12 @@ pub fn json<T: Serialize>(value: &T) -> Result<()> {
     Ok(())
 }
 
+/// Prints `value` as one compact JSON line (a stream of objects a script reads line by line).
+pub fn json_line<T: Serialize>(value: &T) -> Result<()> {
+    say!("{}", serde_json::to_string(value)?)?;
+    Ok(())
+}
+
 /// Whether `error` comes from a stdout whose reader has gone (a closed pipe).
 pub fn is_closed_pipe(error: &anyhow::Error) -> bool {
     error.chain().any(|cause| {

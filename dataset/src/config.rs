@@ -45,6 +45,13 @@ pub struct PreprocessConfig {
     pub baseline_samples: usize,
 }
 
+impl PreprocessConfig {
+    /// The most empty 100 ms grid cells filled by interpolation (`max_gap_s`, whole cells).
+    pub fn max_gap_cells(&self) -> usize {
+        (self.max_gap_s * 1e9 / crate::pipeline::preprocess::GRID_NS as f64).floor() as usize
+    }
+}
+
 impl Default for PreprocessConfig {
     fn default() -> Self {
         Self {

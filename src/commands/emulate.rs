@@ -10,7 +10,8 @@ use anyhow::Result;
 use scensory_arm::servo::{Emulator, Faults};
 use scensory_rig::clock::{Clock, SystemClock};
 use scensory_sim::emulate::{
-    ArrayEmulator, ArrayEmulatorConfig, RigEmulator, RigEmulatorConfig, ServoEmulator,
+    ArrayEmulator, ArrayEmulatorConfig, EmulatedSource, RigEmulator, RigEmulatorConfig,
+    ServoEmulator,
 };
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -66,7 +67,11 @@ fn array(args: EmulateArrayArgs) -> Result<Outcome> {
         .link
         .unwrap_or_else(|| PathBuf::from(format!("/tmp/scensory-array{}", args.id)));
     let clock: Arc<dyn Clock> = Arc::new(SystemClock);
-    let emulator = ArrayEmulator::start(&rig, array_config(args.id, link, &args.faults), clock)?;
+    let mut config = array_config(args.id, link, &args.faults);
+    if let (Some(species), Some(at)) = (args.species, args.at) {
+        config.source = EmulatedSource::Species { species, at };
+    }
+    let emulator = ArrayEmulator::start(&rig, config, clock)?;
     say!("array{} {}", args.id, emulator.path().display())?;
     tell!("array {} streaming $SCN at 10 Hz; Ctrl-C stops", args.id);
     wait_for_stop();

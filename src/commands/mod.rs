@@ -8,6 +8,7 @@ mod dataset;
 mod demo;
 mod emulate;
 mod fit;
+mod perceive;
 mod plan;
 mod predict;
 mod rig;
@@ -41,6 +42,7 @@ pub fn run(cli: Cli) -> Result<Outcome> {
         Command::Rig(cmd) => rig::run(cmd),
         Command::Train(args) => train::run(args),
         Command::Predict(args) => predict::run(args),
+        Command::Perceive(args) => perceive::run(args),
     }
 }
 

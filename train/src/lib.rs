@@ -11,7 +11,8 @@
 //! loop (classification and regression); [`metrics`] the scores; [`run`] a whole run of any
 //! task (its config, its files, its reports and plots; [`run::train`] dispatches on the task);
 //! then what works on finished runs: [`compare`] two side by side, [`ablate`] the
-//! leave-one-channel-out ablation, [`predict`] a run's model applied to new windows;
+//! leave-one-channel-out ablation, [`loaded`] a finished run loaded to score windows,
+//! [`predict`] a run's model applied to a file of windows;
 //! [`synthetic`] a small dataset version for tests.
 //! Not here: the CLI (the `scensory train` and `scensory predict` commands).
 
@@ -23,6 +24,7 @@ pub mod data;
 pub mod device;
 pub mod features;
 pub mod fit;
+pub mod loaded;
 pub mod metrics;
 pub mod models;
 pub mod predict;

@@ -16,18 +16,11 @@
 //! another dataset version than the run's, whose shift differs, is scored with a warning. Not
 //! here: printing (the `scensory predict` command renders [`Predictions`]).
 
-use crate::baselines::rf::RandomForest;
 use crate::data::{self, Shape, Table};
-use crate::fit;
-use crate::models::Classifier;
-use crate::run::files::{
-    INPUTS_FILE, check_weights, forest_file, load_weights, read_json, read_record, weights_file,
-};
-use crate::run::models::{self, WithClassifier, with_classifier};
+use crate::loaded::LoadedRun;
+use crate::run::files::INPUTS_FILE;
 use crate::run::{Inputs, RunRecord, Task};
 use crate::{Result, TrainError};
-use burn::prelude::*;
-use rayon::prelude::*;
 use scensory_dataset::cut_recording;
 use scensory_dataset::recording::Recording;
 use scensory_dataset::store::FEATURES;
@@ -76,60 +69,6 @@ pub struct Predictions {
     pub warnings: Vec<String>,
     /// One per window, in file order.
     pub windows: Vec<Prediction>,
-}
-
-fn softmax(logits: &[f32]) -> Vec<f64> {
-    let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let exp: Vec<f64> = logits.iter().map(|&v| f64::from(v - max).exp()).collect();
-    let sum: f64 = exp.iter().sum();
-    exp.into_iter()
-        .map(|e| e / sum.max(f64::MIN_POSITIVE))
-        .collect()
-}
-
-/// A window's predicted label, its probability and the top two (class, probability).
-type Called = (usize, Option<f64>, Vec<(String, f64)>);
-
-/// Softmax probabilities per row of `x` (`dim` values per row), [`fit::EVAL_BATCH`] rows at a
-/// time on parallel threads, in row order.
-fn probabilities<M: Classifier>(
-    model: &M,
-    x: &[f32],
-    dim: usize,
-    classes: usize,
-    device: &Device,
-) -> Result<Vec<Vec<f64>>> {
-    let parts = x
-        .par_chunks(fit::EVAL_BATCH * dim.max(1))
-        .map(|chunk| {
-            let rows = chunk.len() / dim.max(1);
-            let t = Tensor::<2>::from_data(TensorData::new(chunk.to_vec(), [rows, dim]), device);
-            let logits = fit::to_f32(model.logits(t), "predict")?;
-            Ok(logits.chunks_exact(classes.max(1)).map(softmax).collect())
-        })
-        .collect::<Result<Vec<Vec<_>>>>()?;
-    Ok(parts.concat())
-}
-
-/// Loads a seed's weights into the visited classifier and gives the probabilities of `x`.
-struct Apply<'a> {
-    weights: &'a Path,
-    x: &'a [f32],
-    classes: usize,
-    device: &'a Device,
-}
-
-impl WithClassifier for Apply<'_> {
-    type Out = Result<Vec<Vec<f64>>>;
-
-    fn with<M: Classifier + 'static>(
-        self,
-        init: impl FnOnce(&Device) -> M,
-        dim: usize,
-    ) -> Self::Out {
-        let model = load_weights(fit::blank(init, self.device), self.weights)?;
-        probabilities(&model, self.x, dim, self.classes, self.device)
-    }
 }
 
 /// What an input file is, from its first bytes (and a `.mcap` name).
@@ -281,34 +220,13 @@ pub fn predict(
     seed: Option<u64>,
     read: RecordingReader<'_>,
 ) -> Result<Predictions> {
-    let record: RunRecord = read_record(run_dir)?;
-    let seeds = &record.config.seeds;
-    let seed = match seed {
-        None => seeds.first().copied().ok_or_else(|| TrainError::Format {
-            file: run_dir.join("run.json"),
-            message: "the run lists no seeds".into(),
-        })?,
-        Some(s) if seeds.contains(&s) => s,
-        Some(s) => {
-            let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
-            return Err(TrainError::Config {
-                field: "seed".into(),
-                message: format!(
-                    "seed {s} is not in the run at {} (its seeds: {})",
-                    run_dir.display(),
-                    list.join(", ")
-                ),
-            });
-        }
-    };
-    let inputs: Inputs = read_json(&run_dir.join(INPUTS_FILE))?;
-    let expected = inputs.shape();
+    let run = LoadedRun::load(run_dir, seed)?;
     let mut warnings = Vec::new();
-    let mut w = match kind(input)? {
-        Kind::Mcap => read_recording(input, &inputs, run_dir, read)?,
+    let w = match kind(input)? {
+        Kind::Mcap => read_recording(input, &run.inputs, run_dir, read)?,
         Kind::Parquet => {
-            warnings = parquet_warnings(input, &record, &inputs);
-            let steps = (inputs.table == Table::WindowsMulti).then_some(expected.steps);
+            warnings = parquet_warnings(input, &run.record, &run.inputs);
+            let steps = (run.inputs.table == Table::WindowsMulti).then_some(run.inputs.steps);
             data::read_unlabelled(input, steps)?
         }
     };
@@ -318,160 +236,28 @@ pub fn predict(
             message: "no windows".into(),
         });
     }
-    if w.shape != expected {
-        let s = |s: Shape| {
-            format!(
-                "{} steps x {} arrays x {} channels",
-                s.steps, s.arrays, s.channels
-            )
-        };
-        return Err(TrainError::Format {
-            file: input.to_path_buf(),
-            message: format!(
-                "windows of {}, but the model takes {} ({} rows)",
-                s(w.shape),
-                s(expected),
-                inputs.table.name()
-            ),
-        });
-    }
-    data::scale(
-        &mut w.features,
-        w.shape.channels,
-        &inputs.scaler,
-        inputs.scaling,
-        &run_dir.join(INPUTS_FILE),
-    )?;
-    if let Some(c) = inputs.dropped_channel {
-        (w.features, w.shape) = data::without_channel(&w.features, w.shape, c);
-    }
-    let classes = &record.classes;
-    let c = &record.config;
-    if c.task == Task::Distance {
-        return Err(TrainError::Config {
-            field: "model".into(),
-            message: format!(
-                "{} is a distance run (one regressor per species); predict applies the classification runs only, for now",
-                run_dir.display()
-            ),
-        });
-    }
-    let device = Device::flex();
-    let (x, _) = models::inputs(&w.features, w.shape, c.model);
-    let weights = weights_file(run_dir, seed);
-    let forest = forest_file(run_dir, seed);
-    check_weights(
-        run_dir,
-        &record,
-        if weights.exists() { &weights } else { &forest },
-    )?;
-    let apply = Apply {
-        weights: &weights,
-        x: &x,
-        classes: classes.len(),
-        device: &device,
-    };
-    let probs = with_classifier(c, w.shape, classes.len(), apply)?.transpose()?;
-    if let Some(probs) = &probs
-        && let Some(row) = probs.iter().position(|p| p.iter().any(|v| !v.is_finite()))
-    {
-        return Err(TrainError::Model {
-            model: weights.display().to_string(),
-            message: format!(
-                "window {}: the model gives no finite probabilities (damaged weights?)",
-                w.window_id.get(row).map_or("?", String::as_str)
-            ),
-        });
-    }
-    let name = |i: usize| {
-        classes
-            .get(i)
-            .cloned()
-            .unwrap_or_else(|| format!("class {i}"))
-    };
-    let mut windows = Vec::with_capacity(w.len());
-    let labels: Vec<Called> = match probs {
-        Some(probs) => probs
-            .iter()
-            .map(|p| {
-                let mut order: Vec<usize> = (0..p.len()).collect();
-                let at = |i: usize| p.get(i).copied().unwrap_or(0.0);
-                order.sort_by(|&a, &b| at(b).total_cmp(&at(a)).then(a.cmp(&b)));
-                let best = order.first().copied().unwrap_or(0);
-                let top = order.iter().take(2).map(|&i| (name(i), at(i))).collect();
-                (best, p.get(best).copied(), top)
-            })
-            .collect(),
-        None => {
-            let labels = RandomForest::load(&forest)?.predict(&x)?;
-            if let Some(label) = labels.iter().find(|&&l| l >= classes.len()) {
-                return Err(TrainError::Format {
-                    file: forest,
-                    message: format!(
-                        "the forest predicts class {label}, but the run has {} classes: not this run's forest",
-                        classes.len()
-                    ),
-                });
-            }
-            labels
-                .into_iter()
-                .map(|label| (label, None, Vec::new()))
-                .collect()
-        }
-    };
-    for (i, (label, probability, top)) in labels.into_iter().enumerate() {
-        windows.push(Prediction {
+    let calls = run.classify(w.features, w.shape, input)?;
+    let windows = calls
+        .into_iter()
+        .enumerate()
+        .map(|(i, call)| Prediction {
             window_id: w.window_id.get(i).cloned().unwrap_or_default(),
             trial_id: w.trial_id.get(i).cloned().unwrap_or_default(),
             array_id: w.array_id.get(i).copied().flatten(),
             start_ns: w.times_ns.get(i).copied().flatten().map(|t| t.0),
             end_ns: w.times_ns.get(i).copied().flatten().map(|t| t.1),
-            class: name(label),
-            probability,
-            top,
-        });
-    }
+            class: call.class,
+            probability: call.probability,
+            top: call.top,
+        })
+        .collect();
     Ok(Predictions {
-        dataset: record.manifest_id.clone(),
-        model: c.model.label().into(),
-        task: c.task,
-        seed,
+        dataset: run.record.manifest_id.clone(),
+        model: run.record.config.model.label().into(),
+        task: run.task(),
+        seed: run.seed,
         input: input.to_path_buf(),
         warnings,
         windows,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn softmax_sums_to_one_and_keeps_the_order() {
-        let p = softmax(&[1.0, 3.0, 2.0]);
-        assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-12);
-        assert!(p[1] > p[2] && p[2] > p[0]);
-        // By hand: e^0 / (e^-2 + e^0 + e^-1) for the largest.
-        let want = 1.0 / ((-2.0f64).exp() + 1.0 + (-1.0f64).exp());
-        assert!((p[1] - want).abs() < 1e-12);
-    }
-
-    #[test]
-    fn probabilities_come_back_in_row_order_across_parallel_batches() {
-        // 600 rows make three batches (256, 256, 88), scored on whichever threads; each row's
-        // probabilities equal those of the row scored alone.
-        let device = Device::flex();
-        let model = crate::models::mlp::MlpConfig::new(3, 4).init(&device);
-        let x: Vec<f32> = (0..600 * 3)
-            .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
-            .collect();
-        let all = probabilities(&model, &x, 3, 4, &device).unwrap();
-        assert_eq!(all.len(), 600);
-        for row in [0, 255, 256, 511, 512, 599] {
-            let alone = probabilities(&model, &x[row * 3..row * 3 + 3], 3, 4, &device).unwrap();
-            for (a, b) in all[row].iter().zip(&alone[0]) {
-                assert!((a - b).abs() < 1e-6, "row {row}: {a} vs {b}");
-            }
-        }
-    }
 }

@@ -153,6 +153,30 @@ pub fn savgol(x: &[f64], window: usize) -> Option<Vec<f64>> {
     Some(out)
 }
 
+/// The causal form of [`savgol`] (what a live stream can compute): the weights that give, from
+/// the last `window` values, their least-squares quadratic evaluated at the newest one. It is
+/// the same fit as the `interp` tail of [`savgol`], so on the last sample of a series the two
+/// agree; `None` for an even window or one shorter than 3.
+pub fn savgol_newest_weights(window: usize) -> Option<Vec<f64>> {
+    if window.is_multiple_of(2) || window < 3 {
+        return None;
+    }
+    // The fit is linear in the values: the weights are its response to each unit impulse.
+    let mut impulse = vec![0.0; window];
+    let weights = (0..window)
+        .map(|j| {
+            impulse[j] = 1.0;
+            let w = quadratic_fit_at(&impulse, std::iter::once(window - 1))
+                .first()
+                .copied()
+                .unwrap_or(0.0);
+            impulse[j] = 0.0;
+            w
+        })
+        .collect();
+    Some(weights)
+}
+
 /// Subtracts the mean of the `n` values just before index `before` (the clean air before the
 /// trial's `present`); `None` if there are fewer than `n` of them.
 pub fn subtract_baseline(x: &mut [f64], before: usize, n: usize) -> Option<f64> {
@@ -205,6 +229,36 @@ mod tests {
         }
         assert!(savgol(&x[..40], 41).is_none(), "too short for the window");
         assert!(savgol(&x, 40).is_none(), "even window");
+    }
+
+    #[test]
+    fn newest_weights_are_the_end_point_table_and_the_offline_tail() {
+        // The 5-point quadratic evaluated at its newest point is (3, -5, -3, 9, 31) / 35.
+        let Some(w) = savgol_newest_weights(5) else {
+            panic!("5 is a window")
+        };
+        for (got, want) in w.iter().zip([3.0, -5.0, -3.0, 9.0, 31.0]) {
+            assert!((got * 35.0 - want).abs() < 1e-9, "{w:?}");
+        }
+        // On the last sample of any series the causal value is the offline filter's.
+        let x: Vec<f64> = (0..70)
+            .map(|i| (i as f64 * 0.37).sin() + 0.01 * i as f64)
+            .collect();
+        let Some(w) = savgol_newest_weights(41) else {
+            panic!("41 is a window")
+        };
+        for end in 41..=70 {
+            let Some(off) = savgol(&x[..end], 41) else {
+                panic!("{end} samples fill 41")
+            };
+            let live: f64 = w.iter().zip(&x[end - 41..end]).map(|(a, b)| a * b).sum();
+            assert!(
+                (live - off[end - 1]).abs() < 1e-9,
+                "{end}: {live} vs {}",
+                off[end - 1]
+            );
+        }
+        assert!(savgol_newest_weights(4).is_none() && savgol_newest_weights(1).is_none());
     }
 
     #[test]

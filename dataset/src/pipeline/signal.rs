@@ -148,7 +148,7 @@ pub fn trial_signal(rec: &Recording, file: &Path, s: &PreprocessConfig) -> Resul
         .as_ref()
         .map(|r| r.arrays.iter().map(|a| a.id).collect())
         .unwrap_or_else(|| by_array.keys().copied().collect());
-    let max_gap_cells = (s.max_gap_s * 1e9 / GRID_NS as f64).floor() as usize;
+    let max_gap_cells = s.max_gap_cells();
     let present_cell = present.as_ns() / GRID_NS;
     let mut out = TrialSignal {
         arrays: Vec::new(),

@@ -8,7 +8,8 @@
 //!
 //! Map: [`info`] is the shared vocabulary (phases, event kinds, the trial and rig metadata);
 //! [`msg`] the ROS 2 messages and their CDR; [`schema`] their `ros2msg` texts; `write` the
-//! [`Recorder`]; `read` the scan behind [`Recording::read`] and [`Recording::salvage`].
+//! [`Recorder`] (and the [`PerceptionRecorder`] of a perception log: array samples and
+//! predictions, no trial); `read` the scan behind [`Recording::read`] and [`Recording::salvage`].
 
 pub mod info;
 pub mod msg;
@@ -23,7 +24,7 @@ pub use info::{
 pub use msg::ros_time;
 pub use read::Damage;
 pub(crate) use read::{ScannedMessage, Sink, read_with};
-pub use write::{AttachmentFile, Recorder};
+pub use write::{AttachmentFile, PerceptionRecorder, Recorder};
 
 use scensory_labeling::Timestamp;
 use std::collections::BTreeMap;
@@ -46,6 +47,8 @@ pub mod topic {
     pub const EVENTS: &str = "/scensory/events";
     /// Static transforms.
     pub const TF_STATIC: &str = "/tf_static";
+    /// A perception log's predictions.
+    pub const PREDICTIONS: &str = "/scensory/perception/prediction";
 }
 
 /// A recording read back.

@@ -44,6 +44,27 @@ pub struct ArraySample {
     pub temperature: f32,
 }
 
+/// `scensory_msgs/msg/Prediction`: what the trained models made of one array's newest
+/// window (a perception log's, not a trial recording's).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Prediction {
+    /// Grid time of the window's newest sample.
+    pub stamp: Time,
+    /// Array id.
+    pub array_id: u8,
+    /// The predicted species; empty without a species model.
+    pub species: String,
+    /// Its probability; NaN where the model gives none (a forest) or there is no model.
+    pub species_probability: f32,
+    /// The direction bin in the array's frame (0..=3, DESIGN section 3); 255 without a
+    /// direction model.
+    pub direction_bin: u8,
+    /// Its probability; NaN where none.
+    pub direction_probability: f32,
+    /// Distance to the source (m) by the predicted species' regressor; NaN where none.
+    pub distance_m: f32,
+}
+
 /// `sensor_msgs/msg/JointState`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct JointState {

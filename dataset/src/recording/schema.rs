@@ -21,6 +21,13 @@ pub fn array_sample() -> String {
         + &dep("builtin_interfaces/Time", TIME)
 }
 
+/// `scensory_msgs/msg/Prediction`.
+pub fn prediction() -> String {
+    "builtin_interfaces/Time stamp\nuint8 array_id\nstring species\nfloat32 species_probability\nuint8 direction_bin\nfloat32 direction_probability\nfloat32 distance_m\n"
+        .to_string()
+        + &dep("builtin_interfaces/Time", TIME)
+}
+
 /// `sensor_msgs/msg/JointState`.
 pub fn joint_state() -> String {
     "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n"

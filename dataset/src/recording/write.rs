@@ -41,82 +41,35 @@ struct Channels {
 /// The MCAP writer of a recording.
 type Writer = mcap::Writer<BufWriter<File>>;
 
-/// Writes one trial's recording.
-pub struct Recorder {
+/// An MCAP file being written as `.part`: per-channel sequence numbers, chunks closed at
+/// least every 10 s of log time, and the durable rename on finish. What a trial's recording
+/// and a perception log share.
+struct Log {
     writer: Writer,
     part: PathBuf,
     path: PathBuf,
-    channels: Channels,
     sequence: BTreeMap<u16, u32>,
     last_flush: Option<Timestamp>,
     messages: u64,
     bytes: u64,
 }
 
-impl std::fmt::Debug for Recorder {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Recorder")
-            .field("path", &self.path)
-            .field("messages", &self.messages)
-            .finish_non_exhaustive()
-    }
-}
-
-impl Recorder {
-    /// Starts `path` (written as `path` + `.part` until [`Recorder::finish`]): schemas, channels,
-    /// the `scensory.trial` and `scensory.rig` metadata, the attachments and `/tf_static`.
-    pub fn create(
-        path: &Path,
-        start: Timestamp,
-        trial: &TrialInfo,
-        rig: &RigInfo,
-        attachments: &[AttachmentFile],
-    ) -> Result<Self> {
+impl Log {
+    /// Starts `path` as `path` + `.part`.
+    fn open(path: &Path) -> Result<Self> {
         let mut part = path.as_os_str().to_owned();
         part.push(".part");
         let part = PathBuf::from(part);
-        let mcap_err = |error| mcap_error(&part, error);
-        let mut writer = open_writer(&part)?;
-        let (channels, tf) = add_channels(&mut writer, rig).map_err(mcap_err)?;
-        write_metadata(&mut writer, &part, trial, rig)?;
-        for a in attachments {
-            writer
-                .attach(&mcap::Attachment {
-                    log_time: start.as_ns(),
-                    create_time: start.as_ns(),
-                    name: a.name.clone(),
-                    media_type: a.media_type.clone(),
-                    data: Cow::Borrowed(&a.data),
-                })
-                .map_err(mcap_err)?;
-        }
-        let mut me = Self {
+        let writer = open_writer(&part)?;
+        Ok(Self {
             writer,
             part,
             path: path.to_path_buf(),
-            channels,
             sequence: BTreeMap::new(),
             last_flush: None,
             messages: 0,
             bytes: 0,
-        };
-        me.write(tf, start, &static_transforms(start, rig), topic::TF_STATIC)?;
-        Ok(me)
-    }
-
-    /// The final path (`.mcap`).
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
-    /// Messages written so far.
-    pub fn messages(&self) -> u64 {
-        self.messages
-    }
-
-    /// Encoded message bytes written so far (before compression).
-    pub fn message_bytes(&self) -> u64 {
-        self.bytes
+        })
     }
 
     fn write<T: Serialize>(
@@ -148,8 +101,7 @@ impl Recorder {
         Ok(())
     }
 
-    /// Closes the open chunk and flushes it to the file.
-    pub fn flush(&mut self, now: Timestamp) -> Result<()> {
+    fn flush(&mut self, now: Timestamp) -> Result<()> {
         // mcap's flush closes the chunk, then flushes the BufWriter, so the chunk and its
         // message indexes are with the OS: a kill after this loses nothing before it.
         self.writer
@@ -157,6 +109,108 @@ impl Recorder {
             .map_err(|error| mcap_error(&self.part, error))?;
         self.last_flush = Some(now);
         Ok(())
+    }
+
+    fn finish(mut self) -> Result<PathBuf> {
+        let part = self.part.clone();
+        self.writer
+            .finish()
+            .map_err(|error| mcap_error(&part, error))?;
+        let io = |error| DatasetError::Io {
+            file: part.clone(),
+            error,
+        };
+        let file = self
+            .writer
+            .into_inner()
+            .into_inner()
+            .map_err(|e| io(e.into_error()))?;
+        file.sync_all().map_err(io)?;
+        std::fs::rename(&part, &self.path).map_err(io)?;
+        if let Some(dir) = self.path.parent().filter(|d| !d.as_os_str().is_empty())
+            && let Ok(d) = File::open(dir)
+        {
+            // Make the rename durable; a failure here leaves a complete file under either name.
+            let _ = d.sync_all();
+        }
+        Ok(self.path)
+    }
+}
+
+/// Writes one trial's recording.
+pub struct Recorder {
+    log: Log,
+    channels: Channels,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("path", &self.log.path)
+            .field("messages", &self.log.messages)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Recorder {
+    /// Starts `path` (written as `path` + `.part` until [`Recorder::finish`]): schemas, channels,
+    /// the `scensory.trial` and `scensory.rig` metadata, the attachments and `/tf_static`.
+    pub fn create(
+        path: &Path,
+        start: Timestamp,
+        trial: &TrialInfo,
+        rig: &RigInfo,
+        attachments: &[AttachmentFile],
+    ) -> Result<Self> {
+        let mut log = Log::open(path)?;
+        let part = log.part.clone();
+        let mcap_err = |error| mcap_error(&part, error);
+        let (channels, tf) = add_channels(&mut log.writer, rig).map_err(mcap_err)?;
+        write_metadata(&mut log.writer, &part, trial, rig)?;
+        for a in attachments {
+            log.writer
+                .attach(&mcap::Attachment {
+                    log_time: start.as_ns(),
+                    create_time: start.as_ns(),
+                    name: a.name.clone(),
+                    media_type: a.media_type.clone(),
+                    data: Cow::Borrowed(&a.data),
+                })
+                .map_err(mcap_err)?;
+        }
+        let mut me = Self { log, channels };
+        me.write(tf, start, &static_transforms(start, rig), topic::TF_STATIC)?;
+        Ok(me)
+    }
+
+    /// The final path (`.mcap`).
+    pub fn path(&self) -> &Path {
+        &self.log.path
+    }
+
+    /// Messages written so far.
+    pub fn messages(&self) -> u64 {
+        self.log.messages
+    }
+
+    /// Encoded message bytes written so far (before compression).
+    pub fn message_bytes(&self) -> u64 {
+        self.log.bytes
+    }
+
+    fn write<T: Serialize>(
+        &mut self,
+        channel: u16,
+        t: Timestamp,
+        value: &T,
+        topic: &str,
+    ) -> Result<()> {
+        self.log.write(channel, t, value, topic)
+    }
+
+    /// Closes the open chunk and flushes it to the file.
+    pub fn flush(&mut self, now: Timestamp) -> Result<()> {
+        self.log.flush(now)
     }
 
     /// One array sample (values in channel order).
@@ -172,7 +226,7 @@ impl Recorder {
             .arrays
             .get(&array_id)
             .ok_or_else(|| DatasetError::Format {
-                file: self.part.clone(),
+                file: self.log.part.clone(),
                 message: format!("array {array_id} is not in the rig"),
             })?;
         let m = msg::ArraySample {
@@ -243,29 +297,117 @@ impl Recorder {
     }
 
     /// Writes the summary, syncs and renames `.part` to the final path.
-    pub fn finish(mut self) -> Result<PathBuf> {
-        let part = self.part.clone();
-        self.writer
-            .finish()
-            .map_err(|error| mcap_error(&part, error))?;
-        let io = |error| DatasetError::Io {
-            file: part.clone(),
-            error,
+    pub fn finish(self) -> Result<PathBuf> {
+        self.log.finish()
+    }
+}
+
+/// Writes a perception log (`scensory perceive`): the array samples the models saw, on the
+/// recording's sample topics and schema, and one [`msg::Prediction`] per update on
+/// [`topic::PREDICTIONS`]. It has no trial or rig metadata; like a recording it is `.part`
+/// until [`PerceptionRecorder::finish`] and closes a chunk at least every 10 s.
+pub struct PerceptionRecorder {
+    log: Log,
+    sample_schema: u16,
+    arrays: BTreeMap<u8, u16>,
+    predictions: u16,
+}
+
+impl std::fmt::Debug for PerceptionRecorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PerceptionRecorder")
+            .field("path", &self.log.path)
+            .field("messages", &self.log.messages)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PerceptionRecorder {
+    /// Starts `path` (written as `path` + `.part` until finished).
+    pub fn create(path: &Path) -> Result<Self> {
+        let mut log = Log::open(path)?;
+        let part = log.part.clone();
+        let none = BTreeMap::new();
+        let mut add = || -> mcap::McapResult<(u16, u16)> {
+            let samples = log.writer.add_schema(
+                "scensory_msgs/msg/ArraySample",
+                "ros2msg",
+                schema::array_sample().as_bytes(),
+            )?;
+            let p = log.writer.add_schema(
+                "scensory_msgs/msg/Prediction",
+                "ros2msg",
+                schema::prediction().as_bytes(),
+            )?;
+            let predictions = log
+                .writer
+                .add_channel(p, topic::PREDICTIONS, "cdr", &none)?;
+            Ok((samples, predictions))
         };
-        let file = self
-            .writer
-            .into_inner()
-            .into_inner()
-            .map_err(|e| io(e.into_error()))?;
-        file.sync_all().map_err(io)?;
-        std::fs::rename(&part, &self.path).map_err(io)?;
-        if let Some(dir) = self.path.parent().filter(|d| !d.as_os_str().is_empty())
-            && let Ok(d) = File::open(dir)
-        {
-            // Make the rename durable; a failure here leaves a complete file under either name.
-            let _ = d.sync_all();
-        }
-        Ok(self.path)
+        let (sample_schema, predictions) = add().map_err(|e| mcap_error(&part, e))?;
+        Ok(Self {
+            log,
+            sample_schema,
+            arrays: BTreeMap::new(),
+            predictions,
+        })
+    }
+
+    /// The final path (`.mcap`).
+    pub fn path(&self) -> &Path {
+        &self.log.path
+    }
+
+    /// Messages written so far.
+    pub fn messages(&self) -> u64 {
+        self.log.messages
+    }
+
+    /// One array sample as received (its channel is added when the array is first seen).
+    pub fn array_sample(
+        &mut self,
+        stamp: Timestamp,
+        array_id: u8,
+        seq: u32,
+        values: &[f64; 9],
+    ) -> Result<()> {
+        let channel = match self.arrays.get(&array_id) {
+            Some(&c) => c,
+            None => {
+                let c = self
+                    .log
+                    .writer
+                    .add_channel(
+                        self.sample_schema,
+                        &topic::array(array_id),
+                        "cdr",
+                        &BTreeMap::new(),
+                    )
+                    .map_err(|e| mcap_error(&self.log.part, e))?;
+                self.arrays.insert(array_id, c);
+                c
+            }
+        };
+        let m = msg::ArraySample {
+            stamp: ros_time(stamp),
+            array_id,
+            seq,
+            gas: std::array::from_fn(|i| values[i] as f32),
+            humidity: values[7] as f32,
+            temperature: values[8] as f32,
+        };
+        self.log.write(channel, stamp, &m, "array sample")
+    }
+
+    /// One update's prediction, logged at its window's newest sample.
+    pub fn prediction(&mut self, stamp: Timestamp, p: &msg::Prediction) -> Result<()> {
+        self.log
+            .write(self.predictions, stamp, p, topic::PREDICTIONS)
+    }
+
+    /// Writes the summary, syncs and renames `.part` to the final path.
+    pub fn finish(self) -> Result<PathBuf> {
+        self.log.finish()
     }
 }
 

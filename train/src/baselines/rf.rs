@@ -55,6 +55,28 @@ fn matrix(x: &[f32], dim: usize) -> Result<DenseMatrix<f32>> {
     DenseMatrix::new(rows, dim, x.to_vec(), false).map_err(failed)
 }
 
+fn save_json<T: serde::Serialize>(forest: &T, file: &Path) -> Result<()> {
+    let text = serde_json::to_string(forest).map_err(|e| TrainError::Format {
+        file: file.to_path_buf(),
+        message: format!("writing the forest: {e}"),
+    })?;
+    std::fs::write(file, text).map_err(|error| TrainError::Io {
+        file: file.to_path_buf(),
+        error,
+    })
+}
+
+fn load_json<T: serde::de::DeserializeOwned>(file: &Path) -> Result<T> {
+    let text = std::fs::read(file).map_err(|error| TrainError::Io {
+        file: file.to_path_buf(),
+        error,
+    })?;
+    serde_json::from_slice(&text).map_err(|e| TrainError::Format {
+        file: file.to_path_buf(),
+        message: format!("not a saved random forest: {e}"),
+    })
+}
+
 impl RandomForest {
     /// Fits on `x` (`dim` features per row, row after row) with labels `y`.
     pub fn fit(x: &[f32], dim: usize, y: &[u8], config: &RfConfig, seed: u64) -> Result<Self> {
@@ -78,26 +100,12 @@ impl RandomForest {
 
     /// Writes the forest to `file` (JSON).
     pub fn save(&self, file: &Path) -> Result<()> {
-        let text = serde_json::to_string(self).map_err(|e| TrainError::Format {
-            file: file.to_path_buf(),
-            message: format!("writing the forest: {e}"),
-        })?;
-        std::fs::write(file, text).map_err(|error| TrainError::Io {
-            file: file.to_path_buf(),
-            error,
-        })
+        save_json(self, file)
     }
 
     /// Reads a forest [`save`](Self::save) wrote; a damaged file is an error naming it.
     pub fn load(file: &Path) -> Result<Self> {
-        let text = std::fs::read(file).map_err(|error| TrainError::Io {
-            file: file.to_path_buf(),
-            error,
-        })?;
-        serde_json::from_slice(&text).map_err(|e| TrainError::Format {
-            file: file.to_path_buf(),
-            message: format!("not a saved random forest: {e}"),
-        })
+        load_json(file)
     }
 
     /// The predicted label of every row of `x`.
@@ -111,7 +119,7 @@ impl RandomForest {
 }
 
 /// A fitted regression forest.
-#[derive(Debug)]
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
 pub struct RandomForestRegression {
     forest: RandomForestRegressor<f32, f32, DenseMatrix<f32>, Vec<f32>>,
     dim: usize,
@@ -131,6 +139,16 @@ impl RandomForestRegression {
         let forest =
             RandomForestRegressor::fit(&matrix(x, dim)?, &y.to_vec(), params).map_err(failed)?;
         Ok(Self { forest, dim })
+    }
+
+    /// Writes the forest to `file` (JSON).
+    pub fn save(&self, file: &Path) -> Result<()> {
+        save_json(self, file)
+    }
+
+    /// Reads a forest [`save`](Self::save) wrote; a damaged file is an error naming it.
+    pub fn load(file: &Path) -> Result<Self> {
+        load_json(file)
     }
 
     /// The prediction for every row of `x`.

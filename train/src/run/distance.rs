@@ -12,7 +12,9 @@
 //! regressor (`models::distance`), the static-feature MLP with one output, or a regression forest.
 //!
 //! Files (next to `run.json`, `metrics.json` and `report.md`, as `run` describes):
-//! `seed-<N>/<species>/model.bpk` and `seed-<N>/<species>/history.csv` (epoch, train_loss,
+//! `seed-<N>/<species>/model.bpk` (the forest: `model.rf.json`), `inputs.json` (how
+//! `scensory_train::loaded` makes a window the model's inputs), and
+//! `seed-<N>/<species>/history.csv` (epoch, train_loss,
 //! val_loss, val_mae, lr, samples_per_s; losses are MSE in m²). Not here: the classification
 //! tasks (`super::classify`).
 
@@ -116,6 +118,7 @@ fn train_one(
         ModelKind::Drosophila => return Err(not_a_regressor()),
         ModelKind::Rf => {
             let rf = RandomForestRegression::fit(train.x, train.dim, train.y, &config.rf, seed)?;
+            rf.save(&dir.join("model.rf.json"))?;
             let score: Scorer = Box::new(move |s: &Targets| rf.predict(s.x));
             (score, Vec::new(), 0)
         }
@@ -157,6 +160,7 @@ pub(super) fn train(
         per_species.push((label, name.clone(), train, val));
     }
     std::fs::create_dir_all(out).map_err(io(out))?;
+    files::write_inputs(out, &data)?;
     let manifest_blake3 = super::manifest_hash(&data)?;
 
     let mut test: Option<(Windows, Vec<f32>)> = None;

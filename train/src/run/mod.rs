@@ -43,8 +43,8 @@ mod distance;
 pub use config::{ModelKind, PAPER_SEEDS, RunConfig, Sizes, Task};
 pub use observe::{Observer, Silent};
 pub use record::{
-    DistanceMetrics, Inputs, RunMetrics, RunRecord, SeedResult, SpeciesSeed, SpeciesSummary,
-    Summary,
+    DistanceMetrics, FromRecording, Inputs, RunMetrics, RunRecord, SeedResult, SpeciesSeed,
+    SpeciesSummary, Summary,
 };
 
 use crate::data::Dataset;

@@ -1,0 +1,47 @@
+//! Scensory perception (DESIGN section 1, step 5): the trained models applied to a live array,
+//! one prediction per sample. [`stream`] is the causal form of the dataset build's
+//! preprocessing (its filters, evaluated at the newest sample); [`models`] loads the run set
+//! (species, direction and the per-species distance regressors) and checks that one stream
+//! serves them all; [`perceiver`] ties them together: samples in, [`Update`]s out; [`compare`]
+//! measures how a recording's live windows differ from the ones the dataset build cuts.
+//! Not here: where the samples come from (a live link, a replayed recording, the twin) and
+//! printing or logging the updates (the `scensory perceive` command); the evidence map and the
+//! closed-loop controller come next (issue 26).
+
+pub mod compare;
+pub mod models;
+pub mod perceiver;
+pub mod stream;
+
+pub use compare::{Comparison, against_offline};
+pub use models::{ModelPaths, ModelSet};
+pub use perceiver::{Perceiver, Update};
+pub use stream::{LiveConfig, LiveRow, LiveStream};
+
+/// What can go wrong.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PerceptionError {
+    /// A setting is out of range.
+    #[error("{field}: {reason}")]
+    Config {
+        /// The setting.
+        field: String,
+        /// Why it cannot be used.
+        reason: String,
+    },
+    /// The run set cannot be used together, or a run is not what its role needs.
+    #[error("{}: {reason}", run.display())]
+    Models {
+        /// The run folder (or the models file).
+        run: std::path::PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Loading or applying a run.
+    #[error(transparent)]
+    Train(#[from] scensory_train::TrainError),
+}
+
+/// Results of this crate.
+pub type Result<T> = std::result::Result<T, PerceptionError>;

@@ -1,0 +1,188 @@
+//! Samples in, updates out: one [`LiveStream`] per array, and at every grid row that completes a
+//! window, the run set applied to it. Each run gets the window as its dataset stored windows:
+//! the run's gas shift added, then its own scaler (inside `scensory_train::loaded`). The
+//! distance comes from the regressor of the species just predicted.
+
+use crate::models::ModelSet;
+use crate::stream::{LiveConfig, LiveStream};
+use crate::{PerceptionError, Result};
+use scensory_dataset::recording::msg;
+use scensory_dataset::recording::ros_time;
+use scensory_dataset::store::FEATURES;
+use scensory_labeling::{GAS_CHANNELS, Timestamp};
+use scensory_train::data::Shape;
+use scensory_train::loaded::Call;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// What the models made of one array's newest window.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Update {
+    /// Grid time of the window's newest sample (in JSON: `stamp_ns`, ns since the epoch).
+    #[serde(rename = "stamp_ns", serialize_with = "as_ns")]
+    pub stamp: Timestamp,
+    /// The array.
+    pub array_id: u8,
+    /// The species call, with a species run.
+    pub species: Option<Call>,
+    /// The direction bin call (classes `0`..`3`), with a direction run.
+    pub direction: Option<Call>,
+    /// The distance (m), with a distance run.
+    pub distance_m: Option<f64>,
+}
+
+fn as_ns<S: serde::Serializer>(t: &Timestamp, s: S) -> std::result::Result<S::Ok, S::Error> {
+    s.serialize_u64(t.as_ns())
+}
+
+impl Update {
+    /// The update as a perception log's `scensory_msgs/msg/Prediction`.
+    pub fn to_msg(&self) -> msg::Prediction {
+        let p = |c: &Option<Call>| {
+            c.as_ref()
+                .and_then(|c| c.probability)
+                .map_or(f32::NAN, |v| v as f32)
+        };
+        msg::Prediction {
+            stamp: ros_time(self.stamp),
+            array_id: self.array_id,
+            species: self
+                .species
+                .as_ref()
+                .map(|c| c.class.clone())
+                .unwrap_or_default(),
+            species_probability: p(&self.species),
+            direction_bin: self
+                .direction
+                .as_ref()
+                .and_then(|c| u8::try_from(c.label).ok())
+                .unwrap_or(u8::MAX),
+            direction_probability: p(&self.direction),
+            distance_m: self.distance_m.map_or(f32::NAN, |v| v as f32),
+        }
+    }
+}
+
+/// The models on live streams.
+#[derive(Debug)]
+pub struct Perceiver {
+    models: ModelSet,
+    config: LiveConfig,
+    streams: BTreeMap<u8, LiveStream>,
+}
+
+/// At most this many arrays (the id is a byte; a stream is a few kilobytes).
+const MAX_ARRAYS: usize = 256;
+
+impl Perceiver {
+    /// The run set on streams set up as its datasets were built, with `startup_s` of clean air
+    /// first (and the default drift tracking).
+    pub fn new(models: ModelSet, startup_s: f64) -> Result<Self> {
+        let Some((preprocess, window)) = models.stream_settings() else {
+            return Err(PerceptionError::Models {
+                run: PathBuf::from("models"),
+                reason: "no run says how its dataset cut recordings".into(),
+            });
+        };
+        let mut config = LiveConfig::new(preprocess, window);
+        config.startup_s = startup_s;
+        config.validate()?;
+        Ok(Self {
+            models,
+            config,
+            streams: BTreeMap::new(),
+        })
+    }
+
+    /// The stream settings.
+    pub fn config(&self) -> &LiveConfig {
+        &self.config
+    }
+
+    /// The run set.
+    pub fn models(&self) -> &ModelSet {
+        &self.models
+    }
+
+    /// Takes one sample of `array_id` and gives an update for every window it completes.
+    pub fn push(
+        &mut self,
+        array_id: u8,
+        stamp: Timestamp,
+        values: [f64; 9],
+    ) -> Result<Vec<Update>> {
+        if !self.streams.contains_key(&array_id) && self.streams.len() >= MAX_ARRAYS {
+            return Ok(Vec::new());
+        }
+        let stream = match self.streams.entry(array_id) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(e) => {
+                e.insert(LiveStream::new(self.config.clone())?)
+            }
+        };
+        let rows = stream.push(stamp, values);
+        let mut out = Vec::new();
+        for row in rows {
+            if let Some(window) = row.window {
+                out.push(self.apply(array_id, row.stamp, window)?);
+            }
+        }
+        Ok(out)
+    }
+
+    /// The run set on one window (`window x 9`, unshifted).
+    fn apply(&self, array_id: u8, stamp: Timestamp, window: Vec<f32>) -> Result<Update> {
+        let shape = Shape {
+            steps: self.config.window,
+            arrays: 1,
+            channels: FEATURES,
+        };
+        let source = PathBuf::from(format!("array {array_id} at {}", stamp.as_ns()));
+        let shifted = |shift: Option<&[f64; GAS_CHANNELS]>| {
+            let mut w = window.clone();
+            if let Some(shift) = shift {
+                for (i, v) in w.iter_mut().enumerate() {
+                    if let Some(&s) = shift.get(i % FEATURES) {
+                        *v += s as f32;
+                    }
+                }
+            }
+            w
+        };
+        let call = |run: &scensory_train::loaded::LoadedRun| -> Result<Option<Call>> {
+            let w = shifted(run.how().map(|h| &h.shift));
+            Ok(run.classify(w, shape, &source)?.into_iter().next())
+        };
+        let species = self
+            .models
+            .species
+            .as_ref()
+            .map(call)
+            .transpose()?
+            .flatten();
+        let direction = self
+            .models
+            .direction
+            .as_ref()
+            .map(call)
+            .transpose()?
+            .flatten();
+        let distance_m = match (&self.models.distance, &species) {
+            (Some(d), Some(s)) => {
+                let w = shifted(d.how().map(|h| &h.shift));
+                d.distance(&s.class, w, shape, &source)?
+                    .and_then(|v| v.first().copied())
+                    .map(f64::from)
+            }
+            _ => None,
+        };
+        Ok(Update {
+            stamp,
+            array_id,
+            species,
+            direction,
+            distance_m,
+        })
+    }
+}
