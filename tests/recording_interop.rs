@@ -1,7 +1,7 @@
 //! A simulated trial recorded through `dataset::recording`, read back by the stock Python MCAP
 //! readers (`mcap`, `mcap-ros2-support`; `.ci/run` installs them) and by our own reader: every
 //! channel decodes, arrays stream at 10 Hz, stamps are monotonic, metadata and attachments are
-//! there.
+//! there; and a perception log (array samples and predictions) decodes the same way.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use scensory_arm::{JOINT_NAMES, Planner, Rig};
@@ -224,4 +224,47 @@ fn recordings_are_byte_identical_for_one_seed() {
     record_trial(&a);
     record_trial(&b);
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+}
+
+#[test]
+fn a_perception_log_decodes_with_the_stock_python_readers() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("perceive.mcap");
+    let mut log = scensory_dataset::recording::PerceptionRecorder::create(&path).unwrap();
+    for i in 0..50u32 {
+        let t = Timestamp::from_ns(1_000_000_000 + u64::from(i) * 100_000_000);
+        log.array_sample(t, 4, i, &[0.5, 0.4, 0.3, 0.2, 0.1, 0.6, 0.02, 41.0, 30.5])
+            .unwrap();
+        let p = msg::Prediction {
+            stamp: scensory_dataset::recording::ros_time(t),
+            array_id: 4,
+            species: "p513".into(),
+            species_probability: 0.75,
+            direction_bin: 2,
+            // A forest's direction has no probability.
+            direction_probability: f32::NAN,
+            distance_m: 0.25,
+        };
+        log.prediction(t, &p).unwrap();
+    }
+    assert_eq!(log.finish().unwrap(), path);
+    let out = Command::new("python3")
+        .arg("tests/interop/check_mcap.py")
+        .arg(&path)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["profile"], "ros2");
+    assert_eq!(v["counts"][topic::PREDICTIONS], 50);
+    assert_eq!(v["counts"][topic::array(4)], 50);
+    assert_eq!(
+        v["first"][topic::PREDICTIONS],
+        serde_json::json!([4, "p513", 0.75, 2, null, 0.25])
+    );
+    assert_eq!(v["first"][topic::array(4)][1], 0);
 }

@@ -8,54 +8,12 @@
 
 use scensory_dataset::recording::Recording;
 use serde_json::Value;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
 
-use common::{BIN, example, scensory, text};
-
-/// An emulator process, killed when dropped.
-struct Emulator(Child);
-
-impl Drop for Emulator {
-    fn drop(&mut self) {
-        self.0.kill().ok();
-        self.0.wait().ok();
-    }
-}
-
-/// Starts `scensory emulate ARGS` and waits for its first line on stdout (the device paths).
-fn emulate(args: &[&str]) -> (Emulator, String) {
-    let mut child = Command::new(BIN)
-        .arg("emulate")
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("start the emulator");
-    let mut stdout = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    stdout.read_line(&mut line).unwrap();
-    assert!(!line.is_empty(), "the emulator printed nothing");
-    // Keep reading, so the emulator never writes into a closed pipe.
-    std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
-    (Emulator(child), line)
-}
-
-/// The example rig with its `[hardware]` pointed at `links` instead of /tmp/scensory-rig.
-fn rig_file(dir: &Path, links: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(example("rig-emulated.toml"))
-        .unwrap()
-        .replace("/tmp/scensory-rig", links.to_str().unwrap())
-        // The test machine is busy: give the emulated servos time to answer.
-        .replace("reply_timeout_ms = 200", "reply_timeout_ms = 1000");
-    let path = dir.join("rig.toml");
-    std::fs::write(&path, text).unwrap();
-    path
-}
+use common::{emulate, example, rig_file, scensory, text};
 
 #[test]
 fn the_emulated_rig_has_the_example_rigs_geometry() {

@@ -1,9 +1,10 @@
 //! Helpers the binary's end-to-end tests share: run `scensory`, read its output, find the
-//! examples.
+//! examples, bring up the device emulators.
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
 
 /// The binary under test.
 pub const BIN: &str = env!("CARGO_BIN_EXE_scensory");
@@ -89,4 +90,44 @@ pub fn collect_sim(campaign: &Path, out: &Path, extra: &[&str]) -> Output {
     let o = scensory(&args);
     assert!(o.status.success(), "{}", text(&o.stderr));
     o
+}
+
+/// An emulator process, killed when dropped.
+pub struct Emulator(Child);
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        self.0.kill().ok();
+        self.0.wait().ok();
+    }
+}
+
+/// Starts `scensory emulate ARGS` and waits for its first line on stdout (the device paths).
+pub fn emulate(args: &[&str]) -> (Emulator, String) {
+    let mut child = Command::new(BIN)
+        .arg("emulate")
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start the emulator");
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    stdout.read_line(&mut line).unwrap();
+    assert!(!line.is_empty(), "the emulator printed nothing");
+    // Keep reading, so the emulator never writes into a closed pipe.
+    std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
+    (Emulator(child), line)
+}
+
+/// The example rig with its `[hardware]` pointed at `links` instead of /tmp/scensory-rig.
+pub fn rig_file(dir: &Path, links: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(example("rig-emulated.toml"))
+        .unwrap()
+        .replace("/tmp/scensory-rig", links.to_str().unwrap())
+        // The test machine is busy: give the emulated servos time to answer.
+        .replace("reply_timeout_ms = 200", "reply_timeout_ms = 1000");
+    let path = dir.join("rig.toml");
+    std::fs::write(&path, text).unwrap();
+    path
 }

@@ -1,6 +1,7 @@
 """Decode every message of a Scensory recording with the stock Python readers (mcap +
 mcap-ros2-support) and print a JSON summary for the Rust interop test to check."""
 import json
+import math
 import sys
 
 from mcap.reader import make_reader
@@ -27,6 +28,10 @@ with open(path, "rb") as f:
                 first_values[t] = [decoded.pose.position.x, decoded.pose.position.y, decoded.pose.position.z]
             elif t == "/scensory/arm/joint_states":
                 first_values[t] = list(decoded.name)
+            elif t == "/scensory/perception/prediction":
+                num = lambda v: None if math.isnan(v) else v
+                first_values[t] = [decoded.array_id, decoded.species, num(decoded.species_probability),
+                                   decoded.direction_bin, num(decoded.direction_probability), num(decoded.distance_m)]
     summary = reader.get_summary()
     metadata = {}
     for m in reader.iter_metadata():
