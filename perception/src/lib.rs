@@ -4,12 +4,17 @@
 //! (species, direction and the per-species distance regressors) and checks that one stream
 //! serves them all; [`perceiver`] ties them together: samples in, [`Update`]s out; [`compare`]
 //! measures how a recording's live windows differ from the ones the dataset build cuts.
+//! For acting on them: [`evidence`] is the paper's world-frame evidence map (the annular field
+//! of one prediction, the accepted update, the peak and its concentration) and its local
+//! confirmation rule; [`nav`] the occupancy grid and A* a controller plans on.
 //! Not here: where the samples come from (a live link, a replayed recording, the twin) and
-//! printing or logging the updates (the `scensory perceive` command); the evidence map and the
-//! closed-loop controller come next (issue 26).
+//! printing or logging the updates (the `scensory perceive` command); the mobile twin and the
+//! closed-loop controller that drive these come next (issue 26).
 
 pub mod compare;
+pub mod evidence;
 pub mod models;
+pub mod nav;
 pub mod perceiver;
 pub mod stream;
 
