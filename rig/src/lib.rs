@@ -15,7 +15,8 @@
 //! `servo_arm` (the WidowX on its servo bus, [`ServoArm`]), `hardware` (the rig file's
 //! `[hardware]` ports, opened into [`Devices`] by [`Hardware`]) and [`check`] (the technician's
 //! bring-up check); [`pty`] gives the byte-level emulators pseudo-terminals to stand in for the
-//! devices.
+//! devices. For the mobile robot: the [`Robot`] seam (`robot`) and the occupancy grid it plans
+//! on ([`map`], read from a ROS `map_server` map).
 //!
 //! Not here: the simulated testbed and the emulators (`scensory-sim`), campaigns and the run
 //! engine (`scensory-collector`), kinematics (`scensory-arm`).
@@ -26,8 +27,10 @@ mod devices;
 mod fan;
 mod hardware;
 pub mod line;
+pub mod map;
 pub mod pty;
 mod qc;
+mod robot;
 mod serial_array;
 mod servo_arm;
 
@@ -40,6 +43,7 @@ pub use fan::{GpioFan, Polarity, SerialRelayFan};
 pub use hardware::{ARRAY_BAUD, ArrayPort, FanPort, Hardware, RELAY_BAUD, ServoPort};
 pub use line::{Framing, LineError, Parsed};
 pub use qc::{ArrayQc, HCHO_FULL_SCALE_PPB, MOX_FULL_SCALE_V, Qc, SAMPLE_HZ};
+pub use robot::{BasePose, Robot};
 pub use serial_array::{Backoff, SerialArrayLink, SerialArrayOptions};
 pub use servo_arm::ServoArm;
 

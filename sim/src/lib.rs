@@ -5,7 +5,9 @@
 //!
 //! [`SimRig`] owns one [`World`] and hands out an arm, one link per array, a fan
 //! and an operator that share it and a [`scensory_rig::SimClock`]. [`ProbeScript`] runs a scripted
-//! source presentation without an arm, for comparing the twin with a real rig.
+//! source presentation without an arm, for comparing the twin with a real rig. [`room`] is the
+//! mobile twin: a room from a ROS map, a culture in it and a differential-drive base carrying
+//! one array ([`RoomWorld`], behind the `Robot` and `ArrayLink` seams).
 //!
 //! The model (puffs + well-mixed background + first-order loss, board shadowing, MOx/HCHO/SHT31
 //! dynamics, drift, noise) and its defaults are documented in the modules: [`world`] (the box
@@ -24,6 +26,7 @@ pub mod env;
 pub mod oracle;
 mod probe;
 pub mod random;
+pub mod room;
 pub mod sensors;
 pub mod species;
 pub mod transport;
@@ -32,6 +35,7 @@ pub mod world;
 pub use config::SimConfig;
 pub use devices::{SimArm, SimArrayLink, SimFan, SimOperator, SimRig};
 pub use probe::{ProbePoint, ProbeRow, ProbeScript};
+pub use room::{Room, RoomWorld};
 pub use species::{SPECIES, Species};
 pub use world::World;
 

@@ -106,6 +106,9 @@ pub struct Air {
     next_id: u64,
     steps: u64,
     merge: bool,
+    retire_sigma_m: f64,
+    retire_age_s: f64,
+    wind_m_s: [f64; 3],
 }
 
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -161,6 +164,9 @@ impl Air {
             next_id: 0,
             steps: 0,
             merge,
+            retire_sigma_m: RETIRE_SIGMA_M,
+            retire_age_s: RETIRE_AGE_S,
+            wind_m_s: [0.0; 3],
         }
     }
 
@@ -197,6 +203,16 @@ impl Air {
     /// Mass on the walls (kg per class).
     pub fn wall_store(&self) -> &[f64; K] {
         &self.wall
+    }
+
+    /// The same air at another scale: puffs are retired into the background past `sigma_m` of
+    /// spread or `age_s` (the box's 0.30 m and 60 s keep its near field; a room's plume carries
+    /// metres before it is mixed), and a steady ambient `wind_m_s` is added to the bulk flow.
+    pub fn at_room_scale(mut self, sigma_m: f64, age_s: f64, wind_m_s: [f64; 3]) -> Self {
+        self.retire_sigma_m = sigma_m;
+        self.retire_age_s = age_s;
+        self.wind_m_s = wind_m_s;
+        self
     }
 
     /// Total airborne mass (kg): puffs plus background.
@@ -291,7 +307,8 @@ impl Air {
         };
         let decay: [f64; K] =
             std::array::from_fn(|k| libm::exp(-(fan + self.wall_rate_per_s[k]) * dt));
-        let retire_sigma2 = RETIRE_SIGMA_M * RETIRE_SIGMA_M;
+        let retire_sigma2 = self.retire_sigma_m * self.retire_sigma_m;
+        let retire_age_s = self.retire_age_s;
         let mut retired = [0.0; K];
         let size = self.size_m;
         let steps = self.steps;
@@ -302,7 +319,7 @@ impl Air {
                 [0.0; 3]
             };
             let p = &mut self.puffs[i];
-            let mut v = bulk;
+            let mut v: [f64; 3] = std::array::from_fn(|a| bulk[a] + self.wind_m_s[a]);
             for a in 0..3 {
                 if meander_tick {
                     p.meander[a] = self.meander_a * p.meander[a] + self.meander_kick * kicks[a];
@@ -348,7 +365,7 @@ impl Air {
         let d2 = 2.0 * self.d_eff_m2_s;
         self.puffs.retain(|p| {
             let done =
-                p.age_s > RETIRE_AGE_S || sigma0_2 + d2 * p.age_s + p.extra_var > retire_sigma2;
+                p.age_s > retire_age_s || sigma0_2 + d2 * p.age_s + p.extra_var > retire_sigma2;
             if done {
                 for (r, m) in retired.iter_mut().zip(&p.mass) {
                     *r += m;

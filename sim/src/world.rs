@@ -37,7 +37,7 @@ mod stream {
 
 /// Sensor layout on a board `(lateral u, up v, height above the PCB h)` in metres, gas sensors in
 /// channel order (`sim-physics.md` section 1; replace with your PCB's).
-const LAYOUT: [[f64; 3]; GAS_SENSORS] = [
+pub(crate) const LAYOUT: [[f64; 3]; GAS_SENSORS] = [
     [-0.030, 0.040, 0.015],
     [0.030, 0.040, 0.015],
     [-0.030, 0.000, 0.015],
@@ -121,7 +121,84 @@ impl std::fmt::Debug for World {
     }
 }
 
-fn day_climate(config: &SimConfig, seed: u64, day: u64) -> DayClimate {
+/// A board standing at `p` facing `yaw` (rad, about z): its centre, normal and the sensors of
+/// [`LAYOUT`] with the columns spread by `lateral` (1 = the layout's +-30 mm).
+pub(crate) fn board_geometry(p: [f64; 3], yaw: f64, lateral: f64) -> BoardGeometry {
+    let (s, c) = (libm::sin(yaw), libm::cos(yaw));
+    let n = [c, s, 0.0];
+    let t = [-s, c, 0.0];
+    let sensors = LAYOUT.map(|[u, v, h]| {
+        let u = u * lateral;
+        [
+            p[0] + u * t[0] + h * n[0],
+            p[1] + u * t[1] + h * n[1],
+            p[2] + v,
+        ]
+    });
+    BoardGeometry {
+        centre: p,
+        normal: n,
+        sensors,
+    }
+}
+
+/// The boards' sensor settings under `config`.
+pub(crate) fn board_settings(config: &SimConfig) -> BoardSettings {
+    BoardSettings {
+        k_scale: config.sensors.mox_k_scale,
+        output_gain: config.sensors.mox_output_gain,
+        white_v: config.mox_white_v(),
+        sensitivity_spread: config.sensors.sensitivity_spread,
+        i0: config.fluctuation_i0(),
+        gate: config.sensors.gate,
+        dt_s: DT_S,
+    }
+}
+
+/// A culture of `species` opened at `opened_s`: its plate's draws keyed by `sample_id`, its
+/// trial's by `trial_id`; also the trial's eddy diffusivity (m^2/s).
+pub(crate) fn draw_culture(
+    config: &SimConfig,
+    seed: u64,
+    species: &str,
+    sample_id: &str,
+    trial_id: &str,
+    opened_s: f64,
+) -> Result<(Culture, f64)> {
+    let sp = Species::by_id(species)?;
+    let e = &config.emission;
+    let mut plate = Stream::new(seed, &[stream::PLATE, hash_name(sample_id)]);
+    // Keyed by the trial id, not by how many trials ran before: a resumed campaign draws the
+    // same culture for the same trial.
+    let mut trial = Stream::new(seed, &[stream::TRIAL, hash_name(trial_id)]);
+    let Mixture { weights: w, age, g } = sp.draw(config, &mut plate, &mut trial);
+    let tau_b = trial.between(e.burst_tau_s[0], e.burst_tau_s[1]);
+    let d = config.transport.d_eff_m2_s;
+    let d_eff = trial.between(d[0], d[1]);
+    let total_kg_s = e.scale_ug_min * 1e-9 / 60.0 * sp.relative_emission * g * age;
+    Ok((
+        Culture {
+            species: sp.id,
+            sample_id: sample_id.to_string(),
+            emission_kg_s: w.map(|x| total_kg_s * x),
+            burst: e.burst_equiv_s / tau_b,
+            burst_tau_s: tau_b,
+            weights: w,
+            opened_s,
+        },
+        d_eff,
+    ))
+}
+
+/// The puff a culture releases over one 0.1 s tick at `t` (s): its steady emission with the
+/// lid-opening burst.
+pub(crate) fn puff_mass(c: &Culture, t: f64) -> [f64; K] {
+    let since = t - c.opened_s;
+    let factor = 1.0 + c.burst * libm::exp(-since / c.burst_tau_s);
+    c.emission_kg_s.map(|q| q * factor * PUFF_DT_S)
+}
+
+pub(crate) fn day_climate(config: &SimConfig, seed: u64, day: u64) -> DayClimate {
     let mut r = Stream::new(seed, &[stream::DAY, day]);
     let e = &config.env;
     let room_c = r.between(e.room_c[0], e.room_c[1]);
@@ -166,35 +243,9 @@ impl World {
         let geometry: Vec<BoardGeometry> = rig
             .arrays
             .iter()
-            .map(|a| {
-                let (s, c) = (libm::sin(a.yaw_rad), libm::cos(a.yaw_rad));
-                let n = [c, s, 0.0];
-                let t = [-s, c, 0.0];
-                let p = a.position_m;
-                let sensors = LAYOUT.map(|[u, v, h]| {
-                    let u = u * lateral;
-                    [
-                        p[0] + u * t[0] + h * n[0],
-                        p[1] + u * t[1] + h * n[1],
-                        p[2] + v,
-                    ]
-                });
-                BoardGeometry {
-                    centre: p,
-                    normal: n,
-                    sensors,
-                }
-            })
+            .map(|a| board_geometry(a.position_m, a.yaw_rad, lateral))
             .collect();
-        let settings = BoardSettings {
-            k_scale: config.sensors.mox_k_scale,
-            output_gain: config.sensors.mox_output_gain,
-            white_v: config.mox_white_v(),
-            sensitivity_spread: config.sensors.sensitivity_spread,
-            i0: config.fluctuation_i0(),
-            gate: config.sensors.gate,
-            dt_s: DT_S,
-        };
+        let settings = board_settings(&config);
         let boards = rig
             .arrays
             .iter()
@@ -434,27 +485,15 @@ impl World {
         if self.culture.is_some() {
             return Err(RigError::Invalid("a sample is already loaded".into()));
         }
-        let sp = Species::by_id(species).map_err(|e| RigError::Invalid(e.to_string()))?;
+        let (culture, d_eff) =
+            draw_culture(&self.config, self.seed, species, sample_id, trial_id, 0.0)
+                .map_err(|e| RigError::Invalid(e.to_string()))?;
         self.open_box();
         self.carrier = carrier;
-        let e = &self.config.emission;
-        let mut plate = Stream::new(self.seed, &[stream::PLATE, hash_name(sample_id)]);
-        // Keyed by the trial id, not by how many trials ran before: a resumed campaign draws the
-        // same culture for the same trial.
-        let mut trial = Stream::new(self.seed, &[stream::TRIAL, hash_name(trial_id)]);
-        let Mixture { weights: w, age, g } = sp.draw(&self.config, &mut plate, &mut trial);
-        let tau_b = trial.between(e.burst_tau_s[0], e.burst_tau_s[1]);
-        let d = self.config.transport.d_eff_m2_s;
-        self.air.set_diffusivity(trial.between(d[0], d[1]));
-        let total_kg_s = e.scale_ug_min * 1e-9 / 60.0 * sp.relative_emission * g * age;
+        self.air.set_diffusivity(d_eff);
         self.culture = Some(Culture {
-            species: sp.id,
-            sample_id: sample_id.to_string(),
-            emission_kg_s: w.map(|x| total_kg_s * x),
-            burst: e.burst_equiv_s / tau_b,
-            burst_tau_s: tau_b,
-            weights: w,
             opened_s: self.time_s(),
+            ..culture
         });
         self.dish_pos = Some(self.carried_position());
         Ok(())
@@ -583,10 +622,7 @@ impl World {
         }
         // Release one puff per 0.1 s carrying what the culture emitted over that time.
         if tick && let (Some(c), Some(p)) = (&self.culture, self.dish_pos) {
-            let since = t - c.opened_s;
-            let factor = 1.0 + c.burst * libm::exp(-since / c.burst_tau_s);
-            let mass = c.emission_kg_s.map(|q| q * factor * PUFF_DT_S);
-            self.air.release(p, dish_velocity, mass);
+            self.air.release(p, dish_velocity, puff_mass(c, t));
         }
         self.air.step(&self.geometry);
         let fan = if self.air.fan_on() {
