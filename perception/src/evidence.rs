@@ -255,6 +255,16 @@ impl EvidenceMap {
         (v > 0.0).then(|| (self.centre(i % self.side, i / self.side), v))
     }
 
+    /// Clears the evidence within `radius` (m) of `p` (a suppressed candidate's spot).
+    pub fn clear_near(&mut self, p: [f64; 2], radius: f64) {
+        for i in 0..self.cells.len() {
+            let [x, y] = self.centre(i % self.side, i / self.side);
+            if (x - p[0]).hypot(y - p[1]) <= radius {
+                self.cells[i] = 0.0;
+            }
+        }
+    }
+
     /// `C_t(rho)`: the share of the map's total within `rho` (m) of the peak.
     pub fn concentration(&self, rho: f64) -> f64 {
         let Some((p, _)) = self.peak() else {

@@ -6,13 +6,17 @@
 //! measures how a recording's live windows differ from the ones the dataset build cuts.
 //! For acting on them: [`evidence`] is the paper's world-frame evidence map (the annular field
 //! of one prediction, the accepted update, the peak and its concentration) and its local
-//! confirmation rule; [`nav`] the occupancy grid and A* a controller plans on.
+//! confirmation rule; [`nav`] A* on the occupancy grid; [`controller`] the paper's closed loop
+//! (patrol, verify, approach, confirm, recover) on the `Robot` seam; [`hill`] the non-learned
+//! baseline beside it (gas-concentration hill climbing).
 //! Not here: where the samples come from (a live link, a replayed recording, the twin) and
-//! printing or logging the updates (the `scensory perceive` command); the mobile twin and the
-//! closed-loop controller that drive these come next (issue 26).
+//! printing or logging the updates (the `scensory perceive` command), running episodes on the
+//! mobile twin (`scensory localize`), the twin itself (`scensory-sim`'s room).
 
 pub mod compare;
+pub mod controller;
 pub mod evidence;
+pub mod hill;
 pub mod models;
 pub mod nav;
 pub mod perceiver;

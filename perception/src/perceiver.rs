@@ -28,8 +28,12 @@ pub struct Update {
     pub species: Option<Call>,
     /// The direction bin call (classes `0`..`3`), with a direction run.
     pub direction: Option<Call>,
-    /// The distance (m), with a distance run.
+    /// The distance (m), with a distance run: by the regressor of the predicted species, or
+    /// of the target species where one is set ([`Perceiver::with_target`]).
     pub distance_m: Option<f64>,
+    /// The newest row's gas channels, smoothed and baseline-subtracted (what a gas-only
+    /// baseline such as hill climbing reads).
+    pub gas: [f64; GAS_CHANNELS],
 }
 
 fn as_ns<S: serde::Serializer>(t: &Timestamp, s: S) -> std::result::Result<S::Ok, S::Error> {
@@ -70,6 +74,7 @@ pub struct Perceiver {
     models: ModelSet,
     config: LiveConfig,
     streams: BTreeMap<u8, LiveStream>,
+    target: Option<String>,
 }
 
 /// At most this many arrays (the id is a byte; a stream is a few kilobytes).
@@ -92,7 +97,42 @@ impl Perceiver {
             models,
             config,
             streams: BTreeMap::new(),
+            target: None,
         })
+    }
+
+    /// Seeks `species`: the distance comes from its regressor whatever the species call (as
+    /// the paper's mobile controller uses its target's). Refused if the species run does not
+    /// know it.
+    pub fn with_target(mut self, species: &str) -> Result<Self> {
+        let known = self
+            .models
+            .species
+            .as_ref()
+            .is_some_and(|r| r.classes().iter().any(|c| c == species));
+        if !known {
+            return Err(PerceptionError::Models {
+                run: self
+                    .models
+                    .species
+                    .as_ref()
+                    .map_or_else(|| PathBuf::from("models"), |r| r.dir.clone()),
+                reason: format!("no species run that knows the target species {species}"),
+            });
+        }
+        self.target = Some(species.to_string());
+        Ok(self)
+    }
+
+    /// The target species' label in the species run, if a target is set.
+    pub fn target_label(&self) -> Option<usize> {
+        let target = self.target.as_deref()?;
+        self.models
+            .species
+            .as_ref()?
+            .classes()
+            .iter()
+            .position(|c| c == target)
     }
 
     /// The stream settings.
@@ -124,15 +164,21 @@ impl Perceiver {
         let rows = stream.push(stamp, values);
         let mut out = Vec::new();
         for row in rows {
-            if let Some(window) = row.window {
-                out.push(self.apply(array_id, row.stamp, window)?);
+            if let (Some(window), Some(gas)) = (row.window, row.gas) {
+                out.push(self.apply(array_id, row.stamp, window, gas)?);
             }
         }
         Ok(out)
     }
 
     /// The run set on one window (`window x 9`, unshifted).
-    fn apply(&self, array_id: u8, stamp: Timestamp, window: Vec<f32>) -> Result<Update> {
+    fn apply(
+        &self,
+        array_id: u8,
+        stamp: Timestamp,
+        window: Vec<f32>,
+        gas: [f64; GAS_CHANNELS],
+    ) -> Result<Update> {
         let shape = Shape {
             steps: self.config.window,
             arrays: 1,
@@ -168,10 +214,14 @@ impl Perceiver {
             .map(call)
             .transpose()?
             .flatten();
-        let distance_m = match (&self.models.distance, &species) {
+        let regressor = self
+            .target
+            .clone()
+            .or_else(|| species.as_ref().map(|s| s.class.clone()));
+        let distance_m = match (&self.models.distance, regressor) {
             (Some(d), Some(s)) => {
                 let w = shifted(d.how().map(|h| &h.shift));
-                d.distance(&s.class, w, shape, &source)?
+                d.distance(&s, w, shape, &source)?
                     .and_then(|v| v.first().copied())
                     .map(f64::from)
             }
@@ -183,6 +233,7 @@ impl Perceiver {
             species,
             direction,
             distance_m,
+            gas,
         })
     }
 }

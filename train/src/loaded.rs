@@ -100,6 +100,10 @@ pub struct Call {
     pub probability: Option<f64>,
     /// The two most probable classes with their probabilities (empty for the forest).
     pub top: Vec<(String, f64)>,
+    /// Every class's probability, in label order; for the forest, 1 for its class and 0 for
+    /// the others.
+    #[serde(skip)]
+    pub probabilities: Vec<f64>,
 }
 
 /// The seed to use: `seed` if the run has it, else the run's first.
@@ -293,6 +297,7 @@ impl LoadedRun {
                             class: name(best),
                             probability: p.get(best).copied(),
                             top: order.iter().take(2).map(|&i| (name(i), at(i))).collect(),
+                            probabilities: p.clone(),
                         }
                     })
                     .collect())
@@ -315,6 +320,9 @@ impl LoadedRun {
                         class: name(label),
                         probability: None,
                         top: Vec::new(),
+                        probabilities: (0..classes.len())
+                            .map(|i| if i == label { 1.0 } else { 0.0 })
+                            .collect(),
                     })
                     .collect())
             }
@@ -479,7 +487,7 @@ mod tests {
         // 600 rows make three batches (256, 256, 88), scored on whichever threads; each row's
         // probabilities equal those of the row scored alone.
         let device = Device::flex();
-        let model = crate::models::mlp::MlpConfig::new(3, 4).init(&device);
+        let model = MlpConfig::new(3, 4).init(&device);
         let x: Vec<f32> = (0..600 * 3)
             .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
             .collect();

@@ -1,0 +1,848 @@
+//! The paper's closed-loop controller (methods, "Closed-loop fungal source localization", and
+//! the supplement's recovery and confirmation note), on the [`Robot`] seam:
+//!
+//! 1. **Patrol** the route (either way round), planning each leg with A* on the map grown by
+//!    the base's radius, while accepted predictions build the [`EvidenceMap`].
+//! 2. A peak that holds `candidate.min_concentration` of the map within `candidate.rho_m`
+//!    after `candidate.min_updates` accepted updates, outside every suppressed spot, is a
+//!    candidate: the patrol is interrupted (its index kept) to **verify** it: a stationary
+//!    window, then bounded in-place rotations, each with its own dwell. It passes if the peak
+//!    is still within `verify.max_shift_m`, still concentrated, and the verification added
+//!    accepted observations.
+//! 3. **Approach**: A* to a standoff `approach.standoff_m` short of the candidate (on the free
+//!    side nearest the base), the estimate still updating; a peak that moves replans; a timeout,
+//!    excess travel or lost evidence gives up.
+//! 4. **Confirm**: face the candidate, extend the array, settle, then take one prediction a
+//!    second: a hit is a confident one (the thresholds) whose distance is within
+//!    `confirm.range_m`; `M >= 4` and `m / M >= 0.60` confirm.
+//! 5. **Recover**: a failed verification, approach or confirmation suppresses the spot for
+//!    `recovery.cooldown_s` (the evidence near it is cleared) and resumes the saved patrol;
+//!    data older than `recovery.stale_s` stops the base until it flows again.
+//!
+//! Parameters the paper gives are its values (the evidence map's, the confirmation rule's);
+//! the others it does not state, and ours are named as such in [`ControllerConfig`].
+
+use crate::evidence::{Confirmation, EvidenceConfig, EvidenceMap, Observation, Pose2, wrap};
+use crate::nav::{Cell, Occupancy, astar};
+use crate::{PerceptionError, Result};
+use scensory_rig::{RigError, Robot};
+use serde::Deserialize;
+
+/// When a peak becomes a candidate (ours: the paper says "a sufficiently concentrated peak").
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CandidateConfig {
+    /// Radius of the peak's concentration (m).
+    pub rho_m: f64,
+    /// Least share of the map within it.
+    pub min_concentration: f64,
+    /// Least accepted updates before any candidate.
+    pub min_updates: usize,
+}
+
+impl Default for CandidateConfig {
+    fn default() -> Self {
+        Self {
+            rho_m: 0.3,
+            min_concentration: 0.2,
+            min_updates: 6,
+        }
+    }
+}
+
+/// Verification (ours: the paper gives no durations or angles).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VerifyConfig {
+    /// The stationary window (s).
+    pub stationary_s: f64,
+    /// The in-place turns, one after the other, relative to the heading (deg).
+    pub rotations_deg: Vec<f64>,
+    /// Dwell after each turn (s).
+    pub dwell_s: f64,
+    /// Largest move of the peak during verification (m).
+    pub max_shift_m: f64,
+    /// Least accepted observations during verification.
+    pub min_accepted: usize,
+}
+
+impl Default for VerifyConfig {
+    fn default() -> Self {
+        Self {
+            stationary_s: 5.0,
+            rotations_deg: vec![45.0, -90.0, 45.0],
+            dwell_s: 4.0,
+            max_shift_m: 0.6,
+            min_accepted: 3,
+        }
+    }
+}
+
+/// The approach (ours).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ApproachConfig {
+    /// Standoff from the candidate to the base's centre (m): the array, extended, reaches it.
+    pub standoff_m: f64,
+    /// A peak that moves this far replans the approach (m).
+    pub replan_shift_m: f64,
+    /// Give up after this long (s).
+    pub timeout_s: f64,
+    /// Give up after driving this many times the planned path, plus 2 m.
+    pub max_travel_factor: f64,
+}
+
+impl Default for ApproachConfig {
+    fn default() -> Self {
+        Self {
+            standoff_m: 0.5,
+            replan_shift_m: 0.4,
+            timeout_s: 120.0,
+            max_travel_factor: 2.0,
+        }
+    }
+}
+
+/// Local confirmation (the paper's rule; the timing ours).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ConfirmConfig {
+    /// Least valid predictions (`M`).
+    pub min_valid: usize,
+    /// Least share of hits (`m / M`).
+    pub min_share: f64,
+    /// A hit's largest predicted distance (m).
+    pub range_m: f64,
+    /// Wait after extending the array (s).
+    pub settle_s: f64,
+    /// Predictions taken, one a second.
+    pub predictions: usize,
+}
+
+impl Default for ConfirmConfig {
+    fn default() -> Self {
+        Self {
+            min_valid: 4,
+            min_share: 0.60,
+            range_m: 0.65,
+            settle_s: 3.0,
+            predictions: 8,
+        }
+    }
+}
+
+/// Recovery (ours).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecoveryConfig {
+    /// Radius of a suppressed spot (m).
+    pub suppress_radius_m: f64,
+    /// How long it stays suppressed (s).
+    pub cooldown_s: f64,
+    /// Observations older than this stop the base (s).
+    pub stale_s: f64,
+}
+
+impl Default for RecoveryConfig {
+    fn default() -> Self {
+        Self {
+            suppress_radius_m: 0.6,
+            cooldown_s: 120.0,
+            stale_s: 2.0,
+        }
+    }
+}
+
+/// The base's body as the controller needs it (the caller fills it from its robot).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Body {
+    /// Footprint radius (m).
+    pub radius_m: f64,
+    /// The array's distance ahead of the base's centre, retracted (m).
+    pub array_ahead_m: f64,
+    /// How much further the arm extends it (m).
+    pub extend_m: f64,
+}
+
+/// The controller's parameters (a TOML file; every table and key optional).
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// The evidence map (the paper's values by default).
+    pub evidence: EvidenceConfig,
+    /// Candidates.
+    pub candidate: CandidateConfig,
+    /// Verification.
+    pub verify: VerifyConfig,
+    /// The approach.
+    pub approach: ApproachConfig,
+    /// Local confirmation.
+    pub confirm: ConfirmConfig,
+    /// Recovery.
+    pub recovery: RecoveryConfig,
+}
+
+impl ControllerConfig {
+    /// Reads a controller file.
+    pub fn load(file: &std::path::Path) -> Result<Self> {
+        let bad = |reason: String| PerceptionError::Config {
+            field: file.display().to_string(),
+            reason,
+        };
+        let text = std::fs::read_to_string(file).map_err(|e| bad(e.to_string()))?;
+        let c: ControllerConfig = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        c.evidence.validate()?;
+        Ok(c)
+    }
+}
+
+/// How an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Local confirmation passed.
+    Confirmed,
+    /// The hill-climbing baseline stopped where the gas stopped rising.
+    Settled,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Phase {
+    Patrol,
+    Verify {
+        candidate: [f64; 2],
+        started_s: f64,
+        accepted_at_start: usize,
+        /// Index of the next turn; `None` during the stationary window.
+        turn: Option<usize>,
+        /// When the current window (stationary or dwell) ends; `None` while turning.
+        until_s: Option<f64>,
+        heading: f64,
+    },
+    Approach {
+        candidate: [f64; 2],
+        started_s: f64,
+        travelled_at_start: f64,
+        budget_m: f64,
+    },
+    Confirm {
+        candidate: [f64; 2],
+        /// When the settle ends and predictions start being taken.
+        ready_s: Option<f64>,
+        next_take_s: f64,
+        confirmation: Confirmation,
+        taken: usize,
+    },
+    Done(Outcome),
+}
+
+/// What happened, for the caller's log.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Event {
+    /// Seconds since the episode started.
+    pub t_s: f64,
+    /// What.
+    pub what: String,
+}
+
+/// The controller. See the module docs.
+#[derive(Debug)]
+pub struct Controller {
+    config: ControllerConfig,
+    body: Body,
+    map: Occupancy,
+    evidence: EvidenceMap,
+    phase: Phase,
+    route: Vec<[f64; 2]>,
+    next_corner: usize,
+    path: Vec<[f64; 2]>,
+    suppressed: Vec<([f64; 2], f64)>,
+    extended: bool,
+    last_observation_s: Option<f64>,
+    stale: bool,
+    first_candidate_s: Option<f64>,
+    travelled_m: f64,
+    last_pose: Option<[f64; 2]>,
+    events: Vec<Event>,
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+fn rig(e: RigError) -> PerceptionError {
+    PerceptionError::Config {
+        field: "robot".into(),
+        reason: e.to_string(),
+    }
+}
+
+impl Controller {
+    /// A controller on `map` (walls and obstacles; grown by the body's radius here) that
+    /// patrols `route` in its order, or reversed with `reverse`.
+    pub fn new(
+        config: ControllerConfig,
+        body: Body,
+        map: &Occupancy,
+        mut route: Vec<[f64; 2]>,
+        reverse: bool,
+    ) -> Result<Self> {
+        if route.is_empty() {
+            return Err(PerceptionError::Config {
+                field: "patrol.route".into(),
+                reason: "needs at least one corner".into(),
+            });
+        }
+        if reverse {
+            route.reverse();
+        }
+        let evidence = EvidenceMap::new(config.evidence.clone())?;
+        Ok(Self {
+            map: map.inflated(body.radius_m),
+            evidence,
+            config,
+            body,
+            phase: Phase::Patrol,
+            route,
+            next_corner: 0,
+            path: Vec::new(),
+            suppressed: Vec::new(),
+            extended: false,
+            last_observation_s: None,
+            stale: false,
+            first_candidate_s: None,
+            travelled_m: 0.0,
+            last_pose: None,
+            events: Vec::new(),
+        })
+    }
+
+    /// The evidence so far.
+    pub fn evidence(&self) -> &EvidenceMap {
+        &self.evidence
+    }
+
+    /// When the first candidate appeared (s), if one did.
+    pub fn first_candidate_s(&self) -> Option<f64> {
+        self.first_candidate_s
+    }
+
+    /// What happened so far.
+    pub fn events(&self) -> &[Event] {
+        &self.events
+    }
+
+    /// The phase's name.
+    pub fn phase(&self) -> &'static str {
+        match self.phase {
+            Phase::Patrol => "patrol",
+            Phase::Verify { .. } => "verify",
+            Phase::Approach { .. } => "approach",
+            Phase::Confirm { .. } => "confirm",
+            Phase::Done(_) => "done",
+        }
+    }
+
+    /// Where the array is (the evidence's sensor pose) for base pose `(x, y, heading)`.
+    pub fn array_pose(&self, x: f64, y: f64, heading: f64) -> Pose2 {
+        let ahead = self.body.array_ahead_m
+            + if self.extended {
+                self.body.extend_m
+            } else {
+                0.0
+            };
+        Pose2 {
+            x: x + ahead * heading.cos(),
+            y: y + ahead * heading.sin(),
+            heading,
+        }
+    }
+
+    fn note(&mut self, t_s: f64, what: String) {
+        self.events.push(Event { t_s, what });
+    }
+
+    /// One control step at `t_s` (s since the start) with the observations that arrived since
+    /// the last: updates the evidence and drives the robot. `Some` once the episode is over.
+    pub fn step(
+        &mut self,
+        t_s: f64,
+        robot: &mut dyn Robot,
+        observations: &[Observation],
+    ) -> Result<Option<Outcome>> {
+        if let Phase::Done(o) = self.phase {
+            return Ok(Some(o));
+        }
+        let pose = robot.pose().map_err(rig)?;
+        let here = [pose.x, pose.y];
+        if let Some(last) = self.last_pose {
+            self.travelled_m += dist(last, here);
+        }
+        self.last_pose = Some(here);
+        let sensor = self.array_pose(pose.x, pose.y, pose.heading);
+        for o in observations {
+            self.evidence.update(sensor, o);
+        }
+        if !observations.is_empty() {
+            self.last_observation_s = Some(t_s);
+        }
+        self.suppressed.retain(|(_, until)| *until > t_s);
+        // Stale data: hold still until it flows again.
+        let stale = self
+            .last_observation_s
+            .is_none_or(|l| t_s - l > self.config.recovery.stale_s);
+        if stale && self.last_observation_s.is_some() {
+            if !self.stale {
+                robot.stop().map_err(rig)?;
+                self.note(t_s, "stale data: stopped".into());
+            }
+            self.stale = true;
+            return Ok(None);
+        }
+        if self.stale {
+            self.stale = false;
+            // Resume whatever was interrupted: the next step re-issues motion.
+            self.path.clear();
+        }
+        let busy = robot.busy().map_err(rig)?;
+        match self.phase.clone() {
+            Phase::Patrol => self.patrol(t_s, robot, here, busy)?,
+            Phase::Verify { .. } => self.verify(t_s, robot, pose.heading, busy)?,
+            Phase::Approach { .. } => self.approach(t_s, robot, here, pose.heading, busy)?,
+            Phase::Confirm { .. } => self.confirm(t_s, robot, observations, busy)?,
+            Phase::Done(_) => {}
+        }
+        Ok(match self.phase {
+            Phase::Done(o) => Some(o),
+            _ => None,
+        })
+    }
+
+    /// A candidate, if the map holds one outside the suppressed spots.
+    fn candidate(&self) -> Option<[f64; 2]> {
+        let c = &self.config.candidate;
+        if self.evidence.updates() < c.min_updates {
+            return None;
+        }
+        let (peak, _) = self.evidence.peak()?;
+        let suppressed = self
+            .suppressed
+            .iter()
+            .any(|(s, _)| dist(*s, peak) <= self.config.recovery.suppress_radius_m);
+        (!suppressed && self.evidence.concentration(c.rho_m) >= c.min_concentration).then_some(peak)
+    }
+
+    /// Drives along `self.path`, one waypoint at a time; `true` once the path is done.
+    fn follow(&mut self, robot: &mut dyn Robot, busy: bool) -> Result<bool> {
+        if busy {
+            return Ok(false);
+        }
+        if self.path.is_empty() {
+            return Ok(true);
+        }
+        let next = self.path.remove(0);
+        robot.go_to(next[0], next[1]).map_err(rig)?;
+        Ok(false)
+    }
+
+    /// The A* path from `from` to `to` as waypoints (turning points only), if there is one.
+    fn plan(&self, from: [f64; 2], to: [f64; 2]) -> Option<Vec<[f64; 2]>> {
+        let (a, b) = (self.nearest_free(from)?, self.map.cell_of(to)?);
+        let cells = astar(&self.map, a, b)?;
+        Some(waypoints(&self.map, &cells))
+    }
+
+    /// The free cell nearest `p` (the base may have drifted onto a grown obstacle's edge).
+    fn nearest_free(&self, p: [f64; 2]) -> Option<Cell> {
+        let c = self.map.cell_of(p)?;
+        if self.map.is_free(c) {
+            return Some(c);
+        }
+        let (w, h) = self.map.size();
+        (1..=10isize).find_map(|r| {
+            (-r..=r)
+                .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
+                .map(|(dx, dy)| (c.0 as isize + dx, c.1 as isize + dy))
+                .filter(|&(x, y)| x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h)
+                .map(|(x, y)| (x as usize, y as usize))
+                .find(|&n| self.map.is_free(n))
+        })
+    }
+
+    fn patrol(
+        &mut self,
+        t_s: f64,
+        robot: &mut dyn Robot,
+        here: [f64; 2],
+        busy: bool,
+    ) -> Result<()> {
+        if let Some(candidate) = self.candidate() {
+            robot.stop().map_err(rig)?;
+            self.path.clear();
+            self.first_candidate_s.get_or_insert(t_s);
+            self.note(
+                t_s,
+                format!(
+                    "candidate at ({:.2}, {:.2}): verifying",
+                    candidate[0], candidate[1]
+                ),
+            );
+            self.phase = Phase::Verify {
+                candidate,
+                started_s: t_s,
+                accepted_at_start: self.evidence.updates(),
+                turn: None,
+                until_s: Some(t_s + self.config.verify.stationary_s),
+                heading: 0.0,
+            };
+            return Ok(());
+        }
+        if self.follow(robot, busy)? {
+            // The leg is done: plan the next one.
+            let corner = self.route[self.next_corner % self.route.len()];
+            if dist(here, corner) < 0.1 {
+                self.next_corner = (self.next_corner + 1) % self.route.len();
+            }
+            let corner = self.route[self.next_corner % self.route.len()];
+            match self.plan(here, corner) {
+                Some(p) => self.path = p,
+                None => {
+                    self.note(
+                        t_s,
+                        format!("no path to patrol corner {}: skipped", self.next_corner),
+                    );
+                    self.next_corner = (self.next_corner + 1) % self.route.len();
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn give_up(
+        &mut self,
+        t_s: f64,
+        robot: &mut dyn Robot,
+        spot: [f64; 2],
+        why: &str,
+    ) -> Result<()> {
+        robot.stop().map_err(rig)?;
+        if self.extended {
+            robot.extend_array(false).map_err(rig)?;
+            self.extended = false;
+        }
+        self.suppressed
+            .push((spot, t_s + self.config.recovery.cooldown_s));
+        // Clear the evidence near the spot, so the map does not re-propose it at once.
+        let r = self.config.recovery.suppress_radius_m;
+        self.evidence.clear_near(spot, r);
+        self.path.clear();
+        self.note(
+            t_s,
+            format!(
+                "{why}: ({:.2}, {:.2}) suppressed, patrol resumed",
+                spot[0], spot[1]
+            ),
+        );
+        self.phase = Phase::Patrol;
+        Ok(())
+    }
+
+    fn verify(&mut self, t_s: f64, robot: &mut dyn Robot, heading: f64, busy: bool) -> Result<()> {
+        let Phase::Verify {
+            candidate,
+            started_s,
+            accepted_at_start,
+            turn,
+            until_s,
+            heading: base_heading,
+        } = self.phase.clone()
+        else {
+            return Ok(());
+        };
+        let v = self.config.verify.clone();
+        // A window (stationary or dwell) still running, or a turn still turning.
+        match until_s {
+            Some(u) if t_s < u => return Ok(()),
+            None if busy => return Ok(()),
+            None => {
+                // The turn is done: dwell.
+                self.phase = Phase::Verify {
+                    candidate,
+                    started_s,
+                    accepted_at_start,
+                    turn,
+                    until_s: Some(t_s + v.dwell_s),
+                    heading: base_heading,
+                };
+                return Ok(());
+            }
+            Some(_) => {}
+        }
+        let next = turn.map_or(0, |i| i + 1);
+        let base = if turn.is_none() {
+            heading
+        } else {
+            base_heading
+        };
+        if let Some(deg) = v.rotations_deg.get(next) {
+            let target = wrap(heading + deg.to_radians());
+            robot.rotate_to(target).map_err(rig)?;
+            self.phase = Phase::Verify {
+                candidate,
+                started_s,
+                accepted_at_start,
+                turn: Some(next),
+                until_s: None,
+                heading: base,
+            };
+            return Ok(());
+        }
+        // Every window is done: judge.
+        let accepted = self.evidence.updates() - accepted_at_start;
+        let peak = self.evidence.peak().map(|p| p.0);
+        let held = peak.is_some_and(|p| dist(p, candidate) <= v.max_shift_m)
+            && self.evidence.concentration(self.config.candidate.rho_m)
+                >= self.config.candidate.min_concentration
+            && accepted >= v.min_accepted;
+        match (held, peak) {
+            (true, Some(refined)) => {
+                self.note(
+                    t_s,
+                    format!(
+                        "verified at ({:.2}, {:.2}) after {:.0} s: approaching",
+                        refined[0],
+                        refined[1],
+                        t_s - started_s
+                    ),
+                );
+                self.start_approach(t_s, robot, refined)
+            }
+            _ => self.give_up(t_s, robot, candidate, "verification failed"),
+        }
+    }
+
+    /// The standoff goal for `candidate`: `standoff_m` from it toward the base where free, else
+    /// the first free point on that circle, turning away from the base's side.
+    fn standoff(&self, from: [f64; 2], candidate: [f64; 2]) -> Option<[f64; 2]> {
+        let s = self.config.approach.standoff_m;
+        let toward = (from[1] - candidate[1]).atan2(from[0] - candidate[0]);
+        (0..24).find_map(|k| {
+            let off =
+                ((k + 1) / 2) as f64 * 15f64.to_radians() * if k % 2 == 0 { 1.0 } else { -1.0 };
+            let a = toward + off;
+            let p = [candidate[0] + s * a.cos(), candidate[1] + s * a.sin()];
+            self.map
+                .cell_of(p)
+                .filter(|&c| self.map.is_free(c))
+                .map(|_| p)
+        })
+    }
+
+    fn start_approach(
+        &mut self,
+        t_s: f64,
+        robot: &mut dyn Robot,
+        candidate: [f64; 2],
+    ) -> Result<()> {
+        let pose = robot.pose().map_err(rig)?;
+        let here = [pose.x, pose.y];
+        let path = self
+            .standoff(here, candidate)
+            .and_then(|goal| self.plan(here, goal));
+        let Some(path) = path else {
+            return self.give_up(t_s, robot, candidate, "no collision-free standoff");
+        };
+        let length: f64 = std::iter::once(here)
+            .chain(path.iter().copied())
+            .collect::<Vec<_>>()
+            .windows(2)
+            .map(|w| dist(w[0], w[1]))
+            .sum();
+        self.path = path;
+        self.phase = Phase::Approach {
+            candidate,
+            started_s: t_s,
+            travelled_at_start: self.travelled_m,
+            budget_m: self.config.approach.max_travel_factor * length + 2.0,
+        };
+        Ok(())
+    }
+
+    fn approach(
+        &mut self,
+        t_s: f64,
+        robot: &mut dyn Robot,
+        here: [f64; 2],
+        heading: f64,
+        busy: bool,
+    ) -> Result<()> {
+        let Phase::Approach {
+            candidate,
+            started_s,
+            travelled_at_start,
+            budget_m,
+        } = self.phase.clone()
+        else {
+            return Ok(());
+        };
+        let a = self.config.approach.clone();
+        if t_s - started_s > a.timeout_s {
+            return self.give_up(t_s, robot, candidate, "approach timed out");
+        }
+        if self.travelled_m - travelled_at_start > budget_m {
+            return self.give_up(t_s, robot, candidate, "approach drove too far");
+        }
+        if self.evidence.concentration(self.config.candidate.rho_m)
+            < 0.5 * self.config.candidate.min_concentration
+        {
+            return self.give_up(t_s, robot, candidate, "evidence lost on the approach");
+        }
+        if let Some((peak, _)) = self.evidence.peak()
+            && dist(peak, candidate) > a.replan_shift_m
+        {
+            robot.stop().map_err(rig)?;
+            self.note(
+                t_s,
+                format!(
+                    "the estimate moved to ({:.2}, {:.2}): replanning",
+                    peak[0], peak[1]
+                ),
+            );
+            return self.start_approach(t_s, robot, peak);
+        }
+        if self.follow(robot, busy)? {
+            let face = (candidate[1] - here[1]).atan2(candidate[0] - here[0]);
+            if wrap(face - heading).abs() > 2f64.to_radians() {
+                robot.rotate_to(face).map_err(rig)?;
+                return Ok(());
+            }
+            robot.extend_array(true).map_err(rig)?;
+            self.extended = true;
+            self.note(t_s, "at the standoff: array extended, confirming".into());
+            self.phase = Phase::Confirm {
+                candidate,
+                ready_s: None,
+                next_take_s: 0.0,
+                confirmation: Confirmation {
+                    min_valid: self.config.confirm.min_valid,
+                    min_share: self.config.confirm.min_share,
+                    ..Confirmation::default()
+                },
+                taken: 0,
+            };
+        }
+        Ok(())
+    }
+
+    fn confirm(
+        &mut self,
+        t_s: f64,
+        robot: &mut dyn Robot,
+        observations: &[Observation],
+        busy: bool,
+    ) -> Result<()> {
+        let Phase::Confirm {
+            candidate,
+            ready_s,
+            next_take_s,
+            mut confirmation,
+            mut taken,
+        } = self.phase.clone()
+        else {
+            return Ok(());
+        };
+        let c = self.config.confirm.clone();
+        let Some(ready) = ready_s else {
+            if !busy {
+                let ready = t_s + c.settle_s;
+                self.phase = Phase::Confirm {
+                    candidate,
+                    ready_s: Some(ready),
+                    next_take_s: ready,
+                    confirmation,
+                    taken,
+                };
+            }
+            return Ok(());
+        };
+        let mut next = next_take_s;
+        if t_s >= ready
+            && t_s >= next_take_s
+            && let Some(o) = observations.last()
+        {
+            let hit = self.evidence.weight(o).is_some() && o.distance_m <= c.range_m;
+            confirmation.record(hit);
+            taken += 1;
+            next = t_s + 1.0;
+        }
+        if taken >= c.predictions {
+            if confirmation.confirmed() {
+                self.note(
+                    t_s,
+                    format!(
+                        "confirmed: {} of {} hits",
+                        confirmation.hits, confirmation.valid
+                    ),
+                );
+                robot.stop().map_err(rig)?;
+                self.phase = Phase::Done(Outcome::Confirmed);
+                return Ok(());
+            }
+            let why = format!(
+                "confirmation failed ({} of {} hits)",
+                confirmation.hits, confirmation.valid
+            );
+            return self.give_up(t_s, robot, candidate, &why);
+        }
+        self.phase = Phase::Confirm {
+            candidate,
+            ready_s,
+            next_take_s: next,
+            confirmation,
+            taken,
+        };
+        Ok(())
+    }
+}
+
+/// A cell path as the world points where it turns (and its end).
+fn waypoints(map: &Occupancy, cells: &[Cell]) -> Vec<[f64; 2]> {
+    let mut out = Vec::new();
+    for i in 1..cells.len() {
+        let d = |a: Cell, b: Cell| (b.0 as isize - a.0 as isize, b.1 as isize - a.1 as isize);
+        let last = i + 1 == cells.len();
+        if last || d(cells[i - 1], cells[i]) != d(cells[i], cells[i + 1]) {
+            out.push(map.centre(cells[i]));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn waypoints_keep_the_turns_only() {
+        let map = Occupancy::new(5, 5, 1.0, [0.0, 0.0], vec![false; 25]).unwrap();
+        let cells = [(0, 0), (1, 0), (2, 0), (3, 1), (4, 2), (4, 3)];
+        assert_eq!(
+            waypoints(&map, &cells),
+            [[2.5, 0.5], [4.5, 2.5], [4.5, 3.5]]
+        );
+        assert!(waypoints(&map, &[(0, 0)]).is_empty());
+    }
+
+    #[test]
+    fn the_defaults_are_the_papers_where_it_gives_them() {
+        let c = ControllerConfig::default();
+        assert_eq!(c.evidence.tau_species, 0.485);
+        assert_eq!(c.evidence.tau_direction, 0.425);
+        assert_eq!(c.evidence.decay, 0.985);
+        assert_eq!((c.confirm.min_valid, c.confirm.min_share), (4, 0.60));
+        let parsed: ControllerConfig = toml::from_str("[confirm]\nrange_m = 0.5\n").unwrap();
+        assert_eq!(parsed.confirm.range_m, 0.5);
+        assert_eq!(parsed.evidence, EvidenceConfig::default());
+        assert!(toml::from_str::<ControllerConfig>("[verify]\nturns = 3\n").is_err());
+    }
+}
