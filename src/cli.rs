@@ -192,6 +192,25 @@ pub enum Command {
     ///   scensory perceive --models runs/perceive.toml --sim --culture x510 --at 0.4,0.3,0.2 --json
     #[command(verbatim_doc_comment)]
     Perceive(PerceiveArgs),
+    /// Closed-loop source localization on the mobile twin: the paper's controller on the
+    /// models' predictions, beside hill climbing and an oracle-direction controller
+    ///
+    /// Runs --episodes randomized episodes in the room of --world (its map, air, base and patrol
+    /// route): the culture of the room file's species at a random free spot the base can reach,
+    /// the patrol one way round or the other in turn. Each episode is driven by each controller
+    /// on the same placement and twin seed: `learned` (the run set's predictions into the
+    /// world-frame evidence map, then verify, approach, confirm), `hill` (gas-concentration hill
+    /// climbing, no models) and `oracle` (the learned controller told the true direction bin).
+    /// Per episode: the outcome, the endpoint error (the array's final position to the source),
+    /// the time to the first candidate, the path driven; per controller the mean +/- std error
+    /// and the success rate (error < 0.5 m). Writes OUT/results.json and a PNG per episode and
+    /// controller (the evidence over the map with the trajectory, source and endpoint).
+    ///
+    /// Examples:
+    ///   scensory localize --world examples/room-lab.toml --models perceive.toml --out loc
+    ///   scensory localize --world examples/room-lab.toml --species sp --direction dir --distance dist --episodes 8 --out loc --json
+    #[command(verbatim_doc_comment)]
+    Localize(LocalizeArgs),
 }
 
 /// Emulators.
@@ -631,10 +650,9 @@ pub struct PredictArgs {
     pub json: bool,
 }
 
-/// `perceive` arguments.
+/// The run set `perceive` and `localize` apply.
 #[derive(Debug, Args)]
-#[command(group(clap::ArgGroup::new("source").required(true).args(["live", "recording", "sim"])))]
-pub struct PerceiveArgs {
+pub struct RunSetArgs {
     /// The species run folder.
     #[arg(long, value_name = "RUN", conflicts_with = "models")]
     pub species: Option<PathBuf>,
@@ -650,6 +668,62 @@ pub struct PerceiveArgs {
     /// Whose weights to use (a seed every run has; default: each run's first).
     #[arg(long)]
     pub seed: Option<u64>,
+}
+
+/// `localize` arguments.
+#[derive(Debug, Args)]
+pub struct LocalizeArgs {
+    /// The room (TOML; its map beside it): see examples/room-lab.toml.
+    #[arg(long, value_name = "FILE")]
+    pub world: PathBuf,
+    /// The runs (species, direction and distance: the learned controller needs all three).
+    #[command(flatten)]
+    pub runs: RunSetArgs,
+    /// Episodes (each run by every controller on the same culture placement).
+    #[arg(long, value_name = "N", default_value_t = 40, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub episodes: u32,
+    /// Seeds the placements, the twin and the odometry.
+    #[arg(long = "episode-seed", value_name = "S", default_value_t = 1)]
+    pub episode_seed: u64,
+    /// The controller's parameters (TOML; default: the paper's where it gives them).
+    #[arg(long, value_name = "FILE")]
+    pub controller: Option<PathBuf>,
+    /// Simulated seconds an episode may last.
+    #[arg(long, value_name = "S", value_parser = positive, default_value_t = 600.0)]
+    pub max_s: f64,
+    /// Clean air the array's stream starts with (s), before the base moves.
+    #[arg(long, value_name = "S", value_parser = positive, default_value_t = 10.0)]
+    pub startup: f64,
+    /// Only these controllers (default all three: learned, hill, oracle).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub only: Vec<ControllerKind>,
+    /// Where the per-episode pictures and results.json go (must not hold results already).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Print one JSON document (every episode and the summary) instead of the tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The controllers `localize` runs side by side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// The paper's controller on the models' predictions.
+    Learned,
+    /// Gas-concentration hill climbing (no models).
+    Hill,
+    /// The paper's controller told the true direction bin (the ceiling).
+    Oracle,
+}
+
+/// `perceive` arguments.
+#[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["live", "recording", "sim"])))]
+pub struct PerceiveArgs {
+    /// The runs.
+    #[command(flatten)]
+    pub runs: RunSetArgs,
     /// Read a live array: the link --rig's [hardware] section gives array --array.
     #[arg(long, requires_all = ["rig", "array"])]
     pub live: bool,

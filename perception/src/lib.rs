@@ -8,7 +8,7 @@
 //! of one prediction, the accepted update, the peak and its concentration) and its local
 //! confirmation rule; [`nav`] A* on the occupancy grid; [`controller`] the paper's closed loop
 //! (patrol, verify, approach, confirm, recover) on the `Robot` seam; [`hill`] the non-learned
-//! baseline beside it (gas-concentration hill climbing).
+//! baseline beside it (gas-concentration hill climbing); [`plot`] an episode's picture.
 //! Not here: where the samples come from (a live link, a replayed recording, the twin) and
 //! printing or logging the updates (the `scensory perceive` command), running episodes on the
 //! mobile twin (`scensory localize`), the twin itself (`scensory-sim`'s room).
@@ -20,6 +20,7 @@ pub mod hill;
 pub mod models;
 pub mod nav;
 pub mod perceiver;
+pub mod plot;
 pub mod stream;
 
 pub use compare::{Comparison, against_offline};

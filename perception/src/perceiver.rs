@@ -135,6 +135,12 @@ impl Perceiver {
             .position(|c| c == target)
     }
 
+    /// Forgets every stream (a new start-up for each array), keeping the runs: one run set
+    /// loaded once serves episode after episode.
+    pub fn reset(&mut self) {
+        self.streams.clear();
+    }
+
     /// The stream settings.
     pub fn config(&self) -> &LiveConfig {
         &self.config

@@ -8,6 +8,7 @@ mod dataset;
 mod demo;
 mod emulate;
 mod fit;
+mod localize;
 mod perceive;
 mod plan;
 mod predict;
@@ -43,6 +44,7 @@ pub fn run(cli: Cli) -> Result<Outcome> {
         Command::Train(args) => train::run(args),
         Command::Predict(args) => predict::run(args),
         Command::Perceive(args) => perceive::run(args),
+        Command::Localize(args) => localize::run(args),
     }
 }
 

@@ -4,7 +4,7 @@
 
 use super::load_rig;
 use crate::Outcome;
-use crate::cli::{PerceiveArgs, RigArg};
+use crate::cli::{PerceiveArgs, RigArg, RunSetArgs};
 use crate::output::json_line;
 use anyhow::{Context, Result, bail};
 use scensory_dataset::recording::{PerceptionRecorder, Recording};
@@ -28,20 +28,7 @@ pub fn run(args: PerceiveArgs) -> Result<Outcome> {
     let _ = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build_global();
-    let paths = match &args.models {
-        Some(file) => ModelPaths::load(file)?,
-        None => ModelPaths {
-            species: args.species.clone(),
-            direction: args.direction.clone(),
-            distance: args.distance.clone(),
-            seed: None,
-        },
-    };
-    let paths = ModelPaths {
-        seed: args.seed.or(paths.seed),
-        ..paths
-    };
-    let models = ModelSet::load(&paths).context("loading the run set")?;
+    let models = load_models(&args.runs)?;
     let perceiver = Perceiver::new(models, args.startup)?;
     let recorder = args
         .out
@@ -67,6 +54,24 @@ pub fn run(args: PerceiveArgs) -> Result<Outcome> {
         live(&args, &mut sink)?;
     }
     sink.finish()
+}
+
+/// Loads the run set the flags (or the models file) name.
+pub(super) fn load_models(args: &RunSetArgs) -> Result<ModelSet> {
+    let paths = match &args.models {
+        Some(file) => ModelPaths::load(file)?,
+        None => ModelPaths {
+            species: args.species.clone(),
+            direction: args.direction.clone(),
+            distance: args.distance.clone(),
+            seed: None,
+        },
+    };
+    let paths = ModelPaths {
+        seed: args.seed.or(paths.seed),
+        ..paths
+    };
+    ModelSet::load(&paths).context("loading the run set")
 }
 
 /// Where samples go: the perceiver, the log, the terminal.

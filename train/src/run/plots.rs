@@ -26,10 +26,12 @@ pub const CURVES_SIZE: (u32, u32) = (800, 640);
 pub const BACKGROUND: RGBColor = WHITE;
 
 const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
-const FAMILY: &str = "sans-serif";
+/// The font family the bundled font answers to.
+pub const FAMILY: &str = "sans-serif";
 
-/// Registers the bundled font once per process, for every family name plotters asks for.
-fn font(file: &Path) -> Result<()> {
+/// Registers the bundled font once per process, for every family name plotters asks for (other
+/// crates' plots call it too); `file` names the plot in the error.
+pub fn font(file: &Path) -> Result<()> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok = *REGISTERED.get_or_init(|| {
         [FAMILY, "serif", "monospace"]
