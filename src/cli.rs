@@ -203,8 +203,10 @@ pub enum Command {
     /// climbing, no models) and `oracle` (the learned controller told the true direction bin).
     /// Per episode: the outcome, the endpoint error (the array's final position to the source),
     /// the time to the first candidate, the path driven; per controller the mean +/- std error
-    /// and the success rate (error < 0.5 m). Writes OUT/results.json and a PNG per episode and
-    /// controller (the evidence over the map with the trajectory, source and endpoint).
+    /// and the success rate (error < 0.5 m). Writes OUT/results.json and per episode and
+    /// controller a PNG (the evidence over the map with the trajectory, source and endpoint)
+    /// and an MCAP for Foxglove: /map and /scensory/perception/evidence (nav_msgs/OccupancyGrid),
+    /// /scensory/robot/pose and /tf (map -> base_link), /scensory/perception/prediction.
     ///
     /// Examples:
     ///   scensory localize --world examples/room-lab.toml --models perceive.toml --out loc

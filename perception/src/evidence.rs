@@ -265,6 +265,43 @@ impl EvidenceMap {
         }
     }
 
+    /// The map as a `nav_msgs/OccupancyGrid` in frame `map` (each cell 0 to 100: its share of
+    /// the maximum), for Foxglove's map panel.
+    pub fn to_msg(
+        &self,
+        stamp: scensory_labeling::Timestamp,
+    ) -> scensory_dataset::recording::msg::OccupancyGrid {
+        use scensory_dataset::recording::{msg, ros_time};
+        let max = self.cells.iter().copied().fold(0.0, f64::max);
+        msg::OccupancyGrid {
+            header: msg::Header {
+                stamp: ros_time(stamp),
+                frame_id: "map".into(),
+            },
+            map_load_time: ros_time(stamp),
+            resolution: self.config.resolution_m as f32,
+            width: self.side as u32,
+            height: self.side as u32,
+            position: msg::Xyz {
+                x: self.config.origin_m[0],
+                y: self.config.origin_m[1],
+                z: 0.0,
+            },
+            orientation: msg::Quaternion::default(),
+            data: self
+                .cells
+                .iter()
+                .map(|v| {
+                    if max > 0.0 {
+                        (100.0 * v / max).round() as i8
+                    } else {
+                        0
+                    }
+                })
+                .collect(),
+        }
+    }
+
     /// `C_t(rho)`: the share of the map's total within `rho` (m) of the peak.
     pub fn concentration(&self, rho: f64) -> f64 {
         let Some((p, _)) = self.peak() else {

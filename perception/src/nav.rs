@@ -110,6 +110,39 @@ pub fn astar(grid: &Occupancy, start: Cell, goal: Cell) -> Option<Vec<Cell>> {
     None
 }
 
+/// The map as a `nav_msgs/OccupancyGrid` in frame `map`: 100 where occupied, 0 where free.
+pub fn map_msg(
+    map: &Occupancy,
+    stamp: scensory_labeling::Timestamp,
+) -> scensory_dataset::recording::msg::OccupancyGrid {
+    use scensory_dataset::recording::{msg, ros_time};
+    let (w, h) = map.size();
+    let (lo, _) = map.bounds();
+    let mut data = Vec::with_capacity(w * h);
+    for iy in 0..h {
+        for ix in 0..w {
+            data.push(if map.is_free((ix, iy)) { 0 } else { 100 });
+        }
+    }
+    msg::OccupancyGrid {
+        header: msg::Header {
+            stamp: ros_time(stamp),
+            frame_id: "map".into(),
+        },
+        map_load_time: ros_time(stamp),
+        resolution: map.resolution_m() as f32,
+        width: w as u32,
+        height: h as u32,
+        position: msg::Xyz {
+            x: lo[0],
+            y: lo[1],
+            z: 0.0,
+        },
+        orientation: msg::Quaternion::default(),
+        data,
+    }
+}
+
 /// A path's length in cells (steps of 1 and sqrt 2).
 pub fn path_cells(path: &[Cell]) -> f64 {
     path.windows(2).map(|w| octile(w[0], w[1])).sum()

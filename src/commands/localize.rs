@@ -8,14 +8,15 @@ use crate::cli::{ControllerKind, LocalizeArgs};
 use crate::output::json;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
+use scensory_dataset::recording::EpisodeRecorder;
 use scensory_labeling::{DirectionBin, Timestamp};
 use scensory_perception::controller::{Body, Controller, ControllerConfig};
 use scensory_perception::evidence::Observation;
 use scensory_perception::hill::{HillClimb, HillClimbConfig};
-use scensory_perception::nav::astar;
+use scensory_perception::nav::{astar, map_msg};
 use scensory_perception::plot;
 use scensory_perception::{Perceiver, Update};
-use scensory_rig::ArrayLink;
+use scensory_rig::{ArrayLink, Robot};
 use scensory_sim::random::Stream;
 use scensory_sim::{Room, RoomWorld};
 use serde::Serialize;
@@ -23,6 +24,8 @@ use std::path::{Path, PathBuf};
 
 /// Episodes start once the culture's plume has had this long to spread (s).
 const PLUME_S: f64 = 120.0;
+/// The evidence map is logged every this many 0.1 s ticks (and at the end).
+const EVIDENCE_EVERY_TICKS: u64 = 100;
 /// Success: the endpoint within this of the source (m).
 const SUCCESS_M: f64 = 0.5;
 
@@ -41,6 +44,7 @@ struct EpisodeResult {
     endpoint: [f64; 2],
     reverse: bool,
     picture: PathBuf,
+    log: PathBuf,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -260,6 +264,10 @@ fn run_episode(
     };
     let mut hill = HillClimb::new(HillClimbConfig::default(), body, &room.map);
     let mut trajectory = vec![[world.true_pose()[0], world.true_pose()[1]]];
+    let name = format!("{kind:?}").to_lowercase();
+    let log_file = s.out.join(format!("episode-{:03}-{name}.mcap", s.episode));
+    let mut log = EpisodeRecorder::create(&log_file)?;
+    log.map(world.now(), &map_msg(world.map(), world.now()))?;
     let mut outcome = None;
     let ticks = (s.max_s * 10.0).ceil() as u64;
     for k in 1..=ticks {
@@ -268,6 +276,9 @@ fn run_episode(
         let mut updates = Vec::new();
         for sample in world.poll()? {
             updates.extend(perceiver.push(sample.array_id, sample.stamp, sample.values)?);
+        }
+        for u in &updates {
+            log.prediction(u.stamp, &u.to_msg())?;
         }
         let done = match &mut learned {
             Some(c) => {
@@ -285,20 +296,28 @@ fn run_episode(
                 hill.step(t_s, &mut world, &signals)?
             }
         };
+        if k.is_multiple_of(5) {
+            let p = world.pose()?;
+            log.pose(p.stamp, p.x, p.y, p.heading)?;
+        }
         if k.is_multiple_of(10) {
             let p = world.true_pose();
             trajectory.push([p[0], p[1]]);
+        }
+        let evidence_due = k.is_multiple_of(EVIDENCE_EVERY_TICKS) || done.is_some();
+        if let (true, Some(c)) = (evidence_due, &learned) {
+            log.evidence(world.now(), &c.evidence().to_msg(world.now()))?;
         }
         if let Some(o) = done {
             outcome = Some(o);
             break;
         }
     }
+    let log_file = log.finish()?;
     let (end, _) = world.array_pose();
     let endpoint = [end[0], end[1]];
     let source = world.source();
     let error_m = (endpoint[0] - source[0]).hypot(endpoint[1] - source[1]);
-    let name = format!("{kind:?}").to_lowercase();
     let outcome = outcome.map_or("timed_out".to_string(), |o| {
         serde_json::to_value(o)
             .ok()
@@ -335,6 +354,7 @@ fn run_episode(
         endpoint,
         reverse: s.reverse,
         picture,
+        log: log_file,
     })
 }
 

@@ -9,7 +9,8 @@
 //! Map: [`info`] is the shared vocabulary (phases, event kinds, the trial and rig metadata);
 //! [`msg`] the ROS 2 messages and their CDR; [`schema`] their `ros2msg` texts; `write` the
 //! [`Recorder`] (and the [`PerceptionRecorder`] of a perception log: array samples and
-//! predictions, no trial); `read` the scan behind [`Recording::read`] and [`Recording::salvage`].
+//! predictions, no trial; the [`EpisodeRecorder`] of a localization episode: map, base pose
+//! and tf, predictions, evidence map); `read` the scan behind [`Recording::read`] and [`Recording::salvage`].
 
 pub mod info;
 pub mod msg;
@@ -24,7 +25,7 @@ pub use info::{
 pub use msg::ros_time;
 pub use read::Damage;
 pub(crate) use read::{ScannedMessage, Sink, read_with};
-pub use write::{AttachmentFile, PerceptionRecorder, Recorder};
+pub use write::{AttachmentFile, EpisodeRecorder, PerceptionRecorder, Recorder};
 
 use scensory_labeling::Timestamp;
 use std::collections::BTreeMap;
@@ -49,6 +50,14 @@ pub mod topic {
     pub const TF_STATIC: &str = "/tf_static";
     /// A perception log's predictions.
     pub const PREDICTIONS: &str = "/scensory/perception/prediction";
+    /// An episode's room map (`nav_msgs/OccupancyGrid`, once).
+    pub const MAP: &str = "/map";
+    /// An episode's evidence map (`nav_msgs/OccupancyGrid`, every few seconds).
+    pub const EVIDENCE: &str = "/scensory/perception/evidence";
+    /// An episode's base pose (`geometry_msgs/PoseStamped`, frame `map`).
+    pub const ROBOT_POSE: &str = "/scensory/robot/pose";
+    /// Transforms that change (`map -> base_link`).
+    pub const TF: &str = "/tf";
 }
 
 /// A recording read back.

@@ -65,6 +65,28 @@ pub struct Prediction {
     pub distance_m: f32,
 }
 
+/// `nav_msgs/msg/OccupancyGrid` (its `MapMetaData` and origin `Pose` flattened: CDR has no
+/// struct boundaries, so the bytes are the nested message's).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct OccupancyGrid {
+    /// Header (the grid's frame).
+    pub header: Header,
+    /// `info.map_load_time`.
+    pub map_load_time: Time,
+    /// `info.resolution` (m per cell).
+    pub resolution: f32,
+    /// `info.width` (cells).
+    pub width: u32,
+    /// `info.height` (cells).
+    pub height: u32,
+    /// `info.origin.position`: the lower-left cell's corner (m).
+    pub position: Xyz,
+    /// `info.origin.orientation`.
+    pub orientation: Quaternion,
+    /// Row after row from the lower left: 0 to 100, -1 unknown.
+    pub data: Vec<i8>,
+}
+
 /// `sensor_msgs/msg/JointState`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct JointState {
@@ -91,7 +113,7 @@ pub struct Xyz {
     pub z: f64,
 }
 
-/// `geometry_msgs/msg/Quaternion`.
+/// `geometry_msgs/msg/Quaternion` (default: the identity).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Quaternion {
     /// x.
@@ -102,6 +124,12 @@ pub struct Quaternion {
     pub z: f64,
     /// w.
     pub w: f64,
+}
+
+impl Default for Quaternion {
+    fn default() -> Self {
+        Self::yaw(0.0)
+    }
 }
 
 impl Quaternion {

@@ -28,6 +28,23 @@ pub fn prediction() -> String {
         + &dep("builtin_interfaces/Time", TIME)
 }
 
+/// `nav_msgs/msg/OccupancyGrid`.
+pub fn occupancy_grid() -> String {
+    "std_msgs/Header header\nMapMetaData info\nint8[] data\n".to_string()
+        + &dep("std_msgs/Header", HEADER)
+        + &dep("builtin_interfaces/Time", TIME)
+        + &dep(
+            "nav_msgs/MapMetaData",
+            "builtin_interfaces/Time map_load_time\nfloat32 resolution\nuint32 width\nuint32 height\ngeometry_msgs/Pose origin\n",
+        )
+        + &dep(
+            "geometry_msgs/Pose",
+            "Point position\nQuaternion orientation\n",
+        )
+        + &dep("geometry_msgs/Point", POINT)
+        + &dep("geometry_msgs/Quaternion", QUATERNION)
+}
+
 /// `sensor_msgs/msg/JointState`.
 pub fn joint_state() -> String {
     "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n"

@@ -411,6 +411,122 @@ impl PerceptionRecorder {
     }
 }
 
+/// Writes one localization episode (`scensory localize`) for Foxglove or any ROS 2 bag tool:
+/// the room map once on [`topic::MAP`], the base's pose on [`topic::ROBOT_POSE`] with the same
+/// `map -> base_link` transform on [`topic::TF`], every prediction on [`topic::PREDICTIONS`],
+/// and the evidence map on [`topic::EVIDENCE`] (both `nav_msgs/OccupancyGrid`, frame `map`).
+/// `.part` until [`EpisodeRecorder::finish`], as a recording.
+pub struct EpisodeRecorder {
+    log: Log,
+    map: u16,
+    evidence: u16,
+    pose: u16,
+    tf: u16,
+    predictions: u16,
+}
+
+impl std::fmt::Debug for EpisodeRecorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EpisodeRecorder")
+            .field("path", &self.log.path)
+            .finish_non_exhaustive()
+    }
+}
+
+impl EpisodeRecorder {
+    /// Starts `path` (written as `path` + `.part` until finished).
+    pub fn create(path: &Path) -> Result<Self> {
+        let mut log = Log::open(path)?;
+        let part = log.part.clone();
+        let none = BTreeMap::new();
+        let mut add = || -> mcap::McapResult<[u16; 5]> {
+            let w = &mut log.writer;
+            let grid = w.add_schema(
+                "nav_msgs/msg/OccupancyGrid",
+                "ros2msg",
+                schema::occupancy_grid().as_bytes(),
+            )?;
+            let pose = w.add_schema(
+                "geometry_msgs/msg/PoseStamped",
+                "ros2msg",
+                schema::pose_stamped().as_bytes(),
+            )?;
+            let tf = w.add_schema(
+                "tf2_msgs/msg/TFMessage",
+                "ros2msg",
+                schema::tf_message().as_bytes(),
+            )?;
+            let p = w.add_schema(
+                "scensory_msgs/msg/Prediction",
+                "ros2msg",
+                schema::prediction().as_bytes(),
+            )?;
+            Ok([
+                w.add_channel(grid, topic::MAP, "cdr", &none)?,
+                w.add_channel(grid, topic::EVIDENCE, "cdr", &none)?,
+                w.add_channel(pose, topic::ROBOT_POSE, "cdr", &none)?,
+                w.add_channel(tf, topic::TF, "cdr", &none)?,
+                w.add_channel(p, topic::PREDICTIONS, "cdr", &none)?,
+            ])
+        };
+        let [map, evidence, pose, tf, predictions] = add().map_err(|e| mcap_error(&part, e))?;
+        Ok(Self {
+            log,
+            map,
+            evidence,
+            pose,
+            tf,
+            predictions,
+        })
+    }
+
+    /// The room map.
+    pub fn map(&mut self, stamp: Timestamp, grid: &msg::OccupancyGrid) -> Result<()> {
+        self.log.write(self.map, stamp, grid, topic::MAP)
+    }
+
+    /// The evidence map now.
+    pub fn evidence(&mut self, stamp: Timestamp, grid: &msg::OccupancyGrid) -> Result<()> {
+        self.log.write(self.evidence, stamp, grid, topic::EVIDENCE)
+    }
+
+    /// The base's pose `(x, y, heading)` in `map`, as a pose and as `map -> base_link`.
+    pub fn pose(&mut self, stamp: Timestamp, x: f64, y: f64, heading: f64) -> Result<()> {
+        let header = msg::Header {
+            stamp: ros_time(stamp),
+            frame_id: "map".into(),
+        };
+        let position = msg::Xyz { x, y, z: 0.0 };
+        let orientation = msg::Quaternion::yaw(heading);
+        let pose = msg::PoseStamped {
+            header: header.clone(),
+            position,
+            orientation,
+        };
+        self.log.write(self.pose, stamp, &pose, topic::ROBOT_POSE)?;
+        let tf = msg::TfMessage {
+            transforms: vec![msg::TransformStamped {
+                header,
+                child_frame_id: "base_link".into(),
+                translation: position,
+                rotation: orientation,
+            }],
+        };
+        self.log.write(self.tf, stamp, &tf, topic::TF)
+    }
+
+    /// One prediction.
+    pub fn prediction(&mut self, stamp: Timestamp, p: &msg::Prediction) -> Result<()> {
+        self.log
+            .write(self.predictions, stamp, p, topic::PREDICTIONS)
+    }
+
+    /// Writes the summary, syncs and renames `.part` to the final path.
+    pub fn finish(self) -> Result<PathBuf> {
+        self.log.finish()
+    }
+}
+
 /// The error of writing `file`: the OS's own (a full disk says so, naming the file) where
 /// the MCAP library only passed it on, else the library's.
 fn mcap_error(file: &Path, error: mcap::McapError) -> DatasetError {

@@ -1,0 +1,155 @@
+//! The controller closed around the mobile twin with an oracle for eyes: observations give the
+//! true direction bin and distance whenever the array is within reach of the plume, so what is
+//! tested is the loop itself (patrol, candidate, verification, approach, confirmation,
+//! recovery), not any model. The room is the shipped example.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use scensory_labeling::{DirectionBin, Timestamp, Vec3};
+use scensory_perception::controller::{Body, Controller, ControllerConfig, Outcome};
+use scensory_perception::evidence::Observation;
+use scensory_rig::ArrayLink;
+use scensory_sim::{Room, RoomWorld};
+use std::path::Path;
+
+fn room() -> Room {
+    Room::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/room-lab.toml")).unwrap()
+}
+
+/// What a perfect model would say from the array's pose: the true bin and distance within 1.5
+/// m of the source, and beyond it (or when `smells` is false) a call the thresholds reject, as
+/// a model in clean air gives (an update comes every sample either way; only a dead link
+/// gives none).
+fn oracle(world: &RoomWorld, smells: bool) -> Observation {
+    let nothing = Observation {
+        species_probability: 0.1,
+        direction: [0.25; 4],
+        distance_m: 1.0,
+    };
+    if !smells {
+        return nothing;
+    }
+    sensed(world).unwrap_or(nothing)
+}
+
+fn sensed(world: &RoomWorld) -> Option<Observation> {
+    let (p, h) = world.array_pose();
+    let s = world.source();
+    let (dx, dy) = (s[0] - p[0], s[1] - p[1]);
+    let d = dx.hypot(dy);
+    if d > 1.5 {
+        return None;
+    }
+    let local = Vec3::new(
+        dx * h.cos() + dy * h.sin(),
+        -dx * h.sin() + dy * h.cos(),
+        0.0,
+    );
+    let bin = DirectionBin::from_local(local)?;
+    let mut direction = [0.0; 4];
+    direction[usize::from(bin.index())] = 1.0;
+    Some(Observation {
+        species_probability: 0.9,
+        direction,
+        distance_m: d,
+    })
+}
+
+/// Runs one episode for up to `max_s`; the oracle smells only while `sees(controller)` holds.
+fn episode(
+    at: [f64; 3],
+    max_s: f64,
+    mut sees: impl FnMut(&Controller) -> bool,
+) -> (Option<Outcome>, f64, Controller) {
+    let room = room();
+    let r = &room.robot;
+    let body = Body {
+        radius_m: r.radius_m,
+        array_ahead_m: r.array_ahead_m,
+        extend_m: r.extend_m,
+    };
+    let mut config = ControllerConfig::default();
+    let (lo, hi) = room.map.bounds();
+    config.evidence.origin_m = [(lo[0] + hi[0]) / 2.0 - 6.0, (lo[1] + hi[1]) / 2.0 - 6.0];
+    let mut c = Controller::new(config, body, &room.map, room.patrol.clone(), false).unwrap();
+    let mut w = RoomWorld::new(&room, "b_adusta", at, 5, Timestamp::from_ns(0)).unwrap();
+    let mut outcome = None;
+    for k in 1..=(max_s * 10.0) as u64 {
+        let t = k as f64 * 0.1;
+        w.advance_to(Timestamp::from_ns(k * 100_000_000));
+        // One observation per 100 ms sample, as the perceiver gives them.
+        let samples = w.poll().unwrap().len();
+        let smells = sees(&c);
+        let obs: Vec<Observation> = (0..samples).map(|_| oracle(&w, smells)).collect();
+        outcome = c.step(t, &mut w, &obs).unwrap();
+        if outcome.is_some() {
+            break;
+        }
+    }
+    let (p, _) = w.array_pose();
+    let s = w.source();
+    (outcome, (p[0] - s[0]).hypot(p[1] - s[1]), c)
+}
+
+#[test]
+fn with_perfect_eyes_the_loop_confirms_within_half_a_metre() {
+    // Inside the patrol loop, 0.8 m from its far side.
+    let (outcome, error, c) = episode([3.5, 2.8, 0.35], 400.0, |_| true);
+    assert_eq!(outcome, Some(Outcome::Confirmed), "{:#?}", c.events());
+    assert!(
+        error < 0.5,
+        "endpoint {error:.2} m from the source: {:#?}",
+        c.events()
+    );
+    assert!(c.first_candidate_s().is_some());
+    let phases: Vec<&str> = c.events().iter().map(|e| e.what.as_str()).collect();
+    assert!(
+        phases.iter().any(|w| w.starts_with("candidate")),
+        "{phases:?}"
+    );
+    assert!(
+        phases.iter().any(|w| w.starts_with("verified")),
+        "{phases:?}"
+    );
+    assert!(
+        phases.iter().any(|w| w.starts_with("confirmed")),
+        "{phases:?}"
+    );
+}
+
+#[test]
+fn a_candidate_that_fades_during_verification_is_suppressed_and_the_patrol_resumes() {
+    // The smell stops once verification starts: the verification adds no accepted
+    // observation, fails, the spot is suppressed, and the base patrols again.
+    let mut verified_once = false;
+    let (outcome, _, c) = episode([3.5, 2.8, 0.35], 200.0, |c| {
+        verified_once |= c.phase() == "verify";
+        !verified_once
+    });
+    let events: Vec<&str> = c.events().iter().map(|e| e.what.as_str()).collect();
+    assert!(outcome.is_none(), "{events:#?}");
+    assert!(
+        events.iter().any(|w| w.starts_with("candidate")),
+        "{events:#?}"
+    );
+    assert!(
+        events
+            .iter()
+            .any(|w| w.starts_with("verification failed")
+                && w.ends_with("suppressed, patrol resumed")),
+        "{events:#?}"
+    );
+    assert!(
+        !events.iter().any(|w| w.starts_with("verified")),
+        "{events:#?}"
+    );
+    // The spot stays suppressed: no later candidate lies within its radius.
+    let first = c
+        .events()
+        .iter()
+        .find(|e| e.what.starts_with("candidate"))
+        .map(|e| e.what.clone());
+    let later = events.iter().filter(|w| w.starts_with("candidate")).skip(1);
+    for w in later {
+        assert_ne!(Some(w.to_string()), first, "{events:#?}");
+    }
+}
