@@ -40,8 +40,14 @@ pub struct EvidenceConfig {
     pub size_m: f64,
     /// Cell size (m).
     pub resolution_m: f64,
-    /// World position of the grid's lower-left corner (m).
-    pub origin_m: [f64; 2],
+    /// World position of the grid's lower-left corner (m); none: the grid is centred on the
+    /// world origin (a caller that knows its map centres it there, as `localize` does).
+    pub origin_m: Option<[f64; 2]>,
+    /// Least total MOx excess (V, the six MOx channels smoothed and baseline-subtracted) of an
+    /// accepted prediction: a detection gate, ours, not the paper's (0, the default, is off).
+    /// The models never saw clean air (a dataset's windows all have a culture within 0.65 m),
+    /// so their calls far from any source carry no evidence; the gate keeps those out.
+    pub min_gas_excess_v: f64,
 }
 
 impl Default for EvidenceConfig {
@@ -55,7 +61,8 @@ impl Default for EvidenceConfig {
             decay: 0.985,
             size_m: 12.0,
             resolution_m: 0.05,
-            origin_m: [-6.0, -6.0],
+            origin_m: None,
+            min_gas_excess_v: 0.0,
         }
     }
 }
@@ -93,7 +100,7 @@ impl EvidenceConfig {
         if self
             .bin_centres_deg
             .iter()
-            .chain(&self.origin_m)
+            .chain(self.origin_m.iter().flatten())
             .any(|v| !v.is_finite())
         {
             return Err(bad("bin_centres_deg / origin_m", "must be finite".into()));
@@ -131,6 +138,8 @@ pub struct Observation {
     pub direction: [f64; 4],
     /// The predicted distance (m).
     pub distance_m: f64,
+    /// The window's newest total MOx excess (V), for the detection gate.
+    pub gas_excess_v: f64,
 }
 
 /// `a` wrapped into (-pi, pi].
@@ -181,13 +190,17 @@ impl EvidenceMap {
         self.updates
     }
 
+    /// World position of the grid's lower-left corner (m).
+    pub fn origin(&self) -> [f64; 2] {
+        let half = self.config.size_m / 2.0;
+        self.config.origin_m.unwrap_or([-half, -half])
+    }
+
     /// World centre of cell `(ix, iy)`.
     pub fn centre(&self, ix: usize, iy: usize) -> [f64; 2] {
         let r = self.config.resolution_m;
-        [
-            self.config.origin_m[0] + (ix as f64 + 0.5) * r,
-            self.config.origin_m[1] + (iy as f64 + 0.5) * r,
-        ]
+        let o = self.origin();
+        [o[0] + (ix as f64 + 0.5) * r, o[1] + (iy as f64 + 0.5) * r]
     }
 
     /// The weight `w_t` of an observation the thresholds accept, `None` if they reject it.
@@ -195,7 +208,8 @@ impl EvidenceMap {
         let best = o.direction.iter().copied().fold(0.0, f64::max);
         let ok = o.species_probability >= self.config.tau_species
             && best >= self.config.tau_direction
-            && o.distance_m.is_finite();
+            && o.distance_m.is_finite()
+            && o.gas_excess_v >= self.config.min_gas_excess_v;
         ok.then_some(o.species_probability * best)
     }
 
@@ -283,8 +297,8 @@ impl EvidenceMap {
             width: self.side as u32,
             height: self.side as u32,
             position: msg::Xyz {
-                x: self.config.origin_m[0],
-                y: self.config.origin_m[1],
+                x: self.origin()[0],
+                y: self.origin()[1],
                 z: 0.0,
             },
             orientation: msg::Quaternion::default(),
@@ -374,7 +388,7 @@ mod tests {
             decay: 0.5,
             size_m: 3.0,
             resolution_m: 1.0,
-            origin_m: [-1.5, -1.5],
+            origin_m: Some([-1.5, -1.5]),
             ..EvidenceConfig::default()
         })
         .unwrap()
@@ -391,6 +405,7 @@ mod tests {
             species_probability: 1.0,
             direction: [0.0, 1.0, 0.0, 0.0],
             distance_m: d,
+            gas_excess_v: 1.0,
         }
     }
 
@@ -443,6 +458,7 @@ mod tests {
             species_probability: 0.8,
             direction: [0.1, 0.6, 0.2, 0.1],
             distance_m: 1.0,
+            gas_excess_v: 1.0,
         };
         assert!(m.update(FORWARD, &o));
         // One update adds its weight q * max pi = 0.48 in all.
@@ -473,6 +489,7 @@ mod tests {
                 (1.0 - best) / 3.0,
             ],
             distance_m: 0.5,
+            gas_excess_v: 0.0,
         };
         assert_eq!(m.weight(&o(0.485, 0.425)), Some(0.485 * 0.425));
         assert_eq!(m.weight(&o(0.484, 0.9)), None);
@@ -485,6 +502,17 @@ mod tests {
         assert!(m.peak().is_none() && m.updates() == 0);
         // The paper's grid: 240 x 240 cells of 5 cm.
         assert_eq!(m.side(), 240);
+        // The detection gate (ours, off by default) rejects what smells of nothing.
+        let gated = EvidenceMap::new(EvidenceConfig {
+            min_gas_excess_v: 0.3,
+            ..EvidenceConfig::default()
+        })
+        .unwrap();
+        let mut weak = o(0.9, 0.9);
+        weak.gas_excess_v = 0.29;
+        assert_eq!(gated.weight(&weak), None);
+        weak.gas_excess_v = 0.3;
+        assert!(gated.weight(&weak).is_some());
     }
 
     #[test]

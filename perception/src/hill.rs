@@ -38,7 +38,9 @@ impl Default for HillClimbConfig {
             turn_deg: 135.0,
             min_rise: 0.05,
             patience: 5,
-            min_signal: 0.02,
+            // What the array reads about 1.3 m from a culture in the example room (the same
+            // level as the controller's detection gate).
+            min_signal: 0.3,
         }
     }
 }

@@ -24,6 +24,7 @@ fn oracle(world: &RoomWorld, smells: bool) -> Observation {
         species_probability: 0.1,
         direction: [0.25; 4],
         distance_m: 1.0,
+        gas_excess_v: 0.0,
     };
     if !smells {
         return nothing;
@@ -51,6 +52,7 @@ fn sensed(world: &RoomWorld) -> Option<Observation> {
         species_probability: 0.9,
         direction,
         distance_m: d,
+        gas_excess_v: 1.0,
     })
 }
 
@@ -69,7 +71,7 @@ fn episode(
     };
     let mut config = ControllerConfig::default();
     let (lo, hi) = room.map.bounds();
-    config.evidence.origin_m = [(lo[0] + hi[0]) / 2.0 - 6.0, (lo[1] + hi[1]) / 2.0 - 6.0];
+    config.evidence.origin_m = Some([(lo[0] + hi[0]) / 2.0 - 6.0, (lo[1] + hi[1]) / 2.0 - 6.0]);
     let mut c = Controller::new(config, body, &room.map, room.patrol.clone(), false).unwrap();
     let mut w = RoomWorld::new(&room, "b_adusta", at, 5, Timestamp::from_ns(0)).unwrap();
     let mut outcome = None;

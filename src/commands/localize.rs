@@ -87,11 +87,12 @@ pub fn run(args: LocalizeArgs) -> Result<Outcome> {
         Some(file) => ControllerConfig::load(file)?,
         None => ControllerConfig::default(),
     };
-    if args.controller.is_none() {
+    if config.evidence.origin_m.is_none() {
         // The paper's 12 m grid, centred on the room.
         let (lo, hi) = room.map.bounds();
         let half = config.evidence.size_m / 2.0;
-        config.evidence.origin_m = [(lo[0] + hi[0]) / 2.0 - half, (lo[1] + hi[1]) / 2.0 - half];
+        config.evidence.origin_m =
+            Some([(lo[0] + hi[0]) / 2.0 - half, (lo[1] + hi[1]) / 2.0 - half]);
     }
     let results_file = args.out.join("results.json");
     if results_file.exists() {
@@ -218,6 +219,7 @@ fn observation(u: &Update, target: usize, truth: Option<usize>) -> Option<Observ
         species_probability: q,
         direction,
         distance_m: u.distance_m.unwrap_or(f64::NAN),
+        gas_excess_v: u.gas[..6].iter().sum(),
     })
 }
 
