@@ -25,7 +25,7 @@
 use crate::evidence::{Confirmation, EvidenceConfig, EvidenceMap, Observation, Pose2, wrap};
 use crate::nav::{Cell, Occupancy, astar};
 use crate::{PerceptionError, Result};
-use scensory_rig::{RigError, Robot};
+use scensory_rig::Robot;
 use serde::Deserialize;
 
 /// When a peak becomes a candidate (ours: the paper says "a sufficiently concentrated peak").
@@ -185,9 +185,9 @@ pub struct ControllerConfig {
 impl ControllerConfig {
     /// Reads a controller file.
     pub fn load(file: &std::path::Path) -> Result<Self> {
-        let bad = |reason: String| PerceptionError::Config {
-            field: file.display().to_string(),
-            reason,
+        let bad = |message: String| PerceptionError::File {
+            file: file.to_path_buf(),
+            message,
         };
         let text = std::fs::read_to_string(file).map_err(|e| bad(e.to_string()))?;
         let c: ControllerConfig = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
@@ -268,13 +268,6 @@ pub struct Controller {
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
-}
-
-fn rig(e: RigError) -> PerceptionError {
-    PerceptionError::Config {
-        field: "robot".into(),
-        reason: e.to_string(),
-    }
 }
 
 impl Controller {
@@ -373,7 +366,7 @@ impl Controller {
         if let Phase::Done(o) = self.phase {
             return Ok(Some(o));
         }
-        let pose = robot.pose().map_err(rig)?;
+        let pose = robot.pose()?;
         let here = [pose.x, pose.y];
         if let Some(last) = self.last_pose {
             self.travelled_m += dist(last, here);
@@ -393,7 +386,7 @@ impl Controller {
             .is_none_or(|l| t_s - l > self.config.recovery.stale_s);
         if stale && self.last_observation_s.is_some() {
             if !self.stale {
-                robot.stop().map_err(rig)?;
+                robot.stop()?;
                 self.note(t_s, "stale data: stopped".into());
             }
             self.stale = true;
@@ -404,7 +397,7 @@ impl Controller {
             // Resume whatever was interrupted: the next step re-issues motion.
             self.path.clear();
         }
-        let busy = robot.busy().map_err(rig)?;
+        let busy = robot.busy()?;
         match self.phase.clone() {
             Phase::Patrol => self.patrol(t_s, robot, here, busy)?,
             Phase::Verify { .. } => self.verify(t_s, robot, pose.heading, busy)?,
@@ -441,7 +434,7 @@ impl Controller {
             return Ok(true);
         }
         let next = self.path.remove(0);
-        robot.go_to(next[0], next[1]).map_err(rig)?;
+        robot.go_to(next[0], next[1])?;
         Ok(false)
     }
 
@@ -477,7 +470,7 @@ impl Controller {
         busy: bool,
     ) -> Result<()> {
         if let Some(candidate) = self.candidate() {
-            robot.stop().map_err(rig)?;
+            robot.stop()?;
             self.path.clear();
             self.first_candidate_s.get_or_insert(t_s);
             self.note(
@@ -525,9 +518,9 @@ impl Controller {
         spot: [f64; 2],
         why: &str,
     ) -> Result<()> {
-        robot.stop().map_err(rig)?;
+        robot.stop()?;
         if self.extended {
-            robot.extend_array(false).map_err(rig)?;
+            robot.extend_array(false)?;
             self.extended = false;
         }
         self.suppressed
@@ -586,7 +579,7 @@ impl Controller {
         };
         if let Some(deg) = v.rotations_deg.get(next) {
             let target = wrap(heading + deg.to_radians());
-            robot.rotate_to(target).map_err(rig)?;
+            robot.rotate_to(target)?;
             self.phase = Phase::Verify {
                 candidate,
                 started_s,
@@ -644,7 +637,7 @@ impl Controller {
         robot: &mut dyn Robot,
         candidate: [f64; 2],
     ) -> Result<()> {
-        let pose = robot.pose().map_err(rig)?;
+        let pose = robot.pose()?;
         let here = [pose.x, pose.y];
         let path = self
             .standoff(here, candidate)
@@ -700,7 +693,7 @@ impl Controller {
         if let Some((peak, _)) = self.evidence.peak()
             && dist(peak, candidate) > a.replan_shift_m
         {
-            robot.stop().map_err(rig)?;
+            robot.stop()?;
             self.note(
                 t_s,
                 format!(
@@ -713,10 +706,10 @@ impl Controller {
         if self.follow(robot, busy)? {
             let face = (candidate[1] - here[1]).atan2(candidate[0] - here[0]);
             if wrap(face - heading).abs() > 2f64.to_radians() {
-                robot.rotate_to(face).map_err(rig)?;
+                robot.rotate_to(face)?;
                 return Ok(());
             }
-            robot.extend_array(true).map_err(rig)?;
+            robot.extend_array(true)?;
             self.extended = true;
             self.note(t_s, "at the standoff: array extended, confirming".into());
             self.phase = Phase::Confirm {
@@ -784,7 +777,7 @@ impl Controller {
                         confirmation.hits, confirmation.valid
                     ),
                 );
-                robot.stop().map_err(rig)?;
+                robot.stop()?;
                 self.phase = Phase::Done(Outcome::Confirmed);
                 return Ok(());
             }

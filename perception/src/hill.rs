@@ -6,10 +6,10 @@
 //! obstacle turns a quarter. It stops where `patience` measurements in a row, above
 //! `min_signal`, failed to rise: the source should be near. No models, no map of evidence.
 
+use crate::Result;
 use crate::controller::{Body, Outcome};
 use crate::nav::Occupancy;
-use crate::{PerceptionError, Result};
-use scensory_rig::{RigError, Robot};
+use scensory_rig::Robot;
 use serde::Deserialize;
 
 /// The baseline's parameters (ours: the paper runs no baseline).
@@ -65,13 +65,6 @@ pub struct HillClimb {
     done: bool,
 }
 
-fn rig(e: RigError) -> PerceptionError {
-    PerceptionError::Config {
-        field: "robot".into(),
-        reason: e.to_string(),
-    }
-}
-
 impl HillClimb {
     /// The baseline on `map` (grown by the body's radius).
     pub fn new(config: HillClimbConfig, body: Body, map: &Occupancy) -> Self {
@@ -114,14 +107,14 @@ impl HillClimb {
                 let rose = self
                     .last
                     .is_none_or(|l| c > l + self.config.min_rise * l.abs().max(1e-6));
-                let pose = robot.pose().map_err(rig)?;
+                let pose = robot.pose()?;
                 let mut heading = pose.heading;
                 if !rose || c < self.config.min_signal {
                     if c >= self.config.min_signal {
                         self.misses += 1;
                         if self.misses >= self.config.patience {
                             self.done = true;
-                            robot.stop().map_err(rig)?;
+                            robot.stop()?;
                             return Ok(Some(Outcome::Settled));
                         }
                     }
@@ -145,15 +138,13 @@ impl HillClimb {
                     }
                 }
                 match goal {
-                    Some(p) => robot.go_to(p[0], p[1]).map_err(rig)?,
-                    None => robot
-                        .rotate_to(heading + std::f64::consts::PI)
-                        .map_err(rig)?,
+                    Some(p) => robot.go_to(p[0], p[1])?,
+                    None => robot.rotate_to(heading + std::f64::consts::PI)?,
                 }
                 self.state = State::Moving;
             }
             State::Moving => {
-                if !robot.busy().map_err(rig)? {
+                if !robot.busy()? {
                     self.window.clear();
                     self.state = State::Measure {
                         until_s: t_s + self.config.measure_s,

@@ -51,6 +51,17 @@ pub enum PerceptionError {
     /// Loading or applying a run.
     #[error(transparent)]
     Train(#[from] scensory_train::TrainError),
+    /// The robot refused or failed a command.
+    #[error("robot: {0}")]
+    Robot(#[from] scensory_rig::RigError),
+    /// A file that does not read (a controller file) or a picture that cannot be drawn.
+    #[error("{}: {message}", file.display())]
+    File {
+        /// The file.
+        file: std::path::PathBuf,
+        /// What went wrong.
+        message: String,
+    },
 }
 
 /// Results of this crate.

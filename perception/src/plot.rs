@@ -16,9 +16,9 @@ const MARGIN: i32 = 20;
 const TITLE: i32 = 30;
 
 fn drawing<E: std::fmt::Display>(file: &Path) -> impl Fn(E) -> PerceptionError + '_ {
-    move |e| PerceptionError::Config {
-        field: file.display().to_string(),
-        reason: format!("drawing the episode: {e}"),
+    move |e| PerceptionError::File {
+        file: file.to_path_buf(),
+        message: format!("drawing the episode: {e}"),
     }
 }
 

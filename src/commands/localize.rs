@@ -22,6 +22,8 @@ use scensory_sim::{Room, RoomWorld};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
+/// The placements' seed stream (apart from the twin's own streams).
+const PLACEMENT_STREAM: u64 = 7001;
 /// Episodes start once the culture's plume has had this long to spread (s).
 const PLUME_S: f64 = 120.0;
 /// The evidence map is logged every this many 0.1 s ticks (and at the end).
@@ -163,7 +165,7 @@ fn placements(room: &Room, n: u32, seed: u64) -> Result<Vec<[f64; 3]>> {
         bail!("the robot's start is outside the map");
     };
     let (lo, hi) = room.map.bounds();
-    let mut rng = Stream::new(seed, &[7001]);
+    let mut rng = Stream::new(seed, &[PLACEMENT_STREAM]);
     let mut out = Vec::new();
     let mut tries = 0;
     while out.len() < n as usize {
