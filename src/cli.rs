@@ -690,8 +690,8 @@ pub struct LocalizeArgs {
     /// The controller's parameters (TOML; default: the paper's where it gives them).
     #[arg(long, value_name = "FILE")]
     pub controller: Option<PathBuf>,
-    /// Simulated seconds an episode may last.
-    #[arg(long, value_name = "S", value_parser = positive, default_value_t = 600.0)]
+    /// Simulated seconds an episode may last (at most a day).
+    #[arg(long, value_name = "S", value_parser = episode_seconds, default_value_t = 600.0)]
     pub max_s: f64,
     /// Clean air the array's stream starts with (s), before the base moves.
     #[arg(long, value_name = "S", value_parser = positive, default_value_t = 10.0)]
@@ -1184,6 +1184,15 @@ fn positive(s: &str) -> Result<f64, String> {
         Ok(v)
     } else {
         Err(format!("`{s}` must be greater than 0"))
+    }
+}
+
+fn episode_seconds(s: &str) -> Result<f64, String> {
+    let v = positive(s)?;
+    if v <= 86_400.0 {
+        Ok(v)
+    } else {
+        Err(format!("`{s}` is more than a day of simulated time"))
     }
 }
 
