@@ -210,7 +210,9 @@ pub enum Command {
     ///
     /// Examples:
     ///   scensory localize --world examples/room-lab.toml --models perceive.toml --out loc
+    ///   scensory localize --world examples/room-lab.toml --models perceive.toml --controller examples/controller-detect.toml --out loc-detect
     ///   scensory localize --world examples/room-lab.toml --species sp --direction dir --distance dist --episodes 8 --out loc --json
+    ///   scensory localize --world examples/room-lab.toml --only hill --out loc-hill   (no models needed)
     #[command(verbatim_doc_comment)]
     Localize(LocalizeArgs),
 }
@@ -678,7 +680,8 @@ pub struct LocalizeArgs {
     /// The room (TOML; its map beside it): see examples/room-lab.toml.
     #[arg(long, value_name = "FILE")]
     pub world: PathBuf,
-    /// The runs (species, direction and distance: the learned controller needs all three).
+    /// The runs (species, direction and distance: the learned and oracle controllers need all
+    /// three; hill climbing alone needs none).
     #[command(flatten)]
     pub runs: RunSetArgs,
     /// Episodes (each run by every controller on the same culture placement).

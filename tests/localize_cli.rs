@@ -190,7 +190,7 @@ fn localize_runs_episodes_writes_their_pictures_and_logs_and_beats_chance() {
 }
 
 #[test]
-fn localize_refuses_a_world_without_a_culture_or_a_missing_run() {
+fn localize_refuses_a_world_without_a_culture_or_a_missing_run_and_climbs_without_models() {
     let dir = tempfile::tempdir().unwrap();
     let world = tiny_room(dir.path());
     let text_of = std::fs::read_to_string(&world).unwrap();
@@ -228,6 +228,25 @@ fn localize_refuses_a_world_without_a_culture_or_a_missing_run() {
     ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o.stderr).contains("absent"), "{}", text(&o.stderr));
+    // Hill climbing alone needs no models.
+    let hill = dir.path().join("hill");
+    let o = scensory(&[
+        "localize",
+        "--world",
+        world.to_str().unwrap(),
+        "--only",
+        "hill",
+        "--episodes",
+        "1",
+        "--max-s",
+        "40",
+        "--out",
+        hill.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["episodes"][0]["controller"], "hill");
     let bad = dir.path().join("bad.toml");
     std::fs::write(
         &bad,

@@ -9,13 +9,14 @@ use crate::output::json;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_dataset::recording::EpisodeRecorder;
+use scensory_dataset::{PreprocessConfig, WindowConfig};
 use scensory_labeling::{DirectionBin, Timestamp};
 use scensory_perception::controller::{Body, Controller, ControllerConfig};
 use scensory_perception::evidence::Observation;
 use scensory_perception::hill::{HillClimb, HillClimbConfig};
 use scensory_perception::nav::{astar, map_msg};
 use scensory_perception::plot;
-use scensory_perception::{Perceiver, Update};
+use scensory_perception::{LiveConfig, LiveStream, Perceiver, Update};
 use scensory_rig::{ArrayLink, Robot};
 use scensory_sim::random::Stream;
 use scensory_sim::{Room, RoomWorld};
@@ -78,13 +79,24 @@ pub fn run(args: LocalizeArgs) -> Result<Outcome> {
     } else {
         args.only.clone()
     };
-    let models = load_models(&args.runs)?;
-    if kinds.iter().any(|k| *k != ControllerKind::Hill)
-        && (models.species.is_none() || models.direction.is_none() || models.distance.is_none())
-    {
-        bail!("the learned and oracle controllers need a species, a direction and a distance run");
-    }
-    let mut perceiver = Perceiver::new(models, args.startup)?.with_target(&culture.species)?;
+    let r = &args.runs;
+    let no_runs =
+        r.species.is_none() && r.direction.is_none() && r.distance.is_none() && r.models.is_none();
+    let hill_only = kinds.iter().all(|k| *k == ControllerKind::Hill);
+    // Hill climbing needs no models: without runs it reads the gas through a stream alone.
+    let mut perceiver = if hill_only && no_runs {
+        None
+    } else {
+        let models = load_models(&args.runs)?;
+        if !hill_only
+            && (models.species.is_none() || models.direction.is_none() || models.distance.is_none())
+        {
+            bail!(
+                "the learned and oracle controllers need a species, a direction and a distance run"
+            );
+        }
+        Some(Perceiver::new(models, args.startup)?.with_target(&culture.species)?)
+    };
     let mut config = match &args.controller {
         Some(file) => ControllerConfig::load(file)?,
         None => ControllerConfig::default(),
@@ -133,7 +145,7 @@ pub fn run(args: LocalizeArgs) -> Result<Outcome> {
                 episode,
                 out: &args.out,
             };
-            results.push(run_episode(&setup, kind, &mut perceiver)?);
+            results.push(run_episode(&setup, kind, perceiver.as_mut(), args.startup)?);
             bar.inc(1);
         }
     }
@@ -241,7 +253,8 @@ fn true_bin(world: &RoomWorld) -> Option<usize> {
 fn run_episode(
     s: &Setup,
     kind: ControllerKind,
-    perceiver: &mut Perceiver,
+    mut perceiver: Option<&mut Perceiver>,
+    startup_s: f64,
 ) -> Result<EpisodeResult> {
     let room = s.room;
     let r = &room.robot;
@@ -254,8 +267,19 @@ fn run_episode(
     // The culture stood there before the robot came in: its plume has spread.
     world.advance_to(Timestamp::from_ns((PLUME_S * 1e9) as u64));
     world.poll()?;
-    perceiver.reset();
-    let target = perceiver.target_label().unwrap_or(0);
+    // Without a run set (hill climbing alone) the gas comes from a stream set up as the
+    // dataset build's defaults.
+    let mut gas = LiveStream::new(LiveConfig {
+        startup_s,
+        ..LiveConfig::new(PreprocessConfig::default(), WindowConfig::default().length)
+    })?;
+    let target = match perceiver.as_deref_mut() {
+        Some(p) => {
+            p.reset();
+            p.target_label().unwrap_or(0)
+        }
+        None => 0,
+    };
     let mut learned = match kind {
         ControllerKind::Hill => None,
         _ => Some(Controller::new(
@@ -278,8 +302,16 @@ fn run_episode(
         let t_s = k as f64 * 0.1;
         world.advance_to(Timestamp::from_ns(((PLUME_S + t_s) * 1e9).round() as u64));
         let mut updates = Vec::new();
+        let mut excess = Vec::new();
         for sample in world.poll()? {
-            updates.extend(perceiver.push(sample.array_id, sample.stamp, sample.values)?);
+            match perceiver.as_deref_mut() {
+                Some(p) => updates.extend(p.push(sample.array_id, sample.stamp, sample.values)?),
+                None => excess.extend(
+                    gas.push(sample.stamp, sample.values)
+                        .into_iter()
+                        .filter_map(|row| row.gas.map(|g| g[..6].iter().sum::<f64>())),
+                ),
+            }
         }
         for u in &updates {
             log.prediction(u.stamp, &u.to_msg())?;
@@ -296,8 +328,8 @@ fn run_episode(
                 c.step(t_s, &mut world, &obs)?
             }
             None => {
-                let signals: Vec<f64> = updates.iter().map(|u| u.gas[..6].iter().sum()).collect();
-                hill.step(t_s, &mut world, &signals)?
+                excess.extend(updates.iter().map(|u| u.gas[..6].iter().sum::<f64>()));
+                hill.step(t_s, &mut world, &excess)?
             }
         };
         if k.is_multiple_of(5) {
