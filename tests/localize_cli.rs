@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{campaign_variant, collect_sim, scensory, text};
+use common::{campaign_variant, collect_sim, scensory, text, train};
 use scensory_dataset::recording::{Recording, topic};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -64,22 +64,7 @@ fn tiny_models(dir: &Path) -> Vec<String> {
     let mut args = Vec::new();
     for task in ["species", "direction", "distance"] {
         let out = dir.join(task);
-        let o = scensory(&[
-            "train",
-            "--dataset",
-            &dataset,
-            "--task",
-            task,
-            "--model",
-            "mlp",
-            "--seeds",
-            "1",
-            "--epochs",
-            "20",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert_eq!(o.status.code(), Some(0), "{task}: {}", text(&o.stderr));
+        train(&dataset, task, "mlp", "1", &out, &["--epochs", "20"]);
         args.push(format!("--{task}"));
         args.push(out.display().to_string());
     }

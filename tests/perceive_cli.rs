@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{campaign_variant, collect_sim, emulate, rig_file, scensory, text};
+use common::{campaign_variant, collect_sim, emulate, rig_file, scensory, text, train};
 use scensory_dataset::recording::Recording;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -21,20 +21,7 @@ fn runs(dir: &Path) -> [PathBuf; 3] {
     let dataset = format!("{}/synth@v1", store.display());
     ["species", "direction", "distance"].map(|task| {
         let out = dir.join(task);
-        let o = scensory(&[
-            "train",
-            "--dataset",
-            &dataset,
-            "--task",
-            task,
-            "--model",
-            "rf",
-            "--seeds",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert_eq!(o.status.code(), Some(0), "{task}: {}", text(&o.stderr));
+        train(&dataset, task, "rf", "1", &out, &[]);
         out
     })
 }

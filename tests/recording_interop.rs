@@ -138,16 +138,12 @@ fn record_trial(path: &Path) -> f64 {
     seconds
 }
 
-#[test]
-fn a_simulated_trial_decodes_with_the_stock_python_readers() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("d0-t000.mcap");
-    let seconds = record_trial(&path);
-    assert!(path.exists() && !dir.path().join("d0-t000.mcap.part").exists());
-
+/// `tests/interop/check_mcap.py`'s summary of `path`: every message decoded by the stock
+/// Python readers.
+fn python_readers(path: &Path) -> serde_json::Value {
     let out = Command::new("python3")
         .arg("tests/interop/check_mcap.py")
-        .arg(&path)
+        .arg(path)
         .output()
         .expect("python3 runs");
     assert!(
@@ -155,7 +151,17 @@ fn a_simulated_trial_decodes_with_the_stock_python_readers() {
         "the Python readers failed (install them with `python3 -m pip install mcap mcap-ros2-support`):\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_simulated_trial_decodes_with_the_stock_python_readers() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("d0-t000.mcap");
+    let seconds = record_trial(&path);
+    assert!(path.exists() && !dir.path().join("d0-t000.mcap.part").exists());
+
+    let v = python_readers(&path);
     assert_eq!(v["profile"], "ros2");
     assert_eq!(v["monotonic"], true);
     let counts = &v["counts"];
@@ -248,17 +254,7 @@ fn a_perception_log_decodes_with_the_stock_python_readers() {
         log.prediction(t, &p).unwrap();
     }
     assert_eq!(log.finish().unwrap(), path);
-    let out = Command::new("python3")
-        .arg("tests/interop/check_mcap.py")
-        .arg(&path)
-        .output()
-        .expect("python3 runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = python_readers(&path);
     assert_eq!(v["profile"], "ros2");
     assert_eq!(v["counts"][topic::PREDICTIONS], 50);
     assert_eq!(v["counts"][topic::array(4)], 50);

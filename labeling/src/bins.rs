@@ -11,6 +11,12 @@ pub fn bearing_rad(local: Vec3) -> f64 {
     if phi <= -PI { PI } else { phi }
 }
 
+/// An angle wrapped into the same half-open (-pi, pi] (rad).
+pub fn wrap_angle(a: f64) -> f64 {
+    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
+    if w <= -PI { w + 2.0 * PI } else { w }
+}
+
 /// Angular distance from a bearing to the nearest local axis (0, +-90, 180 deg), in [0, pi/4] (rad).
 pub fn axis_clearance_rad(bearing_rad: f64) -> f64 {
     let r = bearing_rad.abs() % FRAC_PI_2;
@@ -147,6 +153,14 @@ mod tests {
         assert_eq!(bearing_rad(Vec3::new(-1.0, -0.0, 0.0)), PI);
         assert!((bearing_rad(Vec3::new(1.0, 1.0, 5.0)) - deg(45.0)).abs() < 1e-12);
         assert!((bearing_rad(Vec3::new(-1.0, -1.0, 0.0)) + deg(135.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn wrap_angle_keeps_angles_in_the_half_open_circle() {
+        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
+        assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(0.25) - 0.25).abs() < 1e-12);
     }
 
     #[test]

@@ -45,7 +45,7 @@ mod id;
 mod time;
 mod window;
 
-pub use bins::{BedBins, DirectionBin, axis_clearance_rad, bearing_rad};
+pub use bins::{BedBins, DirectionBin, axis_clearance_rad, bearing_rad, wrap_angle};
 pub use coverage::{Coverage, PLANNING_BOUNDARY_DEG, PLANNING_DISTANCE_SLICES, PointLabel};
 pub use filters::{DistanceBand, LabelRules, StablePose};
 pub use frames::{ArrayPose, Vec3};

@@ -10,7 +10,7 @@ use crate::stream::{LiveConfig, LiveStream};
 use crate::{PerceptionError, Result};
 use scensory_dataset::cut_recording;
 use scensory_dataset::recording::Recording;
-use scensory_dataset::store::FEATURES;
+use scensory_dataset::store::{FEATURES, add_shift};
 use scensory_labeling::{GAS_CHANNELS, Timestamp};
 use scensory_train::data::Shape;
 use scensory_train::loaded::LoadedRun;
@@ -80,15 +80,12 @@ pub fn against_offline(
         }
         let shift = run.how().map(|h| h.shift).unwrap_or_default();
         let stack = |live: bool| {
-            let mut x = Vec::new();
-            for (o, l) in &pairs {
-                let w = if live { l } else { o };
-                x.extend(
-                    w.iter()
-                        .enumerate()
-                        .map(|(i, v)| v + shift.get(i % FEATURES).copied().unwrap_or(0.0) as f32),
-                );
-            }
+            let mut x: Vec<f32> = pairs
+                .iter()
+                .flat_map(|(o, l)| if live { l } else { o })
+                .copied()
+                .collect();
+            add_shift(&mut x, &shift);
             x
         };
         let a = run.classify(stack(false), shape, file)?;
@@ -120,13 +117,7 @@ fn live_windows(rec: &Recording, config: &LiveConfig) -> Result<BTreeMap<(u8, u6
                 e.insert(LiveStream::new(config.clone())?)
             }
         };
-        let mut v = [0.0; 9];
-        for (x, g) in v.iter_mut().zip(s.gas) {
-            *x = f64::from(g);
-        }
-        v[7] = f64::from(s.humidity);
-        v[8] = f64::from(s.temperature);
-        for row in stream.push(*t, v) {
+        for row in stream.push(*t, s.values()) {
             if let Some(w) = row.window {
                 out.insert((s.array_id, row.stamp.as_ns()), w);
             }

@@ -22,9 +22,10 @@
 //! Parameters the paper gives are its values (the evidence map's, the confirmation rule's);
 //! the others it does not state, and ours are named as such in [`ControllerConfig`].
 
-use crate::evidence::{Confirmation, EvidenceConfig, EvidenceMap, Observation, Pose2, wrap};
+use crate::evidence::{Confirmation, EvidenceConfig, EvidenceMap, Observation, Pose2};
 use crate::nav::{Cell, Occupancy, astar};
 use crate::{PerceptionError, Result};
+use scensory_labeling::wrap_angle;
 use scensory_rig::Robot;
 use serde::Deserialize;
 
@@ -578,7 +579,7 @@ impl Controller {
             base_heading
         };
         if let Some(deg) = v.rotations_deg.get(next) {
-            let target = wrap(heading + deg.to_radians());
+            let target = wrap_angle(heading + deg.to_radians());
             robot.rotate_to(target)?;
             self.phase = Phase::Verify {
                 candidate,
@@ -705,7 +706,7 @@ impl Controller {
         }
         if self.follow(robot, busy)? {
             let face = (candidate[1] - here[1]).atan2(candidate[0] - here[0]);
-            if wrap(face - heading).abs() > 2f64.to_radians() {
+            if wrap_angle(face - heading).abs() > 2f64.to_radians() {
                 robot.rotate_to(face)?;
                 return Ok(());
             }

@@ -3,7 +3,7 @@
 //! over the grid,
 //!
 //! ```text
-//! L_t(g) = exp(-(r_t(g) - d_t)^2 / (2 sigma_r^2)) * sum_k pi_tk exp(-wrap(phi_t(g) - alpha_k)^2 / (2 sigma_phi^2))
+//! L_t(g) = exp(-(r_t(g) - d_t)^2 / (2 sigma_r^2)) * sum_k pi_tk exp(-wrap_angle(phi_t(g) - alpha_k)^2 / (2 sigma_phi^2))
 //! ```
 //!
 //! with `r_t`, `phi_t` the cell's range and robot-relative bearing, `d_t` the predicted distance
@@ -16,8 +16,8 @@
 //! 0.425, lambda 0.985, a 12 x 12 m grid at 0.05 m.
 
 use crate::{PerceptionError, Result};
+use scensory_labeling::wrap_angle;
 use serde::Deserialize;
-use std::f64::consts::{PI, TAU};
 
 /// The evidence map's parameters (a `[evidence]` table; every key optional).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -142,12 +142,6 @@ pub struct Observation {
     pub gas_excess_v: f64,
 }
 
-/// `a` wrapped into (-pi, pi].
-pub fn wrap(a: f64) -> f64 {
-    let w = (a + PI).rem_euclid(TAU) - PI;
-    if w <= -PI { w + TAU } else { w }
-}
-
 /// The accumulated evidence.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvidenceMap {
@@ -227,13 +221,13 @@ impl EvidenceMap {
                 let [x, y] = self.centre(ix, iy);
                 let (dx, dy) = (x - pose.x, y - pose.y);
                 let r = dx.hypot(dy);
-                let phi = wrap(dy.atan2(dx) - pose.heading);
+                let phi = wrap_angle(dy.atan2(dx) - pose.heading);
                 let radial = (-(r - o.distance_m).powi(2) / two_r2).exp();
                 let angular: f64 = o
                     .direction
                     .iter()
                     .zip(alphas)
-                    .map(|(p, a)| p * (-wrap(phi - a).powi(2) / two_p2).exp())
+                    .map(|(p, a)| p * (-wrap_angle(phi - a).powi(2) / two_p2).exp())
                     .sum();
                 out.push(radial * angular);
             }
@@ -376,6 +370,7 @@ impl Confirmation {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::PI;
 
     /// A 3 x 3 map of 1 m cells centred on the origin, with wide spreads so the values are
     /// easy to compute by hand: sigma_r 1 m, sigma_phi 45 deg, no thresholds, decay 0.5.
@@ -541,14 +536,6 @@ mod tests {
         assert!(run(&[true, true, true, false, false]), "3 of 5 = 0.60");
         assert!(!run(&[true, true, false, false, false]), "2 of 5");
         assert!(!run(&[]));
-    }
-
-    #[test]
-    fn wrap_keeps_angles_in_the_half_open_circle() {
-        assert!((wrap(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
-        assert!((wrap(-PI) - PI).abs() < 1e-12);
-        assert!((wrap(PI) - PI).abs() < 1e-12);
-        assert!((wrap(0.25) - 0.25).abs() < 1e-12);
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! The non-learned baseline the issue asks for beside the learned controller: gas-concentration
 //! hill climbing with the same base and array. It measures the array's total MOx excess (the
-//! six MOx channels, smoothed and baseline-subtracted: what [`crate::Update::gas`] holds) over a
+//! six MOx channels, smoothed and baseline-subtracted: [`crate::mox_excess`]) over a
 //! stationary window, drives a step ahead, measures again; a rise keeps the heading, anything
 //! else turns it (by `turn_deg`, alternating sides, as a casting moth does); a step into an
 //! obstacle turns a quarter. It stops where `patience` measurements in a row, above

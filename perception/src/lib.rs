@@ -25,7 +25,7 @@ pub mod stream;
 
 pub use compare::{Comparison, against_offline};
 pub use models::{ModelPaths, ModelSet};
-pub use perceiver::{Perceiver, Update};
+pub use perceiver::{Perceiver, Update, mox_excess};
 pub use stream::{LiveConfig, LiveRow, LiveStream};
 
 /// What can go wrong.

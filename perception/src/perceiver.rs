@@ -3,13 +3,14 @@
 //! the run's gas shift added, then its own scaler (inside `scensory_train::loaded`). The
 //! distance comes from the regressor of the species just predicted.
 
+use crate::evidence::Observation;
 use crate::models::ModelSet;
 use crate::stream::{LiveConfig, LiveStream};
 use crate::{PerceptionError, Result};
 use scensory_dataset::recording::msg;
 use scensory_dataset::recording::ros_time;
-use scensory_dataset::store::FEATURES;
-use scensory_labeling::{GAS_CHANNELS, Timestamp};
+use scensory_dataset::store::{FEATURES, add_shift};
+use scensory_labeling::{GAS_CHANNELS, MOX_CHANNELS, Timestamp};
 use scensory_train::data::Shape;
 use scensory_train::loaded::Call;
 use serde::Serialize;
@@ -40,7 +41,38 @@ fn as_ns<S: serde::Serializer>(t: &Timestamp, s: S) -> std::result::Result<S::Ok
     s.serialize_u64(t.as_ns())
 }
 
+/// The total excess of the six MOx channels over their baseline (V): how strongly the array
+/// smells anything, what the detection gate and hill climbing read.
+pub fn mox_excess(gas: &[f64; GAS_CHANNELS]) -> f64 {
+    gas[..MOX_CHANNELS].iter().sum()
+}
+
 impl Update {
+    /// [`mox_excess`] of the newest row.
+    pub fn mox_excess(&self) -> f64 {
+        mox_excess(&self.gas)
+    }
+
+    /// What the evidence map takes from this update when it seeks the species of label
+    /// `target`: that species' probability, the whole direction distribution, the distance
+    /// and the gas excess. `None` without a species or a direction call.
+    pub fn observation(&self, target: usize) -> Option<Observation> {
+        let species_probability = *self.species.as_ref()?.probabilities.get(target)?;
+        let mut direction = [0.0; 4];
+        for (d, v) in direction
+            .iter_mut()
+            .zip(&self.direction.as_ref()?.probabilities)
+        {
+            *d = *v;
+        }
+        Some(Observation {
+            species_probability,
+            direction,
+            distance_m: self.distance_m.unwrap_or(f64::NAN),
+            gas_excess_v: self.mox_excess(),
+        })
+    }
+
     /// The update as a perception log's `scensory_msgs/msg/Prediction`.
     pub fn to_msg(&self) -> msg::Prediction {
         let p = |c: &Option<Call>| {
@@ -194,11 +226,7 @@ impl Perceiver {
         let shifted = |shift: Option<&[f64; GAS_CHANNELS]>| {
             let mut w = window.clone();
             if let Some(shift) = shift {
-                for (i, v) in w.iter_mut().enumerate() {
-                    if let Some(&s) = shift.get(i % FEATURES) {
-                        *v += s as f32;
-                    }
-                }
+                add_shift(&mut w, shift);
             }
             w
         };

@@ -4,7 +4,7 @@
 //! recovery), not any model. The room is the shipped example.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use scensory_labeling::{DirectionBin, Timestamp, Vec3};
+use scensory_labeling::{ArrayPose, DirectionBin, Timestamp, Vec3};
 use scensory_perception::controller::{Body, Controller, ControllerConfig, Outcome};
 use scensory_perception::evidence::Observation;
 use scensory_rig::ArrayLink;
@@ -40,11 +40,8 @@ fn sensed(world: &RoomWorld) -> Option<Observation> {
     if d > 1.5 {
         return None;
     }
-    let local = Vec3::new(
-        dx * h.cos() + dy * h.sin(),
-        -dx * h.sin() + dy * h.cos(),
-        0.0,
-    );
+    let array = ArrayPose::new(0, Vec3::from_array(p), h);
+    let local = array.local_from_bed(Vec3::from_array(s));
     let bin = DirectionBin::from_local(local)?;
     let mut direction = [0.0; 4];
     direction[usize::from(bin.index())] = 1.0;

@@ -46,12 +46,11 @@ use crate::world::{
     Culture, DT_S, board_geometry, board_settings, day_climate, draw_culture, puff_mass,
 };
 use crate::{Result, SimError};
-use scensory_labeling::Timestamp;
+use scensory_labeling::{Timestamp, wrap_angle};
 use scensory_rig::map::Occupancy;
 use scensory_rig::{ArrayLink, BasePose, RigError, Robot, Sample};
 use serde::Deserialize;
 use std::collections::VecDeque;
-use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
 const DT_NS: u64 = 50_000_000;
@@ -579,7 +578,7 @@ impl RoomWorld {
         let de = (self.extend_to - self.extended).clamp(-arm_speed * dt, arm_speed * dt);
         self.extended += de;
         let turn = self.robot.max_turn_deg_s.to_radians() * dt;
-        let heading_to = |h: f64, target: f64| wrap(target - h);
+        let heading_to = |h: f64, target: f64| wrap_angle(target - h);
         match self.motion {
             Motion::Idle => {}
             Motion::Turn { heading } => {
@@ -624,15 +623,9 @@ impl RoomWorld {
     }
 
     fn turn_by(&mut self, dh: f64) {
-        self.pose[2] = wrap(self.pose[2] + dh);
-        self.odom[2] = wrap(self.odom[2] + dh);
+        self.pose[2] = wrap_angle(self.pose[2] + dh);
+        self.odom[2] = wrap_angle(self.odom[2] + dh);
     }
-}
-
-/// `a` wrapped into (-pi, pi].
-fn wrap(a: f64) -> f64 {
-    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if w <= -PI { w + 2.0 * PI } else { w }
 }
 
 impl Robot for RoomWorld {
@@ -668,9 +661,9 @@ impl Robot for RoomWorld {
                 "heading {heading} is not finite"
             )));
         }
-        let turn = wrap(heading - self.odom[2]);
+        let turn = wrap_angle(heading - self.odom[2]);
         self.motion = Motion::Turn {
-            heading: wrap(self.pose[2] + turn),
+            heading: wrap_angle(self.pose[2] + turn),
         };
         Ok(())
     }
@@ -751,10 +744,10 @@ mod tests {
         let p = w.pose().unwrap();
         assert!((p.x - x).abs() < 0.05 && (p.y - y).abs() < 0.05, "{p:?}");
         // Turning to face +y takes 2 s at 45 deg/s.
-        w.rotate_to(PI / 2.0).unwrap();
+        w.rotate_to(std::f64::consts::FRAC_PI_2).unwrap();
         w.advance_to(Timestamp::from_ns(10_300_000_000));
         assert!(!w.busy().unwrap());
-        assert!((w.true_pose()[2] - PI / 2.0).abs() < 1e-6);
+        assert!((w.true_pose()[2] - std::f64::consts::FRAC_PI_2).abs() < 1e-6);
         // Straight into the table (y 1.0 .. 2.0 at x 2.5 is its edge; the footprint is 0.25):
         // the base stops short, bumped.
         w.go_to(2.0, 2.5).unwrap();

@@ -10,13 +10,13 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_dataset::recording::EpisodeRecorder;
 use scensory_dataset::{PreprocessConfig, WindowConfig};
-use scensory_labeling::{DirectionBin, Timestamp};
+use scensory_labeling::{ArrayPose, DirectionBin, Timestamp, Vec3};
 use scensory_perception::controller::{Body, Controller, ControllerConfig};
 use scensory_perception::evidence::Observation;
 use scensory_perception::hill::{HillClimb, HillClimbConfig};
 use scensory_perception::nav::{astar, map_msg};
 use scensory_perception::plot;
-use scensory_perception::{LiveConfig, LiveStream, Perceiver, Update};
+use scensory_perception::{LiveConfig, LiveStream, Perceiver, Update, mox_excess};
 use scensory_rig::{ArrayLink, Robot};
 use scensory_sim::random::Stream;
 use scensory_sim::{Room, RoomWorld};
@@ -215,38 +215,21 @@ struct Setup<'a> {
     out: &'a Path,
 }
 
-/// What the controllers see of one update: the target species' probability, the direction
-/// distribution (or, for the oracle, the true bin) and the target's distance.
+/// What a controller sees of one update: the oracle's has the true bin for direction.
 fn observation(u: &Update, target: usize, truth: Option<usize>) -> Option<Observation> {
-    let q = *u.species.as_ref()?.probabilities.get(target)?;
-    let mut direction = [0.0; 4];
-    match truth {
-        Some(bin) => direction[bin.min(3)] = 1.0,
-        None => {
-            let p = &u.direction.as_ref()?.probabilities;
-            for (d, v) in direction.iter_mut().zip(p) {
-                *d = *v;
-            }
-        }
+    let mut o = u.observation(target)?;
+    if let Some(bin) = truth {
+        o.direction = [0.0; 4];
+        o.direction[bin.min(3)] = 1.0;
     }
-    Some(Observation {
-        species_probability: q,
-        direction,
-        distance_m: u.distance_m.unwrap_or(f64::NAN),
-        gas_excess_v: u.gas[..6].iter().sum(),
-    })
+    Some(o)
 }
 
 /// The true bin of the source from the array.
 fn true_bin(world: &RoomWorld) -> Option<usize> {
     let (p, h) = world.array_pose();
-    let s = world.source();
-    let (dx, dy) = (s[0] - p[0], s[1] - p[1]);
-    let local = scensory_labeling::Vec3::new(
-        dx * h.cos() + dy * h.sin(),
-        -dx * h.sin() + dy * h.cos(),
-        0.0,
-    );
+    let array = ArrayPose::new(0, Vec3::from_array(p), h);
+    let local = array.local_from_bed(Vec3::from_array(world.source()));
     DirectionBin::from_local(local).map(|b| usize::from(b.index()))
 }
 
@@ -309,7 +292,7 @@ fn run_episode(
                 None => excess.extend(
                     gas.push(sample.stamp, sample.values)
                         .into_iter()
-                        .filter_map(|row| row.gas.map(|g| g[..6].iter().sum::<f64>())),
+                        .filter_map(|row| row.gas.as_ref().map(mox_excess)),
                 ),
             }
         }
@@ -328,7 +311,7 @@ fn run_episode(
                 c.step(t_s, &mut world, &obs)?
             }
             None => {
-                excess.extend(updates.iter().map(|u| u.gas[..6].iter().sum::<f64>()));
+                excess.extend(updates.iter().map(Update::mox_excess));
                 hill.step(t_s, &mut world, &excess)?
             }
         };

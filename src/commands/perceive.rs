@@ -5,7 +5,7 @@
 use super::load_rig;
 use crate::Outcome;
 use crate::cli::{PerceiveArgs, RigArg, RunSetArgs};
-use crate::output::json_line;
+use crate::output::{json_line, xyz};
 use anyhow::{Context, Result, bail};
 use scensory_dataset::recording::{PerceptionRecorder, Recording};
 use scensory_labeling::Timestamp;
@@ -258,13 +258,7 @@ fn replay(file: &Path, speed: Option<f64>, sink: &mut Sink) -> Result<()> {
             wall,
             t.as_ns().saturating_sub(t0.as_ns()) as f64 / 1e9,
         );
-        let mut v = [0.0; 9];
-        for (x, g) in v.iter_mut().zip(s.gas) {
-            *x = f64::from(g);
-        }
-        v[7] = f64::from(s.humidity);
-        v[8] = f64::from(s.temperature);
-        sink.sample(s.array_id, s.seq, t, v)?;
+        sink.sample(s.array_id, s.seq, t, s.values())?;
     }
     let p = &sink.perceiver;
     sink.offline = Some(against_offline(&rec, file, p.models(), p.config())?);
@@ -295,22 +289,24 @@ fn twin(args: &PerceiveArgs, sink: &mut Sink) -> Result<()> {
     let wall = Instant::now();
     let mut failed = None;
     let mut seq = 0u32;
-    script.run(&rig, |rows| {
-        if failed.is_some() || STOP.load(Ordering::SeqCst) {
-            return;
-        }
-        if let Some(r) = rows.first() {
-            pace(args.speed, wall, r.t_s);
-        }
-        seq = seq.wrapping_add(1);
-        for r in rows {
-            let stamp = Timestamp::from_ns((r.t_s * 1e9).round() as u64);
-            if let Err(e) = sink.sample(r.array_id, seq, stamp, r.values) {
-                failed = Some(e);
+    script
+        .run(&rig, |rows| {
+            if failed.is_some() || STOP.load(Ordering::SeqCst) {
                 return;
             }
-        }
-    })?;
+            if let Some(r) = rows.first() {
+                pace(args.speed, wall, r.t_s);
+            }
+            seq = seq.wrapping_add(1);
+            for r in rows {
+                let stamp = Timestamp::from_ns((r.t_s * 1e9).round() as u64);
+                if let Err(e) = sink.sample(r.array_id, seq, stamp, r.values) {
+                    failed = Some(e);
+                    return;
+                }
+            }
+        })
+        .with_context(|| format!("the twin with the culture at --at {}", xyz(at)))?;
     failed.map_or(Ok(()), Err)
 }
 

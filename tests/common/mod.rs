@@ -43,23 +43,31 @@ pub fn scensory_with_file_limit(kib: u32, args: &[&str]) -> Output {
         .expect("run scensory under ulimit")
 }
 
-/// Trains a species random forest with `seeds` (`1,2`) on `dataset` (`STORE/NAME@vN`) into
-/// `out`, which must succeed.
-pub fn train_rf(dataset: &str, seeds: &str, out: &Path) {
-    let o = scensory(&[
+/// Trains `model` on `task` with `seeds` (`1,2`) on `dataset` (`STORE/NAME@vN`) into `out`,
+/// with `extra` flags, which must succeed.
+pub fn train(dataset: &str, task: &str, model: &str, seeds: &str, out: &Path, extra: &[&str]) {
+    let mut args = vec![
         "train",
         "--dataset",
         dataset,
         "--task",
-        "species",
+        task,
         "--model",
-        "rf",
+        model,
         "--seeds",
         seeds,
         "--out",
         out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    ];
+    args.extend(extra);
+    let o = scensory(&args);
+    assert_eq!(o.status.code(), Some(0), "{task}: {}", text(&o.stderr));
+}
+
+/// Trains a species random forest with `seeds` (`1,2`) on `dataset` (`STORE/NAME@vN`) into
+/// `out`, which must succeed.
+pub fn train_rf(dataset: &str, seeds: &str, out: &Path) {
+    train(dataset, "species", "rf", seeds, out, &[]);
 }
 
 /// `examples/NAME` written into `dir` as `AS.toml`, its rig path made absolute and each

@@ -849,7 +849,7 @@ pub fn cut_recording(
     file: &Path,
     preprocess: &PreprocessConfig,
     windows: &WindowConfig,
-    shift: &[f64],
+    shift: &[f64; GAS_CHANNELS],
 ) -> Result<(TrialSignal, Vec<UnlabelledWindow>)> {
     let signal = trial_signal(rec, file, preprocess)?;
     let kept: BTreeMap<(u8, u64), usize> = match &rec.rig {
@@ -864,11 +864,7 @@ pub fn cut_recording(
     let mut windows = single::unlabelled_windows(&signal, windows);
     for w in &mut windows {
         w.kept_index = kept.get(&(w.array_id, w.start_ns)).copied();
-        for (i, v) in w.features.iter_mut().enumerate() {
-            if let Some(&s) = shift.get(i % crate::store::FEATURES) {
-                *v += s as f32;
-            }
-        }
+        crate::store::add_shift(&mut w.features, shift);
     }
     Ok((signal, windows))
 }

@@ -5,7 +5,7 @@
 
 use super::spill;
 use crate::split::{Split, WindowDraw, hash};
-use crate::store::table::{FEATURES, Table, close_parquet, column, parquet_writer};
+use crate::store::table::{FEATURES, Table, add_shift, close_parquet, column, parquet_writer};
 use crate::store::{SpeciesCells, Stats};
 use crate::{DatasetError, Result};
 use arrow::array::{
@@ -113,15 +113,9 @@ fn shifted(
             file: file.to_path_buf(),
             message: "features are not float32".into(),
         })?;
-    let out: Float32Array = values
-        .values()
-        .iter()
-        .enumerate()
-        .map(|(i, &v)| match shift.get(i % FEATURES) {
-            Some(s) => (f64::from(v) + s) as f32,
-            None => v,
-        })
-        .collect();
+    let mut shifted = values.values().to_vec();
+    add_shift(&mut shifted, shift);
+    let out = Float32Array::from(shifted);
     let DataType::FixedSizeList(field, len) = features.data_type() else {
         return Err(DatasetError::Format {
             file: file.to_path_buf(),

@@ -135,13 +135,10 @@ pub fn trial_signal(rec: &Recording, file: &Path, s: &PreprocessConfig) -> Resul
         })?;
     let mut by_array: BTreeMap<u8, Vec<(Timestamp, [f64; 9])>> = BTreeMap::new();
     for (t, m) in &rec.samples {
-        let mut v = [0.0; 9];
-        for (slot, g) in v.iter_mut().zip(m.gas) {
-            *slot = f64::from(g);
-        }
-        v[7] = f64::from(m.humidity);
-        v[8] = f64::from(m.temperature);
-        by_array.entry(m.array_id).or_default().push((*t, v));
+        by_array
+            .entry(m.array_id)
+            .or_default()
+            .push((*t, m.values()));
     }
     let expected: Vec<u8> = rec
         .rig

@@ -65,6 +65,31 @@ pub struct Prediction {
     pub distance_m: f32,
 }
 
+impl ArraySample {
+    /// The message of the nine channels `values` (DESIGN section 3's order) received at `stamp`.
+    pub fn new(stamp: Timestamp, array_id: u8, seq: u32, values: &[f64; 9]) -> Self {
+        Self {
+            stamp: ros_time(stamp),
+            array_id,
+            seq,
+            gas: std::array::from_fn(|i| values[i] as f32),
+            humidity: values[7] as f32,
+            temperature: values[8] as f32,
+        }
+    }
+
+    /// The nine channels in DESIGN section 3's order.
+    pub fn values(&self) -> [f64; 9] {
+        let mut v = [0.0; 9];
+        for (slot, g) in v.iter_mut().zip(self.gas) {
+            *slot = f64::from(g);
+        }
+        v[7] = f64::from(self.humidity);
+        v[8] = f64::from(self.temperature);
+        v
+    }
+}
+
 /// `nav_msgs/msg/OccupancyGrid` (its `MapMetaData` and origin `Pose` flattened: CDR has no
 /// struct boundaries, so the bytes are the nested message's).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]

@@ -229,14 +229,7 @@ impl Recorder {
                 file: self.log.part.clone(),
                 message: format!("array {array_id} is not in the rig"),
             })?;
-        let m = msg::ArraySample {
-            stamp: ros_time(stamp),
-            array_id,
-            seq,
-            gas: std::array::from_fn(|i| values[i] as f32),
-            humidity: values[7] as f32,
-            temperature: values[8] as f32,
-        };
+        let m = msg::ArraySample::new(stamp, array_id, seq, values);
         self.write(channel, stamp, &m, "array sample")
     }
 
@@ -388,14 +381,7 @@ impl PerceptionRecorder {
                 c
             }
         };
-        let m = msg::ArraySample {
-            stamp: ros_time(stamp),
-            array_id,
-            seq,
-            gas: std::array::from_fn(|i| values[i] as f32),
-            humidity: values[7] as f32,
-            temperature: values[8] as f32,
-        };
+        let m = msg::ArraySample::new(stamp, array_id, seq, values);
         self.log.write(channel, stamp, &m, "array sample")
     }
 

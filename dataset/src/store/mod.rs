@@ -21,7 +21,7 @@ pub use read::{
 };
 pub use rows::{MultiWindow, SingleWindow, TrialKeys};
 pub use scaler::{Scaler, Stats};
-pub use table::{FEATURES, Table, column};
+pub use table::{FEATURES, Table, add_shift, column};
 
 use crate::lock::FolderLock;
 use crate::{DatasetError, Result};

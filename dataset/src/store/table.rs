@@ -15,7 +15,7 @@ use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::schema::types::ColumnPath;
-use scensory_labeling::CHANNELS;
+use scensory_labeling::{CHANNELS, GAS_CHANNELS};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -24,6 +24,17 @@ use std::sync::Arc;
 /// Values per array per time step of a window's `features`: the seven preprocessed gas
 /// channels, humidity, temperature.
 pub const FEATURES: usize = CHANNELS.len();
+
+/// Adds a version's positive `shift` to the gas channels of windows laid out as `features`
+/// (`FEATURES` values a step), in the build's arithmetic (the sum in f64, rounded once), so a
+/// window cut anywhere else carries the very values the version stores.
+pub fn add_shift(features: &mut [f32], shift: &[f64; GAS_CHANNELS]) {
+    for (i, v) in features.iter_mut().enumerate() {
+        if let Some(s) = shift.get(i % FEATURES) {
+            *v = (f64::from(*v) + s) as f32;
+        }
+    }
+}
 
 /// A table of a dataset version. Tables order by name, as the manifest's keys always have.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
