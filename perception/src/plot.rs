@@ -1,6 +1,6 @@
-//! The picture of one localization episode, like the paper's mobile-robot figure: the map
-//! (walls and obstacles dark, free floor white), the evidence map over it (the share of its
-//! maximum, white to red), the base's trajectory (blue, a dot at the start), the source (green
+//! The picture of one localization episode, like the paper's mobile-robot figure: the evidence
+//! map (the share of its maximum, white to red) on the free floor, walls and obstacles dark
+//! over it, the base's trajectory (blue, a dot at the start), the source (green
 //! ring) and the endpoint (the array's final position, a black cross), a title line above.
 
 use crate::evidence::EvidenceMap;
@@ -59,19 +59,6 @@ pub fn episode(file: &Path, e: &Episode) -> Result<()> {
             TITLE + MARGIN + height - ((p[1] - lo[1]) * SCALE).round() as i32,
         )
     };
-    let (w, h) = e.map.size();
-    let r = e.map.resolution_m();
-    for iy in 0..h {
-        for ix in 0..w {
-            if !e.map.is_free((ix, iy)) {
-                let c = e.map.centre((ix, iy));
-                let a = px([c[0] - r / 2.0, c[1] + r / 2.0]);
-                let b = px([c[0] + r / 2.0, c[1] - r / 2.0]);
-                root.draw(&Rectangle::new([a, b], RGBColor(70, 70, 70).filled()))
-                    .map_err(&err)?;
-            }
-        }
-    }
     if let Some(ev) = e.evidence {
         let max = ev.cells().iter().copied().fold(0.0, f64::max);
         if max > 0.0 {
@@ -91,6 +78,20 @@ pub fn episode(file: &Path, e: &Episode) -> Result<()> {
                 let fade = |full: f64| (255.0 + (full - 255.0) * share).round() as u8;
                 let colour = RGBColor(fade(200.0), fade(20.0), fade(20.0));
                 root.draw(&Rectangle::new([a, b], colour.mix(0.85).filled()))
+                    .map_err(&err)?;
+            }
+        }
+    }
+    // Walls and obstacles over the evidence, so they stay dark where a ring crosses them.
+    let (w, h) = e.map.size();
+    let r = e.map.resolution_m();
+    for iy in 0..h {
+        for ix in 0..w {
+            if !e.map.is_free((ix, iy)) {
+                let c = e.map.centre((ix, iy));
+                let a = px([c[0] - r / 2.0, c[1] + r / 2.0]);
+                let b = px([c[0] + r / 2.0, c[1] - r / 2.0]);
+                root.draw(&Rectangle::new([a, b], RGBColor(70, 70, 70).filled()))
                     .map_err(&err)?;
             }
         }
