@@ -397,6 +397,34 @@ pub enum CampaignCommand {
     /// Example: scensory campaign status runs/demo --json
     #[command(verbatim_doc_comment)]
     Status(StatusArgs),
+    /// Pictures of every trial and of the campaign: one HTML page that opens offline, and its
+    /// PNGs beside it
+    ///
+    /// Writes OUT/report.html (every figure embedded, so the one file can be mailed), the
+    /// campaign figures OUT/recovery.png, qc.png, species-by-day.png and coverage.png, and
+    /// OUT/trials/<trial>.png: each array's gas channels against its clean air with the phases
+    /// shaded, the gate's window and pass, waypoint arrivals and gaps marked. A recording that
+    /// cannot be read is left out and listed; the page is written last, so a report that
+    /// failed is never a finished-looking one. Reads the campaign folder only: it may run
+    /// beside a collect session.
+    ///
+    /// Example: scensory campaign report runs/demo --out runs/demo/report
+    #[command(verbatim_doc_comment)]
+    Report(ReportArgs),
+}
+
+/// `campaign report` arguments.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// The campaign directory.
+    #[arg(value_name = "DIR")]
+    pub dir: PathBuf,
+    /// Where the report goes (created) [default: DIR/report]
+    #[arg(long, value_name = "OUT")]
+    pub out: Option<PathBuf>,
+    /// Print what was written as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `campaign status` arguments.
@@ -450,8 +478,9 @@ pub enum DatasetCommand {
     /// Show one version: trials per split, rows, classes, bins, filters, skipped files
     ///
     /// Example: scensory dataset show demo@latest --store demo-campaign/datasets
+    /// Example: scensory dataset show demo@v1 --store demo-campaign/datasets --plots balance/
     #[command(verbatim_doc_comment)]
-    Show(ShowArgs),
+    Show(DatasetShowArgs),
     /// Compare two versions: trials added, removed and re-recorded (blake3 before and after),
     /// campaigns added, split and config changes and where the split rule came from, row deltas
     ///
@@ -568,6 +597,19 @@ pub struct ShowArgs {
     pub dataset: scensory_dataset::store::DatasetRef,
     #[command(flatten)]
     pub store: StoreArgs,
+}
+
+/// `dataset show` arguments.
+#[derive(Debug, Args)]
+pub struct DatasetShowArgs {
+    /// The version.
+    #[command(flatten)]
+    pub version: ShowArgs,
+    /// Also draw the version's balance into DIR (created): classes.png, the windows per
+    /// species and split; bins.png, per split and array the windows per direction bin and
+    /// distance slice, and the multi-array windows per testbed quadrant.
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
 }
 
 /// Two versions of a store.

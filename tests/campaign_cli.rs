@@ -403,8 +403,19 @@ fn demo_twice_gives_byte_identical_recordings() {
                 && s.contains("Scensory"),
             "{s}"
         );
+        // It ends by naming the campaign's report, which is there.
+        let last = s.lines().last().unwrap_or_default();
+        let html = out.join("report").join("report.html");
+        assert!(
+            last.starts_with(&format!("report: {}", html.display())) && last.contains("10 figures"),
+            "{last}"
+        );
+        assert!(html.exists());
         runs.push(out);
     }
+    // Same recordings, same pictures.
+    let page = |d: &Path| std::fs::read(d.join("report").join("report.html")).unwrap();
+    assert!(page(&runs[0]) == page(&runs[1]), "the reports differ");
     // The same seed on the same data gives the same scores (the speeds differ, so only the test
     // scores are compared).
     for run in [
@@ -676,6 +687,23 @@ fn demo_twice_gives_byte_identical_recordings() {
     assert_eq!(d["to"], "demo@v2");
     assert_eq!(d["added"], serde_json::json!([]));
     assert_eq!(d["split_changes"], serde_json::json!([]));
+    // The version's balance as pictures.
+    let plots = runs[0].join("balance");
+    let o = scensory(&[
+        "dataset",
+        "show",
+        "demo@v1",
+        "--store",
+        store0,
+        "--plots",
+        plots.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    for name in ["classes.png", "bins.png"] {
+        assert!(text(&o.stdout).contains(name), "{}", text(&o.stdout));
+        let png = image::open(plots.join(name)).unwrap();
+        assert!(png.width() >= 560 && png.height() >= 150, "{name}");
+    }
     let o = scensory(&["dataset", "verify", "demo@v2", "--store", store0]);
     assert!(o.status.success(), "{}", text(&o.stdout));
     let victim = runs[0].join("datasets/demo/v0002/splits.json");

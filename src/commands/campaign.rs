@@ -1,18 +1,81 @@
 //! `scensory campaign status`: what a campaign directory holds — done and remaining trials,
 //! per-trial QC, where a resume would start, and the rig time per phase per day — read from its
-//! plan and journal alone.
+//! plan and journal alone. `scensory campaign report`: the same as pictures, one per trial and
+//! four of the campaign, on one HTML page.
 
 use super::plan::duration;
 use crate::Outcome;
-use crate::cli::{CampaignCommand, StatusArgs};
+use crate::cli::{CampaignCommand, ReportArgs, StatusArgs};
 use crate::output::json;
 use anyhow::Result;
+use indicatif::{ProgressBar, ProgressStyle};
 use scensory_collector::session;
+use scensory_report::{Stage, Written};
+use std::path::Path;
 
 pub fn run(cmd: CampaignCommand) -> Result<Outcome> {
     match cmd {
         CampaignCommand::Status(args) => status(args),
+        CampaignCommand::Report(args) => report(&args),
     }
+}
+
+fn report(args: &ReportArgs) -> Result<Outcome> {
+    let out = args.out.clone().unwrap_or_else(|| args.dir.join("report"));
+    let written = write_report(&args.dir, &out)?;
+    if args.json {
+        json(&written)?;
+    } else {
+        say_report(&written)?;
+    }
+    Ok(if written.unreadable.is_empty() {
+        Outcome::Done
+    } else {
+        Outcome::Failed
+    })
+}
+
+/// Writes the report of `dir` into `out` with a progress bar per stage.
+pub(super) fn write_report(dir: &Path, out: &Path) -> Result<Written> {
+    let style = |what: &str| {
+        ProgressStyle::with_template(&format!(
+            "{what} {{bar:30.cyan/blue}} {{pos}}/{{len}} trials"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+    };
+    let read = ProgressBar::new(0).with_style(style("read"));
+    let draw = ProgressBar::hidden().with_style(style("draw"));
+    let written = scensory_report::campaign_report(dir, out, &mut |stage, done, of| {
+        let bar = match stage {
+            Stage::Read => &read,
+            Stage::Draw => {
+                if draw.is_hidden() {
+                    read.finish_and_clear();
+                    draw.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                }
+                &draw
+            }
+        };
+        bar.set_length(of as u64);
+        bar.set_position(done as u64);
+    });
+    read.finish_and_clear();
+    draw.finish_and_clear();
+    Ok(written?)
+}
+
+/// What a report wrote, and what it left out.
+pub(super) fn say_report(w: &Written) -> std::io::Result<()> {
+    for u in &w.unreadable {
+        say!("left out {}: {}", u.file.display(), u.reason)?;
+    }
+    say!(
+        "report: {} ({} figures: {} of the campaign, {} trials; the PNGs beside it)",
+        w.html.display(),
+        w.figures.len(),
+        w.figures.len() - w.trials,
+        w.trials
+    )
 }
 
 /// Rig time per phase per day, and overall, with presenting's share: what purge length, gate

@@ -3,7 +3,9 @@
 //! and the store's versions shown, compared and re-hashed.
 
 use crate::Outcome;
-use crate::cli::{DatasetBuildArgs, DatasetCommand, DiffArgs, ShowArgs, StoreArgs, ValidateBy};
+use crate::cli::{
+    DatasetBuildArgs, DatasetCommand, DatasetShowArgs, DiffArgs, ShowArgs, StoreArgs, ValidateBy,
+};
 use crate::output::json;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -360,10 +362,22 @@ fn list(args: &StoreArgs) -> Result<Outcome> {
     Ok(Outcome::Done)
 }
 
-fn show(args: &ShowArgs) -> Result<Outcome> {
+fn show(show: &DatasetShowArgs) -> Result<Outcome> {
+    let args = &show.version;
     let store = Store::new(&args.store.store);
     let (_, dir) = store.resolve(&args.dataset)?;
     let m = store.manifest(&args.dataset)?;
+    let plots = match &show.plots {
+        Some(out) => scensory_report::balance::plots(&m, out)?,
+        None => Vec::new(),
+    };
+    if show.plots.is_some() && plots.is_empty() {
+        tell!(
+            "note: {}@v{} was built before windows were counted per cell: no balance to draw",
+            m.name,
+            m.version
+        );
+    }
     if args.store.json {
         json(&m)?;
         return Ok(Outcome::Done);
@@ -409,6 +423,9 @@ fn show(args: &ShowArgs) -> Result<Outcome> {
     let shift: Vec<String> = m.shift.iter().map(|v| format!("{v:.4}")).collect();
     say!("  shift (gas channels): [{}]", shift.join(", "))?;
     show_coverage(&m)?;
+    for p in &plots {
+        say!("  drew {}", p.display())?;
+    }
     Ok(Outcome::Done)
 }
 

@@ -1,5 +1,6 @@
 //! `scensory demo`: plan and collect the small simulated campaign in simulated time, build its
-//! dataset, train a quick model of each kind on it, then say what was written and where.
+//! dataset, train a quick model of each kind on it, say what was written and where, and end with
+//! the campaign's report.
 
 use super::collect::{outcome, print_summary, run_simulated};
 use super::plan::{duration, load_and_plan};
@@ -106,6 +107,9 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
         "  and one training run per row above in {dir}/runs/ (run.json, metrics.json, report.md, seed-{DEMO_SEED}/)"
     )?;
     say!("  scensory campaign status {dir}     per-trial QC and where a resume would start")?;
+    let written = super::campaign::write_report(&args.out, &args.out.join("report"))?;
+    say!()?;
+    super::campaign::say_report(&written)?;
     Ok(outcome(&summary))
 }
 

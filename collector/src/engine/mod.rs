@@ -484,6 +484,8 @@ impl<'a> Engine<'a> {
                 "purge_s": spent.purge_s,
                 "sets_day_reference": references.is_none(),
                 "reference": rules.reference,
+                "window_s": rules.window_s,
+                "hold_s": rules.hold_s,
                 "day_drift_offset_bounds": drift,
                 "means": means.as_ref().map(|m| &m.means),
             }),

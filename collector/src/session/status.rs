@@ -42,6 +42,10 @@ pub struct TrialStatus {
     /// Why it was skipped, stopped or aborted.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// The dish centre at each planned waypoint, in `bed` (m): what the plan meant to cover.
+    /// Not in `--json`, which `plan.json` already has.
+    #[serde(skip)]
+    pub planned_m: Vec<[f64; 3]>,
 }
 
 /// A completed trial's recording, re-hashed against the journal.
@@ -180,7 +184,7 @@ struct PlanFile {
     trials: Vec<PlanFileTrial>,
 }
 
-/// A trial of `plan.json`: its slot's ids.
+/// A trial of `plan.json`: its slot's ids and where its waypoints are.
 #[derive(Debug, Deserialize)]
 struct PlanFileTrial {
     id: String,
@@ -188,6 +192,18 @@ struct PlanFileTrial {
     slot: u64,
     species: String,
     sample: String,
+    plan: PlanFileRoute,
+}
+
+/// A trial's routed plan as `plan.json` has it: only the waypoints' dish centres are read.
+#[derive(Debug, Deserialize)]
+struct PlanFileRoute {
+    waypoints: Vec<PlanFileWaypoint>,
+}
+
+#[derive(Debug, Deserialize)]
+struct PlanFileWaypoint {
+    p_in_bed_m: [f64; 3],
 }
 
 /// Reads `dir`'s plan and journal (the campaign file is not needed).
@@ -218,6 +234,7 @@ pub fn status(dir: &Path) -> Result<Status> {
                 recording: None,
                 qc: s.and_then(|s| s.qc.clone()),
                 reason: s.and_then(|s| s.reason.clone()),
+                planned_m: t.plan.waypoints.iter().map(|w| w.p_in_bed_m).collect(),
                 id: t.id,
             }
         })
