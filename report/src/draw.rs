@@ -94,19 +94,28 @@ pub struct CellTable {
     pub cells: Vec<Vec<(String, RGBColor)>>,
 }
 
+/// The narrowest cell (px); wider where a column's label needs it.
 const CELL_W: u32 = 74;
+/// Roughly what a character of the 12 px labels takes (px).
+const CHAR_W: u32 = 7;
 const CELL_H: u32 = 24;
 const ROW_LABEL_W: u32 = 170;
 const TOP: u32 = 76;
 const BOTTOM: u32 = 44;
 
 impl CellTable {
+    /// A cell's width (px): room for the longest column label.
+    fn cell_w(&self) -> u32 {
+        let longest = self.columns.iter().map(|c| c.chars().count()).max().unwrap_or(0);
+        (u32::try_from(longest).unwrap_or(u32::MAX).saturating_mul(CHAR_W) + 12).max(CELL_W)
+    }
+
     /// The picture's size in pixels.
     pub fn size(&self) -> (u32, u32) {
         let cols = u32::try_from(self.columns.len()).unwrap_or(u32::MAX);
         let rows = u32::try_from(self.rows.len()).unwrap_or(u32::MAX);
         (
-            (ROW_LABEL_W + 20 + cols.saturating_mul(CELL_W)).max(560),
+            (ROW_LABEL_W + 20 + cols.saturating_mul(self.cell_w())).max(560),
             TOP + BOTTOM + rows.saturating_mul(CELL_H),
         )
     }
@@ -131,7 +140,7 @@ impl CellTable {
         ))
         .map_err(&e)?;
         let x0 = ROW_LABEL_W as i32;
-        let (cw, ch) = (CELL_W as i32, CELL_H as i32);
+        let (cw, ch) = (self.cell_w() as i32, CELL_H as i32);
         for (c, label) in self.columns.iter().enumerate() {
             let x = x0 + c as i32 * cw + cw / 2;
             root.draw(&Text::new(
