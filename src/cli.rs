@@ -82,8 +82,16 @@ pub enum Command {
     /// collect examples/campaign-emulated.toml (its rig, examples/rig-emulated.toml, points
     /// there). A link that drops is reconnected and the gap recorded.
     ///
+    /// The real rig keeps the campaign's calendar ([campaign] time_zone, UTC by default):
+    /// without --day it runs the day whose date is today there and stops when that day is done,
+    /// naming the next ("day 2 done; next: day 3 on 2026-12-21 at 09:00"); with no day due today
+    /// it runs nothing (exit 3) and names the next day and any missed one. `--day N` runs day N
+    /// whatever the date, a missed day late or a future day early: its journal and recordings
+    /// carry the date it ran on and that date's culture ages, not the plan's. The simulated rig
+    /// runs every remaining day back to back in simulated time.
+    ///
     /// Examples:
-    ///   scensory collect examples/campaign-emulated.toml --out runs/rehearsal
+    ///   scensory collect examples/campaign-emulated.toml --out runs/rehearsal --day 1
     ///   scensory collect examples/campaign-sim.toml --out runs/demo --sim --unattended
     ///   scensory collect examples/campaign-sim.toml --out runs/demo --sim --speed 60
     ///   scensory collect examples/campaign-sim.toml --out runs/demo --sim --resume
@@ -371,7 +379,8 @@ pub struct CollectArgs {
     /// Continue the run in --out at the exact next trial.
     #[arg(long)]
     pub resume: bool,
-    /// Run only this day's remaining trials.
+    /// Run only this day's remaining trials, whatever today's date (on the real rig the
+    /// default is the day due today).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     pub day: Option<u32>,
     /// Nobody at the rig: no prompts (the simulated operator mounts the samples).

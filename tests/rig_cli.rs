@@ -143,6 +143,9 @@ fn collect(campaign: &Path, out: &Path, code: i32) -> Value {
         out.to_str().unwrap(),
         "--unattended",
         "--json",
+        // Its day 1 is in the past on the wall calendar: run late, as asked.
+        "--day",
+        "1",
     ]);
     let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
     assert_eq!(o.status.code(), Some(code), "{stdout}\n{stderr}");

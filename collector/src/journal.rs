@@ -53,6 +53,15 @@ pub enum Record {
         /// day's recoveries so far.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         purge_s: Option<f64>,
+        /// The date it ran on (the lab's; older journals do not say).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        date: Option<String>,
+        /// The culture's age that day (days), if its culture date is known.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        culture_age_days: Option<f64>,
+        /// Days after its planned date (negative: before), when it ran off it.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        days_off_plan: Option<i64>,
     },
     /// A trial ran every phase; its recording is final.
     Completed {
@@ -446,6 +455,9 @@ mod tests {
             trial: trial.into(),
             attempt: 1,
             purge_s: None,
+            date: Some("2026-12-14".into()),
+            culture_age_days: None,
+            days_off_plan: None,
         }
     }
 
@@ -542,6 +554,9 @@ mod tests {
                     trial: "a".into(),
                     attempt: 2,
                     purge_s: None,
+                    date: None,
+                    culture_age_days: None,
+                    days_off_plan: None,
                 },
             ),
             e(

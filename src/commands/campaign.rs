@@ -11,6 +11,7 @@ use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use scensory_collector::session;
 use scensory_report::{Stage, Written};
+use scensory_rig::clock::SystemClock;
 use std::path::Path;
 
 pub fn run(cmd: CampaignCommand) -> Result<Outcome> {
@@ -78,6 +79,38 @@ pub(super) fn say_report(w: &Written) -> std::io::Result<()> {
     )
 }
 
+/// On the real rig: the day due today, the next collection day, and what is overdue.
+fn calendar_lines(c: &session::calendar::Outlook) -> Result<()> {
+    let zone = &c.time_zone;
+    if let Some(d) = c.due {
+        say!(
+            "today ({}, {zone}) is day {d}: `collect` without --day runs it",
+            c.today
+        )?;
+    }
+    match &c.next {
+        Some(n) => say!(
+            "next collection day: day {} on {} at {} ({zone}), {} trials",
+            n.day,
+            n.date,
+            n.start,
+            n.remaining
+        )?,
+        None if c.due.is_none() && c.overdue.is_empty() => {}
+        None => say!("no collection day after today")?,
+    }
+    for o in &c.overdue {
+        say!(
+            "overdue: day {} ({}), {} trials left: run it late with `collect --day {}`",
+            o.day,
+            o.date,
+            o.remaining,
+            o.day
+        )?;
+    }
+    Ok(())
+}
+
 /// Rig time per phase per day, and overall, with presenting's share: what purge length, gate
 /// window and dwell cost.
 fn time_table(s: &session::Status) -> Result<()> {
@@ -126,7 +159,8 @@ fn time_table(s: &session::Status) -> Result<()> {
 }
 
 fn status(args: StatusArgs) -> Result<Outcome> {
-    let mut s = session::status(&args.dir)?;
+    // Today, as the lab's clock on the wall says: where the campaign stands on its calendar.
+    let mut s = session::status(&args.dir)?.at(scensory_rig::Clock::now(&SystemClock));
     let damaged = if args.verify {
         session::verify_recordings(&args.dir, &mut s)
     } else {
@@ -152,6 +186,9 @@ fn status(args: StatusArgs) -> Result<Outcome> {
     match &s.resume_at {
         Some(id) => say!("a resume starts at {id}")?,
         None => say!("nothing left to run")?,
+    }
+    if let Some(c) = &s.calendar {
+        calendar_lines(c)?;
     }
     say!()?;
     say!(

@@ -10,7 +10,7 @@ use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use scensory_collector::CollectorError;
 use scensory_collector::campaign::{Campaign, CampaignPlan};
 use scensory_collector::engine::EngineEvent;
-use scensory_collector::session::{self, Backend, Ended, Options, SessionEvent, Summary};
+use scensory_collector::session::{self, Backend, Ended, Options, SessionEvent, Summary, calendar};
 use scensory_rig::clock::SystemClock;
 use scensory_rig::{Hardware, PromptedOperator};
 use std::io::{BufRead, IsTerminal};
@@ -93,6 +93,21 @@ impl View {
                     .set_message(format!("({done} of {total} done before this run)"));
                 self.line(&format!(
                     "{to_run} trials to run ({done} of {total} already done)"
+                ));
+            }
+            SessionEvent::OffPlan {
+                day,
+                planned,
+                date,
+                days,
+            } => {
+                let (n, when, ages) = if days > 0 {
+                    (days, "late", "older")
+                } else {
+                    (-days, "early", "younger")
+                };
+                self.line(&format!(
+                    "warning: day {day} is planned for {planned} and runs on {date}, {n} days {when}: its cultures are {n} days {ages} than planned (the journal and the recordings say so)"
                 ));
             }
             SessionEvent::Moved { trial, to, why } => {
@@ -230,6 +245,10 @@ fn run_session(
 /// The exit outcome of a session.
 pub(super) fn outcome(summary: &Summary) -> Outcome {
     match summary.ended {
+        // The real rig with no day due today ran nothing.
+        _ if summary.day.is_none() && summary.calendar.is_some() && summary.remaining > 0 => {
+            Outcome::Refused
+        }
         Ended::Finished | Ended::DayDone => Outcome::Done,
         Ended::Stopped | Ended::Aborted => Outcome::Incomplete,
     }
@@ -307,6 +326,38 @@ fn out_of_space(e: anyhow::Error, out: &Path) -> anyhow::Error {
     }
 }
 
+/// Where the real rig's campaign stands on the calendar: the day done or nothing due today, the
+/// next day, and the days missed.
+fn print_calendar(s: &Summary, c: &calendar::Outlook) -> std::io::Result<()> {
+    let next = c.next.as_ref().map_or(String::new(), |n| {
+        format!(
+            "; next: day {} on {} at {} ({})",
+            n.day, n.date, n.start, c.time_zone
+        )
+    });
+    match s.day {
+        Some(d) if s.ended == Ended::DayDone || s.ended == Ended::Finished => {
+            say!("day {d} done{next}")?
+        }
+        Some(_) => {}
+        None => say!(
+            "nothing planned for today ({}, {}){next}",
+            c.today,
+            c.time_zone
+        )?,
+    }
+    for o in &c.overdue {
+        say!(
+            "day {} ({}) was missed, {} trials left: run it late with --day {} (its recordings will carry the date it runs on and that date's culture ages)",
+            o.day,
+            o.date,
+            o.remaining,
+            o.day
+        )?;
+    }
+    Ok(())
+}
+
 pub(super) fn print_summary(s: &Summary) -> std::io::Result<()> {
     let ended = match s.ended {
         Ended::Finished => "campaign finished",
@@ -322,6 +373,9 @@ pub(super) fn print_summary(s: &Summary) -> std::io::Result<()> {
     )?;
     if let Some(r) = &s.reason {
         say!("reason: {r}")?;
+    }
+    if let Some(c) = &s.calendar {
+        print_calendar(s, c)?;
     }
     if s.remaining > 0 {
         say!(

@@ -1,7 +1,8 @@
-//! Civil dates and times of day for campaign schedules (UTC, proleptic Gregorian), with the
-//! day-count arithmetic written out (Howard Hinnant's `days_from_civil` / `civil_from_days`) so
-//! the collector needs no date crate. It knows nothing of time zones or leap seconds: a campaign
-//! day is a UTC date and its trials start at a UTC time of day.
+//! Civil dates and times of day for campaign schedules (proleptic Gregorian), with the day-count
+//! arithmetic written out (Howard Hinnant's `days_from_civil` / `civil_from_days`), and the
+//! campaign's time zone ([`Zone`], an IANA zone from `jiff`'s bundled database), which turns a
+//! day's date and start time into an instant and an instant back into the lab's date: a campaign
+//! day is a date on the lab's wall calendar, and its trials start at the lab's time of day.
 
 use scensory_labeling::Timestamp;
 use serde::{Serialize, Serializer};
@@ -192,6 +193,117 @@ impl fmt::Display for TimeOfDay {
     }
 }
 
+/// A campaign's time zone: an IANA name (`Europe/Berlin`, `UTC`) resolved in the tz database
+/// bundled into the binary (never the host's, so a campaign file means the same instants on
+/// every machine), daylight saving included.
+#[derive(Debug, Clone)]
+pub struct Zone {
+    name: String,
+    tz: jiff::tz::TimeZone,
+}
+
+impl PartialEq for Zone {
+    fn eq(&self, other: &Self) -> bool {
+        self.name == other.name
+    }
+}
+
+impl Zone {
+    /// The name campaigns without a `time_zone` are in.
+    pub const UTC: &str = "UTC";
+
+    /// UTC.
+    pub fn utc() -> Zone {
+        Zone {
+            name: Self::UTC.into(),
+            tz: jiff::tz::TimeZone::UTC,
+        }
+    }
+
+    /// The zone named `name`, if the database has it.
+    pub fn parse(name: &str) -> Option<Zone> {
+        let tz = jiff::tz::TimeZone::get(name).ok()?;
+        Some(Zone {
+            name: name.to_string(),
+            tz,
+        })
+    }
+
+    /// Its IANA name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Whether this is UTC (what older campaign files meant).
+    pub fn is_utc(&self) -> bool {
+        self.name == Self::UTC
+    }
+
+    /// The instant the lab's clocks show `time` on `date`. A time that a daylight-saving jump
+    /// skips is read past the jump, one that repeats at its first occurrence (jiff's
+    /// "compatible" rule, as RFC 5545 calendars do).
+    pub fn instant(&self, date: &Date, time: &TimeOfDay) -> Timestamp {
+        let civil = jiff::civil::DateTime::new(
+            i16::try_from(date.year).unwrap_or(i16::MAX),
+            i8::try_from(date.month).unwrap_or(1),
+            i8::try_from(date.day).unwrap_or(1),
+            i8::try_from(time.hour()).unwrap_or(0),
+            i8::try_from(time.minute()).unwrap_or(0),
+            0,
+            0,
+        );
+        civil
+            .ok()
+            .and_then(|c| self.tz.to_zoned(c).ok())
+            .and_then(|z| u64::try_from(z.timestamp().as_nanosecond()).ok())
+            .map_or_else(|| time.on(date), Timestamp::from_ns)
+    }
+
+    /// The lab's date and time of day at instant `t`.
+    pub fn local(&self, t: Timestamp) -> (Date, TimeOfDay) {
+        let zoned = jiff::Timestamp::from_nanosecond(i128::from(t.as_ns()))
+            .map(|ts| ts.to_zoned(self.tz.clone()));
+        let Ok(z) = zoned else {
+            return (
+                Date {
+                    year: MIN_YEAR,
+                    month: 1,
+                    day: 1,
+                },
+                TimeOfDay { minutes: 0 },
+            );
+        };
+        let date = Date::new(
+            i32::from(z.year()),
+            u8::try_from(z.month()).unwrap_or(1),
+            u8::try_from(z.day()).unwrap_or(1),
+        )
+        .unwrap_or(Date {
+            year: MIN_YEAR,
+            month: 1,
+            day: 1,
+        });
+        let time = TimeOfDay::new(
+            u8::try_from(z.hour()).unwrap_or(0),
+            u8::try_from(z.minute()).unwrap_or(0),
+        )
+        .unwrap_or(TimeOfDay { minutes: 0 });
+        (date, time)
+    }
+}
+
+impl fmt::Display for Zone {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.pad(&self.name)
+    }
+}
+
+impl Serialize for Zone {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.name)
+    }
+}
+
 impl Serialize for TimeOfDay {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         s.collect_str(self)
@@ -201,6 +313,43 @@ impl Serialize for TimeOfDay {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn zone(name: &str) -> Zone {
+        Zone::parse(name).unwrap_or_else(|| panic!("{name} is a zone"))
+    }
+
+    fn hm(h: u8, m: u8) -> TimeOfDay {
+        TimeOfDay::new(h, m).unwrap_or_else(|| panic!("{h}:{m}"))
+    }
+
+    #[test]
+    fn zones_turn_the_labs_wall_clock_into_instants_and_back_by_hand() {
+        let berlin = zone("Europe/Berlin");
+        // Winter: CET, UTC+1. 2026-12-21 09:00 in Berlin is 08:00 UTC.
+        let winter = d("2026-12-21");
+        let t = berlin.instant(&winter, &hm(9, 0));
+        assert_eq!(t, hm(8, 0).on(&winter));
+        assert_eq!(berlin.local(t), (winter, hm(9, 0)));
+        // Summer: CEST, UTC+2.
+        let summer = d("2026-07-01");
+        assert_eq!(berlin.instant(&summer, &hm(9, 0)), hm(7, 0).on(&summer));
+        // 2026-03-29 02:30 does not exist in Berlin (02:00 -> 03:00): read past the jump, 03:30
+        // CEST = 01:30 UTC.
+        let spring = d("2026-03-29");
+        assert_eq!(berlin.instant(&spring, &hm(2, 30)), hm(1, 30).on(&spring));
+        // Late evening in New York is already tomorrow in UTC, and the lab's date is today.
+        let ny = zone("America/New_York");
+        let t = ny.instant(&winter, &hm(22, 0));
+        assert_eq!(t, hm(3, 0).on(&d("2026-12-22")));
+        assert_eq!(ny.local(t).0, winter);
+        // UTC is the identity, and what campaigns without a zone are in.
+        assert_eq!(
+            Zone::utc().instant(&winter, &hm(9, 0)),
+            hm(9, 0).on(&winter)
+        );
+        assert!(Zone::utc().is_utc() && zone("UTC").is_utc());
+        assert_eq!(Zone::parse("Mars/Olympus_Mons"), None);
+    }
 
     fn d(text: &str) -> Date {
         let Some(date) = Date::parse(text) else {

@@ -10,7 +10,7 @@
 //! [`super::schedule`], [`super::trial`], [`super::rules`], [`super::operator`]).
 
 use super::checks::Checks;
-use super::date::Date;
+use super::date::{Date, Zone};
 use super::operator::{OperatorSpec, RawOperator, check_operator};
 use super::rules::{GateRules, PurgeRules, RawBaseline, RawPurge, check_baseline, check_purge};
 use super::schedule::{
@@ -54,6 +54,7 @@ struct RawCampaign {
     #[serde(default)]
     seed: u64,
     start_date: String,
+    time_zone: Option<String>,
 }
 
 /// A validated campaign: everything `plan` and the run engine need.
@@ -73,8 +74,10 @@ pub struct Campaign {
     pub campaign_toml: String,
     /// The rig file's text, attached to recordings.
     pub rig_toml: String,
-    /// Day 1 (UTC).
+    /// Day 1, a date on the lab's calendar.
     pub start_date: Date,
+    /// The lab's time zone: the days' dates and start times are its wall clock's.
+    pub time_zone: Zone,
     /// Species and their samples.
     pub species: Vec<SpeciesSpec>,
     /// Days, slots and order.
@@ -129,6 +132,18 @@ impl Campaign {
                 ),
             );
         }
+        let time_zone = match &raw.campaign.time_zone {
+            None => Zone::utc(),
+            Some(name) => Zone::parse(name).unwrap_or_else(|| {
+                c.add(
+                    "campaign.time_zone",
+                    format!(
+                        "`{name}` is not an IANA time zone: use a name such as Europe/Berlin, America/New_York or UTC"
+                    ),
+                );
+                Zone::utc()
+            }),
+        };
         let rig_file = file
             .parent()
             .unwrap_or_else(|| Path::new(""))
@@ -207,6 +222,7 @@ impl Campaign {
             campaign_toml: text.to_string(),
             rig_toml,
             start_date,
+            time_zone,
             species,
             schedule,
             overrides,

@@ -44,7 +44,7 @@ mod species;
 mod trial;
 
 pub use cells::ArrayCells;
-pub use date::{Date, TimeOfDay};
+pub use date::{Date, TimeOfDay, Zone};
 pub use file::Campaign;
 pub use fill::{FillBalance, Filled, Holdings, WindowCells};
 pub use operator::{OperatorSpec, PLACEHOLDERS};

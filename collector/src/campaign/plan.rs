@@ -12,6 +12,7 @@
 //! runs a trial or reads a clock.
 
 use super::cells::{ArrayCells, testbed_bins};
+use super::date::Zone;
 use super::file::Campaign;
 use super::fill::{FillBalance, Filled, Holdings, WindowCells};
 use super::order::choose;
@@ -72,7 +73,8 @@ pub struct DayPlan {
     pub day: u32,
     /// Its date, `YYYY-MM-DD`.
     pub date: String,
-    /// Its first trial's start: the date's midnight (UTC) plus the day's start time.
+    /// Its first trial's start: the day's start time on its date, on the lab's clock
+    /// ([`CampaignPlan::time_zone`]).
     #[serde(rename = "start_ns", serialize_with = "as_ns")]
     pub start: Timestamp,
     /// Trials that day.
@@ -97,6 +99,10 @@ pub struct Balance {
 pub struct CampaignPlan {
     /// Campaign name.
     pub campaign: String,
+    /// The lab's time zone, which the days' dates and start times are on (not written for
+    /// UTC, so the plans of campaigns from before there were zones hash as they did).
+    #[serde(skip_serializing_if = "Zone::is_utc")]
+    pub time_zone: Zone,
     /// Campaign seed.
     pub seed: u64,
     /// Waypoint generator used.
@@ -562,6 +568,7 @@ fn plan_with(c: &Campaign, held: Option<&Holdings>) -> Result<CampaignPlan> {
     coverage.fill = held.map(|h| fill_balance(&c.rig, h, &balance.species, &trials));
     Ok(CampaignPlan {
         campaign: c.name.clone(),
+        time_zone: c.time_zone.clone(),
         seed: c.seed,
         generator: c.trial.generator.name().to_string(),
         total_s: trials.iter().map(|t| t.estimate.total_s).sum(),
@@ -577,7 +584,7 @@ fn day_plans(c: &Campaign, trials: &[PlannedTrial]) -> Vec<DayPlan> {
     (1..=c.schedule.days)
         .filter_map(|day| {
             let date = c.start_date.plus_days(i64::from(day) - 1)?;
-            let start = c.schedule.start_time(day)?.on(&date);
+            let start = c.time_zone.instant(&date, &c.schedule.start_time(day)?);
             let of_day = trials.iter().filter(|t| t.slot.day == day);
             Some(DayPlan {
                 day,

@@ -5,7 +5,8 @@
 //! trials), choose the trials left to run, start the clock, set aside what a dead process left
 //! open, then run each trial into its recording and journal how it ended. The campaign
 //! folder's files are [`layout`]'s; what a recording says about its trial and rig,
-//! `record`'s; where a folder stands, [`status()`]'s.
+//! `record`'s; where a folder stands, [`status()`]'s; which day the real rig runs today, and
+//! what a day run off its date does to the culture ages, [`calendar`]'s.
 //!
 //! Only finished, journaled recordings are in `recordings/`; anything else is moved aside, so a
 //! dataset build never mixes in a partial trial. Beside them, a rosbag2 `metadata.yaml` lists
@@ -13,6 +14,7 @@
 //! the folder as one bag. A resumed simulated campaign rebuilds the twin
 //! at the resume point (clean air, the day's drift): the trials before it are not replayed.
 
+pub mod calendar;
 pub mod layout;
 mod record;
 mod status;
@@ -71,7 +73,9 @@ impl std::fmt::Debug for Backend<'_> {
 pub struct Options {
     /// Continue the campaign in the directory (else it must be new).
     pub resume: bool,
-    /// Run only this day's remaining trials.
+    /// Run only this day's remaining trials. Without it the simulated rig runs every
+    /// remaining day back to back, and the real rig (any [`Backend::Devices`]) runs the day
+    /// whose date is today on its clock in the campaign's time zone ([`calendar`]).
     pub day: Option<u32>,
 }
 
@@ -92,6 +96,19 @@ pub enum SessionEvent {
         done: usize,
         /// To run now.
         to_run: usize,
+    },
+    /// The trials about to run are off their planned date (a missed day run late, a future
+    /// day run early): their recordings carry the date they run on and that date's culture
+    /// ages. Said once per session.
+    OffPlan {
+        /// The day.
+        day: u32,
+        /// Its planned date.
+        planned: crate::campaign::Date,
+        /// The date it runs on.
+        date: crate::campaign::Date,
+        /// Days late (negative: early).
+        days: i64,
     },
     /// A recording was moved aside.
     Moved {
@@ -146,6 +163,17 @@ pub struct Summary {
     pub reason: Option<String>,
     /// The recordings folder.
     pub recordings: PathBuf,
+    /// The day this session ran: `--day`'s, or on the real rig the day due today.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub day: Option<u32>,
+    /// Of its trials, how many days off their planned date they ran (late positive, early
+    /// negative), when they did not run on it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub days_off_plan: Option<i64>,
+    /// On the real rig, where the campaign stands on the calendar as the session closes: the
+    /// next day, and the days missed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calendar: Option<calendar::Outlook>,
 }
 
 /// The plan as written to `plan.json`, and its blake3 hash.
@@ -223,7 +251,19 @@ pub fn collect(
         .collect();
     let references = journal::day_references(&entries, |id| day_of.get(id).copied());
     let recoveries = journal::day_recoveries(&entries, |id| day_of.get(id).copied());
-    let to_run = remaining(plan, &states, options.day);
+    // The real rig runs the day its clock says is today, unless told which.
+    let calendar_clock = match (&backend, options.day) {
+        (Backend::Devices { clock, .. }, None) => Some(*clock),
+        _ => None,
+    };
+    let day = match calendar_clock {
+        Some(c) => calendar::Outlook::at(&days(plan, &states), &campaign.time_zone, c.now()).due,
+        None => options.day,
+    };
+    let to_run = match (calendar_clock, day) {
+        (Some(_), None) => Vec::new(),
+        _ => remaining(plan, &states, day),
+    };
     let done = plan.trials.len() - remaining(plan, &states, None).len();
 
     // A simulated session keeps its own clock, from the resume point; the twin itself is
@@ -281,6 +321,9 @@ pub fn collect(
             remaining: 0,
             reason: None,
             recordings: layout.recordings(),
+            day,
+            days_off_plan: None,
+            calendar: None,
         },
     };
     run.all(&to_run)?;
@@ -349,6 +392,23 @@ fn remaining<'p>(
         .iter()
         .filter(|t| !states.get(&t.slot.id).is_some_and(|s| s.is_done()))
         .filter(|t| day.is_none_or(|d| d == t.slot.day))
+        .collect()
+}
+
+/// The plan's days, with what is left of each.
+fn days(plan: &CampaignPlan, states: &BTreeMap<String, TrialState>) -> Vec<calendar::Day> {
+    let left = remaining(plan, states, None);
+    plan.days
+        .iter()
+        .filter_map(|d| {
+            Some(calendar::Day {
+                day: d.day,
+                date: crate::campaign::Date::parse(&d.date)?,
+                start: d.start,
+                trials: d.trials,
+                remaining: left.iter().filter(|t| t.slot.day == d.day).count(),
+            })
+        })
         .collect()
 }
 
@@ -481,6 +541,28 @@ impl Run<'_, '_> {
         index: usize,
         of: usize,
     ) -> Result<Option<(Ended, String)>> {
+        // The trial as it runs: on today's date, with the culture ages of today.
+        let off =
+            calendar::OffPlan::of(&trial.slot.date, &self.campaign.time_zone, self.clock.now());
+        let actual;
+        let trial = if off.days == 0 {
+            trial
+        } else {
+            let mut t = trial.clone();
+            t.slot.date = off.date;
+            t.slot.culture_age_days = off.culture_age(trial.slot.culture_age_days);
+            if self.summary.days_off_plan.is_none() {
+                (self.report)(SessionEvent::OffPlan {
+                    day: trial.slot.day,
+                    planned: trial.slot.date,
+                    date: off.date,
+                    days: off.days,
+                });
+            }
+            self.summary.days_off_plan = Some(off.days);
+            actual = t;
+            &actual
+        };
         let id = &trial.slot.id;
         let attempt = self.states.get(id).map_or(0, |s| s.attempts) + 1;
         let day = trial.slot.day;
@@ -495,6 +577,9 @@ impl Run<'_, '_> {
                 trial: id.clone(),
                 attempt,
                 purge_s: purge.day_recoveries_s.is_some().then_some(purge.seconds),
+                date: Some(trial.slot.date.to_string()),
+                culture_age_days: trial.slot.culture_age_days,
+                days_off_plan: (off.days != 0).then_some(off.days),
             },
         )?;
         (self.report)(SessionEvent::TrialStart {
@@ -622,6 +707,13 @@ impl Run<'_, '_> {
         self.summary.remaining = remaining(self.plan, &states, None).len();
         if self.summary.ended == Ended::Finished && self.summary.remaining > 0 {
             self.summary.ended = Ended::DayDone;
+        }
+        if !self.simulated {
+            self.summary.calendar = Some(calendar::Outlook::at(
+                &days(self.plan, &states),
+                &self.campaign.time_zone,
+                self.clock.now(),
+            ));
         }
         if self.summary.ended == Ended::Finished
             && let Some(d) = self.devices.as_mut()

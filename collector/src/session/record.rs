@@ -36,6 +36,7 @@ pub(crate) fn trial_info(campaign: &Campaign, trial: &PlannedTrial, simulated: b
     TrialInfo {
         campaign: Some(campaign.name.clone()),
         culture_age_days: trial.slot.culture_age_days,
+        date: Some(trial.slot.date.to_string()),
         day: trial.slot.day,
         operator: Some(if simulated {
             OperatorKind::Simulated

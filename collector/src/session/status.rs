@@ -3,9 +3,12 @@
 //! where the rig's time went ([`PhaseTime`], per day and overall).
 //! Reads `plan.json` and the journal only, so it works without the campaign file.
 
+use super::calendar::{Day, Outlook};
 use super::layout::{Layout, io_err};
+use crate::campaign::{Date, Zone};
 use crate::journal::{self, Standing};
 use crate::{CollectorError, Result};
+use scensory_labeling::Timestamp;
 use scensory_rig::Qc;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -113,6 +116,21 @@ pub struct Status {
     pub time_per_day: Vec<PhaseTime>,
     /// Rig time per phase over the whole campaign so far (`day` 0).
     pub time_overall: PhaseTime,
+    /// The lab's time zone, which the days' dates and starts are on.
+    pub time_zone: Zone,
+    /// Every day of the plan, with what is left of it.
+    pub days: Vec<Day>,
+    /// Where the campaign stands on the calendar at the caller's clock ([`Status::at`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calendar: Option<Outlook>,
+}
+
+impl Status {
+    /// This status with its calendar at instant `now`: the day due, the next, the overdue.
+    pub fn at(mut self, now: Timestamp) -> Self {
+        self.calendar = Some(Outlook::at(&self.days, &self.time_zone, now));
+        self
+    }
 }
 
 /// Where the rig's time went over some completed trials, from their QC: the figure a lab tunes
@@ -181,7 +199,20 @@ fn phase_times(trials: &[TrialStatus]) -> (Vec<PhaseTime>, PhaseTime) {
 #[derive(Debug, Deserialize)]
 struct PlanFile {
     campaign: String,
+    /// Absent in plans of UTC campaigns.
+    #[serde(default)]
+    time_zone: Option<String>,
     trials: Vec<PlanFileTrial>,
+    days: Vec<PlanFileDay>,
+}
+
+/// A day of `plan.json`.
+#[derive(Debug, Deserialize)]
+struct PlanFileDay {
+    day: u32,
+    date: String,
+    start_ns: u64,
+    trials: usize,
 }
 
 /// A trial of `plan.json`: its slot's ids and where its waypoints are.
@@ -239,12 +270,42 @@ pub fn status(dir: &Path) -> Result<Status> {
             }
         })
         .collect();
+    let parse_err = |message: String| CollectorError::Parse {
+        file: plan_path.clone(),
+        message,
+    };
+    let time_zone = match &plan.time_zone {
+        None => Zone::utc(),
+        Some(name) => Zone::parse(name)
+            .ok_or_else(|| parse_err(format!("time_zone: `{name}` is not an IANA time zone")))?,
+    };
+    let days = plan
+        .days
+        .iter()
+        .map(|d| {
+            Ok(Day {
+                day: d.day,
+                date: Date::parse(&d.date).ok_or_else(|| {
+                    parse_err(format!("days[{}].date: `{}` is not a date", d.day, d.date))
+                })?,
+                start: Timestamp::from_ns(d.start_ns),
+                trials: d.trials,
+                remaining: trials
+                    .iter()
+                    .filter(|t| t.day == u64::from(d.day) && !t.state.is_done())
+                    .count(),
+            })
+        })
+        .collect::<Result<Vec<Day>>>()?;
     let count = |state: Standing| trials.iter().filter(|t| t.state == state).count();
     let (completed, skipped) = (count(Standing::Completed), count(Standing::Skipped));
     let (time_per_day, time_overall) = phase_times(&trials);
     Ok(Status {
         time_per_day,
         time_overall,
+        time_zone,
+        days,
+        calendar: None,
         campaign: plan.campaign,
         total: trials.len(),
         completed,

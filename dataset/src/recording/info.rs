@@ -197,9 +197,13 @@ pub struct TrialInfo {
     /// The campaign's name.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub campaign: Option<String>,
-    /// The culture's age at the trial (days), if known (written as `null` when not).
+    /// The culture's age at the trial (days), if known (written as `null` when not): on the
+    /// date it ran, which for a day run late or early is not the plan's.
     #[serde(default)]
     pub culture_age_days: Option<f64>,
+    /// The date the trial ran on, on the lab's calendar (`YYYY-MM-DD`), if recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub date: Option<String>,
     /// Campaign day (1-based; 0 when the source does not say).
     #[serde(default)]
     pub day: u32,
