@@ -49,9 +49,7 @@ impl CampaignFacts {
     /// Reads the campaign in `dir`; `progress(done, of)` after each recording.
     pub fn read(dir: &Path, progress: &mut dyn FnMut(usize, usize)) -> Result<Self> {
         let status = session::status(dir)?;
-        let split_gap_s = scensory_dataset::BuildConfig::default()
-            .preprocess
-            .max_gap_s;
+        let pre = scensory_dataset::BuildConfig::default().preprocess;
         let files: Vec<(&TrialStatus, PathBuf)> = status
             .trials
             .iter()
@@ -64,7 +62,7 @@ impl CampaignFacts {
         for (i, (t, file)) in files.iter().enumerate() {
             match Recording::read(file) {
                 Ok(rec) => {
-                    traces.insert(t.id.clone(), TrialTrace::new(&rec, split_gap_s));
+                    traces.insert(t.id.clone(), TrialTrace::new(&rec, &pre));
                     if rig.is_none() {
                         rig = rec.rig;
                     }

@@ -106,8 +106,17 @@ const BOTTOM: u32 = 44;
 impl CellTable {
     /// A cell's width (px): room for the longest column label.
     fn cell_w(&self) -> u32 {
-        let longest = self.columns.iter().map(|c| c.chars().count()).max().unwrap_or(0);
-        (u32::try_from(longest).unwrap_or(u32::MAX).saturating_mul(CHAR_W) + 12).max(CELL_W)
+        let longest = self
+            .columns
+            .iter()
+            .map(|c| c.chars().count())
+            .max()
+            .unwrap_or(0);
+        (u32::try_from(longest)
+            .unwrap_or(u32::MAX)
+            .saturating_mul(CHAR_W)
+            + 12)
+            .max(CELL_W)
     }
 
     /// The picture's size in pixels.

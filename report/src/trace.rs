@@ -4,15 +4,15 @@
 //!
 //! Times are seconds from the recording's first message. The clean air an array's values are
 //! shown against is the mean over the gate's window as it passed (the very reference the gate
-//! judged), or, for a recording that does not say its window, the mean of the five samples just
-//! before `present` (the dataset build's reference, DESIGN section 7).
+//! judged), or, for a recording that does not say its window, the mean of the samples just
+//! before `present` that the dataset build takes (DESIGN section 7). HCHO is shown as the
+//! build's trailing mean (1 s at 10 Hz): the electrochemical cell's raw noise would hide the
+//! MOx curves drawn over it; the MOx channels are shown raw.
 
+use scensory_dataset::PreprocessConfig;
+use scensory_dataset::pipeline::preprocess::trailing_mean;
 use scensory_dataset::recording::{EventKind, Phase, Recording};
-use scensory_labeling::{GAS_CHANNELS, Timestamp};
-
-/// Samples averaged before `present` when the gate's window is unknown (the dataset build's
-/// clean-air reference).
-const PRE_PRESENT_SAMPLES: usize = 5;
+use scensory_labeling::{GAS_CHANNELS, MOX_CHANNELS, Timestamp};
 
 /// One phase as it ran.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,9 +77,11 @@ pub struct TrialTrace {
 }
 
 impl TrialTrace {
-    /// Reads `rec`'s figure; runs of samples are split where consecutive samples of an array lie
-    /// more than `split_gap_s` apart.
-    pub fn new(rec: &Recording, split_gap_s: f64) -> Self {
+    /// Reads `rec`'s figure with the dataset build's settings `pre`: runs of samples are split
+    /// where consecutive samples of an array lie more than its `max_gap_s` apart, HCHO is its
+    /// trailing mean over `mean_samples`, and the clean air before `present` is its
+    /// `baseline_samples`.
+    pub fn new(rec: &Recording, pre: &PreprocessConfig) -> Self {
         let first = first_stamp(rec);
         let at = |t: Timestamp| t.seconds_since(first);
         let last = rec
@@ -146,11 +148,16 @@ impl TrialTrace {
                     .filter(|(_, m)| m.array_id == id)
                     .map(|(t, m)| (at(*t), m.gas.map(f64::from)))
                     .collect();
-                let clean_air = clean_air(&values, gate, present.map(|p| p.start_s));
+                let present_s = present.map(|p| p.start_s);
+                let clean_air = clean_air(&values, gate, present_s, pre.baseline_samples);
+                let mut runs = runs(&values, &clean_air, pre.max_gap_s);
+                for run in &mut runs {
+                    smooth_hcho(run, pre.mean_samples);
+                }
                 ArrayTrace {
                     id,
                     clean_air,
-                    runs: runs(&values, &clean_air, split_gap_s),
+                    runs,
                 }
             })
             .collect();
@@ -221,6 +228,7 @@ fn clean_air(
     values: &[(f64, [f64; GAS_CHANNELS])],
     gate: Option<GatePass>,
     present_s: Option<f64>,
+    before_present: usize,
 ) -> [f64; GAS_CHANNELS] {
     let in_window: Vec<&[f64; GAS_CHANNELS]> = match gate {
         Some(GatePass {
@@ -235,7 +243,7 @@ fn clean_air(
     };
     let chosen = if in_window.is_empty() {
         let before = present_s.map_or(0, |p| values.partition_point(|(t, _)| *t < p));
-        values[before.saturating_sub(PRE_PRESENT_SAMPLES)..before]
+        values[before.saturating_sub(before_present)..before]
             .iter()
             .map(|(_, v)| v)
             .collect()
@@ -252,6 +260,14 @@ fn clean_air(
         }
     }
     mean.map(|m| m / chosen.len() as f64)
+}
+
+/// HCHO of one run as its trailing mean over `n` samples.
+fn smooth_hcho(run: &mut [(f64, [f64; GAS_CHANNELS])], n: usize) {
+    let raw: Vec<f64> = run.iter().map(|(_, v)| v[MOX_CHANNELS]).collect();
+    for ((_, v), m) in run.iter_mut().zip(trailing_mean(&raw, n)) {
+        v[MOX_CHANNELS] = m;
+    }
 }
 
 /// `values` less `clean_air`, split where two samples lie more than `split_gap_s` apart.
@@ -284,6 +300,14 @@ mod tests {
     use scensory_dataset::recording::msg::{ArraySample, TrialEvent};
 
     const S: u64 = Timestamp::SECOND_NS;
+
+    /// The build's defaults (trailing mean 10, 5 samples before present) with `max_gap_s`.
+    fn pre(max_gap_s: f64) -> PreprocessConfig {
+        PreprocessConfig {
+            max_gap_s,
+            ..PreprocessConfig::default()
+        }
+    }
 
     fn event(
         t_s: u64,
@@ -439,7 +463,7 @@ mod tests {
 
     #[test]
     fn phases_dwells_gate_and_gaps_by_hand() {
-        let t = TrialTrace::new(&recording(true), 0.5);
+        let t = TrialTrace::new(&recording(true), &pre(0.5));
         let spans: Vec<(Phase, f64, f64)> = t
             .phases
             .iter()
@@ -477,7 +501,7 @@ mod tests {
 
     #[test]
     fn values_are_shown_against_the_gate_window_and_split_at_gaps() {
-        let t = TrialTrace::new(&recording(true), 0.5);
+        let t = TrialTrace::new(&recording(true), &pre(0.5));
         let [a] = t.arrays.as_slice() else {
             panic!("one array, got {}", t.arrays.len());
         };
@@ -495,8 +519,23 @@ mod tests {
     }
 
     #[test]
+    fn hcho_is_the_trailing_mean_of_ten_within_a_run() {
+        let mut rec = recording(true);
+        // HCHO alternates 0 and 10 from 50 s: its trailing mean of ten is 5 once ten are in.
+        for (i, (t, m)) in rec.samples.iter_mut().enumerate() {
+            if t.as_ns() >= 1_050 * S {
+                m.gas[6] = if i % 2 == 0 { 0.0 } else { 10.0 };
+            }
+        }
+        let t = TrialTrace::new(&rec, &pre(0.5));
+        let last = t.arrays[0].runs[1].last().map(|p| p.1).unwrap_or_default();
+        assert!((last[6] - (5.0 - 2.0)).abs() < 1e-9, "{last:?}");
+        assert!((last[0] - 3.0).abs() < 1e-12, "MOx stays raw");
+    }
+
+    #[test]
     fn without_a_window_the_five_samples_before_present_are_the_clean_air() {
-        let t = TrialTrace::new(&recording(false), 0.5);
+        let t = TrialTrace::new(&recording(false), &pre(0.5));
         assert_eq!(t.gate.and_then(|g| g.window_s), None);
         // 31.5-31.9 s: 5.0 each.
         assert!(
@@ -507,14 +546,16 @@ mod tests {
         );
         // No gap split at a limit longer than the gap.
         assert_eq!(
-            TrialTrace::new(&recording(false), 5.0).arrays[0].runs.len(),
+            TrialTrace::new(&recording(false), &pre(5.0)).arrays[0]
+                .runs
+                .len(),
             1
         );
     }
 
     #[test]
     fn an_empty_recording_gives_an_empty_trace() {
-        let t = TrialTrace::new(&Recording::default(), 0.5);
+        let t = TrialTrace::new(&Recording::default(), &pre(0.5));
         assert!(t.phases.is_empty() && t.arrays.is_empty() && t.gate.is_none());
         assert_eq!(t.duration_s, 0.0);
     }

@@ -1,5 +1,5 @@
 //! One trial's figure: a panel per array with its six MOx channels (left axis, volts at the
-//! divider) and HCHO (right axis, ppb), each less its clean air, over minutes of the recording;
+//! divider) and HCHO (right axis, ppb; its 1 s trailing mean), each less its clean air, over minutes of the recording;
 //! the phases shaded behind, the gate's window darker and its pass a green line, each waypoint
 //! arrival a thin black line, each gap or link drop a red one, and a break in a line where
 //! samples are missing.
@@ -130,12 +130,12 @@ pub fn draw(file: &Path, title: &str, trace: &TrialTrace) -> Result<()> {
                 .draw_series(std::iter::once(vline(g.pass_s, PASS, 2)))
                 .map_err(&e)?;
         }
-        // HCHO first and faint: the electrochemical cell's noise would hide the MOx curves.
+        // HCHO first and lighter, under the MOx curves.
         for run in &array.runs {
             chart
                 .draw_secondary_series(LineSeries::new(
                     run.iter().map(|(t, v)| (t / 60.0, v[MOX_CHANNELS])),
-                    series_colour(MOX_CHANNELS).mix(0.45).stroke_width(1),
+                    series_colour(MOX_CHANNELS).mix(0.6).stroke_width(1),
                 ))
                 .map_err(&e)?;
         }
@@ -206,7 +206,7 @@ fn legend<DB: DrawingBackend>(
         x += 60 + 8 * i32::try_from(name.len()).unwrap_or(8);
     }
     area.draw(&Text::new(
-        "every gas channel less its clean air (the mean over the gate's window as it passed)"
+        "every gas channel less its clean air (the mean over the gate's window as it passed); HCHO as its 1 s trailing mean"
             .to_string(),
         (x + 10, y),
         text(13),
