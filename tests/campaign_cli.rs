@@ -806,3 +806,37 @@ fn collect_without_sim_needs_the_rig_files_hardware_section() {
         "nothing is created before the rig opens"
     );
 }
+
+#[test]
+fn status_names_the_days_a_partial_campaign_missed() {
+    // Day 1 of the small campaign run alone: day 2 (2026-12-15) lies in the past on any wall
+    // calendar from now on, so status calls it overdue and says how to run it late.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("c");
+    let campaign = example("campaign-sim.toml");
+    let o = scensory(&[
+        "collect",
+        campaign.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--sim",
+        "--unattended",
+        "--day",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let o = scensory(&["campaign", "status", out.to_str().unwrap()]);
+    let s = text(&o.stdout);
+    assert!(
+        s.contains(
+            "overdue: day 2 (2026-12-15), 3 trials left: run it late with `collect --day 2`"
+        ),
+        "{s}"
+    );
+    let o = scensory(&["campaign", "status", out.to_str().unwrap(), "--json"]);
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["time_zone"], "UTC");
+    assert_eq!(v["calendar"]["overdue"][0]["day"], 2);
+    assert_eq!(v["calendar"]["overdue"][0]["remaining"], 3);
+    assert_eq!(v["days"][0]["remaining"], 0);
+}

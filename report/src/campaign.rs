@@ -156,8 +156,10 @@ pub fn recovery(file: &Path, status: &Status) -> Result<()> {
             .label("skipped (gate never passed)")
             .legend(|(x, y)| Cross::new((x + 10, y), 6, RGBColor(210, 30, 30).stroke_width(2)));
     }
+    // The first slots recover slowest (the day's first exposures): keep the legend off them.
     chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::UpperMiddle)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font((FAMILY, 13))
