@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 mod common;
 
-use common::{BIN, example, scensory, text};
+use common::{BIN, collect_sim, example, scensory, text};
 
 fn mcaps(dir: &Path) -> Vec<String> {
     let mut names: Vec<String> = std::fs::read_dir(dir)
@@ -813,23 +813,12 @@ fn status_names_the_days_a_partial_campaign_missed() {
     // calendar from now on, so status calls it overdue and says how to run it late.
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("c");
-    let campaign = example("campaign-sim.toml");
-    let o = scensory(&[
-        "collect",
-        campaign.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--sim",
-        "--unattended",
-        "--day",
-        "1",
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
+    collect_sim(&example("campaign-sim.toml"), &out, &["--day", "1"]);
     let o = scensory(&["campaign", "status", out.to_str().unwrap()]);
     let s = text(&o.stdout);
     assert!(
         s.contains(
-            "overdue: day 2 (2026-12-15), 3 trials left: run it late with `collect --day 2`"
+            "overdue: day 2 (2026-12-15) was missed, 3 trials left: run it late with --day 2"
         ),
         "{s}"
     );

@@ -12,20 +12,11 @@ use std::process::Command;
 
 mod common;
 
-use common::{example, scensory, text};
+use common::{collect_sim, example, scensory, text};
 
 /// The small simulated campaign collected into `dir`.
 fn collect(dir: &Path) {
-    let campaign = example("campaign-sim.toml");
-    let o = scensory(&[
-        "collect",
-        campaign.to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-        "--sim",
-        "--unattended",
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
+    collect_sim(&example("campaign-sim.toml"), dir, &[]);
 }
 
 /// Runs `campaign report DIR --json`; its exit code and what it wrote.

@@ -8,7 +8,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use scensory_dataset::recording::Phase;
 use std::path::Path;
 
-pub use scensory_train::run::plots::FAMILY;
+pub use scensory_train::run::plots::{FAMILY, span};
 
 /// Registers the bundled font (once per process); `file` names the figure in the error.
 pub fn font(file: &Path) -> Result<()> {
@@ -52,20 +52,6 @@ pub fn series_colour(i: usize) -> RGBColor {
         RGBColor(23, 190, 207),
     ];
     TAB10[i % TAB10.len()]
-}
-
-/// The range `values` span, widened a little (and made non-empty).
-pub fn span(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-            (lo.min(v), hi.max(v))
-        });
-    if !lo.is_finite() || !hi.is_finite() {
-        return 0.0..1.0;
-    }
-    let pad = ((hi - lo) * 0.06).max(1e-3);
-    (lo - pad)..(hi + pad)
 }
 
 /// White for 0, green for 1; `None` (nothing expected) light grey.
@@ -205,14 +191,5 @@ mod tests {
         assert_eq!(good_shade(Some(1.0)), RGBColor(65, 171, 93));
         assert_eq!(good_shade(Some(3.0)), good_shade(Some(1.0)));
         assert_eq!(good_shade(None), RGBColor(240, 240, 240));
-    }
-
-    #[test]
-    fn spans_are_padded_and_never_empty() {
-        let s = span([1.0, 3.0, f64::NAN].into_iter());
-        assert!(s.start < 1.0 && s.end > 3.0);
-        assert_eq!(span(std::iter::empty()), 0.0..1.0);
-        let flat = span([2.0, 2.0].into_iter());
-        assert!(flat.end > flat.start);
     }
 }

@@ -194,11 +194,7 @@ fn time_table(page: &mut Page, s: &Status) {
     }
     page.heading(2, "Where the rig's time went", None);
     let row = |t: &PhaseTime| {
-        let day = if t.day == 0 {
-            "all".to_string()
-        } else {
-            t.day.to_string()
-        };
+        let day = t.day_label();
         [
             day,
             t.trials.to_string(),

@@ -100,13 +100,7 @@ fn calendar_lines(c: &session::calendar::Outlook) -> Result<()> {
         None => say!("no collection day after today")?,
     }
     for o in &c.overdue {
-        say!(
-            "overdue: day {} ({}), {} trials left: run it late with `collect --day {}`",
-            o.day,
-            o.date,
-            o.remaining,
-            o.day
-        )?;
+        say!("overdue: {}", super::collect::overdue(o))?;
     }
     Ok(())
 }
@@ -131,11 +125,7 @@ fn time_table(s: &session::Status) -> Result<()> {
         "presenting"
     )?;
     for t in s.time_per_day.iter().chain([&s.time_overall]) {
-        let day = if t.day == 0 {
-            "all".to_string()
-        } else {
-            t.day.to_string()
-        };
+        let day = t.day_label();
         say!(
             "{day:<5} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9.1}%",
             t.trials,

@@ -348,14 +348,19 @@ fn print_calendar(s: &Summary, c: &calendar::Outlook) -> std::io::Result<()> {
     }
     for o in &c.overdue {
         say!(
-            "day {} ({}) was missed, {} trials left: run it late with --day {} (its recordings will carry the date it runs on and that date's culture ages)",
-            o.day,
-            o.date,
-            o.remaining,
-            o.day
+            "{} (its recordings will carry the date it runs on and that date's culture ages)",
+            overdue(o)
         )?;
     }
     Ok(())
+}
+
+/// `day 2 (2026-12-21) was missed, 3 trials left: run it late with --day 2`.
+pub(super) fn overdue(o: &calendar::DayRef) -> String {
+    format!(
+        "day {} ({}) was missed, {} trials left: run it late with --day {}",
+        o.day, o.date, o.remaining, o.day
+    )
 }
 
 pub(super) fn print_summary(s: &Summary) -> std::io::Result<()> {

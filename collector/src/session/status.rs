@@ -178,6 +178,16 @@ impl PhaseTime {
     }
 }
 
+impl PhaseTime {
+    /// Its day as tables show it: the number, or `all` for the whole campaign (day 0).
+    pub fn day_label(&self) -> String {
+        match self.day {
+            0 => "all".into(),
+            d => d.to_string(),
+        }
+    }
+}
+
 /// The time per phase of the completed trials: per day in day order, and overall.
 fn phase_times(trials: &[TrialStatus]) -> (Vec<PhaseTime>, PhaseTime) {
     let mut days: std::collections::BTreeMap<u64, PhaseTime> = Default::default();

@@ -158,7 +158,7 @@ pub fn confusion(file: &Path, record: &RunRecord, metrics: &RunMetrics) -> Resul
 }
 
 /// The range `values` span, widened a little (and made non-empty).
-fn span(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+pub fn span(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
