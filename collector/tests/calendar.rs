@@ -187,7 +187,13 @@ fn today_runs_alone_a_future_day_waits_and_a_missed_day_runs_late_with_its_true_
     // The same date again: day 2 is in the future and is not run unasked.
     let (s, _) = collect_at(&c, &plan, &out, berlin_morning(&c, "2026-12-20"), None);
     assert_eq!((s.day, s.completed.len()), (None, 0), "{s:?}");
-    assert_eq!(s.calendar.unwrap().next.unwrap().day, 2);
+    let cal = s.calendar.unwrap();
+    assert_eq!(
+        (cal.planned_today, cal.due),
+        (Some(1), None),
+        "today's day is done"
+    );
+    assert_eq!(cal.next.unwrap().day, 2);
 
     // Day 3's date, day 2 missed: day 3 runs, day 2 is reported overdue.
     let (s, warned) = collect_at(&c, &plan, &out, berlin_morning(&c, "2026-12-22"), None);

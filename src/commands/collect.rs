@@ -340,11 +340,14 @@ fn print_calendar(s: &Summary, c: &calendar::Outlook) -> std::io::Result<()> {
             say!("day {d} done{next}")?
         }
         Some(_) => {}
-        None => say!(
-            "nothing planned for today ({}, {}){next}",
-            c.today,
-            c.time_zone
-        )?,
+        None => match c.planned_today {
+            Some(d) => say!("today's day {d} is already done{next}")?,
+            None => say!(
+                "nothing planned for today ({}, {}){next}",
+                c.today,
+                c.time_zone
+            )?,
+        },
     }
     for o in &c.overdue {
         say!(

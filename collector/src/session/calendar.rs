@@ -56,6 +56,8 @@ pub struct Outlook {
     pub today: Date,
     /// The campaign's time zone.
     pub time_zone: Zone,
+    /// The day planned for today, done or not.
+    pub planned_today: Option<u32>,
     /// The day planned for today, if it has trials left.
     pub due: Option<u32>,
     /// Days before today with trials left: missed, to be run late with `--day`.
@@ -78,6 +80,7 @@ impl Outlook {
         Self {
             today,
             time_zone: zone.clone(),
+            planned_today: days.iter().find(|d| d.date == today).map(|d| d.day),
             due: days
                 .iter()
                 .filter(left)
@@ -187,7 +190,10 @@ mod tests {
     fn a_done_day_is_neither_due_nor_overdue() {
         let z = berlin();
         let o = Outlook::at(&days([0, 0, 1]), &z, at(&z, "2026-12-21", 15));
-        assert_eq!((o.due, o.overdue.len()), (None, 0));
+        assert_eq!(
+            (o.planned_today, o.due, o.overdue.len()),
+            (Some(2), None, 0)
+        );
         assert_eq!(o.next.map(|n| n.day), Some(3));
         // After the campaign's last day with nothing left: nothing at all.
         let o = Outlook::at(&days([0, 0, 0]), &z, at(&z, "2026-12-30", 9));
