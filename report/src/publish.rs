@@ -148,7 +148,11 @@ pub fn campaign_report(
     let html = out.join(PAGE);
     let tmp = out.join(format!(".{PAGE}.tmp"));
     let text = page.finish(&format!("Campaign {} report", facts.status.campaign));
-    std::fs::write(&tmp, text).map_err(io(&tmp))?;
+    if let Err(e) = std::fs::write(&tmp, text).map_err(io(&tmp)) {
+        // A full disk leaves no half page behind to fill it further.
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
     std::fs::rename(&tmp, &html).map_err(io(&html))?;
     Ok(Written {
         html,
