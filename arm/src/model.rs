@@ -122,8 +122,9 @@ pub(crate) struct PlanarGeometry {
 /// Methods take `&mut self` because a `k` chain keeps its joint state inside: one model is one
 /// arm's working copy, not to be shared between threads.
 pub struct ArmModel {
-    // The full tree keeps every node alive; `chain` is the serial part from base to the dish.
-    _tree: k::Chain<f64>,
+    // The full tree keeps every node alive (and gives every link's frame); `chain` is the
+    // serial part from base to the dish.
+    tree: k::Chain<f64>,
     pub(crate) chain: k::SerialChain<f64>,
     link_nodes: [k::Node<f64>; 4],
     ee_node: k::Node<f64>,
@@ -210,7 +211,7 @@ impl ArmModel {
             ee_node.clone(),
         ];
         let mut model = Self {
-            _tree: tree,
+            tree,
             chain,
             link_nodes,
             ee_node,
@@ -277,6 +278,22 @@ impl ArmModel {
         Ok(self.read_fk())
     }
 
+    /// Every URDF link's pose in the base frame at `q`, the root link first: what
+    /// `robot_state_publisher` would put on `/tf` (the live view draws the arm with it).
+    pub fn link_frames(&mut self, q: &Joints) -> Result<Vec<(String, Isometry3<f64>)>> {
+        self.check_limits(q)?;
+        self.chain.set_joint_positions_unchecked(&q.0);
+        self.tree.update_transforms();
+        Ok(self
+            .tree
+            .iter()
+            .filter_map(|n| {
+                let name = n.link().as_ref()?.name.clone();
+                Some((name, n.world_transform()?))
+            })
+            .collect())
+    }
+
     /// FK of the chain's current joint state (after `set_joint_positions*`).
     pub(crate) fn read_fk(&self) -> Fk {
         self.chain.update_transforms();
@@ -341,6 +358,41 @@ mod tests {
         assert!((p - Vector3::new(0.125, 0.0, 0.107)).norm() < 0.002, "{p}");
         let (pitch, _) = pitch_roll_rad(&fk.base_from_ee.rotation);
         assert!((pitch - 0.42).abs() < 1e-9);
+    }
+
+    #[test]
+    fn link_frames_name_every_urdf_link_and_agree_with_fk() {
+        let mut m = model();
+        let frames = m.link_frames(&Joints::HOME).unwrap();
+        assert_eq!(frames.len(), 13, "the URDF's 13 links");
+        assert_eq!(frames[0].0, "wx200/base_link");
+        assert!(
+            frames[0].1.translation.vector.norm() < 1e-12,
+            "the root is the base"
+        );
+        let ee = frames
+            .iter()
+            .find(|(n, _)| n == "wx200/ee_gripper_link")
+            .unwrap()
+            .1;
+        let fk = m.fk(&Joints::HOME).unwrap().base_from_ee;
+        assert!((ee.translation.vector - fk.translation.vector).norm() < 1e-12);
+        // The waist turns the forearm about the base's z axis: same distance, another place.
+        let turned = m.link_frames(&Joints([1.0, 0.0, 0.0, 0.0, 0.0])).unwrap();
+        let upper = |f: &[(String, Isometry3<f64>)]| {
+            f.iter()
+                .find(|(n, _)| n == "wx200/forearm_link")
+                .unwrap()
+                .1
+                .translation
+                .vector
+        };
+        let (a, b) = (upper(&frames), upper(&turned));
+        assert!(
+            (a.norm() - b.norm()).abs() < 1e-12 && (a - b).norm() > 1e-6,
+            "{a} {b}"
+        );
+        assert!(m.link_frames(&Joints([0.0, 2.5, 0.0, 0.0, 0.0])).is_err());
     }
 
     #[test]
