@@ -188,13 +188,14 @@ pub enum Command {
     /// ends with the latency per update on one thread against the 10 ms that 10 Hz allows.
     ///
     /// Sources (one):
-    ///   --live --rig FILE --array N   the array's link in the rig file's [hardware] section
+    ///   --hardware --rig FILE --array N  the array's link in the rig file's [hardware] section
     ///   --recording FILE              a trial recording replayed (--speed 1 paces it in real time)
     ///   --sim --culture ID --at X,Y,Z the twin: clean air for the start-up, then a culture on
     ///                                 a stand at the point (bed frame, m) for --duration s
     ///
     /// Examples:
-    ///   scensory perceive --models runs/perceive.toml --live --rig examples/rig-emulated.toml --array 3
+    ///   scensory perceive --models runs/perceive.toml --hardware --rig examples/rig-emulated.toml --array 3
+    ///   scensory perceive --models runs/perceive.toml --sim --culture p513 --at 0.6,0.5,0.25 --out p.mcap --live
     ///   scensory perceive --species runs/species --direction runs/dir --recording rec/d01-s03.mcap --array 2
     ///   scensory perceive --species runs/species --sim --culture p513 --at 0.6,0.5,0.25 --duration 60 --out p.mcap
     ///   scensory perceive --models runs/perceive.toml --sim --culture x510 --at 0.4,0.3,0.2 --json
@@ -396,6 +397,27 @@ pub struct CollectArgs {
     /// a resume needs it again, the plan's hash pins it).
     #[arg(long, value_name = "STORE/NAME@vN")]
     pub fill: Option<String>,
+    /// The live view.
+    #[command(flatten)]
+    pub live: LiveArgs,
+}
+
+/// The live view, on `collect`, `perceive` and `localize`.
+#[derive(Debug, Args)]
+pub struct LiveArgs {
+    /// Stream what is recorded to Foxglove as it is written, with the baseline gate per array:
+    /// a WebSocket server on ADDR (default 127.0.0.1:8765, this machine only; --live=0.0.0.0:8765
+    /// lets others connect). In Foxglove: Open connection, Foxglove WebSocket, ws://ADDR;
+    /// import examples/foxglove-layout.json for the panels. A slow or absent viewer never
+    /// slows the run or costs the files a message.
+    #[arg(
+        long,
+        value_name = "ADDR",
+        num_args = 0..=1,
+        require_equals = true,
+        default_missing_value = scensory_live::DEFAULT_ADDR
+    )]
+    pub live: Option<std::net::SocketAddr>,
 }
 
 /// Campaign directory commands.
@@ -761,6 +783,9 @@ pub struct LocalizeArgs {
     /// Print one JSON document (every episode and the summary) instead of the tables.
     #[arg(long)]
     pub json: bool,
+    /// The live view: every episode's log as it is written.
+    #[command(flatten)]
+    pub live: LiveArgs,
 }
 
 /// The controllers `localize` runs side by side.
@@ -777,14 +802,14 @@ pub enum ControllerKind {
 
 /// `perceive` arguments.
 #[derive(Debug, Args)]
-#[command(group(clap::ArgGroup::new("source").required(true).args(["live", "recording", "sim"])))]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["hardware", "recording", "sim"])))]
 pub struct PerceiveArgs {
     /// The runs.
     #[command(flatten)]
     pub runs: RunSetArgs,
     /// Read a live array: the link --rig's [hardware] section gives array --array.
     #[arg(long, requires_all = ["rig", "array"])]
-    pub live: bool,
+    pub hardware: bool,
     /// Replay a trial recording (.mcap).
     #[arg(long, value_name = "FILE")]
     pub recording: Option<PathBuf>,
@@ -800,18 +825,18 @@ pub struct PerceiveArgs {
     /// With --sim: the twin's seed.
     #[arg(long, value_name = "N", default_value_t = 0, requires = "sim")]
     pub sim_seed: u64,
-    /// The rig file: the arrays' link with --live, the geometry with --sim (default: the
+    /// The rig file: the arrays' link with --hardware, the geometry with --sim (default: the
     /// built-in examples/rig.toml).
     #[arg(long, value_name = "FILE")]
     pub rig: Option<PathBuf>,
-    /// Only this array (required with --live; default: every array of the source).
+    /// Only this array (required with --hardware; default: every array of the source).
     #[arg(long, value_name = "N")]
     pub array: Option<u8>,
-    /// Seconds to run after the start-up (--live: default until Ctrl-C; --sim: default 60).
+    /// Seconds to run after the start-up (--hardware: default until Ctrl-C; --sim: default 60).
     #[arg(long, value_name = "S", value_parser = positive)]
     pub duration: Option<f64>,
     /// Pace a replay or the twin at this multiple of real time (default: as fast as it goes).
-    #[arg(long, value_name = "X", value_parser = positive, conflicts_with = "live")]
+    #[arg(long, value_name = "X", value_parser = positive, conflicts_with = "hardware")]
     pub speed: Option<f64>,
     /// Clean air at the start (s): filters warm up, the baseline is taken; no predictions.
     #[arg(long, value_name = "S", value_parser = positive, default_value_t = 10.0)]
@@ -822,6 +847,9 @@ pub struct PerceiveArgs {
     /// One JSON object per update (then one summary object) instead of the text lines.
     #[arg(long)]
     pub json: bool,
+    /// The live view (it streams what --out logs, so it needs --out).
+    #[command(flatten)]
+    pub live: LiveArgs,
 }
 
 /// `train` subcommands.

@@ -193,7 +193,7 @@ fn perceive_reads_an_emulated_array_that_smells_a_culture() {
     args.extend(run_set(&runs));
     args.extend(
         [
-            "--live",
+            "--hardware",
             "--rig",
             rig.to_str().unwrap(),
             "--array",

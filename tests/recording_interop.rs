@@ -5,7 +5,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use scensory_arm::{JOINT_NAMES, Planner, Rig};
-use scensory_dataset::recording::{AttachmentFile, Recorder, Recording, TrialInfo, msg, topic};
+use scensory_dataset::recording::{
+    AttachmentFile, Mirror, Recorder, Recording, TrialInfo, msg, topic,
+};
 use scensory_labeling::Timestamp;
 use scensory_rig::clock::{Clock, SimClock};
 use scensory_rig::{Arm, ArrayLink, Fan, LoadRequest, Operator};
@@ -48,6 +50,7 @@ fn record_trial(path: &Path) -> f64 {
         &trial,
         &scensory_collector::rig_info(&rig),
         &attachments,
+        &Mirror::none(),
     )
     .unwrap();
     let event = |kind: &str, phase: &str, waypoint: i32, t: Timestamp| msg::TrialEvent {
@@ -236,7 +239,8 @@ fn recordings_are_byte_identical_for_one_seed() {
 fn a_perception_log_decodes_with_the_stock_python_readers() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("perceive.mcap");
-    let mut log = scensory_dataset::recording::PerceptionRecorder::create(&path).unwrap();
+    let mut log =
+        scensory_dataset::recording::PerceptionRecorder::create(&path, &Mirror::none()).unwrap();
     for i in 0..50u32 {
         let t = Timestamp::from_ns(1_000_000_000 + u64::from(i) * 100_000_000);
         log.array_sample(t, 4, i, &[0.5, 0.4, 0.3, 0.2, 0.1, 0.6, 0.02, 41.0, 30.5])

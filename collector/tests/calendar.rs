@@ -103,6 +103,7 @@ fn collect_at(
         Options {
             resume: out.join("journal.jsonl").exists(),
             day,
+            ..Options::default()
         },
         &AtomicBool::new(false),
         &mut |e| {

@@ -335,7 +335,7 @@ fn a_stop_parks_the_arm_and_a_resume_runs_the_trial_again() {
         &out,
         Options {
             resume: true,
-            day: None,
+            ..Options::default()
         },
         &stop,
         |e| {

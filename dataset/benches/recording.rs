@@ -6,7 +6,7 @@
 #![allow(clippy::print_stdout)]
 
 use scensory_dataset::recording::{
-    ArrayInfo, EventKind, Phase, PoseInfo, Recorder, RigInfo, TrialInfo, msg,
+    ArrayInfo, EventKind, Mirror, Phase, PoseInfo, Recorder, RigInfo, TrialInfo, msg,
 };
 use scensory_labeling::Timestamp;
 use std::time::Instant;
@@ -41,6 +41,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &TrialInfo::new("bench", "bench", "", 0),
         &rig,
         &[],
+        &Mirror::none(),
     )?;
     for n in 0..ticks {
         let t = start.plus_ns(n * 100_000_000);

@@ -4,7 +4,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use scensory_dataset::recording::{
-    ArrayInfo, AttachmentFile, PoseInfo, Recorder, Recording, RigInfo, TrialInfo, msg, ros_time,
+    ArrayInfo, AttachmentFile, Mirror, PoseInfo, Recorder, Recording, RigInfo, TrialInfo, msg,
+    ros_time,
 };
 use scensory_labeling::Timestamp;
 use std::path::{Path, PathBuf};
@@ -111,7 +112,15 @@ fn noise(state: &mut u64) -> f64 {
 /// the recorder (not finished), everything written, and what had been written when the last
 /// phase event closed its chunk.
 fn record(path: &Path, ticks: u64) -> (Recorder, Written, Written) {
-    let mut rec = Recorder::create(path, start(), &trial(), &rig(), &attachments()).unwrap();
+    let mut rec = Recorder::create(
+        path,
+        start(),
+        &trial(),
+        &rig(),
+        &attachments(),
+        &Mirror::none(),
+    )
+    .unwrap();
     let mut written = Written::default();
     let mut at_last_phase = Written::default();
     for k in 0..ticks {

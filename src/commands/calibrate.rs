@@ -194,7 +194,10 @@ pub(crate) fn collect_and_build(spec: &Spec, out: &Path, kept: bool) -> Result<R
         &plan,
         &folder,
         None,
-        Options { resume, day: None },
+        Options {
+            resume,
+            ..Options::default()
+        },
         false,
     )?;
     if !matches!(summary.ended, session::Ended::Finished) {

@@ -1,6 +1,8 @@
 //! `scensory collect`: run a campaign on the (simulated) rig with progress bars — campaign,
-//! trial and phase, per-array baseline status — and a Ctrl-C that stops safely.
+//! trial and phase, per-array baseline status — a Ctrl-C that stops safely, and with `--live`
+//! the recordings and the gate streamed to Foxglove.
 
+use super::live;
 use super::plan::{duration, load_and_plan};
 use crate::Outcome;
 use crate::cli::CollectArgs;
@@ -10,13 +12,23 @@ use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use scensory_collector::CollectorError;
 use scensory_collector::campaign::{Campaign, CampaignPlan};
 use scensory_collector::engine::EngineEvent;
+use scensory_collector::engine::gate::LiveGate;
 use scensory_collector::session::{self, Backend, Ended, Options, SessionEvent, Summary, calendar};
+use scensory_dataset::recording::topic;
+use scensory_live::{JsonTopic, LiveServer};
 use scensory_rig::clock::SystemClock;
 use scensory_rig::{Hardware, PromptedOperator};
 use std::io::{BufRead, IsTerminal};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+
+/// The gate on the live view.
+const GATE: JsonTopic = JsonTopic {
+    topic: topic::GATE,
+    schema_name: LiveGate::SCHEMA_NAME,
+    schema: LiveGate::JSON_SCHEMA,
+};
 
 /// Raised by Ctrl-C; the engine polls it every tick.
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -220,10 +232,11 @@ pub(super) fn run_simulated(
     attended: bool,
 ) -> Result<Summary> {
     let backend = Backend::Simulated { speed };
-    run_session(campaign, plan, out, backend, options, attended)
+    run_session(campaign, plan, out, backend, options, attended, None)
 }
 
-/// One session on `backend`, with the terminal view and a Ctrl-C that stops it safely.
+/// One session on `backend`, with the terminal view, the gate on the live view if there is
+/// one, and a Ctrl-C that stops it safely.
 fn run_session(
     campaign: &Campaign,
     plan: &CampaignPlan,
@@ -231,11 +244,15 @@ fn run_session(
     backend: Backend<'_>,
     options: Options,
     attended: bool,
+    live: Option<&LiveServer>,
 ) -> Result<Summary> {
     // A second handler cannot be installed; a failure only means Ctrl-C kills at once.
     let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
     let mut view = View::new(attended);
     let result = session::collect(campaign, plan, out, backend, options, &STOP, &mut |e| {
+        if let (Some(l), SessionEvent::Engine(EngineEvent::Gate { trial, status })) = (live, &e) {
+            l.publish_json(GATE, &LiveGate { trial, status });
+        }
         view.on(e)
     });
     view.finish();
@@ -261,6 +278,7 @@ fn run_real(
     out: &Path,
     options: Options,
     attended: bool,
+    live: Option<&LiveServer>,
 ) -> Result<Summary> {
     let hardware = Hardware::from_rig_toml(&campaign.rig_toml, &campaign.rig_file, &campaign.rig)?;
     let clock = SystemClock;
@@ -276,30 +294,41 @@ fn run_real(
         devices,
         clock: &clock,
     };
-    run_session(campaign, plan, out, backend, options, attended)
+    run_session(campaign, plan, out, backend, options, attended, live)
 }
 
 pub fn run(args: CollectArgs) -> Result<Outcome> {
     let Some((campaign, plan)) = load_and_plan(&args.campaign, args.fill.as_deref())? else {
         return Ok(Outcome::Refused);
     };
+    let server = live::start(&args.live)?;
+    if let Some(s) = &server {
+        s.publish_robot_description(scensory_arm::model::WX200_URDF);
+    }
     let options = Options {
         resume: args.resume,
         day: args.day,
+        mirror: live::mirror(server.as_ref()),
     };
+    let attended = !args.unattended;
     let summary = if args.sim {
-        run_simulated(
+        let backend = Backend::Simulated { speed: args.speed };
+        let view = server.as_ref();
+        run_session(
+            &campaign, &plan, &args.out, backend, options, attended, view,
+        )
+    } else {
+        run_real(
             &campaign,
             &plan,
             &args.out,
-            args.speed,
             options,
-            !args.unattended,
+            attended,
+            server.as_ref(),
         )
-    } else {
-        run_real(&campaign, &plan, &args.out, options, !args.unattended)
-    }
-    .map_err(|e| out_of_space(e, &args.out))?;
+    };
+    live::stop(server);
+    let summary = summary.map_err(|e| out_of_space(e, &args.out))?;
     if args.json {
         json(&summary)?;
     } else {

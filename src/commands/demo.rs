@@ -33,7 +33,10 @@ pub fn run(args: DemoArgs) -> Result<Outcome> {
         &plan,
         &args.out,
         None,
-        Options { resume, day: None },
+        Options {
+            resume,
+            ..Options::default()
+        },
         false,
     )?;
     print_summary(&summary)?;

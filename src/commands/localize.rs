@@ -8,7 +8,7 @@ use crate::cli::{ControllerKind, LocalizeArgs};
 use crate::output::json;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use scensory_dataset::recording::EpisodeRecorder;
+use scensory_dataset::recording::{EpisodeRecorder, Mirror};
 use scensory_dataset::{PreprocessConfig, WindowConfig};
 use scensory_labeling::{ArrayPose, DirectionBin, Timestamp, Vec3};
 use scensory_perception::controller::{Body, Controller, ControllerConfig};
@@ -118,6 +118,8 @@ pub fn run(args: LocalizeArgs) -> Result<Outcome> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let placements = placements(&room, args.episodes, args.episode_seed)?;
+    let server = super::live::start(&args.live)?;
+    let mirror = super::live::mirror(server.as_ref());
     let bar = if args.json {
         ProgressBar::hidden()
     } else {
@@ -144,12 +146,22 @@ pub fn run(args: LocalizeArgs) -> Result<Outcome> {
                 config: &config,
                 episode,
                 out: &args.out,
+                mirror: &mirror,
             };
-            results.push(run_episode(&setup, kind, perceiver.as_mut(), args.startup)?);
+            let result = run_episode(&setup, kind, perceiver.as_mut(), args.startup);
+            let result = match result {
+                Ok(r) => r,
+                Err(e) => {
+                    super::live::stop(server);
+                    return Err(e);
+                }
+            };
+            results.push(result);
             bar.inc(1);
         }
     }
     bar.finish_and_clear();
+    super::live::stop(server);
     let summaries: Vec<Summary> = kinds.iter().map(|&k| summarise(k, &results)).collect();
     let doc = serde_json::json!({
         "world": args.world,
@@ -213,6 +225,7 @@ struct Setup<'a> {
     config: &'a ControllerConfig,
     episode: u32,
     out: &'a Path,
+    mirror: &'a Mirror,
 }
 
 /// What a controller sees of one update: the oracle's has the true bin for direction.
@@ -277,7 +290,7 @@ fn run_episode(
     let mut trajectory = vec![[world.true_pose()[0], world.true_pose()[1]]];
     let name = format!("{kind:?}").to_lowercase();
     let log_file = s.out.join(format!("episode-{:03}-{name}.mcap", s.episode));
-    let mut log = EpisodeRecorder::create(&log_file)?;
+    let mut log = EpisodeRecorder::create(&log_file, s.mirror)?;
     log.map(world.now(), &map_msg(world.map(), world.now()))?;
     let mut outcome = None;
     let ticks = (s.max_s * 10.0).ceil() as u64;

@@ -8,6 +8,7 @@ mod dataset;
 mod demo;
 mod emulate;
 mod fit;
+mod live;
 mod localize;
 mod perceive;
 mod plan;

@@ -28,12 +28,17 @@ pub fn run(args: PerceiveArgs) -> Result<Outcome> {
     let _ = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build_global();
+    if args.live.live.is_some() && args.out.is_none() {
+        bail!("--live streams what --out logs: give --out FILE too");
+    }
     let models = load_models(&args.runs)?;
     let perceiver = Perceiver::new(models, args.startup)?;
+    let server = super::live::start(&args.live)?;
+    let mirror = super::live::mirror(server.as_ref());
     let recorder = args
         .out
         .as_deref()
-        .map(PerceptionRecorder::create)
+        .map(|out| PerceptionRecorder::create(out, &mirror))
         .transpose()?;
     let mut sink = Sink {
         perceiver,
@@ -46,14 +51,16 @@ pub fn run(args: PerceiveArgs) -> Result<Outcome> {
         offline: None,
     };
     let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
-    if let Some(file) = &args.recording {
-        replay(file, args.speed, &mut sink)?;
+    let ran = if let Some(file) = &args.recording {
+        replay(file, args.speed, &mut sink)
     } else if args.sim {
-        twin(&args, &mut sink)?;
+        twin(&args, &mut sink)
     } else {
-        live(&args, &mut sink)?;
-    }
-    sink.finish()
+        hardware(&args, &mut sink)
+    };
+    let done = ran.and_then(|()| sink.finish());
+    super::live::stop(server);
+    done
 }
 
 /// Loads the run set the flags (or the models file) name.
@@ -310,9 +317,9 @@ fn twin(args: &PerceiveArgs, sink: &mut Sink) -> Result<()> {
     failed.map_or(Ok(()), Err)
 }
 
-fn live(args: &PerceiveArgs, sink: &mut Sink) -> Result<()> {
+fn hardware(args: &PerceiveArgs, sink: &mut Sink) -> Result<()> {
     let (Some(file), Some(id)) = (&args.rig, args.array) else {
-        bail!("--live needs --rig and --array");
+        bail!("--hardware needs --rig and --array");
     };
     let (rig, text) = scensory_arm::Rig::load_with_text(file)?;
     let hardware = Hardware::from_rig_toml(&text, file, &rig)?;

@@ -147,6 +147,50 @@ pub struct GateStatus {
     pub passed: bool,
 }
 
+/// The gate's status as the live view publishes it: JSON on
+/// [`topic::GATE`](scensory_dataset::recording::topic::GATE) at every evaluation, described by
+/// [`LiveGate::JSON_SCHEMA`] (Foxglove plots `arrays[:]{id==3}.worst_ratio` from it).
+#[derive(Debug, Clone, Serialize)]
+pub struct LiveGate<'a> {
+    /// Trial id.
+    pub trial: &'a str,
+    /// Where every array stands.
+    #[serde(flatten)]
+    pub status: &'a GateStatus,
+}
+
+impl LiveGate<'_> {
+    /// The schema's name.
+    pub const SCHEMA_NAME: &'static str = "scensory.GateStatus";
+    /// The JSON Schema of the message (`worst_ratio` is null while a window fills).
+    pub const JSON_SCHEMA: &'static str = r#"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "scensory.GateStatus",
+  "type": "object",
+  "properties": {
+    "trial": {"type": "string"},
+    "held_s": {"type": "number", "description": "how long every array has passed together (s)"},
+    "passed": {"type": "boolean"},
+    "arrays": {
+      "type": "array",
+      "items": {
+        "type": "object",
+        "properties": {
+          "id": {"type": "integer"},
+          "pass": {"type": "boolean"},
+          "worst_channel": {"type": "string"},
+          "worst_statistic": {"type": "string", "enum": ["slope", "std", "offset", "drift"]},
+          "worst_ratio": {"type": ["number", "null"], "description": "<= 1 passes"},
+          "window_s": {"type": "number"}
+        },
+        "required": ["id", "pass", "worst_channel", "worst_statistic", "worst_ratio", "window_s"]
+      }
+    }
+  },
+  "required": ["trial", "held_s", "passed", "arrays"]
+}"#;
+}
+
 #[derive(Debug, Clone)]
 struct Window {
     id: u8,
@@ -375,6 +419,44 @@ fn stats(w: &Window, c: usize, reference: Option<f64>) -> (ChannelStats, f64) {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_live_gate_message_has_exactly_the_fields_its_schema_names() {
+        let status = GateStatus {
+            arrays: vec![ArrayStatus {
+                id: 3,
+                pass: false,
+                worst_channel: "mox1",
+                worst_statistic: Statistic::Offset,
+                worst_ratio: f64::INFINITY,
+                window_s: 2.5,
+            }],
+            held_s: 0.0,
+            passed: false,
+        };
+        let value = serde_json::to_value(LiveGate {
+            trial: "d01-s01",
+            status: &status,
+        })
+        .unwrap_or_default();
+        let schema: serde_json::Value =
+            serde_json::from_str(LiveGate::JSON_SCHEMA).unwrap_or_default();
+        let keys = |v: &serde_json::Value| -> Vec<String> {
+            let mut k: Vec<String> = v
+                .as_object()
+                .map_or(Vec::new(), |o| o.keys().cloned().collect());
+            k.sort();
+            k
+        };
+        assert_eq!(keys(&value), keys(&schema["properties"]));
+        assert_eq!(
+            keys(&value["arrays"][0]),
+            keys(&schema["properties"]["arrays"]["items"]["properties"])
+        );
+        // A filling window's ratio is infinite: JSON has no infinity, so it is null.
+        assert!(value["arrays"][0]["worst_ratio"].is_null());
+        assert_eq!(value["arrays"][0]["worst_statistic"], "offset");
+    }
+
     use super::*;
     use crate::campaign::OnTimeout;
 

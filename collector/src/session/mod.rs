@@ -31,7 +31,7 @@ use crate::journal::{self, Entry, Journal, Record, Standing, TrialState};
 use crate::{CollectorError, Result};
 use layout::{file_hash, io_err, move_aside};
 use scensory_dataset::lock::FolderLock;
-use scensory_dataset::recording::{AttachmentFile, Recorder, RigInfo, bag};
+use scensory_dataset::recording::{AttachmentFile, Mirror, Recorder, RigInfo, bag};
 use scensory_labeling::Timestamp;
 use scensory_rig::{ArrayLink, Clock, Devices, PacedClock, SimClock};
 use scensory_sim::SimRig;
@@ -68,8 +68,8 @@ impl std::fmt::Debug for Backend<'_> {
     }
 }
 
-/// Which trials to run.
-#[derive(Debug, Clone, Copy, Default)]
+/// Which trials to run, and where their recordings are mirrored.
+#[derive(Debug, Clone, Default)]
 pub struct Options {
     /// Continue the campaign in the directory (else it must be new).
     pub resume: bool,
@@ -77,6 +77,8 @@ pub struct Options {
     /// remaining day back to back, and the real rig (any [`Backend::Devices`]) runs the day
     /// whose date is today on its clock in the campaign's time zone ([`calendar`]).
     pub day: Option<u32>,
+    /// Every recording's messages are also handed to this (the live view of `--live`).
+    pub mirror: Mirror,
 }
 
 /// What a session reports.
@@ -242,7 +244,7 @@ pub fn collect(
         });
     }
     let (plan_json, plan_hash) = plan_bytes(plan)?;
-    let (mut journal, entries) = open_journal(&layout, &plan_json, &plan_hash, options)?;
+    let (mut journal, entries) = open_journal(&layout, &plan_json, &plan_hash, options.resume)?;
     let mut states = journal::trial_states(&entries);
     let day_of: BTreeMap<&str, u32> = plan
         .trials
@@ -313,6 +315,7 @@ pub fn collect(
         stop,
         report,
         attachments: record::attachments(campaign),
+        mirror: options.mirror,
         info: rig_info(&campaign.rig),
         summary: Summary {
             ended: Ended::Finished,
@@ -340,7 +343,7 @@ fn open_journal(
     layout: &Layout,
     plan_json: &[u8],
     plan_hash: &str,
-    options: Options,
+    resume: bool,
 ) -> Result<(Journal, Vec<Entry>)> {
     let journal_path = layout.journal();
     let existed = journal_path.exists();
@@ -348,7 +351,7 @@ fn open_journal(
         std::fs::remove_file(&journal_path).map_err(io_err(&journal_path))?;
     }
     let opened = if journal_path.exists() {
-        if !options.resume {
+        if !resume {
             return Err(CollectorError::Journal {
                 file: journal_path,
                 message: "this directory already holds a campaign run; pass --resume to continue it, or choose a new --out".into(),
@@ -367,7 +370,7 @@ fn open_journal(
         }
         (j, entries)
     } else {
-        if options.resume && !existed {
+        if resume && !existed {
             return Err(CollectorError::Journal {
                 file: journal_path,
                 message: "nothing to resume: no journal here".into(),
@@ -490,6 +493,7 @@ struct Run<'a, 'r> {
     stop: &'a AtomicBool,
     report: &'r mut dyn FnMut(SessionEvent),
     attachments: Vec<AttachmentFile>,
+    mirror: Mirror,
     info: RigInfo,
     summary: Summary,
 }
@@ -596,6 +600,7 @@ impl Run<'_, '_> {
             &record::trial_info(self.campaign, trial, self.simulated),
             &self.info,
             &self.attachments,
+            &self.mirror,
         )?;
         let references = self.references.get(&day).cloned();
         let Some(devices) = self.devices.as_mut() else {

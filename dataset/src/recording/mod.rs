@@ -11,10 +11,12 @@
 //! profiles and the rosbag2 `metadata.yaml` that ROS 2's bag tools want; `write` the
 //! [`Recorder`] (and the [`PerceptionRecorder`] of a perception log: array samples and
 //! predictions, no trial; the [`EpisodeRecorder`] of a localization episode: map, base pose
-//! and tf, predictions, evidence map); `read` the scan behind [`Recording::read`] and [`Recording::salvage`].
+//! and tf, predictions, evidence map); [`mirror`] the seam through which each of them hands
+//! what it writes to a live viewer; `read` the scan behind [`Recording::read`] and [`Recording::salvage`].
 
 pub mod bag;
 pub mod info;
+pub mod mirror;
 pub mod msg;
 mod read;
 pub mod schema;
@@ -24,6 +26,7 @@ pub use info::{
     ArrayInfo, EventKind, OperatorKind, Phase, PlannedWaypoint, PoseInfo, RigInfo, TrialInfo,
     TrialSeeds,
 };
+pub use mirror::Mirror;
 pub use msg::ros_time;
 pub use read::Damage;
 pub(crate) use read::{ScannedMessage, Sink, read_with};
@@ -60,6 +63,19 @@ pub mod topic {
     pub const ROBOT_POSE: &str = "/scensory/robot/pose";
     /// Transforms that change (`map -> base_link`).
     pub const TF: &str = "/tf";
+    /// Live only (never recorded): the baseline gate's status per array, JSON, at every
+    /// evaluation.
+    pub const GATE: &str = "/scensory/gate";
+    /// Live only: the arm's URDF (`std_msgs/msg/String`), for Foxglove's 3-D panel.
+    pub const ROBOT_DESCRIPTION: &str = "/robot_description";
+}
+
+/// Frames the recordings' transforms name.
+pub mod frame {
+    /// The testbed (DESIGN section 2).
+    pub const BED: &str = "bed";
+    /// The arm's base link (the URDF's root, placed by the rig file's `arm_base`).
+    pub const ARM_BASE: &str = "arm_base";
 }
 
 /// A recording read back.

@@ -5,8 +5,9 @@
 //! and renames the file to `<name>.mcap`.
 
 use super::info::{RIG_METADATA, RigInfo, TRIAL_METADATA, TrialInfo};
+use super::mirror::{Mirror, Topic};
 use super::msg::{self, encode, ros_time};
-use super::{bag, schema, topic};
+use super::{bag, frame, schema, topic};
 use crate::{DatasetError, Result};
 use scensory_labeling::Timestamp;
 use serde::Serialize;
@@ -15,6 +16,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// Chunks close at least this often (ns of log time).
 const FLUSH_EVERY_NS: u64 = 10 * Timestamp::SECOND_NS;
@@ -41,13 +43,18 @@ struct Channels {
 /// The MCAP writer of a recording.
 type Writer = mcap::Writer<BufWriter<File>>;
 
-/// An MCAP file being written as `.part`: per-channel sequence numbers, chunks closed at
-/// least every 10 s of log time, and the durable rename on finish. What a trial's recording
-/// and a perception log share.
+/// An MCAP file being written as `.part`: its schemas and topics, per-channel sequence
+/// numbers, chunks closed at least every 10 s of log time, every message copied to the
+/// [`Mirror`], and the durable rename on finish. What every recorder shares.
 struct Log {
     writer: Writer,
     part: PathBuf,
     path: PathBuf,
+    /// Schema id -> (name, `ros2msg` text).
+    schemas: BTreeMap<u16, (String, String)>,
+    /// Channel id -> its topic, as the mirror is told.
+    topics: BTreeMap<u16, Arc<Topic>>,
+    mirror: Mirror,
     sequence: BTreeMap<u16, u32>,
     last_flush: Option<Timestamp>,
     messages: u64,
@@ -55,8 +62,8 @@ struct Log {
 }
 
 impl Log {
-    /// Starts `path` as `path` + `.part`.
-    fn open(path: &Path) -> Result<Self> {
+    /// Starts `path` as `path` + `.part`, mirroring its messages to `mirror`.
+    fn open(path: &Path, mirror: &Mirror) -> Result<Self> {
         let mut part = path.as_os_str().to_owned();
         part.push(".part");
         let part = PathBuf::from(part);
@@ -65,11 +72,47 @@ impl Log {
             writer,
             part,
             path: path.to_path_buf(),
+            schemas: BTreeMap::new(),
+            topics: BTreeMap::new(),
+            mirror: mirror.clone(),
             sequence: BTreeMap::new(),
             last_flush: None,
             messages: 0,
             bytes: 0,
         })
+    }
+
+    /// Adds the `ros2msg` schema `name`.
+    fn add_schema(&mut self, name: &str, text: &str) -> mcap::McapResult<u16> {
+        let id = self
+            .writer
+            .add_schema(name, Topic::SCHEMA_ENCODING, text.as_bytes())?;
+        self.schemas.insert(id, (name.into(), text.into()));
+        Ok(id)
+    }
+
+    /// A CDR channel on `topic` of schema `schema`, with the QoS profile it is offered with
+    /// ([`bag::offered`]).
+    fn add_topic(&mut self, schema: u16, topic: &str) -> mcap::McapResult<u16> {
+        let metadata = bag::channel_metadata(topic);
+        let id = self
+            .writer
+            .add_channel(schema, topic, Topic::MESSAGE_ENCODING, &metadata)?;
+        let (schema_name, text) = self.schemas.get(&schema).cloned().unwrap_or_default();
+        let t = Topic {
+            name: topic.into(),
+            schema_name,
+            schema: text,
+            metadata,
+        };
+        self.topics.insert(id, Arc::new(t));
+        Ok(id)
+    }
+
+    /// Adds the schema `name` and one topic of it.
+    fn add_schema_topic(&mut self, name: &str, text: &str, topic: &str) -> mcap::McapResult<u16> {
+        let s = self.add_schema(name, text)?;
+        self.add_topic(s, topic)
     }
 
     fn write<T: Serialize>(
@@ -91,6 +134,9 @@ impl Log {
         self.writer
             .write_to_known_channel(&header, &data)
             .map_err(|error| mcap_error(&self.part, error))?;
+        if let Some(topic) = self.topics.get(&channel) {
+            self.mirror.message(topic, t, &data);
+        }
         self.messages += 1;
         self.bytes += data.len() as u64;
         match self.last_flush {
@@ -154,18 +200,20 @@ impl std::fmt::Debug for Recorder {
 
 impl Recorder {
     /// Starts `path` (written as `path` + `.part` until [`Recorder::finish`]): schemas, channels,
-    /// the `scensory.trial` and `scensory.rig` metadata, the attachments and `/tf_static`.
+    /// the `scensory.trial` and `scensory.rig` metadata, the attachments and `/tf_static`;
+    /// every message is also handed to `mirror`.
     pub fn create(
         path: &Path,
         start: Timestamp,
         trial: &TrialInfo,
         rig: &RigInfo,
         attachments: &[AttachmentFile],
+        mirror: &Mirror,
     ) -> Result<Self> {
-        let mut log = Log::open(path)?;
+        let mut log = Log::open(path, mirror)?;
         let part = log.part.clone();
         let mcap_err = |error| mcap_error(&part, error);
-        let (channels, tf) = add_channels(&mut log.writer, rig).map_err(mcap_err)?;
+        let (channels, tf) = add_channels(&mut log, rig).map_err(mcap_err)?;
         write_metadata(&mut log.writer, &part, trial, rig)?;
         for a in attachments {
             log.writer
@@ -259,7 +307,7 @@ impl Recorder {
         let m = msg::PoseStamped {
             header: msg::Header {
                 stamp: ros_time(stamp),
-                frame_id: "bed".into(),
+                frame_id: frame::BED.into(),
             },
             position: msg::Xyz {
                 x: p[0],
@@ -316,22 +364,18 @@ impl std::fmt::Debug for PerceptionRecorder {
 }
 
 impl PerceptionRecorder {
-    /// Starts `path` (written as `path` + `.part` until finished).
-    pub fn create(path: &Path) -> Result<Self> {
-        let mut log = Log::open(path)?;
+    /// Starts `path` (written as `path` + `.part` until finished), mirrored to `mirror`.
+    pub fn create(path: &Path, mirror: &Mirror) -> Result<Self> {
+        let mut log = Log::open(path, mirror)?;
         let part = log.part.clone();
         let mut add = || -> mcap::McapResult<(u16, u16)> {
-            let samples = log.writer.add_schema(
-                "scensory_msgs/msg/ArraySample",
-                "ros2msg",
-                schema::array_sample().as_bytes(),
-            )?;
-            let p = log.writer.add_schema(
+            let samples =
+                log.add_schema("scensory_msgs/msg/ArraySample", &schema::array_sample())?;
+            let predictions = log.add_schema_topic(
                 "scensory_msgs/msg/Prediction",
-                "ros2msg",
-                schema::prediction().as_bytes(),
+                &schema::prediction(),
+                topic::PREDICTIONS,
             )?;
-            let predictions = add_topic(&mut log.writer, p, topic::PREDICTIONS)?;
             Ok((samples, predictions))
         };
         let (sample_schema, predictions) = add().map_err(|e| mcap_error(&part, e))?;
@@ -364,12 +408,10 @@ impl PerceptionRecorder {
         let channel = match self.arrays.get(&array_id) {
             Some(&c) => c,
             None => {
-                let c = add_topic(
-                    &mut self.log.writer,
-                    self.sample_schema,
-                    &topic::array(array_id),
-                )
-                .map_err(|e| mcap_error(&self.log.part, e))?;
+                let c = self
+                    .log
+                    .add_topic(self.sample_schema, &topic::array(array_id))
+                    .map_err(|e| mcap_error(&self.log.part, e))?;
                 self.arrays.insert(array_id, c);
                 c
             }
@@ -413,38 +455,22 @@ impl std::fmt::Debug for EpisodeRecorder {
 }
 
 impl EpisodeRecorder {
-    /// Starts `path` (written as `path` + `.part` until finished).
-    pub fn create(path: &Path) -> Result<Self> {
-        let mut log = Log::open(path)?;
+    /// Starts `path` (written as `path` + `.part` until finished), mirrored to `mirror`.
+    pub fn create(path: &Path, mirror: &Mirror) -> Result<Self> {
+        let mut log = Log::open(path, mirror)?;
         let part = log.part.clone();
         let mut add = || -> mcap::McapResult<[u16; 5]> {
-            let w = &mut log.writer;
-            let grid = w.add_schema(
-                "nav_msgs/msg/OccupancyGrid",
-                "ros2msg",
-                schema::occupancy_grid().as_bytes(),
-            )?;
-            let pose = w.add_schema(
-                "geometry_msgs/msg/PoseStamped",
-                "ros2msg",
-                schema::pose_stamped().as_bytes(),
-            )?;
-            let tf = w.add_schema(
-                "tf2_msgs/msg/TFMessage",
-                "ros2msg",
-                schema::tf_message().as_bytes(),
-            )?;
-            let p = w.add_schema(
-                "scensory_msgs/msg/Prediction",
-                "ros2msg",
-                schema::prediction().as_bytes(),
-            )?;
+            let w = &mut log;
+            let grid = w.add_schema("nav_msgs/msg/OccupancyGrid", &schema::occupancy_grid())?;
+            let pose = w.add_schema("geometry_msgs/msg/PoseStamped", &schema::pose_stamped())?;
+            let tf = w.add_schema("tf2_msgs/msg/TFMessage", &schema::tf_message())?;
+            let p = w.add_schema("scensory_msgs/msg/Prediction", &schema::prediction())?;
             Ok([
-                add_topic(w, grid, topic::MAP)?,
-                add_topic(w, grid, topic::EVIDENCE)?,
-                add_topic(w, pose, topic::ROBOT_POSE)?,
-                add_topic(w, tf, topic::TF)?,
-                add_topic(w, p, topic::PREDICTIONS)?,
+                w.add_topic(grid, topic::MAP)?,
+                w.add_topic(grid, topic::EVIDENCE)?,
+                w.add_topic(pose, topic::ROBOT_POSE)?,
+                w.add_topic(tf, topic::TF)?,
+                w.add_topic(p, topic::PREDICTIONS)?,
             ])
         };
         let [map, evidence, pose, tf, predictions] = add().map_err(|e| mcap_error(&part, e))?;
@@ -538,54 +564,36 @@ fn open_writer(part: &Path) -> Result<Writer> {
 
 /// Every topic's schema and channel (one sample channel per array of `rig`), and the
 /// `/tf_static` channel's id.
-/// A CDR channel on `topic` with the QoS profile it is offered with ([`bag::offered`]).
-fn add_topic(w: &mut Writer, schema: u16, topic: &str) -> mcap::McapResult<u16> {
-    w.add_channel(schema, topic, "cdr", &bag::channel_metadata(topic))
-}
-
-fn add_channels(w: &mut Writer, rig: &RigInfo) -> mcap::McapResult<(Channels, u16)> {
-    let channel = |w: &mut Writer, name: &str, text: String, topic: &str| {
-        let s = w.add_schema(name, "ros2msg", text.as_bytes())?;
-        add_topic(w, s, topic)
-    };
-    let sample_schema = w.add_schema(
-        "scensory_msgs/msg/ArraySample",
-        "ros2msg",
-        schema::array_sample().as_bytes(),
-    )?;
+fn add_channels(w: &mut Log, rig: &RigInfo) -> mcap::McapResult<(Channels, u16)> {
+    let sample_schema = w.add_schema("scensory_msgs/msg/ArraySample", &schema::array_sample())?;
     let mut arrays = BTreeMap::new();
     for a in &rig.arrays {
-        let id = add_topic(w, sample_schema, &topic::array(a.id))?;
+        let id = w.add_topic(sample_schema, &topic::array(a.id))?;
         arrays.insert(a.id, id);
     }
-    let joints = channel(
-        w,
+    let joints = w.add_schema_topic(
         "sensor_msgs/msg/JointState",
-        schema::joint_state(),
+        &schema::joint_state(),
         topic::JOINT_STATES,
     )?;
-    let pose = channel(
-        w,
+    let pose = w.add_schema_topic(
         "geometry_msgs/msg/PoseStamped",
-        schema::pose_stamped(),
+        &schema::pose_stamped(),
         topic::SOURCE_POSE,
     )?;
-    let fan = channel(
-        w,
+    let fan = w.add_schema_topic(
         "scensory_msgs/msg/FanState",
-        schema::fan_state(),
+        &schema::fan_state(),
         topic::FAN,
     )?;
-    let events = channel(
-        w,
+    let events = w.add_schema_topic(
         "scensory_msgs/msg/TrialEvent",
-        schema::trial_event(),
+        &schema::trial_event(),
         topic::EVENTS,
     )?;
-    let tf = channel(
-        w,
+    let tf = w.add_schema_topic(
         "tf2_msgs/msg/TFMessage",
-        schema::tf_message(),
+        &schema::tf_message(),
         topic::TF_STATIC,
     )?;
     let channels = Channels {
@@ -629,10 +637,10 @@ fn write_metadata(w: &mut Writer, part: &Path, trial: &TrialInfo, rig: &RigInfo)
 /// `bed` -> `array{i}` for every array and `bed` -> `arm_base`, stamped `start`.
 fn static_transforms(start: Timestamp, rig: &RigInfo) -> msg::TfMessage {
     let stamp = ros_time(start);
-    let frame = |child: String, p: [f64; 3], yaw: f64| msg::TransformStamped {
+    let transform = |child: String, p: [f64; 3], yaw: f64| msg::TransformStamped {
         header: msg::Header {
             stamp,
-            frame_id: "bed".into(),
+            frame_id: frame::BED.into(),
         },
         child_frame_id: child,
         translation: msg::Xyz {
@@ -645,10 +653,10 @@ fn static_transforms(start: Timestamp, rig: &RigInfo) -> msg::TfMessage {
     let mut transforms: Vec<_> = rig
         .arrays
         .iter()
-        .map(|a| frame(format!("array{}", a.id), a.position_m, a.yaw_rad))
+        .map(|a| transform(format!("array{}", a.id), a.position_m, a.yaw_rad))
         .collect();
-    transforms.push(frame(
-        "arm_base".into(),
+    transforms.push(transform(
+        frame::ARM_BASE.into(),
         rig.arm_base.position_m,
         rig.arm_base.yaw_rad,
     ));

@@ -3,7 +3,7 @@
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
 use scensory_dataset::recording::{
-    ArrayInfo, PoseInfo, Recorder, RigInfo, TrialInfo, msg, ros_time,
+    ArrayInfo, Mirror, PoseInfo, Recorder, RigInfo, TrialInfo, msg, ros_time,
 };
 use scensory_labeling::Timestamp;
 use std::path::{Path, PathBuf};
@@ -45,7 +45,7 @@ pub fn write_recording(path: &Path, trial: &TrialInfo, skip: Option<u8>) -> Path
     let (id, day) = (trial.trial_id.as_str(), trial.day);
     let rig = rig();
     let start = Timestamp::from_ns(T0 + u64::from(day) * 86_400_000_000_000);
-    let mut r = Recorder::create(path, start, trial, &rig, &[]).unwrap();
+    let mut r = Recorder::create(path, start, trial, &rig, &[], &Mirror::none()).unwrap();
     let at = |s: f64| start.plus_ns((s * 1e9) as u64);
     let event = |kind: &str, phase: &str, t: Timestamp| msg::TrialEvent {
         stamp: ros_time(t),
