@@ -133,7 +133,7 @@ fn short_campaign(dir: &Path, rig: &Path) -> PathBuf {
     campaign(dir, rig, "real-mode", &points)
 }
 
-/// `collect CAMPAIGN --out OUT --unattended --json` on the real rig (no `--sim`): its summary,
+/// `collect CAMPAIGN --out OUT --unattended --json --live` on the real rig (no `--sim`): its summary,
 /// after checking the exit code.
 fn collect(campaign: &Path, out: &Path, code: i32) -> Value {
     let o = scensory(&[
@@ -146,9 +146,12 @@ fn collect(campaign: &Path, out: &Path, code: i32) -> Value {
         // Its day 1 is in the past on the wall calendar: run late, as asked.
         "--day",
         "1",
+        // The real rig's path with the live view up (nobody watching).
+        "--live=127.0.0.1:0",
     ]);
     let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
     assert_eq!(o.status.code(), Some(code), "{stdout}\n{stderr}");
+    assert!(stderr.contains("messages streamed"), "{stderr}");
     serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{e}: {stdout}"))
 }
 
