@@ -5,16 +5,18 @@
 //! date's culture age, not the plan's; a future day run early with `--day` says so too.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use scensory_arm::Joints;
 use scensory_collector::campaign::{self, Campaign, CampaignPlan, Date, TimeOfDay};
 use scensory_collector::journal::{self, Record};
 use scensory_collector::session::{self, Backend, Ended, Options, SessionEvent, Summary};
 use scensory_dataset::recording::Recording;
 use scensory_labeling::Timestamp;
 use scensory_rig::clock::SimClock;
-use scensory_rig::{ArrayLink, Devices};
+use scensory_rig::{Arm, ArmState, ArrayLink, Devices, RigError};
 use scensory_sim::SimRig;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
 
 /// Three days in Berlin from 2026-12-20, one trial each at 09:00, a culture from 2026-12-01
 /// (planned ages 19, 20 and 21 days).
@@ -114,6 +116,90 @@ fn collect_at(
     )
     .unwrap();
     (summary, warnings)
+}
+
+/// The twin's arm, noting every torque command it is given.
+struct TorqueSpy<A> {
+    arm: A,
+    torque: Arc<Mutex<Vec<bool>>>,
+}
+
+impl<A: Arm> Arm for TorqueSpy<A> {
+    fn move_to(&mut self, target: Joints, duration_s: f64, accel_s: f64) -> Result<(), RigError> {
+        self.arm.move_to(target, duration_s, accel_s)
+    }
+    fn state(&mut self) -> Result<ArmState, RigError> {
+        self.arm.state()
+    }
+    fn set_torque(&mut self, on: bool) -> Result<(), RigError> {
+        self.torque.lock().unwrap().push(on);
+        self.arm.set_torque(on)
+    }
+}
+
+/// The torque commands a real-rig session at `now` (no `--day`) gives the arm, and its summary.
+fn torque_at(
+    c: &Campaign,
+    plan: &CampaignPlan,
+    out: &Path,
+    now: Timestamp,
+) -> (Vec<bool>, Summary) {
+    let clock = SimClock::new(now);
+    let sim = SimRig::new(&c.rig, c.sim.clone(), c.seed, clock.clone()).unwrap();
+    let torque = Arc::new(Mutex::new(Vec::new()));
+    let devices = Devices {
+        arm: Box::new(TorqueSpy {
+            arm: sim.arm(),
+            torque: torque.clone(),
+        }),
+        arrays: sim
+            .arrays()
+            .unwrap()
+            .into_iter()
+            .map(|l| Box::new(l) as Box<dyn ArrayLink>)
+            .collect(),
+        fan: Box::new(sim.fan()),
+        operator: Box::new(sim.operator()),
+    };
+    let backend = Backend::Devices {
+        devices,
+        clock: &clock,
+    };
+    let options = Options {
+        resume: out.join("journal.jsonl").exists(),
+        ..Options::default()
+    };
+    let s = session::collect(
+        c,
+        plan,
+        out,
+        backend,
+        options,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    )
+    .unwrap();
+    let calls = torque.lock().unwrap().clone();
+    (calls, s)
+}
+
+#[test]
+fn a_date_with_nothing_due_leaves_the_arm_untouched_and_a_due_day_holds_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = campaign(dir.path());
+    let plan = campaign::plan(&c).unwrap();
+    let out = dir.path().join("run");
+    // The day before day 1: nothing runs, and the arm is never torqued for it.
+    let (calls, s) = torque_at(&c, &plan, &out, berlin_morning(&c, "2026-12-19"));
+    assert_eq!((s.day, s.completed.len()), (None, 0), "{s:?}");
+    assert!(
+        calls.is_empty(),
+        "torque commands on a day with nothing due: {calls:?}"
+    );
+    // Day 1's date: the arm is held for the day's trial.
+    let (calls, s) = torque_at(&c, &plan, &out, berlin_morning(&c, "2026-12-20"));
+    assert_eq!((s.day, s.completed.len()), (Some(1), 1), "{s:?}");
+    assert_eq!(calls.first(), Some(&true), "{calls:?}");
 }
 
 /// A `started` record: trial, date, culture age, days off plan.

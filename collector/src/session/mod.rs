@@ -501,7 +501,8 @@ struct Run<'a, 'r> {
 impl Run<'_, '_> {
     /// Runs `to_run` in order until one stops or aborts the session.
     fn all(&mut self, to_run: &[&PlannedTrial]) -> Result<()> {
-        if let Some(d) = self.devices.as_mut() {
+        // A session with nothing to run (no day due today) leaves the arm as it found it.
+        if let (Some(d), false) = (self.devices.as_mut(), to_run.is_empty()) {
             d.arm.set_torque(true)?;
         }
         let mut current_day = None;
