@@ -1,13 +1,16 @@
 //! Dataset build throughput on a simulated campaign of more than 50 trial-hours
-//! (`benches/campaign-50h.toml`), side by side with the pandas + scipy implementation of the same
-//! steps (`benches/reference_pipeline.py`): samples/s, MB/s of recordings, peak memory, and the
-//! ratio of the two wall times.
+//! (`benches/campaign-50h.toml`), side by side, in the same run, with its floor (merely reading
+//! and decompressing every message of the same recordings with the `mcap` crate, on as many
+//! threads as the build) and with the pandas + scipy implementation of the same steps
+//! (`benches/reference_pipeline.py`): samples/s, MB/s of recordings, peak memory, and both
+//! ratios (budgets: the build within 2x its floor, at least 50x the reference).
 //!
 //! Run: `cargo bench --bench dataset_build`. The first run simulates the campaign (a few
 //! minutes; kept in target/bench-campaign-50h/). Set `SCENSORY_BENCH_NO_REFERENCE=1` to skip
 //! the Python side (it needs numpy, pandas, scipy, pyarrow, mcap, mcap-ros2-support).
 //! Peak memory is the process's high-water mark (`VmHWM`, Linux).
 
+use rayon::prelude::*;
 use scensory_dataset::recording::Recording;
 use scensory_dataset::store::Store;
 use scensory_dataset::{
@@ -48,6 +51,26 @@ fn campaign(root: &Path, dir: &Path) -> Result<(), Box<dyn Error>> {
     Ok(())
 }
 
+/// Reads and decompresses every message of `files` with the `mcap` crate (what any build must
+/// at least do), one file per task as the build does; the messages read.
+fn floor(files: &[PathBuf]) -> Result<u64, String> {
+    files
+        .par_iter()
+        .map(|f| {
+            let bytes = std::fs::read(f).map_err(|e| format!("{}: {e}", f.display()))?;
+            let mut n = 0u64;
+            for m in
+                mcap::MessageStream::new(&bytes).map_err(|e| format!("{}: {e}", f.display()))?
+            {
+                let m = m.map_err(|e| format!("{}: {e}", f.display()))?;
+                std::hint::black_box(&m.data);
+                n += 1;
+            }
+            Ok(n)
+        })
+        .sum()
+}
+
 fn main() -> Result<(), Box<dyn Error>> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = root.join("target/bench-campaign-50h");
@@ -61,6 +84,11 @@ fn main() -> Result<(), Box<dyn Error>> {
         .iter()
         .map(|f| std::fs::metadata(f).map_or(0, |m| m.len()))
         .sum();
+    // Untimed: the page cache holds every file for both timed passes.
+    floor(&files)?;
+    let t = Instant::now();
+    let messages = floor(&files)?;
+    let floor_secs = t.elapsed().as_secs_f64();
     let store = root.join("target/bench-store");
     let _ = std::fs::remove_dir_all(&store);
     let config = BuildConfig::default();
@@ -93,6 +121,15 @@ fn main() -> Result<(), Box<dyn Error>> {
     );
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!(
+        "{:<14} {floor_secs:>9.2} {:>12.0} {:>9.1} {:>9} {:>9} {:>9}",
+        format!("mcap read ({threads}t)"),
+        samples as f64 / floor_secs,
+        bytes as f64 / 1e6 / floor_secs,
+        "-",
+        format!("{messages}"),
+        "messages",
+    );
+    println!(
         "{:<14} {secs:>9.2} {:>12.0} {:>9.1} {:>9.0} {:>9} {:>9}",
         format!("scensory ({threads}t)"),
         samples as f64 / secs,
@@ -100,6 +137,10 @@ fn main() -> Result<(), Box<dyn Error>> {
         peak_rss_mb().unwrap_or(f64::NAN),
         total(Table::WindowsSingle),
         total(Table::WindowsMulti),
+    );
+    println!(
+        "ratio: the build takes {:.1}x its floor (budget: at most 2x)",
+        secs / floor_secs
     );
     if std::env::var_os("SCENSORY_BENCH_NO_REFERENCE").is_some() {
         return Ok(());
@@ -144,7 +185,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         sum("windows_multi"),
     );
     println!(
-        "ratio: scensory is {:.1}x the reference (budget: at least 20x); samples {} vs {}",
+        "ratio: scensory is {:.1}x the reference (budget: at least 50x); samples {} vs {}",
         f("seconds") / secs,
         samples,
         r["samples"]
