@@ -1,10 +1,13 @@
 //! Planning throughput on the example rig: IK solves per second (level dish, seeded reachable
-//! targets) and the time to draw, order and route 1000 stratified waypoints.
+//! targets), the time to draw, order and route 1000 stratified waypoints, and the time
+//! `scensory plan examples/campaign.toml` spends planning the default 50-trial campaign
+//! (budget: 3 s).
 //!
 //! Run: `cargo bench --bench planning`
 
 use scensory_arm::nalgebra::Point3;
 use scensory_arm::{ArmModel, Joints, Planner, Rig};
+use scensory_collector::campaign::{Campaign, plan};
 use scensory_labeling::{ArrayPose, BedBins, Coverage, Vec3};
 use std::time::Instant;
 
@@ -12,6 +15,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 const RIG: &str = include_str!("../examples/rig.toml");
+
+/// What `plan` budgets for the default campaign.
+const PLAN_BUDGET_S: f64 = 3.0;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let rig = Rig::from_toml(RIG)?;
@@ -71,5 +77,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             plan.total_move_s()
         );
     }
+
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/campaign.toml");
+    let campaign = Campaign::load(&file)?;
+    let start = Instant::now();
+    let planned = plan(&campaign)?;
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "plan examples/campaign.toml: {} trials, {} waypoints in {secs:.2} s (budget {PLAN_BUDGET_S} s: {})",
+        planned.trials.len(),
+        planned.coverage.campaign.waypoints,
+        if secs <= PLAN_BUDGET_S {
+            "met"
+        } else {
+            "NOT met"
+        }
+    );
     Ok(())
 }

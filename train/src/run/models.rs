@@ -30,7 +30,7 @@ pub(crate) fn inputs(features: &[f32], shape: Shape, model: ModelKind) -> (Vec<f
 
 /// What to do with a run's burn classifier once it is built (train it, or load weights into
 /// it and apply it). A visitor, since every model is its own type.
-pub(crate) trait WithClassifier {
+pub trait WithClassifier {
     /// What it gives.
     type Out;
     /// Called with the model's initialiser and its input width.
@@ -44,7 +44,7 @@ pub(crate) trait WithClassifier {
 /// Builds the burn classifier a run of `config` trains on windows of `shape` with `classes`
 /// classes and hands it to `f`; `None` for the forest, and an error for distance (its
 /// regressors are built by the distance run).
-pub(crate) fn with_classifier<F: WithClassifier>(
+pub fn with_classifier<F: WithClassifier>(
     config: &RunConfig,
     shape: Shape,
     classes: usize,
