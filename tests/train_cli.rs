@@ -59,6 +59,10 @@ fn train_rf_writes_a_run_and_prints_json() {
     assert_eq!(v["run"]["config"]["seeds"], serde_json::json!([860, 6265]));
     assert_eq!(v["metrics"]["seeds"].as_array().unwrap().len(), 2);
     assert!(
+        v["wall_s"].as_f64().unwrap() > 0.0,
+        "the protocol's wall time"
+    );
+    assert!(
         v["metrics"]["summary"]["accuracy"]["mean"]
             .as_f64()
             .unwrap()
@@ -206,6 +210,7 @@ fn train_distance_prints_per_species_metrics() {
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("Random Forest on distance"), "{text}");
     assert!(text.contains("gamma"), "{text}");
+    assert!(text.contains("1 seed(s) trained in "), "{text}");
 }
 
 /// Writes the synthetic `synth@v1` into `store` and a copy of it as `synth@v2` (the retraining

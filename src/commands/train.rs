@@ -185,14 +185,18 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         out,
     } = plan(&args)?;
     let mut bars = Bars::new(args.json);
+    // What the whole protocol cost, for the operator (run.json stays free of it, so that the
+    // same config and seed write the same files).
+    let started = std::time::Instant::now();
     let (record, measured) = run::train(&store, &r, &config, &out, &mut bars)
         .with_context(|| format!("training on {dataset}"))?;
+    let wall_s = started.elapsed().as_secs_f64();
     if args.json {
         let metrics = match &measured {
             Measured::Classes(m) => serde_json::to_value(m),
             Measured::Distance(m) => serde_json::to_value(m),
         }?;
-        json(&serde_json::json!({ "run": record, "metrics": metrics }))?;
+        json(&serde_json::json!({ "run": record, "metrics": metrics, "wall_s": wall_s }))?;
         return Ok(Outcome::Done);
     }
     match measured {
@@ -205,6 +209,11 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         _ => "seed-N/",
     };
     say!("wrote {dir}/run.json, {dir}/metrics.json, {dir}/report.md, {dir}/{seed_files}")?;
+    say!(
+        "{} seed(s) trained in {} of wall time",
+        config.seeds.len(),
+        super::plan::duration(wall_s)
+    )?;
     Ok(Outcome::Done)
 }
 
