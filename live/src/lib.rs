@@ -25,7 +25,7 @@ use scensory_dataset::recording::mirror::{Sink, Topic};
 use scensory_dataset::recording::{Mirror, frame, msg, schema, topic};
 use scensory_labeling::Timestamp;
 use serde::Serialize;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -231,10 +231,14 @@ impl LiveServer {
 
     /// Publishes the arm's URDF on [`topic::ROBOT_DESCRIPTION`], latched for later viewers.
     pub fn publish_robot_description(&self, urdf: &str) {
+        let Some(data) = ros_string(urdf) else {
+            self.feed.dropped.fetch_add(1, Ordering::Relaxed);
+            return;
+        };
         self.feed.send(Item::Message {
             topic: Arc::new(robot_description()),
             log_time: self.feed.now.load(Ordering::Relaxed),
-            data: ros_string(urdf),
+            data,
         });
     }
 
@@ -323,9 +327,7 @@ fn forward(
                     c.log_with_meta(&frames, meta(log_time));
                     forwarded.fetch_add(1, Ordering::Relaxed);
                 }
-                if bag::offered(&topic.name).durability == Durability::TransientLocal
-                    || topic.name == topic::ROBOT_DESCRIPTION
-                {
+                if bag::offered(&topic.name).durability == Durability::TransientLocal {
                     latched.insert(channel.id(), (log_time, data));
                 }
             }
@@ -443,20 +445,16 @@ fn robot_description() -> Topic {
     Topic {
         name: topic::ROBOT_DESCRIPTION.into(),
         schema_name: "std_msgs/msg/String".into(),
-        schema: "string data\n".into(),
-        metadata: BTreeMap::new(),
+        schema: schema::string(),
+        metadata: bag::channel_metadata(topic::ROBOT_DESCRIPTION),
     }
 }
 
-/// A `std_msgs/msg/String` in CDR (little-endian encapsulation): header, length with the NUL,
-/// the bytes, the NUL.
-fn ros_string(text: &str) -> Vec<u8> {
-    let mut out = vec![0, 1, 0, 0];
-    let len = u32::try_from(text.len() + 1).unwrap_or(u32::MAX);
-    out.extend_from_slice(&len.to_le_bytes());
-    out.extend_from_slice(text.as_bytes());
-    out.push(0);
-    out
+/// A `std_msgs/msg/String` in CDR (little-endian encapsulation); `None` for text CDR cannot
+/// hold (4 GiB or more).
+fn ros_string(text: &str) -> Option<Vec<u8>> {
+    let value = msg::StringMsg { data: text.into() };
+    cdr::serialize::<_, _, cdr::CdrLe>(&value, cdr::Infinite).ok()
 }
 
 #[cfg(test)]
@@ -467,7 +465,7 @@ mod tests {
     fn a_ros_string_is_cdr_with_its_header_length_and_nul() {
         assert_eq!(
             ros_string("ab"),
-            vec![0, 1, 0, 0, 3, 0, 0, 0, b'a', b'b', 0]
+            Some(vec![0, 1, 0, 0, 3, 0, 0, 0, b'a', b'b', 0])
         );
     }
 }

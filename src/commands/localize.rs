@@ -128,40 +128,38 @@ pub fn run(args: LocalizeArgs) -> Result<Outcome> {
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
         )
     };
-    let mut results = Vec::new();
-    for (i, at) in placements.iter().enumerate() {
-        let episode = i as u32 + 1;
-        for &kind in &kinds {
-            bar.set_message(format!("episode {episode}, {kind:?}"));
-            let setup = Setup {
-                room: &room,
-                species: &culture.species,
-                at: *at,
-                seed: args
-                    .episode_seed
-                    .wrapping_mul(1000)
-                    .wrapping_add(u64::from(episode)),
-                reverse: episode.is_multiple_of(2),
-                max_s: args.max_s,
-                config: &config,
-                episode,
-                out: &args.out,
-                mirror: &mirror,
-            };
-            let result = run_episode(&setup, kind, perceiver.as_mut(), args.startup);
-            let result = match result {
-                Ok(r) => r,
-                Err(e) => {
-                    super::live::stop(server);
-                    return Err(e);
-                }
-            };
-            results.push(result);
-            bar.inc(1);
+    // Every episode, then the live view closed whether they all ran or one failed.
+    let mut run_all = || -> Result<Vec<_>> {
+        let mut results = Vec::new();
+        for (i, at) in placements.iter().enumerate() {
+            let episode = i as u32 + 1;
+            for &kind in &kinds {
+                bar.set_message(format!("episode {episode}, {kind:?}"));
+                let setup = Setup {
+                    room: &room,
+                    species: &culture.species,
+                    at: *at,
+                    seed: args
+                        .episode_seed
+                        .wrapping_mul(1000)
+                        .wrapping_add(u64::from(episode)),
+                    reverse: episode.is_multiple_of(2),
+                    max_s: args.max_s,
+                    config: &config,
+                    episode,
+                    out: &args.out,
+                    mirror: &mirror,
+                };
+                results.push(run_episode(&setup, kind, perceiver.as_mut(), args.startup)?);
+                bar.inc(1);
+            }
         }
-    }
+        Ok(results)
+    };
+    let results = run_all();
     bar.finish_and_clear();
     super::live::stop(server);
+    let results = results?;
     let summaries: Vec<Summary> = kinds.iter().map(|&k| summarise(k, &results)).collect();
     let doc = serde_json::json!({
         "world": args.world,

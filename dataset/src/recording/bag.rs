@@ -118,7 +118,7 @@ impl Qos {
 
 /// The profile `topic` is offered with (see the module docs).
 pub fn offered(topic: &str) -> Qos {
-    if topic == topic::TF_STATIC || topic == topic::MAP {
+    if [topic::TF_STATIC, topic::MAP, topic::ROBOT_DESCRIPTION].contains(&topic) {
         Qos::keep_last(1, Durability::TransientLocal)
     } else {
         Qos::keep_last(10, Durability::Volatile)

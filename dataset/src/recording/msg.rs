@@ -228,6 +228,13 @@ pub struct TfMessage {
     pub transforms: Vec<TransformStamped>,
 }
 
+/// `std_msgs/msg/String` (the live view's `/robot_description`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct StringMsg {
+    /// The text.
+    pub data: String,
+}
+
 /// ROS time from a timestamp.
 pub fn ros_time(t: Timestamp) -> Time {
     let ns = t.as_ns();

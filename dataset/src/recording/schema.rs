@@ -78,6 +78,11 @@ pub fn trial_event() -> String {
         + &dep("builtin_interfaces/Time", TIME)
 }
 
+/// `std_msgs/msg/String`.
+pub fn string() -> String {
+    "string data\n".to_string()
+}
+
 /// `tf2_msgs/msg/TFMessage`.
 pub fn tf_message() -> String {
     "geometry_msgs/TransformStamped[] transforms\n".to_string()
