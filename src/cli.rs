@@ -978,12 +978,14 @@ pub enum SimCommand {
     /// days of its trials_per_day; its pinned [[trials]] are dropped), built into a dataset,
     /// and judged with trial-grouped cross-validation over every trial: a random forest on
     /// static features, the same forest on the log-ratios of the gas channels (the window's
-    /// composition) and a logistic regression on section 7's features, the best scoring.
+    /// composition), one on both and the window's texture (the spread of its differences:
+    /// how smooth the signal is) and a logistic regression on section 7's features, the best
+    /// scoring.
     ///
     /// Figures, each beside its band and floor: single-array species (60-80 %) and direction
     /// (50-70 %); six arrays (one array + 5 pts species, + 10 pts direction); how often the
-    /// strongest-reading array is the nearest (>= 60 %); distance forest MAE (15 % below the
-    /// mean predictor); leakage guards that must stay near chance (species from the baseline,
+    /// strongest-reading array is the nearest (>= 60 %); distance forest MAE (the better of
+    /// the static and textured forests, 15 % below the mean predictor); leakage guards that must stay near chance (species from the baseline,
     /// from T/RH, from the array id, from the time of day: <= 25 %; from total magnitude:
     /// <= 35 %); the species oracle given the true trial mixture (80-92 %); the confusion
     /// structure; the real data's marginals (MOx p99, HCHO max, RH and T ranges, response

@@ -75,9 +75,10 @@ fn a_tiny_calibration_computes_every_figure_and_judges_it() {
         let v = key(k)["value"].as_f64().unwrap();
         assert!((0.0..=100.0).contains(&v), "{k}: {v}");
     }
-    // Seed 3, 20 trials, on the retuned twin: direction 52.5 % from one array, 66.0 % from
-    // six; the nearest array reads strongest 63.8 % of the time against 23.2 % for a random
-    // one. A twin whose arrays all read the same air would fail both.
+    // Seed 3, 20 trials, on the retuned twin with balanced waypoints: direction 39.8 % from
+    // one array (the textured forest; 32.0 % on static features), 51.1 % from six; the nearest
+    // array reads strongest 67.5 % of the time against 28.1 % for a random one. A twin whose
+    // arrays all read the same air would fail both.
     let at = |k: &str| key(k)["value"].as_f64().unwrap();
     let single = at("single_direction");
     let multi = at("multi_direction");
@@ -87,6 +88,20 @@ fn a_tiny_calibration_computes_every_figure_and_judges_it() {
     assert!(at("nearest_array") >= floor + 25.0, "nearest {nearest}");
     let mae = key("distance_mae")["value"].as_f64().unwrap();
     assert!(mae > 0.0 && mae < 1.0, "{mae}");
+    // Each banded model figure is the best of its reference models, every one computed.
+    for task in ["single_species", "single_direction", "multi_direction"] {
+        let models: Vec<f64> = ["forest", "composition", "textured", "logistic"]
+            .iter()
+            .map(|m| at(&format!("{task}_{m}")))
+            .collect();
+        assert_eq!(
+            at(task),
+            models.iter().copied().fold(f64::MIN, f64::max),
+            "{task}"
+        );
+    }
+    let forests = [at("distance_mae_forest"), at("distance_mae_textured")];
+    assert_eq!(mae, forests[0].min(forests[1]));
     // The exit code is the verdict over the judged figures.
     let all_pass = figures.iter().all(|f| {
         f["band"]["kind"] == "reported" || {

@@ -1,9 +1,10 @@
 //! Does a dataset version pose the paper's problem at the paper's difficulty? The figures of
 //! the twin's calibration (`sim-physics.md` section 7), each beside its band: reference models
 //! scored with trial-grouped folds over every trial of the version (the project's random forest
-//! on static features, the same forest on the window's composition, and a logistic regression
-//! on the section's features; the best of the three is the figure), single-array and six-array species and direction, how often the array
-//! reading strongest is the nearest one, the distance forest against the mean predictor, the
+//! on static features, the same forest on the window's composition, the forest on both and the
+//! window's texture, and a logistic regression on the section's features; the best of the four
+//! is the figure), single-array and six-array species and direction, how often the array
+//! reading strongest is the nearest one, the distance forests against the mean predictor, the
 //! leakage guards (models that must not beat chance), the confusion structure, and the real
 //! data's marginals. `scensory sim calibrate` runs a twin campaign into a version and judges it
 //! with this; the oracle ceiling, a property of the twin's mixtures, is the simulator's own.
@@ -59,6 +60,41 @@ pub fn composition(window: &[f32], channels: usize) -> Vec<f32> {
         .map(|l| (l - centre) as f32)
         .chain([centre as f32])
         .collect()
+}
+
+/// The texture of a window of `channels` channels, per gas channel: the standard deviation of
+/// its first differences, and that and the standard deviation of its second differences over
+/// the channel's mean level (population deviations; a level below [`COMPOSITION_FLOOR`] counts
+/// as the floor), laid out `[rough x G, rough / level x G, second / level x G]`. Section 2.4
+/// writes the twin's direction cues into the signal's dynamics, not its level: a source behind
+/// the board reaches it through a wake filter with half the fluctuation, "front/back is encoded
+/// as amplitude, smoothness and delay"; and section 2.5's fluctuation intensity falls with the
+/// distance to the source. A CNN on the raw window (section 7's second reference) sees both
+/// through its first-layer differences; a forest on means, deviations and maxima does not, and
+/// one on the raw steps splits one sample at a time, so it is given the differences' spread.
+pub fn texture(window: &[f32], channels: usize) -> Vec<f32> {
+    let gas = scensory_labeling::GAS_CHANNELS.min(channels);
+    let steps = window.len() / channels.max(1);
+    let at = |t: usize, c: usize| window.get(t * channels + c).map_or(0.0, |&v| f64::from(v));
+    let spread = |values: &[f64]| {
+        let n = values.len().max(1) as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        (values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n).sqrt()
+    };
+    let mut rough = Vec::with_capacity(gas);
+    let mut relative = Vec::with_capacity(gas);
+    let mut second = Vec::with_capacity(gas);
+    for c in 0..gas {
+        let first: Vec<f64> = (1..steps).map(|t| at(t, c) - at(t - 1, c)).collect();
+        let curvature: Vec<f64> = first.windows(2).map(|d| d[1] - d[0]).collect();
+        let level = ((0..steps).map(|t| at(t, c)).sum::<f64>() / steps.max(1) as f64)
+            .max(f64::from(COMPOSITION_FLOOR));
+        let r = spread(&first);
+        rough.push(r as f32);
+        relative.push((r / level) as f32);
+        second.push((spread(&curvature) / level) as f32);
+    }
+    rough.into_iter().chain(relative).chain(second).collect()
 }
 
 /// How a calibration is computed.
@@ -349,20 +385,34 @@ pub fn calibrate(
     if stage(5).is_break() {
         return Ok(None);
     }
-    let (mae, mean_mae) = cv.distance(&s_rows)?;
-    figures.push(
+    let [plain, textured, mean_mae] = cv.distance(&s_rows)?;
+    figures.extend([
         Figure::new(
             "distance_mae",
             "distance forest MAE",
             "m",
-            mae,
+            [plain, textured].into_iter().flatten().reduce(f64::min),
             Band::AtMost {
                 hi: mean_mae.unwrap_or(f64::NAN) * 0.85,
             },
         )
         .floor(mean_mae.unwrap_or(f64::NAN))
         .source("15 % below the mean predictor (paper 0.110-0.131 m)"),
-    );
+        Figure::new(
+            "distance_mae_forest",
+            "  random forest, static features",
+            "m",
+            plain,
+            Band::Reported,
+        ),
+        Figure::new(
+            "distance_mae_textured",
+            "  random forest, ratios and texture",
+            "m",
+            textured,
+            Band::Reported,
+        ),
+    ]);
 
     if stage(6).is_break() {
         return Ok(None);
@@ -413,6 +463,9 @@ struct Rows {
     /// The composition ([`composition`]), likewise.
     ratios: Vec<f32>,
     ratios_dim: usize,
+    /// The static features, the composition and the [`texture`], likewise.
+    textured: Vec<f32>,
+    textured_dim: usize,
     species: Vec<u8>,
     bin: Vec<u8>,
     distance_m: Vec<f32>,
@@ -440,6 +493,11 @@ impl Rows {
             linear_dim: arrays * logistic::dim(channels),
             ratios: Vec::new(),
             ratios_dim: arrays * (scensory_labeling::GAS_CHANNELS.min(channels) + 1),
+            textured: Vec::new(),
+            textured_dim: arrays
+                * (crate::features::PER_CHANNEL * channels
+                    + scensory_labeling::GAS_CHANNELS.min(channels) * 4
+                    + 1),
             species: Vec::new(),
             bin: Vec::new(),
             distance_m: Vec::new(),
@@ -455,9 +513,13 @@ impl Rows {
                         w[at..at + channels].iter().copied()
                     })
                     .collect();
-                rows.forest.extend(static_features(&own, channels));
+                let (plain, ratios) =
+                    (static_features(&own, channels), composition(&own, channels));
+                rows.textured.extend(plain.iter().chain(&ratios));
+                rows.textured.extend(texture(&own, channels));
+                rows.forest.extend(plain);
                 rows.linear.extend(logistic::features(&own, channels));
-                rows.ratios.extend(composition(&own, channels));
+                rows.ratios.extend(ratios);
             }
             rows.species.push(windows.species[i]);
             rows.bin.push(windows.bin[i]);
@@ -476,24 +538,25 @@ impl Rows {
     }
 }
 
-/// The three reference models' accuracies (%) on one task.
+/// The four reference models' accuracies (%) on one task.
 #[derive(Debug, Clone, Copy, Default)]
 struct Scores {
     forest: Option<f64>,
     composition: Option<f64>,
+    textured: Option<f64>,
     linear: Option<f64>,
 }
 
 impl Scores {
     fn best(self) -> Option<f64> {
-        [self.forest, self.composition, self.linear]
+        [self.forest, self.composition, self.textured, self.linear]
             .into_iter()
             .flatten()
             .reduce(f64::max)
     }
 
-    /// The banded figure (the best model) and the three models' rows.
-    fn figures(self, key: &str, label: &str, band: Band, floor: f64, source: &str) -> [Figure; 4] {
+    /// The banded figure (the best model) and the four models' rows.
+    fn figures(self, key: &str, label: &str, band: Band, floor: f64, source: &str) -> [Figure; 5] {
         [
             Figure::new(key, label, "%", self.best(), band)
                 .floor(floor)
@@ -510,6 +573,13 @@ impl Scores {
                 "  random forest, log channel ratios",
                 "%",
                 self.composition,
+                Band::Reported,
+            ),
+            Figure::new(
+                &format!("{key}_textured"),
+                "  random forest, ratios and texture",
+                "%",
+                self.textured,
                 Band::Reported,
             ),
             Figure::new(
@@ -592,19 +662,22 @@ impl Cv<'_> {
         )
     }
 
-    /// The three models' accuracies on labels `y`, and the best model's predictions.
+    /// The four models' accuracies on labels `y`, and the best model's predictions.
     fn best_classifier(&self, rows: &Rows, y: &[u8]) -> Result<(Scores, Vec<Option<usize>>)> {
         let f = self.forest(&rows.forest, rows.forest_dim, &rows.trial, y)?;
         let c = self.forest(&rows.ratios, rows.ratios_dim, &rows.trial, y)?;
+        let t = self.forest(&rows.textured, rows.textured_dim, &rows.trial, y)?;
         let l = self.linear(&rows.linear, rows.linear_dim, &rows.trial, y)?;
         let scores = Scores {
             forest: accuracy(y, &f),
             composition: accuracy(y, &c),
+            textured: accuracy(y, &t),
             linear: accuracy(y, &l),
         };
         let best = [
             (scores.forest, f),
             (scores.composition, c),
+            (scores.textured, t),
             (scores.linear, l),
         ]
         .into_iter()
@@ -613,25 +686,30 @@ impl Cv<'_> {
         Ok((scores, best))
     }
 
-    /// The distance forest's MAE and the mean predictor's (each fold's training mean), m.
-    fn distance(&self, rows: &Rows) -> Result<(Option<f64>, Option<f64>)> {
-        let (x, dim, y) = (&rows.forest, rows.forest_dim, &rows.distance_m);
-        let forest = folds::cross_predict(
-            &rows.trial,
-            self.trial_fold,
-            self.options.folds,
-            |train, test| {
-                let targets: Vec<f32> = train.iter().map(|&r| y[r]).collect();
-                let rf = RandomForestRegression::fit(
-                    &folds::select(x, dim, train),
-                    dim,
-                    &targets,
-                    &self.options.forest,
-                    self.options.seed,
-                )?;
-                rf.predict(&folds::select(x, dim, test))
-            },
-        )?;
+    /// The MAE of the distance forest on static features, of the one on the textured features,
+    /// and of the mean predictor (each fold's training mean), m.
+    fn distance(&self, rows: &Rows) -> Result<[Option<f64>; 3]> {
+        let y = &rows.distance_m;
+        let forest = |x: &[f32], dim: usize| {
+            folds::cross_predict(
+                &rows.trial,
+                self.trial_fold,
+                self.options.folds,
+                |train, test| {
+                    let targets: Vec<f32> = train.iter().map(|&r| y[r]).collect();
+                    let rf = RandomForestRegression::fit(
+                        &folds::select(x, dim, train),
+                        dim,
+                        &targets,
+                        &self.options.forest,
+                        self.options.seed,
+                    )?;
+                    rf.predict(&folds::select(x, dim, test))
+                },
+            )
+        };
+        let plain = forest(&rows.forest, rows.forest_dim)?;
+        let textured = forest(&rows.textured, rows.textured_dim)?;
         let mean = folds::cross_predict(
             &rows.trial,
             self.trial_fold,
@@ -649,7 +727,7 @@ impl Cv<'_> {
                 .collect();
             (!errors.is_empty()).then(|| errors.iter().sum::<f64>() / errors.len() as f64)
         };
-        Ok((mae(&forest), mae(&mean)))
+        Ok([mae(&plain), mae(&textured), mae(&mean)])
     }
 
     /// The leakage guards: forests on what must not identify the species.
@@ -930,6 +1008,34 @@ fn marginal_figures(m: Option<&Marginals>) -> Vec<Figure> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn texture_is_the_spread_of_the_differences_raw_and_over_the_level() {
+        // Four steps of nine channels. Gas channel 0 reads 1, 2, 4, 7: first differences 1, 2,
+        // 3 (mean 2, deviations -1, 0, 1, population std sqrt(2/3)), second differences 1, 1
+        // (std 0), level 14/4 = 3.5. Channel 1 holds 5 (no spread). The other gas channels read
+        // 0, below the floor, which stands in as their level; humidity and temperature (the
+        // last two) are not gas and are not read.
+        let steps = [1.0f32, 2.0, 4.0, 7.0];
+        let window: Vec<f32> = steps
+            .iter()
+            .flat_map(|&v| [v, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 40.0 * v, -3.0 * v])
+            .collect();
+        let t = texture(&window, 9);
+        assert_eq!(t.len(), 21);
+        let rough = (2.0f64 / 3.0).sqrt();
+        assert!((f64::from(t[0]) - rough).abs() < 1e-6, "{t:?}");
+        assert!((f64::from(t[7]) - rough / 3.5).abs() < 1e-6);
+        assert_eq!(t[14], 0.0);
+        for c in 1..7 {
+            assert_eq!([t[c], t[7 + c], t[14 + c]], [0.0; 3], "channel {c}");
+        }
+        // A louder copy of the same signal is as rough relative to its level.
+        let louder: Vec<f32> = window.iter().map(|v| 10.0 * v).collect();
+        let l = texture(&louder, 9);
+        assert!((l[0] - 10.0 * t[0]).abs() < 1e-5);
+        assert!((l[7] - t[7]).abs() < 1e-6);
+    }
 
     #[test]
     fn composition_is_the_centred_log_ratios_and_the_log_geometric_mean() {
