@@ -288,7 +288,7 @@ fn a_foxglove_client_decodes_every_array_and_the_gate_live_and_the_recordings_lo
     }
     assert!(
         seen.enough(),
-        "samples per array {:?}, gate {}",
+        "samples per array {:?}, gate {}; the run said: {stderr}",
         seen.samples,
         seen.gate.len()
     );
