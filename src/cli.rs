@@ -989,7 +989,9 @@ pub enum SimCommand {
     /// from T/RH, from the array id, from the time of day: <= 25 %; from total magnitude:
     /// <= 35 %); the species oracle given the true trial mixture (80-92 %); the confusion
     /// structure; the real data's marginals (MOx p99, HCHO max, RH and T ranges, response
-    /// time shapes, clean-air noise). Exit code 5 when any figure is outside its band.
+    /// time shapes, clean-air noise). Each judged accuracy has its 95 % interval over the
+    /// trials (whole trials resampled): how far another campaign of as many trials might
+    /// move it. Exit code 5 when any figure is outside its band.
     ///
     /// With --against STORE/NAME@vN (a version built from a lab's real recordings), the twin
     /// runs on the rig file those recordings were made on, and the version's marginals are

@@ -100,6 +100,21 @@ fn a_tiny_calibration_computes_every_figure_and_judges_it() {
             "{task}"
         );
     }
+    // The accuracies the bands judge carry their interval over the trials, around them.
+    for task in [
+        "single_species",
+        "single_direction",
+        "multi_species",
+        "multi_direction",
+    ] {
+        let i = &key(task)["interval"];
+        let (lo, hi) = (i[0].as_f64().unwrap(), i[1].as_f64().unwrap());
+        assert!(
+            lo <= at(task) && at(task) <= hi && hi - lo > 1.0,
+            "{task}: {i}"
+        );
+    }
+    assert!(key("single_direction_forest").get("interval").is_none());
     let forests = [at("distance_mae_forest"), at("distance_mae_textured")];
     assert_eq!(mae, forests[0].min(forests[1]));
     // The exit code is the verdict over the judged figures.

@@ -400,9 +400,10 @@ fn print(r: &Report) -> std::io::Result<()> {
     )?;
     say!()?;
     say!(
-        "{:<46} {:>8} {:>5} {:>14} {:>8}  {:<5} band from",
+        "{:<46} {:>8} {:>11} {:>5} {:>14} {:>8}  {:<5} band from",
         "figure",
         "value",
+        "95 % trials",
         "unit",
         "band",
         "floor",
@@ -416,10 +417,14 @@ fn print(r: &Report) -> std::io::Result<()> {
             (_, false) => "FAIL",
         };
         let floor = f.floor.map_or(String::new(), |v| format!("{v:.digits$}"));
+        let interval = f
+            .interval
+            .map_or(String::new(), |[lo, hi]| format!("{lo:.1}-{hi:.1}"));
         say!(
-            "{:<46} {:>8} {:>5} {:>14} {:>8}  {:<5} {}",
+            "{:<46} {:>8} {:>11} {:>5} {:>14} {:>8}  {:<5} {}",
             f.label,
             value(f),
+            interval,
             f.unit,
             format!("{:.digits$}", f.band),
             floor,

@@ -4,8 +4,8 @@
 //! species about equally (sklearn's StratifiedGroupKFold, simplified).
 
 use crate::Result;
-use rand::SeedableRng;
 use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
@@ -29,6 +29,44 @@ pub fn assign(species: &[u8], folds: usize, seed: u64) -> Vec<usize> {
         }
     }
     out
+}
+
+/// The 95 % interval (%) of an accuracy whose rows are grouped in trials: whole trials drawn with
+/// replacement `resamples` times (seeded), each draw's pooled accuracy, the 2.5th and 97.5th
+/// percentiles of those (nearest rank). Windows of one trial share its mixture and overlap in
+/// time, so the trial, not the window, is what varies from campaign to campaign. `hits[r]` is
+/// whether row `r` was called right (`None`: not scored); `None` when nothing was scored.
+pub fn trial_interval(
+    hits: &[Option<bool>],
+    row_trial: &[usize],
+    resamples: usize,
+    seed: u64,
+) -> Option<[f64; 2]> {
+    let mut per_trial: std::collections::BTreeMap<usize, (usize, usize)> = Default::default();
+    for (hit, &trial) in hits.iter().zip(row_trial) {
+        if let Some(hit) = hit {
+            let t = per_trial.entry(trial).or_default();
+            t.0 += usize::from(*hit);
+            t.1 += 1;
+        }
+    }
+    let trials: Vec<(usize, usize)> = per_trial.into_values().collect();
+    if trials.is_empty() || resamples == 0 {
+        return None;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut draws: Vec<f64> = (0..resamples)
+        .map(|_| {
+            let (hit, n) = (0..trials.len()).fold((0, 0), |(h, n), _| {
+                let t = trials[rng.random_range(0..trials.len())];
+                (h + t.0, n + t.1)
+            });
+            100.0 * hit as f64 / n.max(1) as f64
+        })
+        .collect();
+    draws.sort_by(f64::total_cmp);
+    let rank = |q: f64| draws[((q * resamples as f64).ceil() as usize).clamp(1, resamples) - 1];
+    Some([rank(0.025), rank(0.975)])
 }
 
 /// The rows of `matrix` (`dim` values per row) at `rows`, back to back.
@@ -78,6 +116,33 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_interval_resamples_whole_trials() {
+        // Two trials of ten rows, one all right and one all wrong: a draw holds both (50 %),
+        // or one twice (0 or 100 %, a quarter of the draws each), so the interval spans all.
+        let trial: Vec<usize> = (0..20).map(|r| r / 10).collect();
+        let split: Vec<Option<bool>> = (0..20).map(|r| Some(r < 10)).collect();
+        assert_eq!(trial_interval(&split, &trial, 1000, 1), Some([0.0, 100.0]));
+        // Every row right: no spread at all; nothing scored: no interval.
+        assert_eq!(
+            trial_interval(&[Some(true); 20], &trial, 1000, 1),
+            Some([100.0, 100.0])
+        );
+        assert_eq!(trial_interval(&[None; 20], &trial, 1000, 1), None);
+        // A hundred such trials: the pooled accuracy is a mean of 100 coin flips of 0 or 100,
+        // standard error 5 pts, so the interval is about 50 +- 10; the same seed, the same one.
+        let trial: Vec<usize> = (0..1000).map(|r| r / 10).collect();
+        let hits: Vec<Option<bool>> = (0..1000).map(|r| Some((r / 10) % 2 == 0)).collect();
+        let [lo, hi] = trial_interval(&hits, &trial, 2000, 7).unwrap();
+        assert!(
+            (38.0..46.0).contains(&lo) && (54.0..62.0).contains(&hi),
+            "{lo} {hi}"
+        );
+        assert_eq!(trial_interval(&hits, &trial, 2000, 7), Some([lo, hi]));
+        // Windows alone would have said +- 3 pts: the trials are what the interval counts.
+        assert!(hi - lo > 15.0);
+    }
 
     #[test]
     fn each_fold_gets_each_species_and_trials_stay_whole() {

@@ -97,6 +97,9 @@ pub fn texture(window: &[f32], channels: usize) -> Vec<f32> {
     rough.into_iter().chain(relative).chain(second).collect()
 }
 
+/// Trial resamples behind each accuracy's interval.
+const RESAMPLES: usize = 1_000;
+
 /// How a calibration is computed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Options {
@@ -185,6 +188,10 @@ pub struct Figure {
     pub unit: String,
     /// The value; `None` when the version holds nothing to compute it from (a FAIL).
     pub value: Option<f64>,
+    /// Its 95 % interval over the trials ([`folds::trial_interval`]), for the accuracies the
+    /// bands judge: how far another campaign of as many trials might put it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interval: Option<[f64; 2]>,
     /// Where it must lie.
     pub band: Band,
     /// What the band is measured against (chance, the majority class, the mean predictor),
@@ -202,6 +209,7 @@ impl Figure {
             label: label.into(),
             unit: unit.into(),
             value: value.filter(|v| v.is_finite()),
+            interval: None,
             band,
             floor: None,
             source: String::new(),
@@ -211,6 +219,12 @@ impl Figure {
     /// With the floor it is measured against.
     pub fn floor(mut self, floor: f64) -> Self {
         self.floor = Some(floor);
+        self
+    }
+
+    /// With its interval over the trials.
+    pub fn interval(mut self, interval: Option<[f64; 2]>) -> Self {
+        self.interval = interval;
         self
     }
 
@@ -541,6 +555,8 @@ impl Rows {
 /// The four reference models' accuracies (%) on one task.
 #[derive(Debug, Clone, Copy, Default)]
 struct Scores {
+    /// The best model's interval over the trials.
+    interval: Option<[f64; 2]>,
     forest: Option<f64>,
     composition: Option<f64>,
     textured: Option<f64>,
@@ -559,6 +575,7 @@ impl Scores {
     fn figures(self, key: &str, label: &str, band: Band, floor: f64, source: &str) -> [Figure; 5] {
         [
             Figure::new(key, label, "%", self.best(), band)
+                .interval(self.interval)
                 .floor(floor)
                 .source(source),
             Figure::new(
@@ -668,7 +685,8 @@ impl Cv<'_> {
         let c = self.forest(&rows.ratios, rows.ratios_dim, &rows.trial, y)?;
         let t = self.forest(&rows.textured, rows.textured_dim, &rows.trial, y)?;
         let l = self.linear(&rows.linear, rows.linear_dim, &rows.trial, y)?;
-        let scores = Scores {
+        let mut scores = Scores {
+            interval: None,
             forest: accuracy(y, &f),
             composition: accuracy(y, &c),
             textured: accuracy(y, &t),
@@ -683,6 +701,12 @@ impl Cv<'_> {
         .into_iter()
         .reduce(|a, b| if b.0 > a.0 { b } else { a })
         .map_or_else(Vec::new, |(_, p)| p);
+        let hits: Vec<Option<bool>> = y
+            .iter()
+            .zip(&best)
+            .map(|(&t, p)| p.map(|p| p == usize::from(t)))
+            .collect();
+        scores.interval = folds::trial_interval(&hits, &rows.trial, RESAMPLES, self.options.seed);
         Ok((scores, best))
     }
 
