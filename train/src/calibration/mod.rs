@@ -97,6 +97,9 @@ pub fn texture(window: &[f32], channels: usize) -> Vec<f32> {
     rough.into_iter().chain(relative).chain(second).collect()
 }
 
+/// [`texture`]'s values per gas channel.
+const TEXTURE_PER_GAS: usize = 3;
+
 /// Trial resamples behind each accuracy's interval.
 const RESAMPLES: usize = 1_000;
 
@@ -500,18 +503,18 @@ impl Rows {
         let shape = windows.shape;
         let channels = shape.channels;
         let arrays = shape.arrays.max(1);
+        let gas = scensory_labeling::GAS_CHANNELS.min(channels);
+        let forest_dim = arrays * crate::features::PER_CHANNEL * channels;
+        let ratios_dim = arrays * (gas + 1);
         let mut rows = Self {
             forest: Vec::new(),
-            forest_dim: arrays * crate::features::PER_CHANNEL * channels,
+            forest_dim,
             linear: Vec::new(),
             linear_dim: arrays * logistic::dim(channels),
             ratios: Vec::new(),
-            ratios_dim: arrays * (scensory_labeling::GAS_CHANNELS.min(channels) + 1),
+            ratios_dim,
             textured: Vec::new(),
-            textured_dim: arrays
-                * (crate::features::PER_CHANNEL * channels
-                    + scensory_labeling::GAS_CHANNELS.min(channels) * 4
-                    + 1),
+            textured_dim: forest_dim + ratios_dim + arrays * TEXTURE_PER_GAS * gas,
             species: Vec::new(),
             bin: Vec::new(),
             distance_m: Vec::new(),
@@ -612,13 +615,18 @@ impl Scores {
 
 /// Accuracy (%) of out-of-fold predictions.
 fn accuracy(truth: &[u8], predicted: &[Option<usize>]) -> Option<f64> {
-    let scored: Vec<bool> = truth
-        .iter()
-        .zip(predicted)
-        .filter_map(|(&t, p)| p.map(|p| p == usize::from(t)))
-        .collect();
+    let scored: Vec<bool> = hits(truth, predicted).into_iter().flatten().collect();
     (!scored.is_empty())
         .then(|| 100.0 * scored.iter().filter(|&&b| b).count() as f64 / scored.len() as f64)
+}
+
+/// Whether each out-of-fold prediction is right (`None`: not predicted).
+fn hits(truth: &[u8], predicted: &[Option<usize>]) -> Vec<Option<bool>> {
+    truth
+        .iter()
+        .zip(predicted)
+        .map(|(&t, p)| p.map(|p| p == usize::from(t)))
+        .collect()
 }
 
 /// The cross-validation every model goes through.
@@ -701,12 +709,8 @@ impl Cv<'_> {
         .into_iter()
         .reduce(|a, b| if b.0 > a.0 { b } else { a })
         .map_or_else(Vec::new, |(_, p)| p);
-        let hits: Vec<Option<bool>> = y
-            .iter()
-            .zip(&best)
-            .map(|(&t, p)| p.map(|p| p == usize::from(t)))
-            .collect();
-        scores.interval = folds::trial_interval(&hits, &rows.trial, RESAMPLES, self.options.seed);
+        scores.interval =
+            folds::trial_interval(&hits(y, &best), &rows.trial, RESAMPLES, self.options.seed);
         Ok((scores, best))
     }
 
