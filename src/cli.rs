@@ -984,7 +984,8 @@ pub enum SimCommand {
     ///
     /// Figures, each beside its band and floor: single-array species (60-80 %) and direction
     /// (50-70 %); six arrays (one array + 5 pts species, + 10 pts direction); how often the
-    /// strongest-reading array is the nearest (>= 60 %); distance forest MAE (the better of
+    /// strongest-reading array is the nearest, each array's reading over its own median
+    /// (>= 60 %; the raw readings' share beside it); distance forest MAE (the better of
     /// the static and textured forests, 15 % below the mean predictor); leakage guards that must stay near chance (species from the baseline,
     /// from T/RH, from the array id, from the time of day: <= 25 %; from total magnitude:
     /// <= 35 %); the species oracle given the true trial mixture (80-92 %); the confusion

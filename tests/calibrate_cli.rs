@@ -51,6 +51,7 @@ fn a_tiny_calibration_computes_every_figure_and_judges_it() {
         "multi_species",
         "multi_direction",
         "nearest_array",
+        "nearest_array_raw",
         "distance_mae",
         "guard_baseline",
         "guard_climate",
@@ -77,7 +78,8 @@ fn a_tiny_calibration_computes_every_figure_and_judges_it() {
     }
     // Seed 3, 20 trials, on the retuned twin with balanced waypoints: direction 39.8 % from
     // one array (the textured forest; 32.0 % on static features), 51.1 % from six; the nearest
-    // array reads strongest 67.5 % of the time against 28.1 % for a random one. A twin whose
+    // array reads strongest 62.9 % of the time, each on its own scale (67.5 % raw), against
+    // 28.1 % for a random one. A twin whose
     // arrays all read the same air would fail both.
     let at = |k: &str| key(k)["value"].as_f64().unwrap();
     let single = at("single_direction");

@@ -112,8 +112,9 @@ pub struct Options {
     pub seed: u64,
     /// The forests' settings.
     pub forest: RfConfig,
-    /// At most this many windows of each table are used (evenly thinned; neighbouring windows
-    /// overlap, so little is lost and the forests stay affordable).
+    /// At most this many windows of each table train and score the models (evenly thinned;
+    /// neighbouring windows overlap, so little is lost and the forests stay affordable). The
+    /// nearest-array figure, which trains nothing, reads every window.
     pub max_windows: usize,
     /// Species expected to be confused with one another (the twin's closest mixtures).
     pub confusable: Vec<String>,
@@ -386,18 +387,25 @@ pub fn calibrate(
     if stage(4).is_break() {
         return Ok(None);
     }
-    let (agreement, floor) = nearest_agreement(set, &single, &s_rows);
-    figures.push(
+    let nearest = nearest_agreement(&set.single);
+    figures.extend([
         Figure::new(
             "nearest_array",
-            "strongest-reading array is the nearest",
+            "strongest-reading array is the nearest (each array on its own scale)",
             "%",
-            agreement,
+            nearest.relative,
             Band::AtLeast { lo: 60.0 },
         )
-        .floor(floor)
+        .floor(nearest.floor)
         .source("a culture 0.1-0.65 m from a board: most of the time"),
-    );
+        Figure::new(
+            "nearest_array_raw",
+            "  on the raw readings (units' gains differ)",
+            "%",
+            nearest.raw,
+            Band::Reported,
+        ),
+    ]);
 
     if stage(5).is_break() {
         return Ok(None);
@@ -849,37 +857,84 @@ impl Cv<'_> {
     }
 }
 
-/// Over the moments two or more arrays have a window (same trial, same start), the share (%)
-/// where the array whose summed baseline-corrected MOx mean is largest is the one nearest the
-/// source, and what guessing an array at random would score.
-fn nearest_agreement(set: &Set, chosen: &[usize], rows: &Rows) -> (Option<f64>, f64) {
-    let w = &set.single;
-    let mut moments: std::collections::BTreeMap<(usize, u64), Vec<(f32, f32)>> = Default::default();
-    for (row, &i) in chosen.iter().enumerate() {
-        let strength: f32 = rows.static_features(row)[..MOX_CHANNELS].iter().sum();
+/// How often the array reading strongest is the one nearest the source.
+struct Nearest {
+    /// Share (%) when each array's reading is taken over its own median reading.
+    relative: Option<f64>,
+    /// Share (%) on the readings as they are.
+    raw: Option<f64>,
+    /// What guessing an array at random would score (%).
+    floor: f64,
+}
+
+/// Over the moments two or more arrays have a window (same trial, same start), how often the
+/// array whose summed baseline-corrected MOx mean is largest is the one nearest the source.
+///
+/// The banded share takes each array's reading over that array's median reading in the version
+/// (a unit calibration from the data, no labels): MOx units differ in gain and clean-air
+/// resistance by more than the near-field gradient between two boards 0.1-0.65 m from the dish
+/// (section 4.1's unit spread), so on raw readings the highest-gain board wins wherever it
+/// stands. In the default calibration the raw share is 51.7 % and the board with the lowest
+/// median reads strongest in 0.7 % of the moments it is nearest. Every window counts, not the
+/// models' thinned share: thinning keeps some of a moment's arrays and drops others, which
+/// makes the choice easier (62.7 % raw against a floor of 46.4 % with every fourth window).
+fn nearest_agreement(w: &set::Rows) -> Nearest {
+    let channels = w.shape.channels.max(1);
+    let strength: Vec<f32> = (0..w.len())
+        .map(|i| {
+            w.window(i)
+                .chunks(channels)
+                .flat_map(|sample| &sample[..MOX_CHANNELS.min(sample.len())])
+                .sum()
+        })
+        .collect();
+    let mut per_array: std::collections::BTreeMap<u8, Vec<f32>> = Default::default();
+    for (i, &s) in strength.iter().enumerate() {
+        per_array.entry(w.array[i]).or_default().push(s);
+    }
+    let median: std::collections::BTreeMap<u8, f32> = per_array
+        .into_iter()
+        .map(|(array, mut s)| {
+            s.sort_by(f32::total_cmp);
+            (array, s[s.len() / 2].max(f32::MIN_POSITIVE))
+        })
+        .collect();
+    // Per moment: (raw strength, relative strength, distance) of each array with a window.
+    let mut moments: std::collections::BTreeMap<(usize, u64), Vec<[f32; 3]>> = Default::default();
+    for (i, &s) in strength.iter().enumerate() {
+        let relative = s / median.get(&w.array[i]).copied().unwrap_or(1.0);
         moments
             .entry((w.trial[i], w.start_ns[i]))
             .or_default()
-            .push((strength, w.distance_m[i]));
+            .push([s, relative, w.distance_m[i]]);
     }
-    let (mut hits, mut n, mut chance) = (0usize, 0usize, 0.0f64);
-    for arrays in moments.values().filter(|a| a.len() >= 2) {
-        let strongest = arrays
-            .iter()
+    let contested: Vec<&Vec<[f32; 3]>> = moments.values().filter(|a| a.len() >= 2).collect();
+    let argmax = |a: &[[f32; 3]], k: usize| {
+        a.iter()
             .enumerate()
-            .max_by(|a, b| a.1.0.total_cmp(&b.1.0))
-            .map(|(i, _)| i);
-        let nearest = arrays
+            .max_by(|x, y| x.1[k].total_cmp(&y.1[k]))
+            .map(|(i, _)| i)
+    };
+    let share = |k: usize| {
+        let hits = contested
             .iter()
-            .enumerate()
-            .min_by(|a, b| a.1.1.total_cmp(&b.1.1))
-            .map(|(i, _)| i);
-        hits += usize::from(strongest == nearest);
-        n += 1;
-        chance += 1.0 / arrays.len() as f64;
+            .filter(|a| {
+                let nearest = a
+                    .iter()
+                    .enumerate()
+                    .min_by(|x, y| x.1[2].total_cmp(&y.1[2]))
+                    .map(|(i, _)| i);
+                argmax(a, k) == nearest
+            })
+            .count();
+        (!contested.is_empty()).then(|| 100.0 * hits as f64 / contested.len() as f64)
+    };
+    let chance: f64 = contested.iter().map(|a| 1.0 / a.len() as f64).sum();
+    Nearest {
+        relative: share(1),
+        raw: share(0),
+        floor: 100.0 * chance / contested.len().max(1) as f64,
     }
-    let share = (n > 0).then(|| 100.0 * hits as f64 / n as f64);
-    (share, 100.0 * chance / n.max(1) as f64)
 }
 
 /// The row-normalised confusion matrix of out-of-fold predictions.
@@ -1036,6 +1091,48 @@ fn marginal_figures(m: Option<&Marginals>) -> Vec<Figure> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_nearest_array_is_judged_on_each_arrays_own_scale_and_on_raw_readings() {
+        // (start, array, MOx level, HCHO, distance) of one trial. Array 0's unit reads high: its
+        // levels 6, 3, 9 have the median 6; array 1's 5, 1.2, 2, 1.5 the median 2 (the upper
+        // middle of four). Raw, array 0 reads strongest at every contested moment and is
+        // nearest only at t=2 (1 of 3); on their own scales t=0 is 1 against 2.5, t=1 0.5
+        // against 0.6, t=2 1.5 against 1: all three right. The lone window at t=3 is no
+        // contest. HCHO (50 on array 1 at t=2) is no MOx and is not read.
+        let windows = [
+            (0, 0, 6.0, 0.0, 0.5),
+            (0, 1, 5.0, 0.0, 0.2),
+            (1, 0, 3.0, 0.0, 0.6),
+            (1, 1, 1.2, 0.0, 0.3),
+            (2, 0, 9.0, 0.0, 0.2),
+            (2, 1, 2.0, 50.0, 0.4),
+            (3, 1, 1.5, 0.0, 0.3),
+        ];
+        let mut rows = set::Rows {
+            shape: scensory_dataset::store::Shape {
+                steps: 2,
+                arrays: 1,
+                channels: 9,
+            },
+            ..set::Rows::default()
+        };
+        for (start, array, level, hcho, distance) in windows {
+            let sample = [level, level, level, level, level, level, hcho, 100.0, 100.0];
+            rows.features.extend(sample.iter().chain(&sample));
+            rows.species.push(0);
+            rows.bin.push(0);
+            rows.distance_m.push(distance);
+            rows.trial.push(0);
+            rows.array.push(array);
+            rows.start_ns.push(start);
+        }
+        let n = nearest_agreement(&rows);
+        assert_eq!(n.relative, Some(100.0));
+        assert!((n.raw.unwrap() - 100.0 / 3.0).abs() < 1e-9, "{:?}", n.raw);
+        assert_eq!(n.floor, 50.0);
+        assert_eq!(nearest_agreement(&set::Rows::default()).relative, None);
+    }
 
     #[test]
     fn texture_is_the_spread_of_the_differences_raw_and_over_the_level() {
