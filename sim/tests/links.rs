@@ -127,26 +127,28 @@ fn garbage_and_bad_checksums_are_counted_and_not_fatal() {
     )
     .unwrap();
     let (samples, events) = collect(&mut link, 2.5);
-    let stats = emulator.stats();
     let c = link.counters();
+    let (error, connected) = (link.last_line_error(), link.connected());
+    drop(link);
+    // The emulator counts a line once written, so a snapshot taken while it runs can miss the
+    // line the link has just read; stopping it first makes its counts final.
+    let stats = emulator.stop().unwrap();
     println!("emulator {stats:?}\nlink {c:?}");
     assert!(events.is_empty(), "{events:?}");
-    assert!(link.connected());
+    assert!(connected);
     assert!(c.garbage > 0 && c.bad_checksum > 0, "{c:?}");
-    assert!(link.last_line_error().is_some());
+    assert!(error.is_some());
     assert_eq!(c.received, samples.len() as u64);
     assert_in_order(&samples);
     // Everything the link saw, the emulator sent (less what went out before the link opened,
-    // or is still in flight).
+    // was in flight, or went out while the link closed and the emulator stopped).
     let seen = c.received + c.garbage + c.bad_checksum;
     let sent = stats.sent + stats.garbage + stats.bad_checksum;
-    assert!(seen <= sent && seen + 3 >= sent, "saw {seen} of {sent}");
+    assert!(seen <= sent && seen + 4 >= sent, "saw {seen} of {sent}");
     assert!(c.bad_checksum <= stats.bad_checksum && c.garbage <= stats.garbage);
     // Each corrupted line is a sample the firmware numbered and the link never got.
     assert!(c.missing <= c.garbage + c.bad_checksum, "{c:?}");
     assert!(c.missing + 2 >= c.garbage + c.bad_checksum, "{c:?}");
-    drop(link);
-    emulator.stop().unwrap();
 }
 
 #[test]
