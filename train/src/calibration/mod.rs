@@ -391,7 +391,7 @@ pub fn calibrate(
     figures.extend([
         Figure::new(
             "nearest_array",
-            "strongest-reading array is the nearest (each array on its own scale)",
+            "strongest array is the nearest (own scale)",
             "%",
             nearest.relative,
             Band::AtLeast { lo: 60.0 },
