@@ -537,9 +537,9 @@ fn demo_twice_gives_byte_identical_recordings() {
     // poses themselves: still for 7 s, in the band, clear of the axes.
     let rig = rec.rig.clone().unwrap();
     let settings = scensory_dataset::WindowConfig::default();
-    let (windows, counts) = scensory_dataset::pipeline::single_windows(&signal, &rig, &settings);
-    assert!(!windows.is_empty(), "{counts:?}");
-    for w in &windows {
+    let cut = scensory_dataset::pipeline::single_windows(&signal, &rig, &settings);
+    assert!(!cut.windows.is_empty(), "{:?}", cut.counts);
+    for w in &cut.windows {
         let span: Vec<[f64; 3]> = rec
             .poses
             .iter()

@@ -216,6 +216,15 @@ fn write_split(file: &Path, trials: &[Trial], arrays: Option<usize>) -> Result<(
     Ok(close_parquet(file, w)?)
 }
 
+/// The features of a trial's windows, row after row.
+fn features(trial: &Trial) -> Vec<f32> {
+    trial
+        .windows
+        .iter()
+        .flat_map(|(_, _, f)| f.iter().copied())
+        .collect()
+}
+
 /// One trial's windows as a record batch of its table.
 fn trial_batch(file: &Path, trial: &Trial, arrays: Option<usize>) -> Result<RecordBatch> {
     let keys = TrialKeys {
@@ -230,11 +239,10 @@ fn trial_batch(file: &Path, trial: &Trial, arrays: Option<usize>) -> Result<Reco
             let windows: Vec<SingleWindow> = trial
                 .windows
                 .iter()
-                .map(|(bin, distance, features)| SingleWindow {
+                .map(|(bin, distance, _)| SingleWindow {
                     array_id: 0,
                     start_ns: 0,
                     end_ns: 0,
-                    features: features.clone(),
                     label: WindowLabel {
                         mean_local: Vec3::default(),
                         bearing_rad: bin_of(*bin).centre_rad(),
@@ -247,16 +255,15 @@ fn trial_batch(file: &Path, trial: &Trial, arrays: Option<usize>) -> Result<Reco
                     source_bed_m: [0.0; 3],
                 })
                 .collect();
-            windows_single_batch(&keys, &windows, STEPS, file)
+            windows_single_batch(&keys, &windows, features(trial), STEPS, file)
         }
         Some(arrays) => {
             let windows: Vec<MultiWindow> = trial
                 .windows
                 .iter()
-                .map(|(bin, distance, features)| MultiWindow {
+                .map(|(bin, distance, _)| MultiWindow {
                     start_ns: 0,
                     end_ns: 0,
-                    features: features.clone(),
                     bin: bin_of(*bin),
                     bearing_rad: bin_of(*bin).centre_rad(),
                     mean_relative_m: [0.0; 3],
@@ -264,7 +271,7 @@ fn trial_batch(file: &Path, trial: &Trial, arrays: Option<usize>) -> Result<Reco
                     source_bed_m: [0.0; 3],
                 })
                 .collect();
-            windows_multi_batch(&keys, &windows, STEPS, arrays, file)
+            windows_multi_batch(&keys, &windows, features(trial), STEPS, arrays, file)
         }
     };
     Ok(batch?)

@@ -4,11 +4,12 @@
 //!
 //! Two passes, each parallel over trials (rayon) and bounded in memory by a trial:
 //! 1. read, preprocess ([`preprocess`], [`trial_signal`]), cut and label windows ([`single_windows`],
-//!    `multi`); write `samples` and spill the windows unshifted (`spill`); note each trial's
-//!    gas minima;
+//!    `multi`); write `samples` and spill the trial's steps and its windows' labels (`spill`,
+//!    `steps`); note each trial's gas minima;
 //! 2. with the positive shift fitted on the training trials and, for window-level validation,
-//!    the stratified draw over all training windows, write each trial's windows to their
-//!    split's partition (`route`) and fit the scalers.
+//!    the stratified draw over all training windows, gather each window's features from the
+//!    steps, shift them and write them to their split's partition (`route`) and fit the
+//!    scalers.
 //!
 //! A file that cannot be used (truncated, not MCAP, never presented) is reported with its
 //! reason and skipped, unless the build is strict. A trial is its id and its recording's
@@ -29,6 +30,7 @@ mod route;
 mod signal;
 mod single;
 mod spill;
+mod steps;
 
 use crate::config::{BuildConfig, PreprocessConfig, WindowConfig};
 use crate::recording::Recording;
@@ -47,7 +49,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 pub use signal::{ArraySignal, Series, TrialSignal, trial_signal};
-pub use single::{UnlabelledWindow, single_windows};
+pub use single::{SingleWindows, UnlabelledWindow, single_windows};
 
 /// Which version's splits a build inherits.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -148,6 +150,9 @@ pub enum BuildEvent {
         trial_id: String,
     },
 }
+
+/// The spill file of a trial's steps.
+const STEPS: &str = "steps";
 
 /// A trial the first pass prepared: everything but its windows, which are spilled.
 struct Prepared {
@@ -353,8 +358,7 @@ struct Cut {
     keys: crate::store::TrialKeys,
     rig_arrays: usize,
     signal: TrialSignal,
-    single: Vec<crate::store::SingleWindow>,
-    filters: BTreeMap<u8, crate::store::manifest::FilterCounts>,
+    single: SingleWindows,
     multi: multi::MultiWindows,
     campaign: Option<String>,
     waypoints: usize,
@@ -392,7 +396,7 @@ fn cut_trial(
     drop(rec);
     let (blake3, _) = crate::store::hash_file(file).map_err(e)?;
     let assigned = config.split.assign(&trial_id, info.day, &blake3, inherited);
-    let (single, filters) = single_windows(&signal, &rig, &config.windows);
+    let single = single_windows(&signal, &rig, &config.windows);
     let multi = multi::multi_windows(&signal, &rig, &config.windows);
     Ok(Cut {
         keys: crate::store::TrialKeys {
@@ -404,7 +408,6 @@ fn cut_trial(
         rig_arrays: rig.arrays.len(),
         signal,
         single,
-        filters,
         multi,
         campaign: info.campaign,
         waypoints: info.waypoints.len(),
@@ -427,11 +430,21 @@ fn spill_trial(
     let keys = &cut.keys;
     let samples = signal::samples_batch(&keys.trial_id, &cut.signal, file)?;
     table::write_parquet(&spill::path(staging, index, "samples.parquet"), &samples)?;
-    let single_batch = crate::store::rows::windows_single_batch(keys, &cut.single, length, file)?;
-    let multi_batch = crate::store::rows::windows_multi_batch(
-        keys,
-        &cut.multi.windows,
-        length,
+    spill::write_steps(
+        &spill::path(staging, index, STEPS),
+        steps::steps(&cut.signal),
+    )?;
+    let single_batch = spill::windows_batch(
+        &table::windows_single_schema(length),
+        crate::store::rows::single_labels(keys, &cut.single.windows),
+        cut.single.first_steps,
+        1,
+        file,
+    )?;
+    let multi_batch = spill::windows_batch(
+        &table::windows_multi_schema(length, cut.rig_arrays),
+        crate::store::rows::multi_labels(keys, &cut.multi.windows),
+        cut.multi.first_steps,
         cut.rig_arrays,
         file,
     )?;
@@ -464,9 +477,9 @@ fn spill_trial(
         split_from: cut.assigned.from,
         samples: samples.num_rows() as u64,
         waypoints: cut.waypoints as u64,
-        windows_single: cut.single.len() as u64,
+        windows_single: cut.single.windows.len() as u64,
         windows_multi: cut.multi.windows.len() as u64,
-        filters: cut.filters,
+        filters: cut.single.counts,
         multi_filters: cut.multi.counts,
         multi_missing: cut.multi.missing,
         unusable_arrays: cut.signal.unusable.iter().cloned().collect(),
@@ -726,11 +739,16 @@ fn second_pass(
                 file: spilled.clone(),
                 error,
             })?;
+            let steps = spill::read_steps(&spill::path(staging, p.index, STEPS))?;
             let out = Table::WINDOWS
                 .into_iter()
                 .map(|table| {
+                    let spilled = spill::path(staging, p.index, table.name());
+                    let length = req.config.windows.length;
+                    let rows = route::restore(&spilled, &steps, table, length, p.arrays, shift)?;
                     route::route(
-                        &spill::path(staging, p.index, table.name()),
+                        &rows,
+                        &spilled,
                         staging,
                         table,
                         id,
@@ -740,7 +758,6 @@ fn second_pass(
                             seed: req.config.split.seed,
                             band: req.config.windows.rules.distance_band,
                         },
-                        shift,
                     )
                 })
                 .collect::<Result<Vec<_>>>()?;
@@ -854,7 +871,7 @@ pub fn cut_recording(
     let signal = trial_signal(rec, file, preprocess)?;
     let kept: BTreeMap<(u8, u64), usize> = match &rec.rig {
         Some(rig) => single_windows(&signal, rig, windows)
-            .0
+            .windows
             .iter()
             .enumerate()
             .map(|(i, w)| ((w.array_id, w.start_ns), i))

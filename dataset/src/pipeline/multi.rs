@@ -4,11 +4,11 @@
 //! A trial with any array unusable gives none, and says which.
 
 use super::signal::{Series, TrialSignal};
+use super::steps::segment_starts;
 use crate::config::WindowConfig;
 use crate::recording::{Phase, RigInfo};
 use crate::store::manifest::MultiCounts;
 use crate::store::rows::MultiWindow;
-use crate::store::table::FEATURES;
 use scensory_labeling::{BedBins, DirectionBin, Vec3};
 
 /// A trial's multi-array windows, or why there are none.
@@ -16,20 +16,38 @@ use scensory_labeling::{BedBins, DirectionBin, Vec3};
 pub struct MultiWindows {
     /// Kept windows, in time order.
     pub windows: Vec<MultiWindow>,
+    /// Where each begins in the trial's steps (`steps::steps`), one step per array in rig
+    /// order, window after window.
+    pub first_steps: Vec<u64>,
     /// Filter counts.
     pub counts: MultiCounts,
     /// Why the trial has no multi-array windows at all (an array missing or unusable).
     pub missing: Option<String>,
 }
 
-/// The cells `[first, last]` an array covers, one interval per segment, with the segment.
-fn coverage(segments: &[Series]) -> Vec<(u64, u64, &Series)> {
+/// The cells an array covers: one per segment, with the segment and the trial step of its
+/// first row.
+struct Covered<'a> {
+    first: u64,
+    last: u64,
+    series: &'a Series,
+    step: usize,
+}
+
+/// The cells an array covers, given its segments and their first steps.
+fn coverage<'a>(segments: &'a [Series], starts: &[usize]) -> Vec<Covered<'a>> {
     segments
         .iter()
-        .filter_map(|s| {
+        .zip(starts)
+        .filter_map(|(s, &step)| {
             let first = s.start.as_ns() / super::preprocess::GRID_NS;
             let n = s.raw.len() as u64;
-            n.checked_sub(1).map(|k| (first, first + k, s))
+            n.checked_sub(1).map(|k| Covered {
+                first,
+                last: first + k,
+                series: s,
+                step,
+            })
         })
         .collect()
 }
@@ -47,12 +65,13 @@ fn intersect(a: &[(u64, u64)], b: &[(u64, u64)]) -> Vec<(u64, u64)> {
     out
 }
 
-/// Row `cell` of the array whose coverage is `cov`.
-fn row<'a>(cov: &[(u64, u64, &'a Series)], cell: u64) -> Option<(&'a Series, usize)> {
-    let k = cov.partition_point(|(_, last, _)| *last < cell);
-    cov.get(k)
-        .filter(|(first, _, _)| *first <= cell)
-        .map(|(first, _, s)| (*s, (cell - first) as usize))
+/// Cell `cell` of the array whose coverage is `cov`: its segment, row there and trial step.
+fn row<'a>(cov: &[Covered<'a>], cell: u64) -> Option<(&'a Series, usize, usize)> {
+    let k = cov.partition_point(|c| c.last < cell);
+    cov.get(k).filter(|c| c.first <= cell).map(|c| {
+        let i = (cell - c.first) as usize;
+        (c.series, i, c.step + i)
+    })
 }
 
 /// Cuts, labels and filters the multi-array windows of `signal`, for the arrays of `rig`.
@@ -65,9 +84,15 @@ pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowConfig) -> M
         ));
         return out;
     }
+    let starts = segment_starts(signal);
     let mut covs = Vec::new();
     for info in &rig.arrays {
-        let Some(a) = signal.arrays.iter().find(|a| a.array_id == info.id) else {
+        let Some((a, starts)) = signal
+            .arrays
+            .iter()
+            .zip(&starts)
+            .find(|(a, _)| a.array_id == info.id)
+        else {
             let why = signal
                 .unusable
                 .iter()
@@ -76,14 +101,14 @@ pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowConfig) -> M
             out.missing = Some(format!("array {} unusable: {why}", info.id));
             return out;
         };
-        covs.push(coverage(&a.segments));
+        covs.push(coverage(&a.segments, starts));
     }
     let Some(first) = covs.first() else {
         return out;
     };
-    let mut common: Vec<(u64, u64)> = first.iter().map(|(a, b, _)| (*a, *b)).collect();
+    let mut common: Vec<(u64, u64)> = first.iter().map(|c| (c.first, c.last)).collect();
     for c in &covs[1..] {
-        let iv: Vec<(u64, u64)> = c.iter().map(|(a, b, _)| (*a, *b)).collect();
+        let iv: Vec<(u64, u64)> = c.iter().map(|c| (c.first, c.last)).collect();
         common = intersect(&common, &iv);
     }
     let bins = BedBins::testbed_centre(rig.testbed_m);
@@ -93,8 +118,9 @@ pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowConfig) -> M
         while len > 0 && start + len - 1 <= hi {
             let cells = start..start + len;
             start += s.stride.max(1) as u64;
-            // Every cell is covered by every array (it lies in the intersection).
-            let rows: Vec<Vec<(&Series, usize)>> = cells
+            // Every cell is covered by every array (it lies in the intersection), each array's
+            // cells by one of its segments.
+            let rows: Vec<Vec<(&Series, usize, usize)>> = cells
                 .clone()
                 .map(|c| covs.iter().filter_map(|cov| row(cov, c)).collect())
                 .collect();
@@ -102,8 +128,10 @@ pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowConfig) -> M
                 continue;
             }
             // The phase and the pose are the trial's, the same in every array's rows.
-            let lead: Vec<(&Series, usize)> =
-                rows.iter().filter_map(|r| r.first().copied()).collect();
+            let lead: Vec<(&Series, usize)> = rows
+                .iter()
+                .filter_map(|r| r.first().map(|&(s, i, _)| (s, i)))
+                .collect();
             if lead.len() != rows.len()
                 || !lead
                     .iter()
@@ -133,20 +161,16 @@ pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowConfig) -> M
                     continue;
                 }
             };
-            let mut features = Vec::with_capacity(rows.len() * covs.len() * FEATURES);
-            for r in &rows {
-                for (series, i) in r {
-                    features.extend(series.gas[*i].iter().map(|&v| v as f32));
-                    features.push(series.raw[*i][7] as f32);
-                    features.push(series.raw[*i][8] as f32);
-                }
-            }
+            let Some(firsts) = rows.first() else {
+                continue;
+            };
+            out.first_steps
+                .extend(firsts.iter().map(|&(_, _, step)| step as u64));
             let last = positions.last().copied().unwrap_or_default();
             out.counts.kept += 1;
             out.windows.push(MultiWindow {
                 start_ns: cells.start * super::preprocess::GRID_NS,
                 end_ns: (cells.end - 1) * super::preprocess::GRID_NS,
-                features,
                 bin,
                 bearing_rad: bearing,
                 mean_relative_m: mean.to_array(),
@@ -162,6 +186,7 @@ pub fn multi_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowConfig) -> M
 mod tests {
     use super::*;
     use crate::pipeline::signal::ArraySignal;
+    use crate::pipeline::steps::{gather, steps};
     use crate::recording::{ArrayInfo, PoseInfo};
     use scensory_labeling::Timestamp;
 
@@ -246,13 +271,17 @@ mod tests {
         assert_eq!(w.bin, DirectionBin::FrontLeft);
         assert!((w.bearing_rad - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
         assert!((w.distance_m - (0.125f64 + 0.04).sqrt()).abs() < 1e-12);
+        // The trial's steps: array 0's 100, then array 1's 50 and 30. Each window begins at its
+        // first cell's step in each array.
+        assert_eq!(m.first_steps, [10, 100, 20, 110, 30, 120, 70, 150]);
         // 30 x 2 x 9, time-major then array: row 0 = array 0 cell 10, then array 1 cell 10.
-        assert_eq!(w.features.len(), 30 * 2 * 9);
-        assert_eq!(w.features[0], 5.0);
-        assert_eq!(w.features[7], 10.0);
-        assert_eq!(w.features[9], 1.0);
-        assert_eq!(w.features[9 + 7], 1000.0);
-        assert_eq!(w.features[18], 5.5);
+        let features = gather(&steps(&sig), &m.first_steps[..2], 2, 30).unwrap_or_default();
+        assert_eq!(features.len(), 30 * 2 * 9);
+        assert_eq!(features[0], 5.0);
+        assert_eq!(features[7], 10.0);
+        assert_eq!(features[9], 1.0);
+        assert_eq!(features[9 + 7], 1000.0);
+        assert_eq!(features[18], 5.5);
     }
 
     #[test]

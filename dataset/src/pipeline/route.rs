@@ -1,24 +1,26 @@
-//! The build's second pass over one trial's spilled windows: add the positive shift fitted on
-//! the training split to the seven gas channels, send each row to its split's partition (the
-//! trial's split, or the stratified window draw), and accumulate the training rows' channel
-//! statistics, from which the scalers are fitted.
+//! The build's second pass over one trial's spilled windows: gather each row's features from
+//! the trial's steps and add the positive shift fitted on the training split to the seven gas
+//! channels ([`restore`]), send each row to its split's partition (the trial's split, or the
+//! stratified window draw), and accumulate the training rows' channel statistics, from which
+//! the scalers are fitted ([`route`]).
 
-use super::spill;
+use super::{spill, steps};
 use crate::split::{Split, WindowDraw, hash};
-use crate::store::table::{FEATURES, Table, add_shift, close_parquet, column, parquet_writer};
+use crate::store::rows::{features, with_features};
+use crate::store::table::{
+    FEATURES, Table, add_shift, close_parquet, column, parquet_writer, windows_multi_schema,
+    windows_single_schema,
+};
 use crate::store::{SpeciesCells, Stats};
 use crate::{DatasetError, Result};
 use arrow::array::{
-    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, StringArray,
-    UInt8Array,
+    Array, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, StringArray, UInt8Array,
 };
 use arrow::compute::filter_record_batch;
-use arrow::datatypes::DataType;
 use arrow::record_batch::RecordBatch;
 use scensory_labeling::{DistanceBand, GAS_CHANNELS, PLANNING_DISTANCE_SLICES};
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::Arc;
 
 /// Where a trial's windows go.
 #[derive(Debug, Clone, Copy)]
@@ -99,73 +101,62 @@ fn count_cell(
     }
 }
 
-/// Adds `shift` to the gas channels of every time step of `features`.
-fn shifted(
-    features: &FixedSizeListArray,
+/// The rows of `table` spilled at `spill` with their features: gathered from the trial's
+/// `steps` (windows of `length` steps; multi-array rows over `arrays` arrays) and shifted by
+/// `shift`, in the table's schema.
+pub fn restore(
+    spill: &Path,
+    steps: &[f32],
+    table: Table,
+    length: usize,
+    arrays: usize,
     shift: &[f64; GAS_CHANNELS],
-    file: &Path,
-) -> Result<ArrayRef> {
-    let values = features
-        .values()
-        .as_any()
-        .downcast_ref::<Float32Array>()
-        .ok_or_else(|| DatasetError::Format {
-            file: file.to_path_buf(),
-            message: "features are not float32".into(),
-        })?;
-    let mut shifted = values.values().to_vec();
-    add_shift(&mut shifted, shift);
-    let out = Float32Array::from(shifted);
-    let DataType::FixedSizeList(field, len) = features.data_type() else {
-        return Err(DatasetError::Format {
-            file: file.to_path_buf(),
-            message: "features are not a fixed-size list".into(),
-        });
+) -> Result<Vec<RecordBatch>> {
+    let (schema, arrays) = match table {
+        Table::WindowsMulti => (windows_multi_schema(length, arrays), arrays),
+        _ => (windows_single_schema(length), 1),
     };
-    FixedSizeListArray::try_new(field.clone(), *len, Arc::new(out), None)
-        .map(|a| Arc::new(a) as ArrayRef)
-        .map_err(|e| DatasetError::Format {
-            file: file.to_path_buf(),
-            message: format!("arrow: {e}"),
+    let format = |message: String| DatasetError::Format {
+        file: spill.to_path_buf(),
+        message,
+    };
+    spill::read(spill)?
+        .iter()
+        .map(|batch| {
+            let (labels, firsts) = spill::windows_of(batch, spill)?;
+            let mut values = steps::gather(steps, &firsts, arrays, length)
+                .ok_or_else(|| format("a window reaches past the trial's steps".into()))?;
+            add_shift(&mut values, shift);
+            let columns = with_features(
+                &schema,
+                labels,
+                features(values, length * arrays * FEATURES, spill)?,
+            );
+            RecordBatch::try_new(schema.clone(), columns).map_err(|e| format(format!("arrow: {e}")))
         })
+        .collect()
 }
 
-/// Routes the spilled `table` of trial `trial_id` (at `spill`) into the version folder
-/// `version`: writes [`Table::part_file`] for every split that gets rows.
+/// Routes the restored rows `batches` of `table` of trial `trial_id` (spilled at `spill`) into
+/// the version folder `version`: writes [`Table::part_file`] for every split that gets rows.
 pub fn route(
+    batches: &[RecordBatch],
     spill: &Path,
     version: &Path,
     table: Table,
     trial_id: &str,
     route: Routing<'_>,
-    shift: &[f64; GAS_CHANNELS],
 ) -> Result<Routed> {
     let mut out = Routed::default();
     let mut writers = BTreeMap::new();
-    for batch in spill::read(spill)? {
-        let features = typed::<FixedSizeListArray>(&batch, column::FEATURES, spill)?;
-        let feature_col =
-            batch
-                .schema()
-                .index_of(column::FEATURES)
-                .map_err(|e| DatasetError::Format {
-                    file: spill.to_path_buf(),
-                    message: format!("arrow: {e}"),
-                })?;
-        let mut columns = batch.columns().to_vec();
-        columns[feature_col] = shifted(features, shift, spill)?;
-        let batch =
-            RecordBatch::try_new(batch.schema(), columns).map_err(|e| DatasetError::Format {
-                file: spill.to_path_buf(),
-                message: format!("arrow: {e}"),
-            })?;
-        let ids = typed::<StringArray>(&batch, column::WINDOW_ID, spill)?;
-        let species = typed::<StringArray>(&batch, column::SPECIES, spill)?;
-        let bins = typed::<UInt8Array>(&batch, column::BIN, spill)?;
+    for batch in batches {
+        let ids = typed::<StringArray>(batch, column::WINDOW_ID, spill)?;
+        let species = typed::<StringArray>(batch, column::SPECIES, spill)?;
+        let bins = typed::<UInt8Array>(batch, column::BIN, spill)?;
         let single = match table {
             Table::WindowsSingle => Some((
-                typed::<UInt8Array>(&batch, column::ARRAY_ID, spill)?,
-                typed::<Float64Array>(&batch, column::DISTANCE_M, spill)?,
+                typed::<UInt8Array>(batch, column::ARRAY_ID, spill)?,
+                typed::<Float64Array>(batch, column::DISTANCE_M, spill)?,
             )),
             _ => None,
         };
@@ -182,7 +173,7 @@ pub fn route(
                 (s, _) => s,
             })
             .collect();
-        let features = typed::<FixedSizeListArray>(&batch, column::FEATURES, spill)?;
+        let features = typed::<FixedSizeListArray>(batch, column::FEATURES, spill)?;
         let values: &[f32] = features
             .values()
             .as_any()
@@ -225,7 +216,7 @@ pub fn route(
                     }
                 }
             }
-            let part = filter_record_batch(&batch, &mask).map_err(|e| DatasetError::Format {
+            let part = filter_record_batch(batch, &mask).map_err(|e| DatasetError::Format {
                 file: spill.to_path_buf(),
                 message: format!("arrow: {e}"),
             })?;

@@ -5,6 +5,7 @@
 //! Every drop is counted by reason, per array.
 
 use super::signal::{Series, TrialSignal};
+use super::steps::{segment_starts, step};
 use crate::config::WindowConfig;
 use crate::recording::{Phase, RigInfo};
 use crate::store::manifest::FilterCounts;
@@ -13,26 +14,33 @@ use crate::store::table::FEATURES;
 use scensory_labeling::{ArrayPose, Vec3, WindowLabel};
 use std::collections::BTreeMap;
 
+/// A trial's kept single-array windows.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SingleWindows {
+    /// Their labels, array after array, each array's in time order.
+    pub windows: Vec<SingleWindow>,
+    /// Where each begins in the trial's steps (`steps::steps`).
+    pub first_steps: Vec<u64>,
+    /// Filter counts, per array.
+    pub counts: BTreeMap<u8, FilterCounts>,
+}
+
 /// Cuts, labels and filters the single-array windows of `signal`, using the array poses of
 /// `rig`. Arrays the rig does not name are skipped.
-pub fn single_windows(
-    signal: &TrialSignal,
-    rig: &RigInfo,
-    s: &WindowConfig,
-) -> (Vec<SingleWindow>, BTreeMap<u8, FilterCounts>) {
-    let mut out = Vec::new();
-    let mut counts = BTreeMap::new();
-    for a in &signal.arrays {
+pub fn single_windows(signal: &TrialSignal, rig: &RigInfo, s: &WindowConfig) -> SingleWindows {
+    let mut out = SingleWindows::default();
+    for (a, starts) in signal.arrays.iter().zip(segment_starts(signal)) {
         let Some(info) = rig.arrays.iter().find(|r| r.id == a.array_id) else {
             continue;
         };
         let pose = ArrayPose::new(a.array_id, Vec3::from_array(info.position_m), info.yaw_rad);
-        let c: &mut FilterCounts = counts.entry(a.array_id).or_default();
-        for seg in &a.segments {
-            cut(seg, &pose, s, c, &mut out);
+        // Every array the rig names is counted, even one without a window.
+        out.counts.entry(a.array_id).or_default();
+        for (seg, first) in a.segments.iter().zip(starts) {
+            cut(seg, first, &pose, s, &mut out);
         }
     }
-    (out, counts)
+    out
 }
 
 /// A window cut from a recording without labels (what `predict` applies a model to): no source
@@ -100,20 +108,14 @@ fn presenting<'a>(
 fn window_features(seg: &Series, rows: std::ops::RangeInclusive<usize>) -> Vec<f32> {
     let mut features = Vec::with_capacity(rows.clone().count() * FEATURES);
     for i in rows {
-        features.extend(seg.gas[i].iter().map(|&v| v as f32));
-        features.push(seg.raw[i][7] as f32);
-        features.push(seg.raw[i][8] as f32);
+        features.extend(step(seg, i));
     }
     features
 }
 
-fn cut(
-    seg: &Series,
-    pose: &ArrayPose,
-    s: &WindowConfig,
-    c: &mut FilterCounts,
-    out: &mut Vec<SingleWindow>,
-) {
+/// Cuts segment `seg` (whose first step is step `first` of the trial) into `out`.
+fn cut(seg: &Series, first: usize, pose: &ArrayPose, s: &WindowConfig, out: &mut SingleWindows) {
+    let c = out.counts.entry(pose.id).or_default();
     let n = seg.raw.len();
     let times: Vec<u64> = (0..n).map(|i| seg.time(i).as_ns()).collect();
     let positions: Vec<Vec3> = seg
@@ -149,13 +151,12 @@ fn cut(
                 continue;
             }
         };
-        let features = window_features(seg, rows);
         c.kept += 1;
-        out.push(SingleWindow {
+        out.first_steps.push((first + *rows.start()) as u64);
+        out.windows.push(SingleWindow {
             array_id: pose.id,
             start_ns: times[end + 1 - s.length],
             end_ns: times[end],
-            features,
             label,
             bin,
             source_bed_m: positions[end].to_array(),
@@ -167,6 +168,7 @@ fn cut(
 mod tests {
     use super::*;
     use crate::pipeline::signal::{ArraySignal, TrialSignal};
+    use crate::pipeline::steps::{gather, steps};
     use crate::recording::{ArrayInfo, PoseInfo};
     use scensory_labeling::DirectionBin;
     use scensory_labeling::Timestamp;
@@ -225,8 +227,8 @@ mod tests {
         // bearing atan2(0.15, 0.30) = 26.6 deg, bin 1 (front-left), distance sqrt(0.1125).
         let sig = signal([0.85, 0.35, 0.2], [0.85, 0.5, 0.2]);
         let s = WindowConfig::default();
-        let (w, counts) = single_windows(&sig, &rig(), &s);
-        let c = counts[&0];
+        let cut = single_windows(&sig, &rig(), &s);
+        let (w, c) = (&cut.windows, cut.counts[&0]);
         // Windows start every 10 samples; the first presenting one starts at 20.
         assert_eq!(c.candidates, 26);
         assert_eq!(
@@ -246,11 +248,13 @@ mod tests {
         );
         assert!(c.boundary > 0, "{c:?}");
         // Features: 30 rows x 9, time-major; gas preprocessed, humidity/temperature raw.
-        assert_eq!(first.features.len(), 270);
-        assert_eq!(first.features[0], 50.5);
-        assert_eq!(first.features[7], 50.0);
-        assert_eq!(first.features[9], 51.5);
-        for x in &w {
+        assert_eq!(cut.first_steps[0], 50);
+        let features = gather(&steps(&sig), &cut.first_steps[..1], 1, 30).unwrap_or_default();
+        assert_eq!(features.len(), 270);
+        assert_eq!(features[0], 50.5);
+        assert_eq!(features[7], 50.0);
+        assert_eq!(features[9], 51.5);
+        for x in w {
             assert!(s.rules.passes_boundary(x.label.bearing_rad));
             assert!(s.rules.distance_band.contains(x.label.mean_distance_m));
         }
@@ -260,25 +264,27 @@ mod tests {
     fn too_far_is_out_of_band() {
         // 0.7 m from the array.
         let sig = signal([0.45, 0.45, 0.2], [0.45, 0.45, 0.2]);
-        let (w, counts) = single_windows(&sig, &rig(), &WindowConfig::default());
-        assert!(w.is_empty());
-        assert!(counts[&0].out_of_band > 0);
+        let cut = single_windows(&sig, &rig(), &WindowConfig::default());
+        assert!(cut.windows.is_empty() && cut.first_steps.is_empty());
+        assert!(cut.counts[&0].out_of_band > 0);
     }
 
     #[test]
     fn unlabelled_windows_are_every_candidate_and_hold_the_kept_ones() {
         let sig = signal([0.85, 0.35, 0.2], [0.85, 0.5, 0.2]);
         let s = WindowConfig::default();
-        let (kept, counts) = single_windows(&sig, &rig(), &s);
+        let kept = single_windows(&sig, &rig(), &s);
         let all = unlabelled_windows(&sig, &s);
         // Every presenting window, filtered or not, with no poses needed.
-        assert_eq!(all.len() as u64, counts[&0].candidates);
+        assert_eq!(all.len() as u64, kept.counts[&0].candidates);
         assert_eq!(all[0].start_ns, 1_000_000_000_000 + 20 * 100_000_000);
-        for k in &kept {
+        let steps = steps(&sig);
+        for (k, first) in kept.windows.iter().zip(&kept.first_steps) {
             let same = all
                 .iter()
                 .find(|u| u.start_ns == k.start_ns && u.array_id == k.array_id);
-            assert_eq!(same.map(|u| &u.features), Some(&k.features));
+            let features = gather(&steps, &[*first], 1, s.length);
+            assert_eq!(same.map(|u| u.features.clone()), features);
         }
         let mut blind = sig.clone();
         for seg in &mut blind.arrays[0].segments {

@@ -1,15 +1,17 @@
 //! The rows of the window tables as the build writes them (and test fixtures may write them,
-//! through the same builders): what a trial's rows share ([`TrialKeys`]), one kept single-array
-//! window ([`SingleWindow`]) or multi-array window ([`MultiWindow`]), and the Arrow record
-//! batches of [`super::table`]'s schemas made from them.
+//! through the same builders): what a trial's rows share ([`TrialKeys`]), the labels of one kept
+//! single-array window ([`SingleWindow`]) or multi-array window ([`MultiWindow`]), and the Arrow
+//! record batches of [`super::table`]'s schemas made from them and their features. A window's
+//! features travel apart from its labels: the build gathers them from its trial's steps only
+//! when it writes them (`pipeline::steps`).
 
-use super::table::{FEATURES, arrow_err, windows_multi_schema, windows_single_schema};
+use super::table::{FEATURES, arrow_err, column, windows_multi_schema, windows_single_schema};
 use crate::Result;
 use arrow::array::{
     ArrayRef, FixedSizeListArray, Float32Array, Float64Array, StringArray,
     TimestampNanosecondArray, UInt8Array, UInt32Array,
 };
-use arrow::datatypes::{DataType, Field};
+use arrow::datatypes::{DataType, Field, SchemaRef};
 use arrow::record_batch::RecordBatch;
 use scensory_labeling::{DirectionBin, WindowLabel};
 use std::path::Path;
@@ -37,8 +39,6 @@ pub struct SingleWindow {
     pub start_ns: u64,
     /// Grid time of the last sample (ns).
     pub end_ns: u64,
-    /// `length x 9` values, time-major.
-    pub features: Vec<f32>,
     /// The labels.
     pub label: WindowLabel,
     /// Its bin (the filters guarantee one).
@@ -54,8 +54,6 @@ pub struct MultiWindow {
     pub start_ns: u64,
     /// Grid time of the last sample (ns).
     pub end_ns: u64,
-    /// `length x arrays x 9` values: time, then array (rig order), then channel.
-    pub features: Vec<f32>,
     /// Bin of the mean source position about the testbed centre.
     pub bin: DirectionBin,
     /// Its bearing (rad).
@@ -95,23 +93,46 @@ pub(crate) fn features(values: Vec<f32>, len: usize, file: &Path) -> Result<Arra
     ))
 }
 
-/// The rows of `windows` (all from one trial) as a batch of [`windows_single_schema`].
+/// The rows of `windows` (all from one trial) and their `features` (`length x 9` values a
+/// row, time-major, row after row) as a batch of [`windows_single_schema`].
 pub fn windows_single_batch(
     keys: &TrialKeys,
     windows: &[SingleWindow],
+    features: Vec<f32>,
     length: usize,
     file: &Path,
 ) -> Result<RecordBatch> {
+    let schema = windows_single_schema(length);
+    let columns = with_features(
+        &schema,
+        single_labels(keys, windows),
+        self::features(features, length * FEATURES, file)?,
+    );
+    RecordBatch::try_new(schema, columns).map_err(arrow_err(file))
+}
+
+/// `columns` (every column of `schema` but the features, in its order) with `features` put in
+/// their place.
+pub(crate) fn with_features(
+    schema: &SchemaRef,
+    mut columns: Vec<ArrayRef>,
+    features: ArrayRef,
+) -> Vec<ArrayRef> {
+    let at = schema
+        .index_of(column::FEATURES)
+        .map_or(columns.len(), |i| i.min(columns.len()));
+    columns.insert(at, features);
+    columns
+}
+
+/// Every column of [`windows_single_schema`] but the features, for `windows`.
+pub(crate) fn single_labels(keys: &TrialKeys, windows: &[SingleWindow]) -> Vec<ArrayRef> {
     let n = windows.len();
     let repeat = |s: &str| Arc::new(StringArray::from(vec![s; n])) as ArrayRef;
     let f64s = |f: &dyn Fn(&SingleWindow) -> f64| {
         Arc::new(Float64Array::from_iter_values(windows.iter().map(f))) as ArrayRef
     };
-    let values = windows
-        .iter()
-        .flat_map(|w| w.features.iter().copied())
-        .collect();
-    let columns: Vec<ArrayRef> = vec![
+    vec![
         Arc::new(StringArray::from_iter_values(
             windows
                 .iter()
@@ -127,7 +148,6 @@ pub fn windows_single_batch(
         repeat(&keys.sample),
         timestamps(windows.iter().map(|w| w.start_ns)),
         timestamps(windows.iter().map(|w| w.end_ns)),
-        features(values, length * FEATURES, file)?,
         Arc::new(UInt8Array::from_iter_values(
             windows.iter().map(|w| w.bin.index()),
         )),
@@ -140,28 +160,37 @@ pub fn windows_single_batch(
         f64s(&|w| w.source_bed_m[0]),
         f64s(&|w| w.source_bed_m[1]),
         f64s(&|w| w.source_bed_m[2]),
-    ];
-    RecordBatch::try_new(windows_single_schema(length), columns).map_err(arrow_err(file))
+    ]
 }
 
-/// The rows of `windows` (all from one trial) as a batch of [`windows_multi_schema`].
+/// The rows of `windows` (all from one trial) and their `features` (`length x arrays x 9`
+/// values a row: time, then array in rig order, then channel; row after row) as a batch of
+/// [`windows_multi_schema`].
 pub fn windows_multi_batch(
     keys: &TrialKeys,
     windows: &[MultiWindow],
+    features: Vec<f32>,
     length: usize,
     arrays: usize,
     file: &Path,
 ) -> Result<RecordBatch> {
+    let schema = windows_multi_schema(length, arrays);
+    let columns = with_features(
+        &schema,
+        multi_labels(keys, windows),
+        self::features(features, length * arrays * FEATURES, file)?,
+    );
+    RecordBatch::try_new(schema, columns).map_err(arrow_err(file))
+}
+
+/// Every column of [`windows_multi_schema`] but the features, for `windows`.
+pub(crate) fn multi_labels(keys: &TrialKeys, windows: &[MultiWindow]) -> Vec<ArrayRef> {
     let n = windows.len();
     let repeat = |s: &str| Arc::new(StringArray::from(vec![s; n])) as ArrayRef;
     let f64s = |f: &dyn Fn(&MultiWindow) -> f64| {
         Arc::new(Float64Array::from_iter_values(windows.iter().map(f))) as ArrayRef
     };
-    let values = windows
-        .iter()
-        .flat_map(|w| w.features.iter().copied())
-        .collect();
-    let columns: Vec<ArrayRef> = vec![
+    vec![
         Arc::new(StringArray::from_iter_values(
             (0..n).map(|i| format!("{}/multi/{i:05}", keys.trial_id)),
         )),
@@ -171,7 +200,6 @@ pub fn windows_multi_batch(
         repeat(&keys.sample),
         timestamps(windows.iter().map(|w| w.start_ns)),
         timestamps(windows.iter().map(|w| w.end_ns)),
-        features(values, length * arrays * FEATURES, file)?,
         Arc::new(UInt8Array::from_iter_values(
             windows.iter().map(|w| w.bin.index()),
         )),
@@ -183,6 +211,5 @@ pub fn windows_multi_batch(
         f64s(&|w| w.source_bed_m[0]),
         f64s(&|w| w.source_bed_m[1]),
         f64s(&|w| w.source_bed_m[2]),
-    ];
-    RecordBatch::try_new(windows_multi_schema(length, arrays), columns).map_err(arrow_err(file))
+    ]
 }
