@@ -75,15 +75,30 @@ pub fn align(samples: &[(Timestamp, [f64; 9])], max_gap_cells: usize) -> Vec<Seg
 
 /// Trailing mean over the last `n` values; the first `n - 1` average what there is.
 pub fn trailing_mean(x: &[f64], n: usize) -> Vec<f64> {
+    let rows: Vec<[f64; 1]> = x.iter().map(|&v| [v]).collect();
+    trailing_mean_rows(&rows, n)
+        .into_iter()
+        .map(|[v]| v)
+        .collect()
+}
+
+/// [`trailing_mean`] of each of `C` channels at once (rows of a segment), with the same
+/// arithmetic per channel, so the same bits.
+pub fn trailing_mean_rows<const C: usize>(x: &[[f64; C]], n: usize) -> Vec<[f64; C]> {
     let n = n.max(1);
     let mut out = Vec::with_capacity(x.len());
-    let mut sum = 0.0;
-    for (i, &v) in x.iter().enumerate() {
-        sum += v;
-        if i >= n {
-            sum -= x[i - n];
+    let mut sum = [0.0; C];
+    for (i, v) in x.iter().enumerate() {
+        for (s, v) in sum.iter_mut().zip(v) {
+            *s += v;
         }
-        out.push(sum / (i + 1).min(n) as f64);
+        if i >= n {
+            for (s, old) in sum.iter_mut().zip(&x[i - n]) {
+                *s -= old;
+            }
+        }
+        let k = (i + 1).min(n) as f64;
+        out.push(sum.map(|s| s / k));
     }
     out
 }
@@ -123,6 +138,14 @@ fn quadratic_fit_at(y: &[f64], at: impl Iterator<Item = usize>) -> Vec<f64> {
 /// first and last `window / 2` values are the first and last window's fit at their positions.
 /// `None` when `x` is shorter than the window (such segments are dropped).
 pub fn savgol(x: &[f64], window: usize) -> Option<Vec<f64>> {
+    let rows: Vec<[f64; 1]> = x.iter().map(|&v| [v]).collect();
+    savgol_rows(&rows, window).map(|y| y.into_iter().map(|[v]| v).collect())
+}
+
+/// [`savgol`] of each of `C` channels at once (rows of a segment), with the same arithmetic
+/// per channel, so the same bits: the filter runs over a segment's seven gas channels
+/// together, which lets the compiler keep them in vector registers.
+pub fn savgol_rows<const C: usize>(x: &[[f64; C]], window: usize) -> Option<Vec<[f64; C]>> {
     if window.is_multiple_of(2) || window < 3 || x.len() < window {
         return None;
     }
@@ -137,19 +160,29 @@ pub fn savgol(x: &[f64], window: usize) -> Option<Vec<f64>> {
             (3.0 * (3.0 * m * m + 3.0 * m - 1.0) - 15.0 * k * k) / norm
         })
         .collect();
-    let mut out = vec![0.0; x.len()];
+    let mut out = vec![[0.0; C]; x.len()];
     for i in half..x.len() - half {
-        out[i] = coeffs
-            .iter()
-            .zip(&x[i - half..=i + half])
-            .map(|(c, v)| c * v)
-            .sum();
+        // A float sum starts from -0.0 (`Iterator::sum`'s, which this once was).
+        let mut acc = [-0.0; C];
+        for (c, row) in coeffs.iter().zip(&x[i - half..=i + half]) {
+            for (a, v) in acc.iter_mut().zip(row) {
+                *a += c * v;
+            }
+        }
+        out[i] = acc;
     }
-    let head = quadratic_fit_at(&x[..window], 0..half);
-    out[..half].copy_from_slice(&head);
     let tail_start = x.len() - window;
-    let tail = quadratic_fit_at(&x[tail_start..], window - half..window);
-    out[x.len() - half..].copy_from_slice(&tail);
+    for ch in 0..C {
+        let column = |rows: &[[f64; C]]| rows.iter().map(|r| r[ch]).collect::<Vec<f64>>();
+        let head = quadratic_fit_at(&column(&x[..window]), 0..half);
+        for (o, v) in out.iter_mut().zip(head) {
+            o[ch] = v;
+        }
+        let tail = quadratic_fit_at(&column(&x[tail_start..]), window - half..window);
+        for (o, v) in out[x.len() - half..].iter_mut().zip(tail) {
+            o[ch] = v;
+        }
+    }
     Some(out)
 }
 
@@ -229,6 +262,28 @@ mod tests {
         }
         assert!(savgol(&x[..40], 41).is_none(), "too short for the window");
         assert!(savgol(&x, 40).is_none(), "even window");
+    }
+
+    #[test]
+    fn channels_filtered_together_are_each_filtered_alone_to_the_bit() {
+        // Three channels of different shapes through the row-wise filters, against each channel
+        // through the one-channel ones: centre, head and tail, every bit.
+        let rows: Vec<[f64; 3]> = (0..60)
+            .map(|i| {
+                let t = f64::from(i);
+                [(t * 0.37).sin() * 1e3, t * t / 7.0 - 3.0, -0.0]
+            })
+            .collect();
+        let together = savgol_rows(&trailing_mean_rows(&rows, 10), 41).unwrap_or_default();
+        assert_eq!(together.len(), 60);
+        for c in 0..3 {
+            let x: Vec<f64> = rows.iter().map(|r| r[c]).collect();
+            let alone = savgol(&trailing_mean(&x, 10), 41).unwrap_or_default();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let column: Vec<f64> = together.iter().map(|r| r[c]).collect();
+            assert_eq!(bits(&column), bits(&alone), "channel {c}");
+        }
+        assert_eq!(savgol_rows(&rows[..40], 41), None);
     }
 
     #[test]

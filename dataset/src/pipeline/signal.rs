@@ -6,7 +6,7 @@
 //! before `present`, and subtracted from all its segments; an array without those samples (or
 //! with no segment long enough to filter) is reported unusable, not guessed.
 
-use super::preprocess::{GRID_NS, Segment, align, savgol, trailing_mean};
+use super::preprocess::{GRID_NS, Segment, align, savgol_rows, trailing_mean_rows};
 use crate::config::PreprocessConfig;
 use crate::recording::{EventKind, Phase, Recording};
 use crate::store::rows::features;
@@ -161,23 +161,14 @@ pub fn trial_signal(rec: &Recording, file: &Path, s: &PreprocessConfig) -> Resul
         let mut short = 0;
         let mut filtered: Vec<(Segment, Vec<[f64; GAS_CHANNELS]>)> = Vec::new();
         for seg in align(samples, max_gap_cells) {
-            let mut gas = vec![[0.0; GAS_CHANNELS]; seg.values.len()];
-            let mut ok = true;
-            for c in 0..GAS_CHANNELS {
-                let x: Vec<f64> = seg.values.iter().map(|r| r[c]).collect();
-                match savgol(&trailing_mean(&x, s.mean_samples), s.savgol_window) {
-                    Some(y) => {
-                        for (row, v) in gas.iter_mut().zip(y) {
-                            row[c] = v;
-                        }
-                    }
-                    None => ok = false,
-                }
-            }
-            if ok {
-                filtered.push((seg, gas));
-            } else {
-                short += 1;
+            let x: Vec<[f64; GAS_CHANNELS]> = seg
+                .values
+                .iter()
+                .map(|r| std::array::from_fn(|c| r[c]))
+                .collect();
+            match savgol_rows(&trailing_mean_rows(&x, s.mean_samples), s.savgol_window) {
+                Some(gas) => filtered.push((seg, gas)),
+                None => short += 1,
             }
         }
         // The baseline: the segment that holds the cells just before `present`.
@@ -282,6 +273,7 @@ pub(crate) fn samples_batch(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pipeline::preprocess::{savgol, trailing_mean};
     use crate::recording::{msg, ros_time};
 
     fn t(ms: u64) -> Timestamp {
