@@ -3,7 +3,10 @@
 //! and decompressing every message of the same recordings with the `mcap` crate, on as many
 //! threads as the build) and with the pandas + scipy implementation of the same steps
 //! (`benches/reference_pipeline.py`): samples/s, MB/s of recordings, peak memory, and both
-//! ratios (budgets: the build within 2x its floor, at least 50x the reference).
+//! ratios (budgets: the build within 2x its floor, at least 50x the reference). Beside them the
+//! output's own floor: the version's Parquet files, read back into memory untimed, written
+//! again with the build's writer (`parquet_writer`) on as many threads; reading the input and
+//! writing the output are what no build can skip.
 //!
 //! Run: `cargo bench --bench dataset_build`. The first run simulates the campaign (a few
 //! minutes; kept in target/bench-campaign-50h/). Set `SCENSORY_BENCH_NO_REFERENCE=1` to skip
@@ -13,6 +16,7 @@
 use rayon::prelude::*;
 use scensory_dataset::recording::Recording;
 use scensory_dataset::store::Store;
+use scensory_dataset::store::table::{close_parquet, parquet_writer};
 use scensory_dataset::{
     BuildConfig, BuildEvent, BuildRequest as Request, Parent, Split, Table, build,
 };
@@ -71,6 +75,58 @@ fn floor(files: &[PathBuf]) -> Result<u64, String> {
         .sum()
 }
 
+/// Every Parquet file under `dir`.
+fn parquet_files(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+    for e in std::fs::read_dir(dir)? {
+        let p = e?.path();
+        if p.is_dir() {
+            parquet_files(&p, out)?;
+        } else if p.extension().is_some_and(|x| x == "parquet") {
+            out.push(p);
+        }
+    }
+    Ok(())
+}
+
+/// The output's floor: the Parquet files of `version` read into memory (untimed), then written
+/// again under `scratch` with the build's writer settings, one file per task; seconds.
+fn write_floor(version: &Path, scratch: &Path) -> Result<f64, Box<dyn Error>> {
+    let mut files = Vec::new();
+    parquet_files(version, &mut files)?;
+    files.sort();
+    let tables = files
+        .iter()
+        .map(|f| {
+            let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(
+                std::fs::File::open(f)?,
+            )?
+            .build()?;
+            let batches = reader.collect::<Result<Vec<_>, _>>()?;
+            Ok(batches)
+        })
+        .collect::<Result<Vec<_>, Box<dyn Error>>>()?;
+    let _ = std::fs::remove_dir_all(scratch);
+    std::fs::create_dir_all(scratch)?;
+    let t = Instant::now();
+    tables
+        .par_iter()
+        .enumerate()
+        .try_for_each(|(i, batches)| -> Result<(), String> {
+            let Some(first) = batches.first() else {
+                return Ok(());
+            };
+            let path = scratch.join(format!("{i:05}.parquet"));
+            let mut w = parquet_writer(&path, first.schema()).map_err(|e| e.to_string())?;
+            for b in batches {
+                w.write(b).map_err(|e| e.to_string())?;
+            }
+            close_parquet(&path, w).map_err(|e| e.to_string())
+        })?;
+    let secs = t.elapsed().as_secs_f64();
+    std::fs::remove_dir_all(scratch)?;
+    Ok(secs)
+}
+
 fn main() -> Result<(), Box<dyn Error>> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = root.join("target/bench-campaign-50h");
@@ -106,6 +162,8 @@ fn main() -> Result<(), Box<dyn Error>> {
     let t = Instant::now();
     let (version, m) = build(&req, &Store::new(&store), &|_: BuildEvent| {})?;
     let secs = t.elapsed().as_secs_f64();
+    let peak = peak_rss_mb().unwrap_or(f64::NAN);
+    let write_secs = write_floor(&version, &root.join("target/bench-write-floor"))?;
     let total = |table: Table| Split::ALL.iter().map(|s| m.rows_of(table, *s)).sum::<u64>();
     let samples = total(Table::Samples);
     let arrays = m.sources.first().map_or(6, |s| s.filters.len().max(1)) as f64;
@@ -134,13 +192,24 @@ fn main() -> Result<(), Box<dyn Error>> {
         format!("scensory ({threads}t)"),
         samples as f64 / secs,
         bytes as f64 / 1e6 / secs,
-        peak_rss_mb().unwrap_or(f64::NAN),
+        peak,
         total(Table::WindowsSingle),
         total(Table::WindowsMulti),
     );
     println!(
-        "ratio: the build takes {:.1}x its floor (budget: at most 2x)",
-        secs / floor_secs
+        "{:<14} {write_secs:>9.2} {:>12.0} {:>9} {:>9} {:>9} {:>9}",
+        format!("parquet ({threads}t)"),
+        samples as f64 / write_secs,
+        "-",
+        "-",
+        "the same",
+        "output",
+    );
+    println!(
+        "ratio: the build takes {:.1}x its floor (budget: at most 2x); {:.1}x reading the input \
+         and writing the output together",
+        secs / floor_secs,
+        secs / (floor_secs + write_secs)
     );
     if std::env::var_os("SCENSORY_BENCH_NO_REFERENCE").is_some() {
         return Ok(());
