@@ -3,7 +3,7 @@
 //! carries what scripts read, the exit code says whether every figure is in its band, the
 //! twin's spatial information shows on this fixed seed (six arrays beat one on direction, the
 //! nearest array reads strongest far more often than a random one), and a second run on the
-//! same folder resumes rather than collecting again.
+//! same folder resumes rather than collecting again, and judges the version it built.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
@@ -146,6 +146,18 @@ fn a_tiny_calibration_computes_every_figure_and_judges_it() {
         "{}",
         text(&again.stderr)
     );
+    // ... and no second, identical version of the dataset: the first is judged again.
+    assert!(
+        text(&again.stderr).contains("calibration@v1 is already built from these"),
+        "{}",
+        text(&again.stderr)
+    );
+    let versions: Vec<_> = std::fs::read_dir(out.join("datasets/calibration"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with('v'))
+        .collect();
+    assert_eq!(versions.len(), 1);
     assert_eq!(w["report"]["figures"], report["figures"]);
 }
 

@@ -387,3 +387,48 @@ fn the_manifest_counts_every_window_in_its_coverage_cells() {
         assert_eq!(total, m.rows_of(Table::WindowsSingle, *split), "{split}");
     }
 }
+
+#[test]
+fn the_latest_version_is_found_again_only_for_the_same_recordings_and_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    std::fs::create_dir_all(&rec).unwrap();
+    let files: Vec<PathBuf> = (0..3)
+        .map(|i| {
+            write_trial(
+                &rec,
+                &format!("d1-t{i}"),
+                1,
+                ["black", "green"][i % 2],
+                None,
+            )
+        })
+        .collect();
+    let store_dir = dir.path().join("store");
+    let store = Store::new(&store_dir);
+    let c = config(TestSplit::Fraction { fraction: 0.4 });
+    assert!(store.built_from("fungi", &files, &c).unwrap().is_none());
+    let (v1, _) = build_in(&store_dir, &files, &c, Parent::None, None, false).unwrap();
+    // The same recordings in another order, one named twice: the same inputs.
+    let mut again = files.clone();
+    again.reverse();
+    again.push(files[0].clone());
+    let found = store.built_from("fungi", &again, &c).unwrap();
+    assert_eq!(found.map(|(d, m)| (d, m.version)), Some((v1, 1)));
+    // One recording fewer, another configuration, another dataset: none.
+    assert!(
+        store
+            .built_from("fungi", &files[..2], &c)
+            .unwrap()
+            .is_none()
+    );
+    let other = config(TestSplit::Fraction { fraction: 0.2 });
+    assert!(store.built_from("fungi", &files, &other).unwrap().is_none());
+    assert!(store.built_from("moulds", &files, &c).unwrap().is_none());
+    // A recording that is not there is named.
+    let gone = rec.join("gone.mcap");
+    let e = store
+        .built_from("fungi", &[files[0].clone(), gone.clone()], &c)
+        .unwrap_err();
+    assert!(e.to_string().contains("gone.mcap"), "{e}");
+}

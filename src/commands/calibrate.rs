@@ -305,10 +305,20 @@ fn build(folder: &Path, out: &Path) -> Result<(PathBuf, Manifest)> {
     let mut config = scensory_dataset::BuildConfig::default();
     config.split.test = scensory_dataset::TestSplit::Fraction { fraction: 0.2 };
     config.split.validation = scensory_dataset::Validation::Windows { fraction: 0.2 };
+    let store = out.join("datasets");
+    // A rerun on a kept --out judges the version it built, rather than publishing its twin.
+    if let Some((dir, manifest)) = Store::new(&store).built_from(NAME, &files, &config)? {
+        tell!(
+            "{NAME}@v{} is already built from these {} recordings: judging it again",
+            manifest.version,
+            files.len()
+        );
+        return Ok((dir, manifest));
+    }
     let created = super::dataset::now_utc();
     let req = scensory_dataset::BuildRequest {
         recordings: &files,
-        name: "calibration",
+        name: NAME,
         config: &config,
         parent: scensory_dataset::Parent::None,
         splits: None,
@@ -317,8 +327,11 @@ fn build(folder: &Path, out: &Path) -> Result<(PathBuf, Manifest)> {
         created: &created,
         reader: &Recording::read,
     };
-    super::dataset::build_with_progress(&req, &out.join("datasets"))
+    super::dataset::build_with_progress(&req, &store)
 }
+
+/// The calibration's dataset in `out/datasets`.
+const NAME: &str = "calibration";
 
 /// The species oracle on the campaign's twin.
 fn oracle(campaign: &Campaign, seed: u64) -> Figure {

@@ -194,6 +194,37 @@ impl Store {
         Manifest::load(&dir.join(MANIFEST_FILE))
     }
 
+    /// The latest version of `name`, with its manifest, when it was built from exactly the
+    /// recordings `files` (by content, none skipped) with `config`: what a build of the same
+    /// inputs would publish again. `None` when there is no version, its manifest does not
+    /// read, or anything differs; an input that cannot be read is an error naming it.
+    pub fn built_from(
+        &self,
+        name: &str,
+        files: &[PathBuf],
+        config: &crate::BuildConfig,
+    ) -> Result<Option<(PathBuf, Manifest)>> {
+        if self.versions(name)?.is_empty() {
+            return Ok(None);
+        }
+        let (_, dir) = self.resolve(&DatasetRef::new(name, None))?;
+        let Ok(manifest) = Manifest::load(&dir.join(MANIFEST_FILE)) else {
+            return Ok(None);
+        };
+        if manifest.config != *config || !manifest.skipped.is_empty() {
+            return Ok(None);
+        }
+        let mut have: Vec<&str> = manifest.sources.iter().map(|s| s.blake3.as_str()).collect();
+        let mut want = files
+            .iter()
+            .map(|f| hash_file(f).map(|(h, _)| h))
+            .collect::<Result<Vec<_>>>()?;
+        have.sort_unstable();
+        want.sort_unstable();
+        want.dedup();
+        Ok((have == want).then_some((dir, manifest)))
+    }
+
     /// Re-hashes every file of the version against its manifest.
     pub fn verify(&self, r: &DatasetRef) -> Result<Verified> {
         let (_, dir) = self.resolve(r)?;
