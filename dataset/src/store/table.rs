@@ -12,7 +12,7 @@ use crate::{DatasetError, Result};
 use arrow::datatypes::{DataType, Field, Schema, SchemaRef, TimeUnit};
 use arrow::record_batch::RecordBatch;
 use parquet::arrow::ArrowWriter;
-use parquet::basic::{Compression, ZstdLevel};
+use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::schema::types::ColumnPath;
 use scensory_labeling::{CHANNELS, GAS_CHANNELS};
@@ -312,6 +312,11 @@ pub fn parquet_writer(path: &Path, schema: SchemaRef) -> Result<ArrowWriter<std:
         .set_dictionary_enabled(false);
     for column in DICTIONARY_COLUMNS {
         props = props.set_column_dictionary_enabled(ColumnPath::from(column), true);
+    }
+    // Grid times step by 100 ms: as deltas they take a few bits a row (plain, a quarter of a
+    // samples file even after zstd).
+    for column in [column::TIME, column::START_TIME, column::END_TIME] {
+        props = props.set_column_encoding(ColumnPath::from(column), Encoding::DELTA_BINARY_PACKED);
     }
     let props = props.build();
     ArrowWriter::try_new(file, schema, Some(props)).map_err(parquet_err(path))
