@@ -212,14 +212,16 @@ pub enum Command {
     /// climbing, no models) and `oracle` (the learned controller told the true direction bin).
     /// Per episode: the outcome, the endpoint error (the array's final position to the source),
     /// the time to the first candidate, the path driven; per controller the mean +/- std error
-    /// and the success rate (error < 0.5 m). Writes OUT/results.json and per episode and
+    /// and the success rate (error < 0.5 m). Writes OUT/results.json (each episode with the
+    /// controller's decisions, `events`: candidates, verifications, refinements, suppressions,
+    /// each with its time) and per episode and
     /// controller a PNG (the evidence over the map with the trajectory, source and endpoint)
     /// and an MCAP for Foxglove: /map and /scensory/perception/evidence (nav_msgs/OccupancyGrid),
     /// /scensory/robot/pose and /tf (map -> base_link), /scensory/perception/prediction.
     ///
     /// Examples:
     ///   scensory localize --world examples/room-lab.toml --models perceive.toml --out loc
-    ///   scensory localize --world examples/room-lab.toml --models perceive.toml --controller examples/controller-detect.toml --out loc-detect
+    ///   scensory localize --world examples/room-lab.toml --models perceive.toml --controller examples/controller-ours.toml --out loc-ours
     ///   scensory localize --world examples/room-lab.toml --species sp --direction dir --distance dist --episodes 8 --out loc --json
     ///   scensory localize --world examples/room-lab.toml --only hill --out loc-hill   (no models needed)
     #[command(verbatim_doc_comment)]

@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use scensory_dataset::recording::{EpisodeRecorder, Mirror};
 use scensory_dataset::{PreprocessConfig, WindowConfig};
 use scensory_labeling::{ArrayPose, DirectionBin, Timestamp, Vec3};
-use scensory_perception::controller::{Body, Controller, ControllerConfig};
+use scensory_perception::controller::{Body, Controller, ControllerConfig, Event};
 use scensory_perception::evidence::Observation;
 use scensory_perception::hill::{HillClimb, HillClimbConfig};
 use scensory_perception::nav::{astar, map_msg};
@@ -48,6 +48,9 @@ struct EpisodeResult {
     reverse: bool,
     picture: PathBuf,
     log: PathBuf,
+    /// The controller's decisions (candidates, verifications, approaches, suppressions), in
+    /// order; none for hill climbing.
+    events: Vec<Event>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -385,6 +388,9 @@ fn run_episode(
         reverse: s.reverse,
         picture,
         log: log_file,
+        events: learned
+            .as_ref()
+            .map_or_else(Vec::new, |c| c.events().to_vec()),
     })
 }
 
