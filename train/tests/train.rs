@@ -428,7 +428,9 @@ fn a_species_without_windows_in_a_split_is_a_clear_error() {
     .unwrap_err();
     assert_eq!(
         e.to_string(),
-        "dataset synth@v1 has no windows_single rows in split validation for species `beta`"
+        "dataset synth@v1 has no windows_single rows in split validation for species `beta` \
+         (none of its trials drew validation: rebuild the version with another `dataset build \
+         --seed`, or `--validate-by windows`)"
     );
     // The classification path refuses the regression task.
     let e = run::train_classifier(

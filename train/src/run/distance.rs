@@ -155,7 +155,17 @@ pub(super) fn train(
             return Err(missing(&data, name, "train"));
         }
         if val.1.is_empty() {
-            return Err(missing(&data, name, "validation"));
+            // Trial-level validation draws each trial alone, so a species with few trials can
+            // draw none; a regressor per species cannot be selected without them.
+            return Err(TrainError::Missing {
+                dataset: data.manifest.id(),
+                table: data.table.name().into(),
+                split: format!(
+                    "validation for species `{name}` (none of its trials drew validation: \
+                     rebuild the version with another `dataset build --seed`, or \
+                     `--validate-by windows`)"
+                ),
+            });
         }
         per_species.push((label, name.clone(), train, val));
     }
