@@ -14,7 +14,11 @@
 //!    excess travel or lost evidence gives up.
 //! 4. **Confirm**: face the candidate, extend the array, settle, then take one prediction a
 //!    second: a hit is a confident one (the thresholds) whose distance is within
-//!    `confirm.range_m`; `M >= 4` and `m / M >= 0.60` confirm.
+//!    `confirm.range_m`; `M >= 4` and `m / M >= 0.60` confirm. With `confirm.refinements` (ours,
+//!    off by default) a confirmed candidate whose peak moved more than `confirm.refine_shift_m`
+//!    while confirming is approached again, as long as the mean MOx excess read while
+//!    confirming did not fall below the best confirmation's; when it falls the array goes back
+//!    to that best spot and the episode ends there.
 //! 5. **Recover**: a failed verification, approach or confirmation suppresses the spot for
 //!    `recovery.cooldown_s` (the evidence near it is cleared) and resumes the saved patrol;
 //!    data older than `recovery.stale_s` stops the base until it flows again.
@@ -39,6 +43,9 @@ pub struct CandidateConfig {
     pub min_concentration: f64,
     /// Least accepted updates before any candidate.
     pub min_updates: usize,
+    /// Keep the evidence on the map's free cells (ours, off by default): the culture stands on
+    /// the free floor, so a wall, an obstacle or the outside of the room cannot hold it.
+    pub on_free_floor: bool,
 }
 
 impl Default for CandidateConfig {
@@ -47,6 +54,7 @@ impl Default for CandidateConfig {
             rho_m: 0.3,
             min_concentration: 0.2,
             min_updates: 6,
+            on_free_floor: false,
         }
     }
 }
@@ -118,6 +126,13 @@ pub struct ConfirmConfig {
     pub settle_s: f64,
     /// Predictions taken, one a second.
     pub predictions: usize,
+    /// Times a confirmed candidate may be approached again (ours; 0, the default, ends the
+    /// episode at the first confirmation as the paper does): the estimate keeps updating from
+    /// the standoff, where the source is within the models' distance band, so a peak that moved
+    /// more than `refine_shift_m` there is the better place to end.
+    pub refinements: usize,
+    /// Least move of the peak during confirmation that approaches it again (m).
+    pub refine_shift_m: f64,
 }
 
 impl Default for ConfirmConfig {
@@ -128,6 +143,8 @@ impl Default for ConfirmConfig {
             range_m: 0.65,
             settle_s: 3.0,
             predictions: 8,
+            refinements: 0,
+            refine_shift_m: 0.2,
         }
     }
 }
@@ -233,7 +250,11 @@ enum Phase {
         next_take_s: f64,
         confirmation: Confirmation,
         taken: usize,
+        /// The taken predictions' total MOx excess (V), summed.
+        excess_v: f64,
     },
+    /// Back at the best confirmation: the array extending, then done.
+    Finishing,
     Done(Outcome),
 }
 
@@ -265,6 +286,12 @@ pub struct Controller {
     travelled_m: f64,
     last_pose: Option<[f64; 2]>,
     events: Vec<Event>,
+    /// Refinements of the current candidate so far.
+    refined: usize,
+    /// The current candidate's best confirmation so far: where, and its mean MOx excess (V).
+    best_confirmed: Option<([f64; 2], f64)>,
+    /// Driving back to `best_confirmed`, where the episode ends: no replanning on the way.
+    returning: bool,
 }
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -290,7 +317,10 @@ impl Controller {
         if reverse {
             route.reverse();
         }
-        let evidence = EvidenceMap::new(config.evidence.clone())?;
+        let mut evidence = EvidenceMap::new(config.evidence.clone())?;
+        if config.candidate.on_free_floor {
+            evidence.restrict(|p| map.is_free_at(p));
+        }
         Ok(Self {
             map: map.inflated(body.radius_m),
             evidence,
@@ -308,6 +338,9 @@ impl Controller {
             travelled_m: 0.0,
             last_pose: None,
             events: Vec::new(),
+            refined: 0,
+            best_confirmed: None,
+            returning: false,
         })
     }
 
@@ -332,7 +365,7 @@ impl Controller {
             Phase::Patrol => "patrol",
             Phase::Verify { .. } => "verify",
             Phase::Approach { .. } => "approach",
-            Phase::Confirm { .. } => "confirm",
+            Phase::Confirm { .. } | Phase::Finishing => "confirm",
             Phase::Done(_) => "done",
         }
     }
@@ -404,7 +437,11 @@ impl Controller {
             Phase::Verify { .. } => self.verify(t_s, robot, pose.heading, busy)?,
             Phase::Approach { .. } => self.approach(t_s, robot, here, pose.heading, busy)?,
             Phase::Confirm { .. } => self.confirm(t_s, robot, observations, busy)?,
-            Phase::Done(_) => {}
+            Phase::Finishing if !busy => {
+                robot.stop()?;
+                self.phase = Phase::Done(Outcome::Confirmed);
+            }
+            Phase::Finishing | Phase::Done(_) => {}
         }
         Ok(match self.phase {
             Phase::Done(o) => Some(o),
@@ -473,6 +510,9 @@ impl Controller {
         if let Some(candidate) = self.candidate() {
             robot.stop()?;
             self.path.clear();
+            self.refined = 0;
+            self.best_confirmed = None;
+            self.returning = false;
             self.first_candidate_s.get_or_insert(t_s);
             self.note(
                 t_s,
@@ -520,6 +560,7 @@ impl Controller {
         why: &str,
     ) -> Result<()> {
         robot.stop()?;
+        self.returning = false;
         if self.extended {
             robot.extend_array(false)?;
             self.extended = false;
@@ -615,6 +656,32 @@ impl Controller {
         }
     }
 
+    /// Where to confirm next after a confirmation at `candidate` that read `excess_v` on
+    /// average, if anywhere (counts the refinement): the peak, if it moved more than
+    /// `refine_shift_m` and the gas did not fall below the best confirmation so far (it says
+    /// whether the last move brought the array nearer the source); else, once, back to that best
+    /// one, where the episode then ends.
+    fn refine(&mut self, excess_v: f64, candidate: [f64; 2]) -> Option<[f64; 2]> {
+        let c = &self.config.confirm;
+        let best = match self.best_confirmed {
+            Some((at, v)) if excess_v < v => {
+                // The gas fell: the last move went away from the source.
+                self.refined = c.refinements;
+                self.returning = true;
+                return Some(at);
+            }
+            _ => {
+                self.best_confirmed = Some((candidate, excess_v));
+                candidate
+            }
+        };
+        let peak = self.evidence.peak()?.0;
+        (dist(peak, best) > c.refine_shift_m).then(|| {
+            self.refined += 1;
+            peak
+        })
+    }
+
     /// The standoff goal for `candidate`: `standoff_m` from it toward the base where free, else
     /// the first free point on that circle, turning away from the base's side.
     fn standoff(&self, from: [f64; 2], candidate: [f64; 2]) -> Option<[f64; 2]> {
@@ -692,6 +759,7 @@ impl Controller {
             return self.give_up(t_s, robot, candidate, "evidence lost on the approach");
         }
         if let Some((peak, _)) = self.evidence.peak()
+            && !self.returning
             && dist(peak, candidate) > a.replan_shift_m
         {
             robot.stop()?;
@@ -712,6 +780,11 @@ impl Controller {
             }
             robot.extend_array(true)?;
             self.extended = true;
+            if self.returning {
+                self.note(t_s, "back at the best confirmation: array extended".into());
+                self.phase = Phase::Finishing;
+                return Ok(());
+            }
             self.note(t_s, "at the standoff: array extended, confirming".into());
             self.phase = Phase::Confirm {
                 candidate,
@@ -723,6 +796,7 @@ impl Controller {
                     ..Confirmation::default()
                 },
                 taken: 0,
+                excess_v: 0.0,
             };
         }
         Ok(())
@@ -741,6 +815,7 @@ impl Controller {
             next_take_s,
             mut confirmation,
             mut taken,
+            mut excess_v,
         } = self.phase.clone()
         else {
             return Ok(());
@@ -755,6 +830,7 @@ impl Controller {
                     next_take_s: ready,
                     confirmation,
                     taken,
+                    excess_v,
                 };
             }
             return Ok(());
@@ -767,9 +843,25 @@ impl Controller {
             let hit = self.evidence.weight(o).is_some() && o.distance_m <= c.range_m;
             confirmation.record(hit);
             taken += 1;
+            excess_v += o.gas_excess_v;
             next = t_s + 1.0;
         }
         if taken >= c.predictions {
+            if confirmation.confirmed() && self.refined < c.refinements {
+                let here = excess_v / taken as f64;
+                if let Some(next) = self.refine(here, candidate) {
+                    robot.extend_array(false)?;
+                    self.extended = false;
+                    self.note(
+                        t_s,
+                        format!(
+                            "confirmed ({} of {} hits, {here:.2} V): refining at ({:.2}, {:.2}), {} of {}",
+                            confirmation.hits, confirmation.valid, next[0], next[1], self.refined, c.refinements
+                        ),
+                    );
+                    return self.start_approach(t_s, robot, next);
+                }
+            }
             if confirmation.confirmed() {
                 self.note(
                     t_s,
@@ -794,6 +886,7 @@ impl Controller {
             next_take_s: next,
             confirmation,
             taken,
+            excess_v,
         };
         Ok(())
     }
@@ -825,6 +918,21 @@ mod tests {
             [[2.5, 0.5], [4.5, 2.5], [4.5, 3.5]]
         );
         assert!(waypoints(&map, &[(0, 0)]).is_empty());
+    }
+
+    #[test]
+    fn the_shipped_controller_files_load_and_say_what_they_claim() {
+        let examples = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        // controller.toml spells out the defaults.
+        let plain = ControllerConfig::load(&examples.join("controller.toml")).unwrap();
+        assert_eq!(plain, ControllerConfig::default());
+        // controller-ours.toml: the defaults with our three additions.
+        let ours = ControllerConfig::load(&examples.join("controller-ours.toml")).unwrap();
+        let mut expected = ControllerConfig::default();
+        expected.evidence.min_gas_excess_v = 0.3;
+        expected.candidate.on_free_floor = true;
+        expected.confirm.refinements = 6;
+        assert_eq!(ours, expected);
     }
 
     #[test]

@@ -149,6 +149,8 @@ pub struct EvidenceMap {
     side: usize,
     cells: Vec<f64>,
     updates: usize,
+    /// Per cell, whether a source can be there; `None`: anywhere.
+    support: Option<Vec<bool>>,
 }
 
 impl EvidenceMap {
@@ -161,7 +163,24 @@ impl EvidenceMap {
             side,
             config,
             updates: 0,
+            support: None,
         })
+    }
+
+    /// Keeps the evidence to the cells whose centre `can_hold` a source: an observation's field
+    /// is zero elsewhere (and so is what the map held there), so the peak never sits inside a
+    /// wall or outside the room.
+    pub fn restrict(&mut self, can_hold: impl Fn([f64; 2]) -> bool) {
+        let side = self.side;
+        let support: Vec<bool> = (0..self.cells.len())
+            .map(|i| can_hold(self.centre(i % side, i / side)))
+            .collect();
+        for (h, &ok) in self.cells.iter_mut().zip(&support) {
+            if !ok {
+                *h = 0.0;
+            }
+        }
+        self.support = Some(support);
     }
 
     /// The settings.
@@ -207,7 +226,8 @@ impl EvidenceMap {
         ok.then_some(o.species_probability * best)
     }
 
-    /// `L_t` of an observation from `pose` over every cell.
+    /// `L_t` of an observation from `pose` over every cell (zero outside the support, if
+    /// [`Self::restrict`] set one).
     pub fn field(&self, pose: Pose2, o: &Observation) -> Vec<f64> {
         let c = &self.config;
         let (two_r2, two_p2) = (
@@ -230,6 +250,13 @@ impl EvidenceMap {
                     .map(|(p, a)| p * (-wrap_angle(phi - a).powi(2) / two_p2).exp())
                     .sum();
                 out.push(radial * angular);
+            }
+        }
+        if let Some(support) = &self.support {
+            for (v, &ok) in out.iter_mut().zip(support) {
+                if !ok {
+                    *v = 0.0;
+                }
             }
         }
         out
@@ -508,6 +535,27 @@ mod tests {
         assert_eq!(gated.weight(&weak), None);
         weak.gas_excess_v = 0.3;
         assert!(gated.weight(&weak).is_some());
+    }
+
+    #[test]
+    fn a_restricted_map_keeps_its_evidence_where_a_source_can_be() {
+        let mut m = small();
+        // The front-left observation's best cell is (2, 2) (world (1, 1)); forbid x > 0.5.
+        m.update(FORWARD, &front_left(1.0));
+        assert!(at(m.cells(), 2, 2) > 0.0);
+        m.restrict(|p| p[0] < 0.5);
+        assert_eq!(at(m.cells(), 2, 2), 0.0);
+        let l = m.field(FORWARD, &front_left(1.0));
+        assert!((0..3).all(|iy| at(&l, 2, iy) == 0.0));
+        // (0, 1) keeps its value: r = 1, 45 deg off the bin centre.
+        assert!((at(&l, 1, 2) - (-0.5f64).exp()).abs() < 1e-12);
+        // What survived the restriction decays; the new field still adds its whole weight, 1.
+        let kept: f64 = m.cells().iter().sum();
+        assert!(kept > 0.0 && kept < 1.0);
+        m.update(FORWARD, &front_left(1.0));
+        let (peak, _) = m.peak().unwrap();
+        assert!(peak[0] < 0.5, "{peak:?}");
+        assert!((m.cells().iter().sum::<f64>() - (0.5 * kept + 1.0)).abs() < 1e-12);
     }
 
     #[test]

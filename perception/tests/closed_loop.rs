@@ -59,6 +59,19 @@ fn episode(
     max_s: f64,
     mut sees: impl FnMut(&Controller) -> bool,
 ) -> (Option<Outcome>, f64, Controller) {
+    episode_with(ControllerConfig::default(), at, max_s, |w, c| {
+        oracle(w, sees(c))
+    })
+}
+
+/// Runs one episode of a controller with `config` for up to `max_s`, each sample's observation
+/// from `observe`.
+fn episode_with(
+    mut config: ControllerConfig,
+    at: [f64; 3],
+    max_s: f64,
+    mut observe: impl FnMut(&RoomWorld, &Controller) -> Observation,
+) -> (Option<Outcome>, f64, Controller) {
     let room = room();
     let r = &room.robot;
     let body = Body {
@@ -66,7 +79,6 @@ fn episode(
         array_ahead_m: r.array_ahead_m,
         extend_m: r.extend_m,
     };
-    let mut config = ControllerConfig::default();
     let (lo, hi) = room.map.bounds();
     config.evidence.origin_m = Some([(lo[0] + hi[0]) / 2.0 - 6.0, (lo[1] + hi[1]) / 2.0 - 6.0]);
     let mut c = Controller::new(config, body, &room.map, room.patrol.clone(), false).unwrap();
@@ -77,8 +89,7 @@ fn episode(
         w.advance_to(Timestamp::from_ns(k * 100_000_000));
         // One observation per 100 ms sample, as the perceiver gives them.
         let samples = w.poll().unwrap().len();
-        let smells = sees(&c);
-        let obs: Vec<Observation> = (0..samples).map(|_| oracle(&w, smells)).collect();
+        let obs: Vec<Observation> = (0..samples).map(|_| observe(&w, &c)).collect();
         outcome = c.step(t, &mut w, &obs).unwrap();
         if outcome.is_some() {
             break;
@@ -151,4 +162,77 @@ fn a_candidate_that_fades_during_verification_is_suppressed_and_the_patrol_resum
     for w in later {
         assert_ne!(Some(w.to_string()), first, "{events:#?}");
     }
+}
+
+/// The oracle's bin with what a testbed-trained model says of range: never beyond 0.45 m (its
+/// band ends at 0.65 m), so evidence from further sits between the base and the source; the gas
+/// falls with distance as the plume does.
+fn short_sighted(world: &RoomWorld) -> Observation {
+    let mut o = oracle(world, true);
+    let (p, _) = world.array_pose();
+    let s = world.source();
+    let d = (s[0] - p[0]).hypot(s[1] - p[1]);
+    o.distance_m = o.distance_m.min(0.45);
+    o.gas_excess_v = 2.0 / (1.0 + 4.0 * d);
+    o
+}
+
+fn refining() -> ControllerConfig {
+    let mut config = ControllerConfig::default();
+    config.confirm.refinements = 3;
+    config
+}
+
+#[test]
+fn refinement_approaches_a_confirmed_estimate_that_moved_and_ends_nearer() {
+    // The source 0.9 m inside the patrol's far side: seen first from about a metre, where the
+    // short-sighted range puts the evidence too near the base.
+    let at = [3.0, 2.7, 0.35];
+    let (plain, plain_error, p) = episode_with(ControllerConfig::default(), at, 400.0, |w, _| {
+        short_sighted(w)
+    });
+    let (refined, error, c) = episode_with(refining(), at, 400.0, |w, _| short_sighted(w));
+    assert_eq!(plain, Some(Outcome::Confirmed), "{:#?}", p.events());
+    assert_eq!(refined, Some(Outcome::Confirmed), "{:#?}", c.events());
+    let events: Vec<&str> = c.events().iter().map(|e| e.what.as_str()).collect();
+    assert!(events.iter().any(|w| w.contains("refining")), "{events:#?}");
+    assert!(
+        error < 0.5 && error < plain_error - 0.1,
+        "refined {error:.2} m against {plain_error:.2} m: {events:#?}"
+    );
+}
+
+#[test]
+fn a_refinement_where_the_gas_fell_goes_back_to_the_best_confirmation() {
+    // The gas reads high until the first refinement starts, then low: that move went the wrong
+    // way, so the array returns to where it first confirmed and the episode ends there.
+    let at = [3.0, 2.7, 0.35];
+    let mut first_confirmed_at: Option<[f64; 2]> = None;
+    let mut last = [f64::NAN; 2];
+    let (outcome, _, c) = episode_with(refining(), at, 400.0, |w, c| {
+        let mut o = short_sighted(w);
+        let refined = c.events().iter().any(|e| e.what.contains("refining"));
+        let (p, _) = w.array_pose();
+        last = [p[0], p[1]];
+        if !refined && c.phase() == "confirm" {
+            first_confirmed_at = Some(last);
+        }
+        o.gas_excess_v = if refined { 0.5 } else { 2.0 };
+        o
+    });
+    let events: Vec<&str> = c.events().iter().map(|e| e.what.as_str()).collect();
+    assert_eq!(outcome, Some(Outcome::Confirmed), "{events:#?}");
+    let refinements = events.iter().filter(|w| w.contains("refining")).count();
+    assert_eq!(refinements, 2, "one forward, one back: {events:#?}");
+    assert_eq!(
+        events.last().copied(),
+        Some("back at the best confirmation: array extended"),
+        "{events:#?}"
+    );
+    let first = first_confirmed_at.expect("a first confirmation");
+    let apart = (last[0] - first[0]).hypot(last[1] - first[1]);
+    assert!(
+        apart < 0.15,
+        "ended {apart:.2} m from {first:?}: {events:#?}"
+    );
 }
