@@ -2,7 +2,7 @@
 //! the supplement's recovery and confirmation note), on the [`Robot`] seam:
 //!
 //! 1. **Patrol** the route (either way round), planning each leg with A* on the map grown by
-//!    the base's radius, while accepted predictions build the [`EvidenceMap`].
+//!    the base's radius and a 0.1 m clearance, while accepted predictions build the [`EvidenceMap`].
 //! 2. A peak that holds `candidate.min_concentration` of the map within `candidate.rho_m`
 //!    after `candidate.min_updates` accepted updates, outside every suppressed spot, is a
 //!    candidate: the patrol is interrupted (its index kept) to **verify** it: a stationary
@@ -32,6 +32,7 @@ use crate::{PerceptionError, Result};
 use scensory_labeling::wrap_angle;
 use scensory_rig::Robot;
 use serde::Deserialize;
+use std::f64::consts::FRAC_PI_2;
 
 /// When a peak becomes a candidate (ours: the paper says "a sufficiently concentrated peak").
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -171,6 +172,18 @@ impl Default for RecoveryConfig {
     }
 }
 
+/// Room kept between the footprint and any obstacle on a planned path (m): the base turns
+/// while it drives, so it leaves the straight line between two turning points by a few
+/// centimetres, and a path that grazes the grown map would bump a corner and stall there.
+const CLEARANCE_M: f64 = 0.1;
+
+/// No progress for this long while driving is a stall (s); turning in place takes at most 4 s.
+const STALL_S: f64 = 8.0;
+/// Progress: the base moved this far (m).
+const STALL_PROGRESS_M: f64 = 0.05;
+/// How far a stalled base backs off (m).
+const BACK_OFF_M: f64 = 0.3;
+
 /// The base's body as the controller needs it (the caller fills it from its robot).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Body {
@@ -272,6 +285,7 @@ pub struct Event {
 pub struct Controller {
     config: ControllerConfig,
     body: Body,
+    /// The map grown by the footprint and the clearance: where the base's centre may go.
     map: Occupancy,
     evidence: EvidenceMap,
     phase: Phase,
@@ -292,6 +306,13 @@ pub struct Controller {
     best_confirmed: Option<([f64; 2], f64)>,
     /// Driving back to `best_confirmed`, where the episode ends: no replanning on the way.
     returning: bool,
+    /// Where the base last made progress, and when (the stall check).
+    progress: ([f64; 2], f64),
+    /// Where the last stall was, and how many came after it there.
+    stalls: ([f64; 2], u32),
+    /// The path was dropped mid-way (stale data, a stall): the approach plans again once the
+    /// base is idle, rather than take the empty path for its arrival.
+    replan: bool,
 }
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -299,7 +320,7 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 impl Controller {
-    /// A controller on `map` (walls and obstacles; grown by the body's radius here) that
+    /// A controller on `map` (walls and obstacles; grown here by the body's radius and a clearance) that
     /// patrols `route` in its order, or reversed with `reverse`.
     pub fn new(
         config: ControllerConfig,
@@ -322,7 +343,7 @@ impl Controller {
             evidence.restrict(|p| map.is_free_at(p));
         }
         Ok(Self {
-            map: map.inflated(body.radius_m),
+            map: map.inflated(body.radius_m + CLEARANCE_M),
             evidence,
             config,
             body,
@@ -341,6 +362,9 @@ impl Controller {
             refined: 0,
             best_confirmed: None,
             returning: false,
+            progress: ([f64::NAN; 2], 0.0),
+            stalls: ([f64::NAN; 2], 0),
+            replan: false,
         })
     }
 
@@ -424,12 +448,17 @@ impl Controller {
                 self.note(t_s, "stale data: stopped".into());
             }
             self.stale = true;
+            self.progress = (here, t_s);
             return Ok(None);
         }
         if self.stale {
             self.stale = false;
             // Resume whatever was interrupted: the next step re-issues motion.
             self.path.clear();
+            self.replan = true;
+        }
+        if self.stalled(t_s, robot, here, pose.heading)? {
+            return Ok(None);
         }
         let busy = robot.busy()?;
         match self.phase.clone() {
@@ -447,6 +476,51 @@ impl Controller {
             Phase::Done(o) => Some(o),
             _ => None,
         })
+    }
+
+    /// Whether the base is stalled while it should be driving (patrol, approach): no progress
+    /// for `STALL_S`. Odometry drifts (centimetres per metre driven), so a path planned clear of
+    /// an obstacle can still bump its corner, and the base then stands there. It backs off
+    /// `BACK_OFF_M` the way it came (free: it just drove there; the obstacle's direction, from
+    /// the drifted pose, could be off), a quarter turn further at each stall in the same spot,
+    /// and plans again from there.
+    fn stalled(
+        &mut self,
+        t_s: f64,
+        robot: &mut dyn Robot,
+        here: [f64; 2],
+        heading: f64,
+    ) -> Result<bool> {
+        let driving = matches!(self.phase, Phase::Patrol | Phase::Approach { .. });
+        let moved = dist(here, self.progress.0);
+        // (NaN before the first step: that is progress too.)
+        if !driving || moved.is_nan() || moved > STALL_PROGRESS_M {
+            self.progress = (here, t_s);
+            return Ok(false);
+        }
+        if t_s - self.progress.1 < STALL_S {
+            return Ok(false);
+        }
+        self.progress = (here, t_s);
+        // Stalled again where the last back-off started: that way was blocked too, so turn
+        // the next one by a quarter.
+        self.stalls = match self.stalls {
+            (at, n) if dist(at, here) < 2.0 * STALL_PROGRESS_M => (at, n + 1),
+            _ => (here, 0),
+        };
+        let a = heading + std::f64::consts::PI + f64::from(self.stalls.1 % 4) * FRAC_PI_2;
+        let away = [
+            here[0] + BACK_OFF_M * a.cos(),
+            here[1] + BACK_OFF_M * a.sin(),
+        ];
+        self.note(
+            t_s,
+            format!("stalled at ({:.2}, {:.2}): backing off", here[0], here[1]),
+        );
+        robot.go_to(away[0], away[1])?;
+        self.path.clear();
+        self.replan = true;
+        Ok(true)
     }
 
     /// A candidate, if the map holds one outside the suppressed spots.
@@ -507,6 +581,8 @@ impl Controller {
         here: [f64; 2],
         busy: bool,
     ) -> Result<()> {
+        // A dropped path is planned again below, from wherever the base is.
+        self.replan = false;
         if let Some(candidate) = self.candidate() {
             robot.stop()?;
             self.path.clear();
@@ -750,6 +826,13 @@ impl Controller {
         if t_s - started_s > a.timeout_s {
             return self.give_up(t_s, robot, candidate, "approach timed out");
         }
+        if self.replan {
+            if !busy {
+                self.replan = false;
+                return self.start_approach(t_s, robot, candidate);
+            }
+            return Ok(());
+        }
         if self.travelled_m - travelled_at_start > budget_m {
             return self.give_up(t_s, robot, candidate, "approach drove too far");
         }
@@ -918,6 +1001,60 @@ mod tests {
             [[2.5, 0.5], [4.5, 2.5], [4.5, 3.5]]
         );
         assert!(waypoints(&map, &[(0, 0)]).is_empty());
+    }
+
+    #[test]
+    fn planned_paths_keep_a_clearance_beyond_the_footprint() {
+        // A 2 x 2 m room at 0.05 m with a 0.25 x 1 m block in its middle; a base of 0.25 m
+        // radius goes from the left of the block to its right.
+        let (w, h) = (40, 40);
+        let occupied: Vec<bool> = (0..w * h)
+            .map(|i| (18..23).contains(&(i % w)) && (10..30).contains(&(i / w)))
+            .collect();
+        let map = Occupancy::new(w, h, 0.05, [0.0, 0.0], occupied.clone()).unwrap();
+        let body = Body {
+            radius_m: 0.25,
+            array_ahead_m: 0.15,
+            extend_m: 0.35,
+        };
+        let c = Controller::new(
+            ControllerConfig::default(),
+            body,
+            &map,
+            vec![[0.3, 1.0]],
+            false,
+        )
+        .unwrap();
+        let path = c.plan([0.3, 1.0], [1.7, 1.0]).unwrap();
+        let nearest = |p: [f64; 2]| {
+            (0..w * h)
+                .filter(|&i| occupied[i])
+                .map(|i| dist(p, map.centre((i % w, i / w))))
+                .fold(f64::INFINITY, f64::min)
+        };
+        // Every turning point clears the footprint by the clearance (to within rounding: a cell
+        // exactly that far is on the edge of the grown map); the straight legs between them by
+        // half of it.
+        for p in &path {
+            assert!(
+                nearest(*p) >= 0.25 + CLEARANCE_M - 1e-9,
+                "{p:?} in {path:?}"
+            );
+        }
+        for leg in std::iter::once([0.3, 1.0])
+            .chain(path.iter().copied())
+            .collect::<Vec<_>>()
+            .windows(2)
+        {
+            for k in 0..=20 {
+                let f = f64::from(k) / 20.0;
+                let p = [
+                    leg[0][0] + f * (leg[1][0] - leg[0][0]),
+                    leg[0][1] + f * (leg[1][1] - leg[0][1]),
+                ];
+                assert!(nearest(p) > 0.25 + CLEARANCE_M / 2.0, "{p:?} in {path:?}");
+            }
+        }
     }
 
     #[test]

@@ -236,3 +236,60 @@ fn a_refinement_where_the_gas_fell_goes_back_to_the_best_confirmation() {
         "ended {apart:.2} m from {first:?}: {events:#?}"
     );
 }
+
+#[test]
+fn the_patrol_never_stalls_either_way_round() {
+    // Nothing to smell: the base patrols for 600 s, an episode, each way round on ten twin
+    // seeds (their odometry drifts differently: by 0.1-0.2 m over the 150 m driven, enough to
+    // bump the cabinet's corners on a path planned clear of them). It must never stand still
+    // for a minute: a stalled base backs off and plans again.
+    let seeds = [false, true]
+        .into_iter()
+        .flat_map(|r| (1031..=1040u64).map(move |s| (r, s)));
+    for (reverse, seed) in seeds {
+        let room = room();
+        let r = &room.robot;
+        let body = Body {
+            radius_m: r.radius_m,
+            array_ahead_m: r.array_ahead_m,
+            extend_m: r.extend_m,
+        };
+        let mut c = Controller::new(
+            ControllerConfig::default(),
+            body,
+            &room.map,
+            room.patrol.clone(),
+            reverse,
+        )
+        .unwrap();
+        let mut w = RoomWorld::new(
+            &room,
+            "b_adusta",
+            [3.5, 2.8, 0.35],
+            seed,
+            Timestamp::from_ns(0),
+        )
+        .unwrap();
+        let mut still_since = 0.0;
+        let mut last = [0.0; 2];
+        for k in 1..=6000u64 {
+            let t = k as f64 * 0.1;
+            w.advance_to(Timestamp::from_ns(k * 100_000_000));
+            let samples = w.poll().unwrap().len();
+            let obs: Vec<Observation> = (0..samples).map(|_| oracle(&w, false)).collect();
+            c.step(t, &mut w, &obs).unwrap();
+            let p = w.true_pose();
+            if (p[0] - last[0]).hypot(p[1] - last[1]) > 0.01 {
+                last = [p[0], p[1]];
+                still_since = t;
+            }
+            assert!(
+                t - still_since < 60.0,
+                "reverse {reverse} seed {seed}: still at ({:.2}, {:.2}) since {still_since:.1} s: {:#?}",
+                p[0],
+                p[1],
+                c.events()
+            );
+        }
+    }
+}
