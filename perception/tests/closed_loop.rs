@@ -240,7 +240,7 @@ fn a_refinement_where_the_gas_fell_goes_back_to_the_best_confirmation() {
 #[test]
 fn the_patrol_never_stalls_either_way_round() {
     // Nothing to smell: the base patrols for 600 s, an episode, each way round on ten twin
-    // seeds (their odometry drifts differently: by 0.1-0.2 m over the 150 m driven, enough to
+    // seeds (their odometry drifts differently, by 0.1-0.2 m per 100 m driven: enough to
     // bump the cabinet's corners on a path planned clear of them). It must never stand still
     // for a minute: a stalled base backs off and plans again.
     let seeds = [false, true]
