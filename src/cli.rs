@@ -486,9 +486,11 @@ pub enum DatasetCommand {
     /// subtracts the clean-air baseline before `present`, adds the positive shift fitted on the
     /// training trials, and cuts 30-sample windows: single-array ones labelled in each array's
     /// frame (stable-pose, distance-band and boundary filters) and multi-array ones labelled in
-    /// `bed`. Whole trials are held out for test; a trial whose recording the parent version
-    /// (by default the latest) has keeps its split there, and the split rule is the parent's
-    /// unless --config sets [split] (the split flags set parts of it either way). A trial is
+    /// `bed`. Whole trials are held out for test and, by default, for validation too, drawn
+    /// per species (a fifth of its other trials, one at least when it has two); a trial whose
+    /// recording the parent version (by default the latest) has keeps its split there, and the
+    /// split rule is the parent's unless --config sets [split] (the split flags set parts of it
+    /// either way). A trial is
     /// its id (CAMPAIGN.dDD-sSS) and its recording's content: two different recordings under
     /// one id stop the build naming both; a trial recorded again since the parent needs
     /// --keep-split or --redraw-split. Writes STORE/NAME/vNNNN/ (samples/, windows_single/,
@@ -596,8 +598,8 @@ pub struct DatasetBuildArgs {
     /// parent's, else trials].
     #[arg(long, value_name = "BY")]
     pub validate_by: Option<ValidateBy>,
-    /// Fraction of the non-test trials (or windows) for validation [default: the parent's,
-    /// else 0.2].
+    /// Fraction of each species' non-test trials (at least one of two or more; or of each
+    /// class's windows) for validation [default: the parent's, else 0.2].
     #[arg(long, value_name = "F", value_parser = fraction)]
     pub validation_fraction: Option<f64>,
     /// Seed of the split draws [default: the parent's, else 0].

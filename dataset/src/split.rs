@@ -1,6 +1,6 @@
 //! Held-out splits (DESIGN section 7, step 5): whole trials for test, by list, day or seeded
-//! fraction; validation inside the other trials, by trial or by a window draw stratified by
-//! class. A trial's split is sticky: one inherited from a parent version or an edited
+//! fraction; validation inside the other trials, by a trial draw stratified by species or by
+//! a window draw stratified by class. A trial's split is sticky: one inherited from a parent version or an edited
 //! `splits.json` wins over the rule, so only new trials are assigned. A parent's split follows
 //! the recording's content (its blake3), not its id: a trial recorded again under the same id
 //! is new content, and the build needs to be told whether it keeps its old split
@@ -9,7 +9,7 @@
 
 use crate::{DatasetError, Result};
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 use std::path::Path;
 
@@ -70,9 +70,11 @@ pub enum TestSplit {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "by", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Validation {
-    /// Whole trials, each with this probability: no window of a validation trial is trained on.
+    /// This fraction of each species' non-test trials, whole ([`SplitRule::validation_trials`]):
+    /// no window of a validation trial is trained on. Drawn per species, since a trial-by-trial
+    /// coin can leave a species with none (its model then has nothing to stop early on).
     Trials {
-        /// Probability of `validation`.
+        /// Fraction per species.
         fraction: f64,
     },
     /// This fraction of each class's windows (species x direction bin) of the training trials,
@@ -254,6 +256,19 @@ pub struct Inherited {
     pub rerecorded: ReRecorded,
 }
 
+/// A trial as the stratified validation draw sees it ([`SplitRule::validation_trials`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DrawTrial<'a> {
+    /// Its id.
+    pub id: &'a str,
+    /// Its species: the stratum.
+    pub species: &'a str,
+    /// Its split so far.
+    pub split: Split,
+    /// Whether that split is the rule's (drawable) rather than fixed by a parent or a file.
+    pub from_rule: bool,
+}
+
 /// A trial's split and where it came from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Assigned {
@@ -266,21 +281,60 @@ pub struct Assigned {
 }
 
 impl SplitRule {
-    /// The split of trial `id` on `day` by the rule alone (window-level validation keeps the
-    /// trial in `train`; its windows are drawn later).
+    /// The split of trial `id` on `day` by the rule alone: `test` or `train`. Validation is
+    /// drawn later, from all the trials at once: whole trials by [`SplitRule::validation_trials`],
+    /// windows by [`WindowDraw`].
     pub fn rule_split(&self, id: &str, day: u32) -> Split {
         let test = match &self.test {
             TestSplit::Fraction { fraction } => draw(self.seed, "test", id) < *fraction,
             TestSplit::Days { days } => days.contains(&day),
             TestSplit::Trials { trials } => trials.iter().any(|t| t == id),
         };
-        match self.validation {
-            _ if test => Split::Test,
-            Validation::Trials { fraction } if draw(self.seed, "validation", id) < fraction => {
-                Split::Validation
-            }
-            _ => Split::Train,
+        if test { Split::Test } else { Split::Train }
+    }
+
+    /// The trials that trial-level validation draws, from every trial of a build: per species,
+    /// `round(fraction x n)` of its `n` non-test trials are validation, at least one when the
+    /// fraction is positive and `n` is two or more. Trials whose split is fixed (inherited, or
+    /// set in a splits file) count toward their species' share and are never moved; the rule's
+    /// training trials make up the rest, lowest seeded draw first, so which trials a build draws
+    /// depends on the seed and on the trials, never on their order. Empty for window-level
+    /// validation.
+    pub fn validation_trials(&self, trials: &[DrawTrial<'_>]) -> BTreeSet<String> {
+        let Validation::Trials { fraction } = self.validation else {
+            return BTreeSet::new();
+        };
+        /// One species' non-test trials: how many, how many fixed as validation, the drawable.
+        #[derive(Default)]
+        struct Stratum<'a> {
+            n: usize,
+            fixed: usize,
+            drawable: Vec<(u64, &'a str)>,
         }
+        let mut by_species: BTreeMap<&str, Stratum<'_>> = BTreeMap::new();
+        for t in trials.iter().filter(|t| t.split != Split::Test) {
+            let s = by_species.entry(t.species).or_default();
+            s.n += 1;
+            if !t.from_rule {
+                s.fixed += usize::from(t.split == Split::Validation);
+            } else if t.split == Split::Train {
+                s.drawable.push((hash(self.seed, "validation", t.id), t.id));
+            }
+        }
+        let mut out = BTreeSet::new();
+        for mut s in by_species.into_values() {
+            let share = (fraction * s.n as f64).round() as usize;
+            let share = share.max(usize::from(fraction > 0.0 && s.n >= 2));
+            s.drawable.sort_unstable();
+            let wanted = share.saturating_sub(s.fixed);
+            out.extend(
+                s.drawable
+                    .into_iter()
+                    .take(wanted)
+                    .map(|(_, id)| id.to_string()),
+            );
+        }
+        out
     }
 
     /// The split of trial `id` on `day`, recorded in the file with hash `blake3`: the splits
@@ -502,13 +556,107 @@ mod tests {
         };
         assert_eq!(
             (by_list.rule_split("x", 1), by_list.rule_split("y", 1)),
-            (Split::Test, Split::Validation)
+            (Split::Test, Split::Train)
         );
         let windows = SplitRule {
             validation: Validation::Windows { fraction: 1.0 },
             ..by_list
         };
         assert_eq!(windows.rule_split("y", 1), Split::Train);
+    }
+
+    fn draw_trial<'a>(
+        id: &'a str,
+        species: &'a str,
+        split: Split,
+        from_rule: bool,
+    ) -> DrawTrial<'a> {
+        DrawTrial {
+            id,
+            species,
+            split,
+            from_rule,
+        }
+    }
+
+    #[test]
+    fn trial_validation_takes_each_species_share() {
+        let rule = SplitRule::default();
+        let ids: Vec<String> = (0..23).map(|i| format!("t{i:02}")).collect();
+        // Species a: 10 training trials and 2 test; b: 8 training; c: 2; d: 1.
+        let species = |i: usize| match i {
+            0..12 => "a",
+            12..20 => "b",
+            20..22 => "c",
+            _ => "d",
+        };
+        let trials: Vec<DrawTrial> = ids
+            .iter()
+            .enumerate()
+            .map(|(i, id)| {
+                let split = if i < 2 { Split::Test } else { Split::Train };
+                draw_trial(id, species(i), split, true)
+            })
+            .collect();
+        let drawn = rule.validation_trials(&trials);
+        let of = |s: &str| {
+            trials
+                .iter()
+                .filter(|t| t.species == s && drawn.contains(t.id))
+                .count()
+        };
+        // round(0.2 x 10) = 2, round(0.2 x 8) = 2, round(0.4) = 0 raised to one, one alone stays.
+        assert_eq!([of("a"), of("b"), of("c"), of("d")], [2, 2, 1, 0]);
+        assert!(
+            !drawn.contains("t00") && !drawn.contains("t01"),
+            "test stays test"
+        );
+        // The order of the trials does not matter; the seed does.
+        let mut reversed = trials.clone();
+        reversed.reverse();
+        assert_eq!(rule.validation_trials(&reversed), drawn);
+        let reseeded = |seed| {
+            SplitRule {
+                seed,
+                ..rule.clone()
+            }
+            .validation_trials(&trials)
+        };
+        assert!((1..6).any(|seed| reseeded(seed) != drawn));
+        // None by windows, none at fraction 0.
+        let windows = SplitRule {
+            validation: Validation::Windows { fraction: 0.2 },
+            ..rule.clone()
+        };
+        let zero = SplitRule {
+            validation: Validation::Trials { fraction: 0.0 },
+            ..rule
+        };
+        assert!(windows.validation_trials(&trials).is_empty());
+        assert!(zero.validation_trials(&trials).is_empty());
+    }
+
+    #[test]
+    fn fixed_splits_count_toward_their_species_share() {
+        let rule = SplitRule::default();
+        let ids: Vec<String> = (0..10).map(|i| format!("t{i}")).collect();
+        // Ten trials of one species; t0 inherited as validation, t1 inherited as train.
+        let trials: Vec<DrawTrial> = ids
+            .iter()
+            .enumerate()
+            .map(|(i, id)| match i {
+                0 => draw_trial(id, "a", Split::Validation, false),
+                1 => draw_trial(id, "a", Split::Train, false),
+                _ => draw_trial(id, "a", Split::Train, true),
+            })
+            .collect();
+        let drawn = rule.validation_trials(&trials);
+        assert_eq!(drawn.len(), 1, "{drawn:?}");
+        assert!(!drawn.contains("t0") && !drawn.contains("t1"));
+        // Two inherited validation trials already meet the share: nothing new is drawn.
+        let mut full = trials.clone();
+        full[1].split = Split::Validation;
+        assert!(rule.validation_trials(&full).is_empty());
     }
 
     #[test]

@@ -93,6 +93,45 @@ fn files_of(dir: &Path) -> BTreeMap<String, Vec<u8>> {
 }
 
 #[test]
+fn trial_validation_is_drawn_per_species_and_counts_inherited_trials() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    std::fs::create_dir_all(&rec).unwrap();
+    let trial = |i: u32, day: u32, species: &str| {
+        write_trial(&rec, &format!("d{day}-t{i}"), day, species, None)
+    };
+    // Black: four trials besides the test one; green: two. A trial-by-trial coin at 0.3 leaves
+    // a species of two without validation about half the time.
+    let mut files: Vec<PathBuf> = (0..7)
+        .map(|i| trial(i, 1, if i < 5 { "black" } else { "green" }))
+        .collect();
+    let mut c = config(TestSplit::Trials {
+        trials: vec!["d1-t0".into()],
+    });
+    c.split.validation = Validation::Trials { fraction: 0.3 };
+    let store = dir.path().join("store");
+    let (_, m1) = build_in(&store, &files, &c, Parent::Latest, None, false).unwrap();
+    let validation = |m: &Manifest, species: &str| {
+        m.sources
+            .iter()
+            .filter(|s| s.species == species && s.split == Split::Validation)
+            .count()
+    };
+    // round(0.3 x 4) = 1; round(0.3 x 2) = 1.
+    assert_eq!((validation(&m1, "black"), validation(&m1, "green")), (1, 1));
+    let windows = &m1.classes[&Table::WindowsSingle][&Split::Validation];
+    assert!(windows["black"] > 0 && windows["green"] > 0, "{windows:?}");
+    // Three more black trials: seven besides the test one, round(2.1) = 2, so one new trial
+    // joins the inherited one; no old trial moves.
+    files.extend((7..10).map(|i| trial(i, 2, "black")));
+    let (_, m2) = build_in(&store, &files, &c, Parent::Latest, None, false).unwrap();
+    assert_eq!((validation(&m2, "black"), validation(&m2, "green")), (2, 1));
+    for (id, split) in &m1.splits {
+        assert_eq!(m2.splits.get(id), Some(split), "{id} kept its split");
+    }
+}
+
+#[test]
 fn versions_keep_splits_never_change_and_diff_lists_the_new_trials() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");

@@ -429,8 +429,9 @@ fn a_species_without_windows_in_a_split_is_a_clear_error() {
     assert_eq!(
         e.to_string(),
         "dataset synth@v1 has no windows_single rows in split validation for species `beta` \
-         (none of its trials drew validation: rebuild the version with another `dataset build \
-         --seed`, or `--validate-by windows`)"
+         (none of its trials is in validation: rebuild the version with `dataset build \
+         --no-parent`, whose draw takes one of every species' two or more non-test trials, or \
+         with `--validate-by windows`)"
     );
     // The classification path refuses the regression task.
     let e = run::train_classifier(

@@ -35,8 +35,8 @@ mod steps;
 use crate::config::{BuildConfig, PreprocessConfig, WindowConfig};
 use crate::recording::Recording;
 use crate::split::{
-    Carried, Inherited, ReRecorded, RuleBase, RuleFlags, RuleOrigin, Split, SplitsFile, Validation,
-    WindowDraw, split_warnings,
+    Carried, DrawTrial, Inherited, Origin, ReRecorded, RuleBase, RuleFlags, RuleOrigin, Split,
+    SplitRule, SplitsFile, Validation, WindowDraw, split_warnings,
 };
 use crate::store::manifest::{Skipped, Source};
 use crate::store::table::{self, Table, column, samples_file};
@@ -194,8 +194,9 @@ pub fn build(
     inputs.sort();
     inputs.dedup();
     let prepared = first_pass(req, &inputs, staged.dir(), &inherited, report)?;
-    let (kept, skipped) = keep_one_per_trial(&inputs, prepared, report)?;
+    let (mut kept, skipped) = keep_one_per_trial(&inputs, prepared, report)?;
     settle_rerecorded(&kept, req.policy.rerecorded, parent.as_deref(), report)?;
+    draw_validation_trials(&req.config.split, &mut kept);
     if kept.is_empty() {
         return Err(DatasetError::NothingToPublish {
             inputs: inputs.len(),
@@ -586,6 +587,28 @@ fn keep_one_per_trial(
         }
     }
     Ok((kept, skipped))
+}
+
+/// Moves the trials that trial-level validation draws, per species over every kept trial,
+/// from `train` to `validation`. Nothing before this reads a trial's split but the spill's
+/// window classes, which only window-level validation needs.
+fn draw_validation_trials(rule: &SplitRule, kept: &mut [Prepared]) {
+    let trials: Vec<DrawTrial<'_>> = kept
+        .iter()
+        .map(|p| DrawTrial {
+            id: &p.source.trial_id,
+            species: &p.source.species,
+            split: p.source.split,
+            from_rule: p.source.split_from == Origin::Rule,
+        })
+        .collect();
+    let drawn = rule.validation_trials(&trials);
+    for p in kept
+        .iter_mut()
+        .filter(|p| drawn.contains(&p.source.trial_id))
+    {
+        p.source.split = Split::Validation;
+    }
 }
 
 /// Re-recorded trials (the parent has another recording under the same id): with no choice

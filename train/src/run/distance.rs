@@ -155,14 +155,17 @@ pub(super) fn train(
             return Err(missing(&data, name, "train"));
         }
         if val.1.is_empty() {
-            // Trial-level validation draws each trial alone, so a species with few trials can
-            // draw none; a regressor per species cannot be selected without them.
+            // Trial-level validation takes one of every species' two or more non-test trials
+            // since it is drawn per species; a version from before, a species with a single
+            // such trial or a hand-edited splits file can still leave none, and a regressor per
+            // species cannot be selected without them.
             return Err(TrainError::Missing {
                 dataset: data.manifest.id(),
                 table: data.table.name().into(),
                 split: format!(
-                    "validation for species `{name}` (none of its trials drew validation: \
-                     rebuild the version with another `dataset build --seed`, or \
+                    "validation for species `{name}` (none of its trials is in validation: \
+                     rebuild the version with `dataset build --no-parent`, whose draw takes \
+                     one of every species' two or more non-test trials, or with \
                      `--validate-by windows`)"
                 ),
             });
