@@ -4,8 +4,9 @@
 //! 1. **Patrol** the route (either way round), planning each leg with A* on the map grown by
 //!    the base's radius and a 0.1 m clearance, while accepted predictions build the [`EvidenceMap`].
 //! 2. A peak that holds `candidate.min_concentration` of the map within `candidate.rho_m`
-//!    after `candidate.min_updates` accepted updates, outside every suppressed spot, is a
-//!    candidate: the patrol is interrupted (its index kept) to **verify** it: a stationary
+//!    after `candidate.min_updates` accepted updates, within `candidate.max_distance_m` of the
+//!    base (a farther one waits for the patrol to come near) and outside every suppressed spot,
+//!    is a candidate: the patrol is interrupted (its index kept) to **verify** it: a stationary
 //!    window, then bounded in-place rotations, each with its own dwell. It passes if the peak
 //!    is still within `verify.max_shift_m`, still concentrated, and the verification added
 //!    accepted observations.
@@ -18,7 +19,8 @@
 //!    off by default) a confirmed candidate whose peak moved more than `confirm.refine_shift_m`
 //!    while confirming is approached again, as long as the mean MOx excess read while
 //!    confirming did not fall below the best confirmation's; when it falls the array goes back
-//!    to that best spot and the episode ends there.
+//!    to that best spot and the episode ends there, as it does when a refinement's approach or
+//!    confirmation fails.
 //! 5. **Recover**: a failed verification, approach or confirmation suppresses the spot for
 //!    `recovery.cooldown_s` (the evidence near it is cleared) and resumes the saved patrol;
 //!    data older than `recovery.stale_s` stops the base until it flows again.
@@ -44,6 +46,11 @@ pub struct CandidateConfig {
     pub min_concentration: f64,
     /// Least accepted updates before any candidate.
     pub min_updates: usize,
+    /// A peak farther than this from the base waits (m): the paper retains candidates "far
+    /// from the current robot pose" and reconsiders them "as the patrol acquired additional
+    /// nearby observations"; how far is far it does not say (ours: about where the culture
+    /// stops being smelt here).
+    pub max_distance_m: f64,
     /// Keep the evidence on the map's free cells (ours, off by default): the culture stands on
     /// the free floor, so a wall, an obstacle or the outside of the room cannot hold it.
     pub on_free_floor: bool,
@@ -55,6 +62,7 @@ impl Default for CandidateConfig {
             rho_m: 0.3,
             min_concentration: 0.2,
             min_updates: 6,
+            max_distance_m: 1.5,
             on_free_floor: false,
         }
     }
@@ -523,8 +531,9 @@ impl Controller {
         Ok(true)
     }
 
-    /// A candidate, if the map holds one outside the suppressed spots.
-    fn candidate(&self) -> Option<[f64; 2]> {
+    /// A candidate, if the map holds one near the base (`here`) and outside the suppressed
+    /// spots.
+    fn candidate(&self, here: [f64; 2]) -> Option<[f64; 2]> {
         let c = &self.config.candidate;
         if self.evidence.updates() < c.min_updates {
             return None;
@@ -534,7 +543,9 @@ impl Controller {
             .suppressed
             .iter()
             .any(|(s, _)| dist(*s, peak) <= self.config.recovery.suppress_radius_m);
-        (!suppressed && self.evidence.concentration(c.rho_m) >= c.min_concentration).then_some(peak)
+        let near = dist(peak, here) <= c.max_distance_m;
+        (near && !suppressed && self.evidence.concentration(c.rho_m) >= c.min_concentration)
+            .then_some(peak)
     }
 
     /// Drives along `self.path`, one waypoint at a time; `true` once the path is done.
@@ -583,7 +594,7 @@ impl Controller {
     ) -> Result<()> {
         // A dropped path is planned again below, from wherever the base is.
         self.replan = false;
-        if let Some(candidate) = self.candidate() {
+        if let Some(candidate) = self.candidate(here) {
             robot.stop()?;
             self.path.clear();
             self.refined = 0;
@@ -636,7 +647,9 @@ impl Controller {
         why: &str,
     ) -> Result<()> {
         robot.stop()?;
-        self.returning = false;
+        if let Some((best, _)) = self.best_confirmed {
+            return self.fall_back(t_s, robot, best, why);
+        }
         if self.extended {
             robot.extend_array(false)?;
             self.extended = false;
@@ -656,6 +669,41 @@ impl Controller {
         );
         self.phase = Phase::Patrol;
         Ok(())
+    }
+
+    /// A refinement failed (its approach or its confirmation) after the candidate was
+    /// confirmed: the confirmation stands, so the array goes back to the best one and the
+    /// episode ends there; failing on the way back, it ends where it stands.
+    fn fall_back(
+        &mut self,
+        t_s: f64,
+        robot: &mut dyn Robot,
+        best: [f64; 2],
+        why: &str,
+    ) -> Result<()> {
+        if self.returning {
+            self.note(
+                t_s,
+                format!("{why} on the way back: confirmed where it stands"),
+            );
+            self.phase = Phase::Done(Outcome::Confirmed);
+            return Ok(());
+        }
+        if self.extended {
+            robot.extend_array(false)?;
+            self.extended = false;
+        }
+        self.note(
+            t_s,
+            format!(
+                "{why} while refining: back to the best confirmation ({:.2}, {:.2})",
+                best[0], best[1]
+            ),
+        );
+        self.refined = self.config.confirm.refinements;
+        self.returning = true;
+        self.path.clear();
+        self.start_approach(t_s, robot, best)
     }
 
     fn verify(&mut self, t_s: f64, robot: &mut dyn Robot, heading: f64, busy: bool) -> Result<()> {

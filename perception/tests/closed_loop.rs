@@ -238,6 +238,88 @@ fn a_refinement_where_the_gas_fell_goes_back_to_the_best_confirmation() {
 }
 
 #[test]
+fn a_refinement_that_fails_to_confirm_goes_back_to_the_best_confirmation() {
+    // The smell stops once the first refinement starts: its confirmation fails, but the
+    // candidate was confirmed, so the array goes back there instead of giving it up.
+    let at = [3.0, 2.7, 0.35];
+    let mut first_confirmed_at: Option<[f64; 2]> = None;
+    let mut last = [f64::NAN; 2];
+    let (outcome, _, c) = episode_with(refining(), at, 400.0, |w, c| {
+        let refined = c.events().iter().any(|e| e.what.contains("refining"));
+        let (p, _) = w.array_pose();
+        last = [p[0], p[1]];
+        if !refined && c.phase() == "confirm" {
+            first_confirmed_at = Some(last);
+        }
+        if refined {
+            oracle(w, false)
+        } else {
+            short_sighted(w)
+        }
+    });
+    let events: Vec<&str> = c.events().iter().map(|e| e.what.as_str()).collect();
+    assert_eq!(outcome, Some(Outcome::Confirmed), "{events:#?}");
+    assert!(
+        events
+            .iter()
+            .any(|w| w.starts_with("confirmation failed") && w.contains("while refining")),
+        "{events:#?}"
+    );
+    assert!(
+        !events.iter().any(|w| w.contains("suppressed")),
+        "{events:#?}"
+    );
+    let first = first_confirmed_at.expect("a first confirmation");
+    let apart = (last[0] - first[0]).hypot(last[1] - first[1]);
+    assert!(
+        apart < 0.15,
+        "ended {apart:.2} m from {first:?}: {events:#?}"
+    );
+}
+
+/// How far each candidate lay from the base (true pose) when it was taken, with perfect eyes
+/// whose distance reaches 1.5 m, so evidence lands up to that far from the base.
+fn candidate_ranges(config: ControllerConfig) -> Vec<f64> {
+    let mut out = Vec::new();
+    let mut seen = 0;
+    episode_with(config, [3.5, 2.8, 0.35], 300.0, |w, c| {
+        let p = w.true_pose();
+        for e in &c.events()[seen..] {
+            let Some(rest) = e.what.strip_prefix("candidate at (") else {
+                continue;
+            };
+            let xy: Vec<f64> = rest
+                .split(')')
+                .next()
+                .unwrap()
+                .split(", ")
+                .map(|v| v.parse().unwrap())
+                .collect();
+            out.push((xy[0] - p[0]).hypot(xy[1] - p[1]));
+        }
+        seen = c.events().len();
+        oracle(w, true)
+    });
+    out
+}
+
+#[test]
+fn a_peak_far_from_the_base_waits_for_the_patrol_to_come_near() {
+    // Unbounded, the first candidate is taken about a metre and a half away; bounded at
+    // 0.8 m, every candidate waits until the base is that near (true pose: its odometry,
+    // which the rule reads, has drifted a little).
+    let mut anywhere = ControllerConfig::default();
+    anywhere.candidate.max_distance_m = f64::INFINITY;
+    let far = candidate_ranges(anywhere);
+    assert!(far.iter().any(|&d| d > 1.1), "{far:?}");
+    let mut near = ControllerConfig::default();
+    near.candidate.max_distance_m = 0.8;
+    let ranges = candidate_ranges(near);
+    assert!(!ranges.is_empty());
+    assert!(ranges.iter().all(|&d| d < 0.8 + 0.1), "{ranges:?}");
+}
+
+#[test]
 fn the_patrol_never_stalls_either_way_round() {
     // Nothing to smell: the base patrols for 600 s, an episode, each way round on ten twin
     // seeds (their odometry drifts differently, by 0.1-0.2 m per 100 m driven: enough to
