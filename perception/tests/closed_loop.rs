@@ -202,21 +202,32 @@ fn refinement_approaches_a_confirmed_estimate_that_moved_and_ends_nearer() {
     );
 }
 
-#[test]
-fn a_refinement_where_the_gas_fell_goes_back_to_the_best_confirmation() {
-    // The gas reads high until the first refinement starts, then low: that move went the wrong
-    // way, so the array returns to where it first confirmed and the episode ends there.
-    let at = [3.0, 2.7, 0.35];
+/// A refining episode whose observations come from `observe(world, refined)`, `refined` once
+/// the first refinement started; with how far the array ended from where it first confirmed.
+fn refining_episode(
+    mut observe: impl FnMut(&RoomWorld, bool) -> Observation,
+) -> (Option<Outcome>, Controller, f64) {
     let mut first_confirmed_at: Option<[f64; 2]> = None;
     let mut last = [f64::NAN; 2];
-    let (outcome, _, c) = episode_with(refining(), at, 400.0, |w, c| {
-        let mut o = short_sighted(w);
+    let (outcome, _, c) = episode_with(refining(), [3.0, 2.7, 0.35], 400.0, |w, c| {
         let refined = c.events().iter().any(|e| e.what.contains("refining"));
         let (p, _) = w.array_pose();
         last = [p[0], p[1]];
         if !refined && c.phase() == "confirm" {
             first_confirmed_at = Some(last);
         }
+        observe(w, refined)
+    });
+    let first = first_confirmed_at.expect("a first confirmation");
+    (outcome, c, (last[0] - first[0]).hypot(last[1] - first[1]))
+}
+
+#[test]
+fn a_refinement_where_the_gas_fell_goes_back_to_the_best_confirmation() {
+    // The gas reads high until the first refinement starts, then low: that move went the wrong
+    // way, so the array returns to where it first confirmed and the episode ends there.
+    let (outcome, c, apart) = refining_episode(|w, refined| {
+        let mut o = short_sighted(w);
         o.gas_excess_v = if refined { 0.5 } else { 2.0 };
         o
     });
@@ -229,28 +240,14 @@ fn a_refinement_where_the_gas_fell_goes_back_to_the_best_confirmation() {
         Some("back at the best confirmation: array extended"),
         "{events:#?}"
     );
-    let first = first_confirmed_at.expect("a first confirmation");
-    let apart = (last[0] - first[0]).hypot(last[1] - first[1]);
-    assert!(
-        apart < 0.15,
-        "ended {apart:.2} m from {first:?}: {events:#?}"
-    );
+    assert!(apart < 0.15, "ended {apart:.2} m from it: {events:#?}");
 }
 
 #[test]
 fn a_refinement_that_fails_to_confirm_goes_back_to_the_best_confirmation() {
     // The smell stops once the first refinement starts: its confirmation fails, but the
     // candidate was confirmed, so the array goes back there instead of giving it up.
-    let at = [3.0, 2.7, 0.35];
-    let mut first_confirmed_at: Option<[f64; 2]> = None;
-    let mut last = [f64::NAN; 2];
-    let (outcome, _, c) = episode_with(refining(), at, 400.0, |w, c| {
-        let refined = c.events().iter().any(|e| e.what.contains("refining"));
-        let (p, _) = w.array_pose();
-        last = [p[0], p[1]];
-        if !refined && c.phase() == "confirm" {
-            first_confirmed_at = Some(last);
-        }
+    let (outcome, c, apart) = refining_episode(|w, refined| {
         if refined {
             oracle(w, false)
         } else {
@@ -269,12 +266,7 @@ fn a_refinement_that_fails_to_confirm_goes_back_to_the_best_confirmation() {
         !events.iter().any(|w| w.contains("suppressed")),
         "{events:#?}"
     );
-    let first = first_confirmed_at.expect("a first confirmation");
-    let apart = (last[0] - first[0]).hypot(last[1] - first[1]);
-    assert!(
-        apart < 0.15,
-        "ended {apart:.2} m from {first:?}: {events:#?}"
-    );
+    assert!(apart < 0.15, "ended {apart:.2} m from it: {events:#?}");
 }
 
 /// How far each candidate lay from the base (true pose) when it was taken, with perfect eyes
