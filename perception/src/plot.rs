@@ -7,6 +7,7 @@ use crate::evidence::EvidenceMap;
 use crate::nav::Occupancy;
 use crate::{PerceptionError, Result};
 use plotters::prelude::*;
+use scensory_train::run::plots::save_png;
 use std::path::Path;
 
 /// Pixels per metre.
@@ -41,7 +42,6 @@ pub struct Episode<'a> {
 
 /// Draws `e` into the PNG `file`.
 pub fn episode(file: &Path, e: &Episode) -> Result<()> {
-    scensory_train::run::plots::font(file)?;
     let err = drawing(file);
     let (lo, hi) = e.map.bounds();
     let width = ((hi[0] - lo[0]) * SCALE).ceil() as i32;
@@ -50,84 +50,84 @@ pub fn episode(file: &Path, e: &Episode) -> Result<()> {
         (width + 2 * MARGIN) as u32,
         (height + 2 * MARGIN + TITLE) as u32,
     );
-    let root = BitMapBackend::new(file, size).into_drawing_area();
-    root.fill(&WHITE).map_err(&err)?;
-    // World (m) to pixels: y grows up in the world, down in the image.
-    let px = |p: [f64; 2]| -> (i32, i32) {
-        (
-            MARGIN + ((p[0] - lo[0]) * SCALE).round() as i32,
-            TITLE + MARGIN + height - ((p[1] - lo[1]) * SCALE).round() as i32,
-        )
-    };
-    if let Some(ev) = e.evidence {
-        let max = ev.cells().iter().copied().fold(0.0, f64::max);
-        if max > 0.0 {
-            let side = ev.side();
-            let r = ev.config().resolution_m;
-            for (i, v) in ev.cells().iter().enumerate() {
-                let share = v / max;
-                if share < 0.02 {
-                    continue;
+    save_png(file, size, |root| {
+        root.fill(&WHITE).map_err(&err)?;
+        // World (m) to pixels: y grows up in the world, down in the image.
+        let px = |p: [f64; 2]| -> (i32, i32) {
+            (
+                MARGIN + ((p[0] - lo[0]) * SCALE).round() as i32,
+                TITLE + MARGIN + height - ((p[1] - lo[1]) * SCALE).round() as i32,
+            )
+        };
+        if let Some(ev) = e.evidence {
+            let max = ev.cells().iter().copied().fold(0.0, f64::max);
+            if max > 0.0 {
+                let side = ev.side();
+                let r = ev.config().resolution_m;
+                for (i, v) in ev.cells().iter().enumerate() {
+                    let share = v / max;
+                    if share < 0.02 {
+                        continue;
+                    }
+                    let c = ev.centre(i % side, i / side);
+                    if c[0] < lo[0] || c[1] < lo[1] || c[0] > hi[0] || c[1] > hi[1] {
+                        continue;
+                    }
+                    let a = px([c[0] - r / 2.0, c[1] + r / 2.0]);
+                    let b = px([c[0] + r / 2.0, c[1] - r / 2.0]);
+                    let fade = |full: f64| (255.0 + (full - 255.0) * share).round() as u8;
+                    let colour = RGBColor(fade(200.0), fade(20.0), fade(20.0));
+                    root.draw(&Rectangle::new([a, b], colour.mix(0.85).filled()))
+                        .map_err(&err)?;
                 }
-                let c = ev.centre(i % side, i / side);
-                if c[0] < lo[0] || c[1] < lo[1] || c[0] > hi[0] || c[1] > hi[1] {
-                    continue;
-                }
-                let a = px([c[0] - r / 2.0, c[1] + r / 2.0]);
-                let b = px([c[0] + r / 2.0, c[1] - r / 2.0]);
-                let fade = |full: f64| (255.0 + (full - 255.0) * share).round() as u8;
-                let colour = RGBColor(fade(200.0), fade(20.0), fade(20.0));
-                root.draw(&Rectangle::new([a, b], colour.mix(0.85).filled()))
-                    .map_err(&err)?;
             }
         }
-    }
-    // Walls and obstacles over the evidence, so they stay dark where a ring crosses them.
-    let (w, h) = e.map.size();
-    let r = e.map.resolution_m();
-    for iy in 0..h {
-        for ix in 0..w {
-            if !e.map.is_free((ix, iy)) {
-                let c = e.map.centre((ix, iy));
-                let a = px([c[0] - r / 2.0, c[1] + r / 2.0]);
-                let b = px([c[0] + r / 2.0, c[1] - r / 2.0]);
-                root.draw(&Rectangle::new([a, b], RGBColor(70, 70, 70).filled()))
-                    .map_err(&err)?;
+        // Walls and obstacles over the evidence, so they stay dark where a ring crosses them.
+        let (w, h) = e.map.size();
+        let r = e.map.resolution_m();
+        for iy in 0..h {
+            for ix in 0..w {
+                if !e.map.is_free((ix, iy)) {
+                    let c = e.map.centre((ix, iy));
+                    let a = px([c[0] - r / 2.0, c[1] + r / 2.0]);
+                    let b = px([c[0] + r / 2.0, c[1] - r / 2.0]);
+                    root.draw(&Rectangle::new([a, b], RGBColor(70, 70, 70).filled()))
+                        .map_err(&err)?;
+                }
             }
         }
-    }
-    if e.trajectory.len() > 1 {
-        let points: Vec<(i32, i32)> = e.trajectory.iter().map(|&p| px(p)).collect();
-        root.draw(&PathElement::new(
-            points,
-            RGBColor(30, 90, 200).stroke_width(2),
+        if e.trajectory.len() > 1 {
+            let points: Vec<(i32, i32)> = e.trajectory.iter().map(|&p| px(p)).collect();
+            root.draw(&PathElement::new(
+                points,
+                RGBColor(30, 90, 200).stroke_width(2),
+            ))
+            .map_err(&err)?;
+        }
+        if let Some(&start) = e.trajectory.first() {
+            root.draw(&Circle::new(px(start), 5, RGBColor(30, 90, 200).filled()))
+                .map_err(&err)?;
+        }
+        root.draw(&Circle::new(
+            px(e.source),
+            9,
+            RGBColor(20, 150, 40).stroke_width(3),
         ))
         .map_err(&err)?;
-    }
-    if let Some(&start) = e.trajectory.first() {
-        root.draw(&Circle::new(px(start), 5, RGBColor(30, 90, 200).filled()))
-            .map_err(&err)?;
-    }
-    root.draw(&Circle::new(
-        px(e.source),
-        9,
-        RGBColor(20, 150, 40).stroke_width(3),
-    ))
-    .map_err(&err)?;
-    let (ex, ey) = px(e.endpoint);
-    for (a, b) in [
-        ((ex - 7, ey - 7), (ex + 7, ey + 7)),
-        ((ex - 7, ey + 7), (ex + 7, ey - 7)),
-    ] {
-        root.draw(&PathElement::new(vec![a, b], BLACK.stroke_width(3)))
-            .map_err(&err)?;
-    }
-    root.draw(&Text::new(
-        e.title.to_string(),
-        (MARGIN, 8),
-        (scensory_train::run::plots::FAMILY, 15).into_font(),
-    ))
-    .map_err(&err)?;
-    root.present().map_err(&err)?;
-    Ok(())
+        let (ex, ey) = px(e.endpoint);
+        for (a, b) in [
+            ((ex - 7, ey - 7), (ex + 7, ey + 7)),
+            ((ex - 7, ey + 7), (ex + 7, ey - 7)),
+        ] {
+            root.draw(&PathElement::new(vec![a, b], BLACK.stroke_width(3)))
+                .map_err(&err)?;
+        }
+        root.draw(&Text::new(
+            e.title.to_string(),
+            (MARGIN, 8),
+            (scensory_train::run::plots::FAMILY, 15).into_font(),
+        ))
+        .map_err(&err)?;
+        Ok(())
+    })
 }

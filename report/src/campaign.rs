@@ -12,7 +12,7 @@
 //!   plan placed there, counted by the planner's own cells ([`Coverage::for_planning`]).
 
 use crate::Result;
-use crate::draw::{CellTable, FAMILY, drawing, font, good_shade, series_colour, span};
+use crate::draw::{CellTable, FAMILY, drawing, good_shade, save_png, series_colour, span};
 use crate::trace::TrialTrace;
 use plotters::prelude::*;
 use scensory_collector::journal::Standing;
@@ -85,88 +85,87 @@ impl CampaignFacts {
 
 /// Draws `recovery.png` into `file`.
 pub fn recovery(file: &Path, status: &Status) -> Result<()> {
-    font(file)?;
     let e = drawing(file);
-    let root = BitMapBackend::new(file, (900, 480)).into_drawing_area();
-    root.fill(&WHITE).map_err(&e)?;
-    let minutes = |t: &TrialStatus| t.qc.as_ref().and_then(|q| q.recovery_s).map(|s| s / 60.0);
-    let slots = status
-        .trials
-        .iter()
-        .map(|t| t.slot)
-        .max()
-        .unwrap_or(1)
-        .max(2);
-    let y = span(status.trials.iter().filter_map(minutes).chain([0.0]));
-    let x = 0.5..slots as f64 + 0.5;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "recovery time by day and slot (end of the last exposure to the gate's pass)",
-            (FAMILY, 17),
-        )
-        .margin(14)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(x, y.clone())
-        .map_err(&e)?;
-    chart
-        .configure_mesh()
-        .x_desc("slot in the day")
-        .y_desc("recovery (min)")
-        .x_labels(usize::try_from(slots).unwrap_or(10).min(30))
-        .x_label_formatter(&|v| format!("{v:.0}"))
-        .label_style((FAMILY, 13))
-        .draw()
-        .map_err(&e)?;
-    let mut days: Vec<u64> = status.trials.iter().map(|t| t.day).collect();
-    days.dedup();
-    for (i, day) in days.iter().enumerate() {
-        let points: Vec<(f64, f64)> = status
+    save_png(file, (900, 480), |root| {
+        root.fill(&WHITE).map_err(&e)?;
+        let minutes = |t: &TrialStatus| t.qc.as_ref().and_then(|q| q.recovery_s).map(|s| s / 60.0);
+        let slots = status
             .trials
             .iter()
-            .filter(|t| t.day == *day && t.state == Standing::Completed)
-            .filter_map(|t| minutes(t).map(|m| (t.slot as f64, m)))
-            .collect();
-        let colour = series_colour(i);
-        chart
-            .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))
-            .map_err(&e)?
-            .label(format!("day {day}"))
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
-        chart
-            .draw_series(points.iter().map(|p| Circle::new(*p, 4, colour.filled())))
-            .map_err(&e)?;
-    }
-    let skipped: Vec<(f64, f64)> = status
-        .trials
-        .iter()
-        .filter(|t| t.state == Standing::Skipped)
-        .map(|t| (t.slot as f64, y.end - (y.end - y.start) * 0.04))
-        .collect();
-    if !skipped.is_empty() {
-        chart
-            .draw_series(
-                skipped
-                    .iter()
-                    .map(|p| Cross::new(*p, 6, RGBColor(210, 30, 30).stroke_width(2))),
+            .map(|t| t.slot)
+            .max()
+            .unwrap_or(1)
+            .max(2);
+        let y = span(status.trials.iter().filter_map(minutes).chain([0.0]));
+        let x = 0.5..slots as f64 + 0.5;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "recovery time by day and slot (end of the last exposure to the gate's pass)",
+                (FAMILY, 17),
             )
-            .map_err(&e)?
-            .label("skipped (gate never passed)")
-            .legend(|(x, y)| Cross::new((x + 10, y), 6, RGBColor(210, 30, 30).stroke_width(2)));
-    }
-    // The first slots recover slowest (the day's first exposures): keep the legend off them.
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperMiddle)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FAMILY, 13))
-        .draw()
-        .map_err(&e)?;
-    root.present().map_err(&e)?;
-    Ok(())
+            .margin(14)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x, y.clone())
+            .map_err(&e)?;
+        chart
+            .configure_mesh()
+            .x_desc("slot in the day")
+            .y_desc("recovery (min)")
+            .x_labels(usize::try_from(slots).unwrap_or(10).min(30))
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .label_style((FAMILY, 13))
+            .draw()
+            .map_err(&e)?;
+        let mut days: Vec<u64> = status.trials.iter().map(|t| t.day).collect();
+        days.dedup();
+        for (i, day) in days.iter().enumerate() {
+            let points: Vec<(f64, f64)> = status
+                .trials
+                .iter()
+                .filter(|t| t.day == *day && t.state == Standing::Completed)
+                .filter_map(|t| minutes(t).map(|m| (t.slot as f64, m)))
+                .collect();
+            let colour = series_colour(i);
+            chart
+                .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))
+                .map_err(&e)?
+                .label(format!("day {day}"))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+            chart
+                .draw_series(points.iter().map(|p| Circle::new(*p, 4, colour.filled())))
+                .map_err(&e)?;
+        }
+        let skipped: Vec<(f64, f64)> = status
+            .trials
+            .iter()
+            .filter(|t| t.state == Standing::Skipped)
+            .map(|t| (t.slot as f64, y.end - (y.end - y.start) * 0.04))
+            .collect();
+        if !skipped.is_empty() {
+            chart
+                .draw_series(
+                    skipped
+                        .iter()
+                        .map(|p| Cross::new(*p, 6, RGBColor(210, 30, 30).stroke_width(2))),
+                )
+                .map_err(&e)?
+                .label("skipped (gate never passed)")
+                .legend(|(x, y)| Cross::new((x + 10, y), 6, RGBColor(210, 30, 30).stroke_width(2)));
+        }
+        // The first slots recover slowest (the day's first exposures): keep the legend off them.
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperMiddle)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font((FAMILY, 13))
+            .draw()
+            .map_err(&e)?;
+        Ok(())
+    })
 }
 
 /// The QC table: per completed trial and array, the share of the 10 Hz samples recorded (and

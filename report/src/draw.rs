@@ -8,15 +8,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use scensory_dataset::recording::Phase;
 use std::path::Path;
 
-pub use scensory_train::run::plots::{FAMILY, span};
-
-/// Registers the bundled font (once per process); `file` names the figure in the error.
-pub fn font(file: &Path) -> Result<()> {
-    scensory_train::run::plots::font(file).map_err(|e| ReportError::Draw {
-        file: file.to_path_buf(),
-        message: e.to_string(),
-    })
-}
+pub use scensory_train::run::plots::{FAMILY, save_png, span};
 
 /// Turns a drawing error into a [`ReportError`] naming `file`.
 pub fn drawing<E: std::fmt::Display>(file: &Path) -> impl Fn(E) -> ReportError + '_ {
@@ -117,67 +109,66 @@ impl CellTable {
 
     /// Draws the table into `file` (PNG).
     pub fn draw(&self, file: &Path) -> Result<()> {
-        font(file)?;
         let e = drawing(file);
         let (w, h) = self.size();
-        let root = BitMapBackend::new(file, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(&e)?;
-        let text = |size: u32, h: HPos| {
-            (FAMILY, size)
-                .into_font()
-                .color(&BLACK)
-                .pos(Pos::new(h, VPos::Center))
-        };
-        root.draw(&Text::new(
-            self.title.clone(),
-            (12, 18),
-            text(17, HPos::Left),
-        ))
-        .map_err(&e)?;
-        let x0 = ROW_LABEL_W as i32;
-        let (cw, ch) = (self.cell_w() as i32, CELL_H as i32);
-        for (c, label) in self.columns.iter().enumerate() {
-            let x = x0 + c as i32 * cw + cw / 2;
+        save_png(file, (w, h), |root| {
+            root.fill(&WHITE).map_err(&e)?;
+            let text = |size: u32, h: HPos| {
+                (FAMILY, size)
+                    .into_font()
+                    .color(&BLACK)
+                    .pos(Pos::new(h, VPos::Center))
+            };
             root.draw(&Text::new(
-                label.clone(),
-                (x, TOP as i32 - 14),
-                text(12, HPos::Center),
+                self.title.clone(),
+                (12, 18),
+                text(17, HPos::Left),
             ))
             .map_err(&e)?;
-        }
-        for (r, (label, row)) in self.rows.iter().zip(&self.cells).enumerate() {
-            let y = TOP as i32 + r as i32 * ch;
-            root.draw(&Text::new(
-                label.clone(),
-                (12, y + ch / 2),
-                text(12, HPos::Left),
-            ))
-            .map_err(&e)?;
-            for (c, (value, shade)) in row.iter().enumerate() {
-                let x = x0 + c as i32 * cw;
-                root.draw(&Rectangle::new([(x, y), (x + cw, y + ch)], shade.filled()))
-                    .map_err(&e)?;
-                root.draw(&Rectangle::new(
-                    [(x, y), (x + cw, y + ch)],
-                    RGBColor(200, 200, 200),
-                ))
-                .map_err(&e)?;
+            let x0 = ROW_LABEL_W as i32;
+            let (cw, ch) = (self.cell_w() as i32, CELL_H as i32);
+            for (c, label) in self.columns.iter().enumerate() {
+                let x = x0 + c as i32 * cw + cw / 2;
                 root.draw(&Text::new(
-                    value.clone(),
-                    (x + cw / 2, y + ch / 2),
+                    label.clone(),
+                    (x, TOP as i32 - 14),
                     text(12, HPos::Center),
                 ))
                 .map_err(&e)?;
             }
-        }
-        root.draw(&Text::new(
-            self.note.clone(),
-            (12, h as i32 - BOTTOM as i32 / 2),
-            text(12, HPos::Left),
-        ))
-        .map_err(&e)?;
-        root.present().map_err(&e)?;
-        Ok(())
+            for (r, (label, row)) in self.rows.iter().zip(&self.cells).enumerate() {
+                let y = TOP as i32 + r as i32 * ch;
+                root.draw(&Text::new(
+                    label.clone(),
+                    (12, y + ch / 2),
+                    text(12, HPos::Left),
+                ))
+                .map_err(&e)?;
+                for (c, (value, shade)) in row.iter().enumerate() {
+                    let x = x0 + c as i32 * cw;
+                    root.draw(&Rectangle::new([(x, y), (x + cw, y + ch)], shade.filled()))
+                        .map_err(&e)?;
+                    root.draw(&Rectangle::new(
+                        [(x, y), (x + cw, y + ch)],
+                        RGBColor(200, 200, 200),
+                    ))
+                    .map_err(&e)?;
+                    root.draw(&Text::new(
+                        value.clone(),
+                        (x + cw / 2, y + ch / 2),
+                        text(12, HPos::Center),
+                    ))
+                    .map_err(&e)?;
+                }
+            }
+            root.draw(&Text::new(
+                self.note.clone(),
+                (12, h as i32 - BOTTOM as i32 / 2),
+                text(12, HPos::Left),
+            ))
+            .map_err(&e)?;
+            Ok(())
+        })
     }
 }
 

@@ -48,6 +48,9 @@ pub enum ReportError {
     /// The dataset version could not be read.
     #[error(transparent)]
     Dataset(#[from] scensory_dataset::DatasetError),
+    /// A figure's font did not load or its file could not be written.
+    #[error(transparent)]
+    Train(#[from] scensory_train::TrainError),
 }
 
 /// Result with [`ReportError`].

@@ -5,7 +5,7 @@
 //! samples are missing.
 
 use crate::Result;
-use crate::draw::{FAMILY, drawing, font, phase_colour, series_colour, span};
+use crate::draw::{FAMILY, drawing, phase_colour, save_png, series_colour, span};
 use crate::trace::TrialTrace;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -35,123 +35,123 @@ pub fn size(trace: &TrialTrace) -> (u32, u32) {
 
 /// Draws `trace` under `title` into `file` (PNG).
 pub fn draw(file: &Path, title: &str, trace: &TrialTrace) -> Result<()> {
-    font(file)?;
     let e = drawing(file);
     let (w, h) = size(trace);
-    let root = BitMapBackend::new(file, (w, h)).into_drawing_area();
-    root.fill(&WHITE).map_err(&e)?;
-    let (header, body) = root.split_vertically(HEADER);
-    legend(&header, title).map_err(&e)?;
-    if trace.arrays.is_empty() {
-        body.draw(&Text::new(
-            "no array samples in this recording",
-            (20, 40),
-            (FAMILY, 16).into_font(),
-        ))
-        .map_err(&e)?;
-    }
-    let panels = body.split_evenly((trace.arrays.len().max(1), 1));
-    let x = 0.0..(trace.duration_s / 60.0).max(1.0 / 60.0);
-    for (i, (panel, array)) in panels.iter().zip(&trace.arrays).enumerate() {
-        let mox = span(
-            array
-                .runs
-                .iter()
-                .flatten()
-                .flat_map(|(_, v)| v[..MOX_CHANNELS].to_vec()),
-        );
-        let hcho = span(
-            array
-                .runs
-                .iter()
-                .flatten()
-                .flat_map(|(_, v)| v[MOX_CHANNELS..].to_vec()),
-        );
-        let mut chart = ChartBuilder::on(panel)
-            .margin(6)
-            .x_label_area_size(if i + 1 == trace.arrays.len() { 40 } else { 24 })
-            .y_label_area_size(70)
-            .right_y_label_area_size(60)
-            .build_cartesian_2d(x.clone(), mox.clone())
-            .map_err(&e)?
-            .set_secondary_coord(x.clone(), hcho.clone());
-        let band = |a: f64, b: f64, colour: RGBColor| {
-            Rectangle::new(
-                [(a / 60.0, mox.start), (b / 60.0, mox.end)],
-                colour.filled(),
-            )
-        };
-        chart
-            .draw_series(
-                trace
-                    .phases
+    save_png(file, (w, h), |root| {
+        root.fill(&WHITE).map_err(&e)?;
+        let (header, body) = root.split_vertically(HEADER);
+        legend(&header, title).map_err(&e)?;
+        if trace.arrays.is_empty() {
+            body.draw(&Text::new(
+                "no array samples in this recording",
+                (20, 40),
+                (FAMILY, 16).into_font(),
+            ))
+            .map_err(&e)?;
+        }
+        let panels = body.split_evenly((trace.arrays.len().max(1), 1));
+        let x = 0.0..(trace.duration_s / 60.0).max(1.0 / 60.0);
+        for (i, (panel, array)) in panels.iter().zip(&trace.arrays).enumerate() {
+            let mox = span(
+                array
+                    .runs
                     .iter()
-                    .map(|p| band(p.start_s, p.end_s, phase_colour(p.phase))),
-            )
-            .map_err(&e)?;
-        if let Some((pass_s, window_s)) = trace.gate.and_then(|g| Some((g.pass_s, g.window_s?))) {
+                    .flatten()
+                    .flat_map(|(_, v)| v[..MOX_CHANNELS].to_vec()),
+            );
+            let hcho = span(
+                array
+                    .runs
+                    .iter()
+                    .flatten()
+                    .flat_map(|(_, v)| v[MOX_CHANNELS..].to_vec()),
+            );
+            let mut chart = ChartBuilder::on(panel)
+                .margin(6)
+                .x_label_area_size(if i + 1 == trace.arrays.len() { 40 } else { 24 })
+                .y_label_area_size(70)
+                .right_y_label_area_size(60)
+                .build_cartesian_2d(x.clone(), mox.clone())
+                .map_err(&e)?
+                .set_secondary_coord(x.clone(), hcho.clone());
+            let band = |a: f64, b: f64, colour: RGBColor| {
+                Rectangle::new(
+                    [(a / 60.0, mox.start), (b / 60.0, mox.end)],
+                    colour.filled(),
+                )
+            };
             chart
-                .draw_series(std::iter::once(band(pass_s - window_s, pass_s, WINDOW)))
+                .draw_series(
+                    trace
+                        .phases
+                        .iter()
+                        .map(|p| band(p.start_s, p.end_s, phase_colour(p.phase))),
+                )
                 .map_err(&e)?;
-        }
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .light_line_style(TRANSPARENT)
-            .x_desc(if i + 1 == trace.arrays.len() {
-                "minutes from the recording's start"
-            } else {
-                ""
-            })
-            .y_desc(format!("array {}  MOx (V)", array.id))
-            .label_style((FAMILY, 12))
-            .draw()
-            .map_err(&e)?;
-        chart
-            .configure_secondary_axes()
-            .y_desc("HCHO (ppb)")
-            .label_style((FAMILY, 12))
-            .draw()
-            .map_err(&e)?;
-        let vline = |s: f64, colour: RGBColor, width: u32| {
-            PathElement::new(
-                vec![(s / 60.0, mox.start), (s / 60.0, mox.end)],
-                colour.stroke_width(width),
-            )
-        };
-        chart
-            .draw_series(trace.dwells.iter().map(|d| vline(d.arrive_s, BLACK, 1)))
-            .map_err(&e)?;
-        chart
-            .draw_series(trace.gaps.iter().map(|s| vline(*s, GAP, 2)))
-            .map_err(&e)?;
-        if let Some(g) = trace.gate {
-            chart
-                .draw_series(std::iter::once(vline(g.pass_s, PASS, 2)))
-                .map_err(&e)?;
-        }
-        // HCHO first and lighter, under the MOx curves.
-        for run in &array.runs {
-            chart
-                .draw_secondary_series(LineSeries::new(
-                    run.iter().map(|(t, v)| (t / 60.0, v[MOX_CHANNELS])),
-                    series_colour(MOX_CHANNELS).mix(0.6).stroke_width(1),
-                ))
-                .map_err(&e)?;
-        }
-        for run in &array.runs {
-            for ch in 0..MOX_CHANNELS {
+            if let Some((pass_s, window_s)) = trace.gate.and_then(|g| Some((g.pass_s, g.window_s?)))
+            {
                 chart
-                    .draw_series(LineSeries::new(
-                        run.iter().map(|(t, v)| (t / 60.0, v[ch])),
-                        series_colour(ch).stroke_width(2),
+                    .draw_series(std::iter::once(band(pass_s - window_s, pass_s, WINDOW)))
+                    .map_err(&e)?;
+            }
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .light_line_style(TRANSPARENT)
+                .x_desc(if i + 1 == trace.arrays.len() {
+                    "minutes from the recording's start"
+                } else {
+                    ""
+                })
+                .y_desc(format!("array {}  MOx (V)", array.id))
+                .label_style((FAMILY, 12))
+                .draw()
+                .map_err(&e)?;
+            chart
+                .configure_secondary_axes()
+                .y_desc("HCHO (ppb)")
+                .label_style((FAMILY, 12))
+                .draw()
+                .map_err(&e)?;
+            let vline = |s: f64, colour: RGBColor, width: u32| {
+                PathElement::new(
+                    vec![(s / 60.0, mox.start), (s / 60.0, mox.end)],
+                    colour.stroke_width(width),
+                )
+            };
+            chart
+                .draw_series(trace.dwells.iter().map(|d| vline(d.arrive_s, BLACK, 1)))
+                .map_err(&e)?;
+            chart
+                .draw_series(trace.gaps.iter().map(|s| vline(*s, GAP, 2)))
+                .map_err(&e)?;
+            if let Some(g) = trace.gate {
+                chart
+                    .draw_series(std::iter::once(vline(g.pass_s, PASS, 2)))
+                    .map_err(&e)?;
+            }
+            // HCHO first and lighter, under the MOx curves.
+            for run in &array.runs {
+                chart
+                    .draw_secondary_series(LineSeries::new(
+                        run.iter().map(|(t, v)| (t / 60.0, v[MOX_CHANNELS])),
+                        series_colour(MOX_CHANNELS).mix(0.6).stroke_width(1),
                     ))
                     .map_err(&e)?;
             }
+            for run in &array.runs {
+                for ch in 0..MOX_CHANNELS {
+                    chart
+                        .draw_series(LineSeries::new(
+                            run.iter().map(|(t, v)| (t / 60.0, v[ch])),
+                            series_colour(ch).stroke_width(2),
+                        ))
+                        .map_err(&e)?;
+                }
+            }
         }
-    }
-    root.present().map_err(&e)?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// The title, then one legend line: the channels' colours, the phases' shades and the marks.
