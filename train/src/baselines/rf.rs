@@ -60,10 +60,7 @@ fn save_json<T: serde::Serialize>(forest: &T, file: &Path) -> Result<()> {
         file: file.to_path_buf(),
         message: format!("writing the forest: {e}"),
     })?;
-    std::fs::write(file, text).map_err(|error| TrainError::Io {
-        file: file.to_path_buf(),
-        error,
-    })
+    crate::run::files::write_whole(file, text.as_bytes())
 }
 
 fn load_json<T: serde::de::DeserializeOwned>(file: &Path) -> Result<T> {

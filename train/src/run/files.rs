@@ -28,7 +28,22 @@ pub(crate) fn io(file: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
 }
 
 pub(crate) fn write(file: &Path, text: &str) -> Result<()> {
-    std::fs::write(file, text).map_err(io(file))
+    write_whole(file, text.as_bytes())
+}
+
+/// Writes `bytes` to `file` whole or not at all: into a hidden sibling first, renamed over
+/// `file` once complete, so a crash or a full disk never leaves a truncated file under the
+/// name (a run's `run.json`, its reports, its plots).
+pub(crate) fn write_whole(file: &Path, bytes: &[u8]) -> Result<()> {
+    let name = file
+        .file_name()
+        .map_or_else(|| "file".into(), |n| n.to_string_lossy().into_owned());
+    let part = file.with_file_name(format!(".{name}.part"));
+    if let Err(e) = std::fs::write(&part, bytes).map_err(io(&part)) {
+        let _ = std::fs::remove_file(&part);
+        return Err(e);
+    }
+    std::fs::rename(&part, file).map_err(io(file))
 }
 
 pub(crate) fn json<T: Serialize>(file: &Path, value: &T) -> Result<()> {

@@ -71,15 +71,7 @@ pub fn save_png<E: From<TrainError>>(
     image::codecs::png::PngEncoder::new(&mut png)
         .write_image(&pixels, w, h, image::ColorType::Rgb8)
         .map_err(drawing(file))?;
-    let name = file
-        .file_name()
-        .map_or_else(|| "plot.png".into(), |n| n.to_string_lossy().into_owned());
-    let part = file.with_file_name(format!(".{name}.part"));
-    if let Err(e) = std::fs::write(&part, &png).map_err(super::files::io(&part)) {
-        let _ = std::fs::remove_file(&part);
-        return Err(e.into());
-    }
-    std::fs::rename(&part, file).map_err(|e| super::files::io(file)(e).into())
+    Ok(super::files::write_whole(file, &png)?)
 }
 
 fn drawing<E: std::fmt::Display>(file: &Path) -> impl Fn(E) -> TrainError + '_ {
