@@ -64,14 +64,15 @@ fn episode(
     })
 }
 
-/// Runs one episode of a controller with `config` for up to `max_s`, each sample's observation
-/// from `observe`.
-fn episode_with(
+/// A controller with `config` in the shipped room (its evidence grid centred on the room),
+/// patrolling the route (reversed with `reverse`), and the twin with a culture at `at` whose
+/// odometry drifts by `seed`.
+fn controller_in_room(
     mut config: ControllerConfig,
     at: [f64; 3],
-    max_s: f64,
-    mut observe: impl FnMut(&RoomWorld, &Controller) -> Observation,
-) -> (Option<Outcome>, f64, Controller) {
+    seed: u64,
+    reverse: bool,
+) -> (Controller, RoomWorld) {
     let room = room();
     let r = &room.robot;
     let body = Body {
@@ -81,8 +82,20 @@ fn episode_with(
     };
     let (lo, hi) = room.map.bounds();
     config.evidence.origin_m = Some([(lo[0] + hi[0]) / 2.0 - 6.0, (lo[1] + hi[1]) / 2.0 - 6.0]);
-    let mut c = Controller::new(config, body, &room.map, room.patrol.clone(), false).unwrap();
-    let mut w = RoomWorld::new(&room, "b_adusta", at, 5, Timestamp::from_ns(0)).unwrap();
+    let c = Controller::new(config, body, &room.map, room.patrol.clone(), reverse).unwrap();
+    let w = RoomWorld::new(&room, "b_adusta", at, seed, Timestamp::from_ns(0)).unwrap();
+    (c, w)
+}
+
+/// Runs one episode of a controller with `config` for up to `max_s`, each sample's observation
+/// from `observe`.
+fn episode_with(
+    config: ControllerConfig,
+    at: [f64; 3],
+    max_s: f64,
+    mut observe: impl FnMut(&RoomWorld, &Controller) -> Observation,
+) -> (Option<Outcome>, f64, Controller) {
+    let (mut c, mut w) = controller_in_room(config, at, 5, false);
     let mut outcome = None;
     for k in 1..=(max_s * 10.0) as u64 {
         let t = k as f64 * 0.1;
@@ -321,29 +334,8 @@ fn the_patrol_never_stalls_either_way_round() {
         .into_iter()
         .flat_map(|r| (1031..=1040u64).map(move |s| (r, s)));
     for (reverse, seed) in seeds {
-        let room = room();
-        let r = &room.robot;
-        let body = Body {
-            radius_m: r.radius_m,
-            array_ahead_m: r.array_ahead_m,
-            extend_m: r.extend_m,
-        };
-        let mut c = Controller::new(
-            ControllerConfig::default(),
-            body,
-            &room.map,
-            room.patrol.clone(),
-            reverse,
-        )
-        .unwrap();
-        let mut w = RoomWorld::new(
-            &room,
-            "b_adusta",
-            [3.5, 2.8, 0.35],
-            seed,
-            Timestamp::from_ns(0),
-        )
-        .unwrap();
+        let (mut c, mut w) =
+            controller_in_room(ControllerConfig::default(), [3.5, 2.8, 0.35], seed, reverse);
         let mut still_since = 0.0;
         let mut last = [0.0; 2];
         for k in 1..=6000u64 {
