@@ -700,10 +700,16 @@ impl Controller {
                 best[0], best[1]
             ),
         );
-        self.refined = self.config.confirm.refinements;
-        self.returning = true;
+        self.head_back();
         self.path.clear();
         self.start_approach(t_s, robot, best)
+    }
+
+    /// From here on the approach goes back to the best confirmation, without replanning or
+    /// refining, and the episode ends there.
+    fn head_back(&mut self) {
+        self.refined = self.config.confirm.refinements;
+        self.returning = true;
     }
 
     fn verify(&mut self, t_s: f64, robot: &mut dyn Robot, heading: f64, busy: bool) -> Result<()> {
@@ -786,12 +792,11 @@ impl Controller {
     /// whether the last move brought the array nearer the source); else, once, back to that best
     /// one, where the episode then ends.
     fn refine(&mut self, excess_v: f64, candidate: [f64; 2]) -> Option<[f64; 2]> {
-        let c = &self.config.confirm;
+        let shift_m = self.config.confirm.refine_shift_m;
         let best = match self.best_confirmed {
             Some((at, v)) if excess_v < v => {
                 // The gas fell: the last move went away from the source.
-                self.refined = c.refinements;
-                self.returning = true;
+                self.head_back();
                 return Some(at);
             }
             _ => {
@@ -800,7 +805,7 @@ impl Controller {
             }
         };
         let peak = self.evidence.peak()?.0;
-        (dist(peak, best) > c.refine_shift_m).then(|| {
+        (dist(peak, best) > shift_m).then(|| {
             self.refined += 1;
             peak
         })
