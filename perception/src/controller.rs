@@ -230,8 +230,61 @@ impl ControllerConfig {
         };
         let text = std::fs::read_to_string(file).map_err(|e| bad(e.to_string()))?;
         let c: ControllerConfig = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
-        c.evidence.validate()?;
+        c.validate().map_err(|e| bad(e.to_string()))?;
         Ok(c)
+    }
+
+    /// Every value in its range, the first one out named by its field: a negative distance or
+    /// a fraction above one would otherwise run, and never take a candidate or confirm.
+    pub fn validate(&self) -> Result<()> {
+        self.evidence.validate()?;
+        let bad = |field: &str, reason: String| PerceptionError::Config {
+            field: field.into(),
+            reason,
+        };
+        let (c, v, a, f, r) = (
+            &self.candidate,
+            &self.verify,
+            &self.approach,
+            &self.confirm,
+            &self.recovery,
+        );
+        for (field, x) in [
+            ("candidate.rho_m", c.rho_m),
+            ("candidate.max_distance_m", c.max_distance_m),
+            ("verify.max_shift_m", v.max_shift_m),
+            ("approach.standoff_m", a.standoff_m),
+            ("approach.replan_shift_m", a.replan_shift_m),
+            ("approach.timeout_s", a.timeout_s),
+            ("approach.max_travel_factor", a.max_travel_factor),
+            ("confirm.range_m", f.range_m),
+            ("recovery.suppress_radius_m", r.suppress_radius_m),
+            ("recovery.stale_s", r.stale_s),
+        ] {
+            if x.is_nan() || x <= 0.0 {
+                return Err(bad(field, format!("must be positive, got {x}")));
+            }
+        }
+        for (field, x) in [
+            ("verify.stationary_s", v.stationary_s),
+            ("verify.dwell_s", v.dwell_s),
+            ("confirm.settle_s", f.settle_s),
+            ("confirm.refine_shift_m", f.refine_shift_m),
+            ("recovery.cooldown_s", r.cooldown_s),
+        ] {
+            if !(x.is_finite() && x >= 0.0) {
+                return Err(bad(field, format!("must be zero or more, got {x}")));
+            }
+        }
+        for (field, x) in [
+            ("candidate.min_concentration", c.min_concentration),
+            ("confirm.min_share", f.min_share),
+        ] {
+            if !(0.0..=1.0).contains(&x) {
+                return Err(bad(field, format!("must be within 0..=1, got {x}")));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -1108,6 +1161,42 @@ mod tests {
                 assert!(nearest(p) > 0.25 + CLEARANCE_M / 2.0, "{p:?} in {path:?}");
             }
         }
+    }
+
+    #[test]
+    fn values_out_of_range_are_named() {
+        assert!(ControllerConfig::default().validate().is_ok());
+        let mut c = ControllerConfig::default();
+        c.candidate.max_distance_m = -1.0;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("candidate.max_distance_m") && e.contains("-1"),
+            "{e}"
+        );
+        let mut c = ControllerConfig::default();
+        c.confirm.min_share = 1.5;
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("confirm.min_share")
+        );
+        let mut c = ControllerConfig::default();
+        c.verify.dwell_s = f64::NAN;
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("verify.dwell_s")
+        );
+        let mut c = ControllerConfig::default();
+        c.evidence.tau_species = 2.0;
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("tau_species")
+        );
     }
 
     #[test]
