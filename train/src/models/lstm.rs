@@ -11,9 +11,9 @@
 
 use super::dropout::Dropout;
 use super::kaiming_relu;
+use super::lstm_cell;
 use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::activation::sigmoid;
 
 /// [`BiLstmStack`] settings.
 #[derive(Config, Debug)]
@@ -63,28 +63,14 @@ impl LstmDirection {
         let [batch, _] = first.dims();
         let device = first.device();
         let hd = self.hidden;
-        let mut h = Tensor::<2>::zeros([batch, hd], &device);
-        let mut c = Tensor::<2>::zeros([batch, hd], &device);
+        // h then c, one tensor: the fused step reads the cell from it (see `lstm_cell`).
+        let mut state = Tensor::<2>::zeros([batch, 2 * hd], &device);
         let mut outputs = Vec::with_capacity(inputs.len());
-        // One sigmoid for all four gates, the cell gate's pre-activation doubled first so that
-        // tanh(g) = 2 sigmoid(2 g) - 1 (see `tanh` below).
-        let mut scale = vec![1.0f32; 4 * hd];
-        scale[2 * hd..3 * hd].fill(2.0);
-        let scale = Tensor::<2>::from_data(TensorData::new(scale, [1, 4 * hd]), &device);
         let mut step = |x: &Tensor<2>| {
-            let gates = self.input.forward(x.clone()) + self.recurrent.forward(h.clone());
-            let gates = sigmoid(gates * scale.clone());
-            let i = gates.clone().slice(s![.., 0..hd]);
-            let f = gates.clone().slice(s![.., hd..2 * hd]);
-            let g = gates
-                .clone()
-                .slice(s![.., 2 * hd..3 * hd])
-                .mul_scalar(2.0)
-                .sub_scalar(1.0);
-            let o = gates.slice(s![.., 3 * hd..4 * hd]);
-            c = f * c.clone() + i * g;
-            h = o * tanh(c.clone());
-            outputs.push(h.clone());
+            let h = state.clone().slice(s![.., 0..hd]);
+            let gates = self.input.forward(x.clone()) + self.recurrent.forward(h);
+            state = lstm_cell::step(gates, state.clone());
+            outputs.push(state.clone().slice(s![.., 0..hd]));
         };
         if reverse {
             inputs.iter().rev().for_each(&mut step);
@@ -94,13 +80,6 @@ impl LstmDirection {
         }
         outputs
     }
-}
-
-/// `tanh(x) = 2 sigmoid(2 x) - 1`. On flex, tanh (glibc's `tanhf`) costs about three sigmoids
-/// and its backward computes it again, where sigmoid's backward reuses the output: with burn's
-/// tanh the two per step took a quarter of the direction model's training time.
-fn tanh(x: Tensor<2>) -> Tensor<2> {
-    sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
 }
 
 /// One bidirectional layer.
@@ -255,7 +234,7 @@ mod tests {
     fn tanh_through_sigmoid_matches_tanh() {
         let device = Device::flex();
         let xs: Vec<f32> = (-200..=200).map(|i| i as f32 * 0.05).collect();
-        let t = tanh(Tensor::<2>::from_data(
+        let t = lstm_cell::tanh(Tensor::<2>::from_data(
             TensorData::new(xs.clone(), [1, xs.len()]),
             &device,
         ));

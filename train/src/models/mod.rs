@@ -15,6 +15,7 @@ pub mod distance;
 pub mod dropout;
 pub mod drosophila;
 pub mod lstm;
+pub mod lstm_cell;
 pub mod mlp;
 pub mod multi;
 pub mod species;

@@ -1,0 +1,349 @@
+//! The LSTM cell's elementwise step, from the four gates' pre-activations and the previous
+//! state to the new state, as one operation with its own backward on burn's CPU backend (flex).
+//!
+//! Why: written with tensor ops the step is sixteen of them (a sigmoid over the gates, four
+//! slices, the cell update, tanh as a sigmoid and two scalings, the output product), each a
+//! pass over memory, an allocation and an autodiff node, and their backward as many again: on
+//! one thread this was most of the direction model's time beside the two matmuls. Here one
+//! loop computes the step and keeps what its backward needs (the gates' activations, the old
+//! cell, the new cell's tanh), and one loop computes the backward.
+//!
+//! The forward is the tensor ops' arithmetic in their order (flex's sigmoid, tanh as
+//! `2 sigmoid(2x) - 1`), so its values are bit for bit those of [`composite`]; the backward is
+//! the same derivative with its products grouped differently, equal within float rounding.
+//! Other backends (CUDA), and flex with gradient checkpointing, run [`composite`].
+//!
+//! The state is one tensor, `[batch, 2 hidden]`: the hidden state then the cell. The next
+//! step reads the cell from it directly; the hidden state is sliced out for the recurrent
+//! matmul and the layer's output.
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::{Autodiff, Flex};
+use burn::prelude::*;
+use burn::tensor::activation::sigmoid;
+use std::sync::Arc;
+
+/// One LSTM step: `gates` `[batch, 4 hidden]` (pre-activations in PyTorch's order input,
+/// forget, cell, output) and `state` `[batch, 2 hidden]` (h then c) -> the new state.
+pub fn step(gates: Tensor<2>, state: Tensor<2>) -> Tensor<2> {
+    fused(gates.clone(), state.clone()).unwrap_or_else(|| composite(gates, state))
+}
+
+/// The step as tensor ops, for any backend.
+pub fn composite(gates: Tensor<2>, state: Tensor<2>) -> Tensor<2> {
+    let [_, four] = gates.dims();
+    let hd = four / 4;
+    let device = gates.device();
+    // One sigmoid for all four gates, the cell gate's pre-activation doubled first so that
+    // tanh(g) = 2 sigmoid(2 g) - 1 (see `tanh`).
+    let mut scale = vec![1.0f32; 4 * hd];
+    scale[2 * hd..3 * hd].fill(2.0);
+    let scale = Tensor::<2>::from_data(TensorData::new(scale, [1, 4 * hd]), &device);
+    let gates = sigmoid(gates * scale);
+    let i = gates.clone().slice(s![.., 0..hd]);
+    let f = gates.clone().slice(s![.., hd..2 * hd]);
+    let g = gates
+        .clone()
+        .slice(s![.., 2 * hd..3 * hd])
+        .mul_scalar(2.0)
+        .sub_scalar(1.0);
+    let o = gates.slice(s![.., 3 * hd..4 * hd]);
+    let c = f * state.slice(s![.., hd..2 * hd]) + i * g;
+    let h = o * tanh(c.clone());
+    Tensor::cat(vec![h, c], 1)
+}
+
+/// `tanh(x) = 2 sigmoid(2 x) - 1`. On flex, tanh (glibc's `tanhf`) costs about three sigmoids
+/// and its backward computes it again, where sigmoid's backward reuses the output.
+pub fn tanh(x: Tensor<2>) -> Tensor<2> {
+    sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
+}
+
+/// The fused step, where both tensors are f32 on flex (with autodiff or without); `None`
+/// elsewhere.
+pub fn fused(gates: Tensor<2>, state: Tensor<2>) -> Option<Tensor<2>> {
+    if let (Ok(g), Ok(s)) = (
+        gates.clone().try_into_primitive::<Autodiff<Flex>>(),
+        state.clone().try_into_primitive::<Autodiff<Flex>>(),
+    ) {
+        return tracked(g, s).map(Tensor::from_primitive::<Autodiff<Flex>>);
+    }
+    let g = gates.try_into_primitive::<Flex>().ok()?;
+    let s = state.try_into_primitive::<Flex>().ok()?;
+    let (batch, hidden) = shape(&g, &s)?;
+    let (out, _) = forward(&values(&g)?, &values(&s)?, batch, hidden);
+    Some(Tensor::from_primitive::<Flex>(flex(
+        out,
+        [batch, 2 * hidden],
+    )))
+}
+
+/// `[batch, 4 h]` and `[batch, 2 h]` -> (batch, h), or `None` for shapes that do not pair.
+fn shape(gates: &FlexTensor, state: &FlexTensor) -> Option<(usize, usize)> {
+    let g = gates.layout().shape();
+    let s = state.layout().shape();
+    let (&[batch, four], &[sb, two]) = (&g[..], &s[..]) else {
+        return None;
+    };
+    (four % 4 == 0 && sb == batch && two == four / 2).then_some((batch, four / 4))
+}
+
+/// A tensor's f32 values in row-major order (copied only when its layout is not).
+fn values(t: &FlexTensor) -> Option<Arc<[f32]>> {
+    match t.as_slice::<f32>() {
+        Some(v) => Some(v.into()),
+        None => t.to_contiguous().as_slice::<f32>().map(Into::into),
+    }
+}
+
+fn flex(values: Vec<f32>, shape: [usize; 2]) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(values, shape))
+}
+
+/// flex's sigmoid, the same branches.
+#[inline]
+fn sigmoid_f32(x: f32) -> f32 {
+    if x >= 0.0 {
+        1.0 / (1.0 + (-x).exp())
+    } else {
+        let e = x.exp();
+        e / (1.0 + e)
+    }
+}
+
+/// What the backward needs of one step: the four gates' sigmoids (the cell gate's of twice its
+/// pre-activation), the old cell, and the sigmoid of twice the new cell.
+#[derive(Clone)]
+struct Saved {
+    batch: usize,
+    hidden: usize,
+    gates: Arc<[f32]>,
+    c_prev: Arc<[f32]>,
+    cell: Arc<[f32]>,
+}
+
+impl std::fmt::Debug for Saved {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Saved[{} x {}]", self.batch, self.hidden)
+    }
+}
+
+/// The step's values, `[batch, 2 hidden]`, and what its backward keeps.
+fn forward(gates: &[f32], state: &[f32], batch: usize, hd: usize) -> (Vec<f32>, Saved) {
+    let mut out = vec![0.0f32; batch * 2 * hd];
+    let mut act = vec![0.0f32; batch * 4 * hd];
+    let mut c_prev = vec![0.0f32; batch * hd];
+    let mut cell = vec![0.0f32; batch * hd];
+    for b in 0..batch {
+        let pre = &gates[b * 4 * hd..(b + 1) * 4 * hd];
+        let a = &mut act[b * 4 * hd..(b + 1) * 4 * hd];
+        for (k, (a, &p)) in a.iter_mut().zip(pre).enumerate() {
+            let doubled = if (2 * hd..3 * hd).contains(&k) {
+                2.0
+            } else {
+                1.0
+            };
+            *a = sigmoid_f32(p * doubled);
+        }
+        let (i, rest) = a.split_at(hd);
+        let (f, rest) = rest.split_at(hd);
+        let (g, o) = rest.split_at(hd);
+        let old = &state[b * 2 * hd + hd..(b + 1) * 2 * hd];
+        c_prev[b * hd..(b + 1) * hd].copy_from_slice(old);
+        let (h_out, c_out) = out[b * 2 * hd..(b + 1) * 2 * hd].split_at_mut(hd);
+        let s_c = &mut cell[b * hd..(b + 1) * hd];
+        for j in 0..hd {
+            let g = g[j] * 2.0 - 1.0;
+            let c = f[j] * old[j] + i[j] * g;
+            let s = sigmoid_f32(c * 2.0);
+            c_out[j] = c;
+            s_c[j] = s;
+            h_out[j] = o[j] * (s * 2.0 - 1.0);
+        }
+    }
+    let saved = Saved {
+        batch,
+        hidden: hd,
+        gates: act.into(),
+        c_prev: c_prev.into(),
+        cell: cell.into(),
+    };
+    (out, saved)
+}
+
+/// The gradients of the gates' pre-activations `[batch, 4 hidden]` and of the old state
+/// `[batch, 2 hidden]` (none reaches its h half, which the step does not read) from the new
+/// state's.
+fn backward(saved: &Saved, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let (batch, hd) = (saved.batch, saved.hidden);
+    let mut d_gates = vec![0.0f32; batch * 4 * hd];
+    let mut d_state = vec![0.0f32; batch * 2 * hd];
+    for b in 0..batch {
+        let a = &saved.gates[b * 4 * hd..(b + 1) * 4 * hd];
+        let (i, f, g, o) = (&a[..hd], &a[hd..2 * hd], &a[2 * hd..3 * hd], &a[3 * hd..]);
+        let c_prev = &saved.c_prev[b * hd..(b + 1) * hd];
+        let s_c = &saved.cell[b * hd..(b + 1) * hd];
+        let (dh, dc_out) = grad[b * 2 * hd..(b + 1) * 2 * hd].split_at(hd);
+        let dg = &mut d_gates[b * 4 * hd..(b + 1) * 4 * hd];
+        let d_old = &mut d_state[b * 2 * hd + hd..(b + 1) * 2 * hd];
+        for j in 0..hd {
+            let tc = s_c[j] * 2.0 - 1.0;
+            let gv = g[j] * 2.0 - 1.0;
+            // tanh(c) = 2 s(2c) - 1: d tanh / dc = 4 s (1 - s).
+            let dc = dc_out[j] + dh[j] * o[j] * 4.0 * s_c[j] * (1.0 - s_c[j]);
+            dg[j] = dc * gv * i[j] * (1.0 - i[j]);
+            dg[hd + j] = dc * c_prev[j] * f[j] * (1.0 - f[j]);
+            dg[2 * hd + j] = dc * i[j] * 4.0 * g[j] * (1.0 - g[j]);
+            dg[3 * hd + j] = dh[j] * tc * o[j] * (1.0 - o[j]);
+            d_old[j] = dc * f[j];
+        }
+    }
+    (d_gates, d_state)
+}
+
+#[derive(Debug)]
+struct FusedStep;
+
+impl Backward<Flex, 2> for FusedStep {
+    type State = Saved;
+
+    fn backward(self, ops: Ops<Saved, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let saved = ops.state;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let Some(grad) = values(&grad) else {
+            return;
+        };
+        let (d_gates, d_state) = backward(&saved, &grad);
+        let [gates, state] = ops.parents;
+        let (batch, hd) = (saved.batch, saved.hidden);
+        if let Some(node) = gates {
+            grads.register::<Flex>(node.id, flex(d_gates, [batch, 4 * hd]));
+        }
+        if let Some(node) = state {
+            grads.register::<Flex>(node.id, flex(d_state, [batch, 2 * hd]));
+        }
+    }
+}
+
+type Tracked = burn::backend::tensor::FloatTensor<Autodiff<Flex>>;
+
+/// The step on flex with autodiff: computed on the inner tensors, registered as one node.
+fn tracked(gates: Tracked, state: Tracked) -> Option<Tracked> {
+    let nodes = [gates.node(), state.node()];
+    let (batch, hd) = shape(gates.primitive(), state.primitive())?;
+    let (out, saved) = forward(
+        &values(gates.primitive())?,
+        &values(state.primitive())?,
+        batch,
+        hd,
+    );
+    let out = flex(out, [batch, 2 * hd]);
+    Some(
+        match FusedStep
+            .prepare::<burn::backend::autodiff::checkpoint::strategy::NoCheckpointing>(nodes)
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => prep.finish(saved, out),
+            OpsKind::UnTracked(prep) => prep.finish(out),
+        },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::Distribution;
+
+    fn vec(t: Tensor<2>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap_or_default()
+    }
+
+    fn inputs(device: &Device, batch: usize, hd: usize) -> (Tensor<2>, Tensor<2>) {
+        // Pre-activations wide enough to reach both of the sigmoid's branches and its tails.
+        let gates = Tensor::<2>::random([batch, 4 * hd], Distribution::Normal(0.0, 3.0), device);
+        let state = Tensor::<2>::random([batch, 2 * hd], Distribution::Normal(0.0, 1.0), device);
+        (gates, state)
+    }
+
+    #[test]
+    fn one_step_matches_the_lstm_equations_by_hand() {
+        // One unit: pre-activations i 0.5, f -0.5, g 1.0, o 2.0; h0 = 0.3 (unread), c0 = 0.2.
+        // i = s(0.5) = 0.622459, f = s(-0.5) = 0.377541, g = tanh(1) = 0.761594,
+        // o = s(2) = 0.880797; c = 0.377541 x 0.2 + 0.622459 x 0.761594 = 0.549570;
+        // h = 0.880797 tanh(0.549570) = 0.880797 x 0.500198 = 0.440573.
+        let device = Device::flex();
+        let gates = Tensor::<2>::from_data(
+            TensorData::new(vec![0.5f32, -0.5, 1.0, 2.0], [1, 4]),
+            &device,
+        );
+        let state = Tensor::<2>::from_data(TensorData::new(vec![0.3f32, 0.2], [1, 2]), &device);
+        let Some(out) = fused(gates, state) else {
+            panic!("flex takes the fused step");
+        };
+        let out = vec(out);
+        assert!((out[0] - 0.440_573).abs() < 1e-5, "{out:?}");
+        assert!((out[1] - 0.549_570).abs() < 1e-5, "{out:?}");
+    }
+
+    #[test]
+    fn the_fused_step_gives_the_tensor_ops_values_bit_for_bit() {
+        let device = Device::flex();
+        device.seed(3);
+        let (gates, state) = inputs(&device, 5, 7);
+        let Some(fused) = fused(gates.clone(), state.clone()) else {
+            panic!("flex takes the fused step");
+        };
+        assert_eq!(vec(fused), vec(composite(gates, state)));
+    }
+
+    #[test]
+    fn its_gradients_are_the_tensor_ops_gradients() {
+        // The loss weighs h and c differently so both halves of the new state's gradient
+        // matter; the old state's h half gets none.
+        let device = Device::flex().autodiff();
+        device.seed(5);
+        let (gates, state) = inputs(&device, 4, 6);
+        let weights = Tensor::<2>::random([4, 12], Distribution::Normal(0.0, 1.0), &device);
+        let grads = |out: Tensor<2>, gates: &Tensor<2>, state: &Tensor<2>| {
+            let g = (out * weights.clone()).sum().backward();
+            let (Some(dg), Some(ds)) = (gates.grad(&g), state.grad(&g)) else {
+                panic!("both inputs have a gradient");
+            };
+            (
+                dg.into_data().try_to_vec::<f32>().unwrap_or_default(),
+                ds.into_data().try_to_vec::<f32>().unwrap_or_default(),
+            )
+        };
+        let (g1, s1) = (gates.clone().require_grad(), state.clone().require_grad());
+        let Some(out) = fused(g1.clone(), s1.clone()) else {
+            panic!("autodiff flex takes the fused step");
+        };
+        let (dg_fused, ds_fused) = grads(out, &g1, &s1);
+        let (g2, s2) = (gates.require_grad(), state.require_grad());
+        let (dg_ops, ds_ops) = grads(composite(g2.clone(), s2.clone()), &g2, &s2);
+        assert_eq!((dg_fused.len(), ds_fused.len()), (4 * 24, 4 * 12));
+        for (a, b) in dg_fused
+            .iter()
+            .zip(&dg_ops)
+            .chain(ds_fused.iter().zip(&ds_ops))
+        {
+            assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{a} vs {b}");
+        }
+        for row in ds_fused.chunks(12) {
+            assert!(row[..6].iter().all(|&d| d == 0.0), "{row:?}");
+            assert!(row[6..].iter().any(|&d| d != 0.0), "{row:?}");
+        }
+    }
+
+    #[test]
+    fn shapes_that_do_not_pair_take_the_tensor_ops() {
+        let device = Device::flex();
+        let gates = Tensor::<2>::zeros([2, 8], &device);
+        assert!(fused(gates.clone(), Tensor::<2>::zeros([2, 6], &device)).is_none());
+        assert!(fused(gates, Tensor::<2>::zeros([3, 4], &device)).is_none());
+    }
+}
