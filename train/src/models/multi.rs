@@ -17,6 +17,7 @@
 //!   (192 -> 64 -> 4). No dropout.
 
 use super::attention::{SelfAttention, SelfAttentionConfig};
+use super::conv::conv1d;
 use super::dropout::Dropout;
 use super::{Classifier, kaiming_relu};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
@@ -278,17 +279,44 @@ impl Branch {
         }
     }
 
-    /// `[batch, channels, steps]` -> `[batch, branch]`.
+    /// `[steps, batch, channels]` -> `[batch, branch]`.
+    ///
+    /// Step-major, with each convolution one matmul over the batch (`conv::conv1d`) and the
+    /// batch norm over `[steps * batch, channels]` (the same statistics: over everything but
+    /// the channel); burn's `Conv1d` ran one small matmul per window and its input gradient
+    /// through a transposed convolution. The flattened features keep burn's channel-major
+    /// order, so the projection's weights mean what they meant.
     fn forward(&self, x: Tensor<3>) -> Tensor<2> {
-        let x = self
-            .pool
-            .forward(self.relu.forward(self.norm1.forward(self.conv1.forward(x))));
-        let x = self
-            .pool
-            .forward(self.relu.forward(self.norm2.forward(self.conv2.forward(x))));
-        let x: Tensor<2> = x.flatten(1, 2);
+        let x = pool_steps(
+            self.relu
+                .forward(batch_norm(&self.norm1, conv1d(&self.conv1, x))),
+        );
+        let x = pool_steps(
+            self.relu
+                .forward(batch_norm(&self.norm2, conv1d(&self.conv2, x))),
+        );
+        let [len, batch, channels] = x.dims();
+        let x = x.permute([1, 2, 0]).reshape([batch, channels * len]);
         self.projection.forward(x)
     }
+}
+
+/// `norm` over `x` `[steps, batch, channels]`.
+fn batch_norm(norm: &BatchNorm, x: Tensor<3>) -> Tensor<3> {
+    let [steps, batch, channels] = x.dims();
+    norm.forward(x.reshape([steps * batch, channels]))
+        .reshape([steps, batch, channels])
+}
+
+/// Max-pooling by two over the steps of `[steps, batch, channels]` (an odd last step dropped,
+/// as `MaxPool1d(2)` does).
+fn pool_steps(x: Tensor<3>) -> Tensor<3> {
+    let [steps, batch, channels] = x.dims();
+    let half = steps / 2;
+    x.slice(s![0..2 * half, .., ..])
+        .reshape([half, 2, batch, channels])
+        .max_dim(1)
+        .reshape([half, batch, channels])
 }
 
 /// The multi-array direction classifier.
@@ -333,7 +361,7 @@ impl MultiDirectionModel {
                     .clone()
                     .slice(s![.., .., i..i + 1, ..])
                     .reshape([batch, steps, channels]);
-                branch.forward(xi.swap_dims(1, 2))
+                branch.forward(xi.swap_dims(0, 1))
             })
             .collect();
         let x = Tensor::cat(embeddings, 1);
@@ -388,5 +416,48 @@ mod tests {
         };
         assert_eq!(model.branches[0].projection.weight.val().dims(), [224, 32]);
         assert_ne!(weights(&model.branches[0]), weights(&model.branches[1]));
+    }
+
+    #[test]
+    fn a_branch_step_major_is_burns_layers_channel_major() {
+        // Burn's Conv1d, BatchNorm (batch statistics, as in training), ReLU and MaxPool1d on
+        // `[batch, channels, steps]`, flattened channel-major: the reference the step-major
+        // branch must equal, values and the gradient of its input.
+        let device = Device::flex().autodiff();
+        device.seed(9);
+        let branch = Branch::new(&MultiDirectionConfig::new(), &device);
+        let x = Tensor::<3>::random([5, 30, 9], Distribution::Normal(0.0, 1.0), &device);
+        let theirs = |x: Tensor<3>| {
+            let b = &branch;
+            let x = x.swap_dims(1, 2);
+            let x = b
+                .pool
+                .forward(b.relu.forward(b.norm1.forward(b.conv1.forward(x))));
+            let x = b
+                .pool
+                .forward(b.relu.forward(b.norm2.forward(b.conv2.forward(x))));
+            b.projection.forward(x.flatten(1, 2))
+        };
+        let run = |f: &dyn Fn(Tensor<3>) -> Tensor<2>| {
+            let x = x.clone().require_grad();
+            let y = f(x.clone());
+            let grads = y.clone().sum().backward();
+            let Some(g) = x.grad(&grads) else {
+                panic!("the input has a gradient");
+            };
+            let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap_or_default();
+            let g = g.into_data().try_to_vec::<f32>().unwrap_or_default();
+            (v(y), g)
+        };
+        let (y_ours, g_ours) = run(&|x| branch.forward(x.swap_dims(0, 1)));
+        let (y_theirs, g_theirs) = run(&theirs);
+        assert_eq!((y_ours.len(), g_ours.len()), (5 * 32, 5 * 30 * 9));
+        for (a, b) in y_ours
+            .iter()
+            .zip(&y_theirs)
+            .chain(g_ours.iter().zip(&g_theirs))
+        {
+            assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "{a} vs {b}");
+        }
     }
 }
