@@ -8,9 +8,9 @@
 //! loop computes the step and keeps what its backward needs (the gates' activations, the old
 //! cell, the new cell's tanh), and one loop computes the backward.
 //!
-//! The forward is the tensor ops' arithmetic in their order (flex's sigmoid, tanh as
-//! `2 sigmoid(2x) - 1`), so its values are bit for bit those of [`composite`]; the backward is
-//! the same derivative with its products grouped differently, equal within float rounding.
+//! The forward is the tensor ops' arithmetic in their order (tanh as `2 sigmoid(2x) - 1`)
+//! with a sigmoid that vectorises (see [`exp`]), equal to theirs within float rounding; the
+//! backward is the same derivative.
 //! Other backends (CUDA), and flex with gradient checkpointing, run [`composite`].
 //!
 //! The state is one tensor, `[batch, 2 hidden]`: the hidden state then the cell. The next
@@ -103,15 +103,37 @@ fn flex(values: Vec<f32>, shape: [usize; 2]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape))
 }
 
-/// flex's sigmoid, the same branches.
+/// The logistic function without branches or library calls, so that a loop of them
+/// vectorises: `1 / (1 + e^-x)` with [`exp`].
 #[inline]
 fn sigmoid_f32(x: f32) -> f32 {
-    if x >= 0.0 {
-        1.0 / (1.0 + (-x).exp())
-    } else {
-        let e = x.exp();
-        e / (1.0 + e)
-    }
+    1.0 / (1.0 + exp(-x))
+}
+
+/// `e^x` for f32 as Cephes' `expf` computes it (range reduction by ln 2 in two parts, a
+/// degree-5 polynomial, the power of two set in the exponent bits), within a few ulp;
+/// clamped to `[-87, 88]`, where the result stays a normal float, which leaves the sigmoid
+/// exact to f32 beyond. glibc's `expf` is one call per value: in the fused step it took as
+/// long as the rest of the step.
+#[inline]
+fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 = LN2_HI + LN2_LO, LN2_HI with few enough bits that n LN2_HI is exact.
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // Adding and taking away 1.5 x 2^23 rounds to the nearest integer.
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * LOG2E + ROUND) - ROUND;
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let mut p = 1.987_569_1e-4f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_6e-1;
+    p = p * r + 0.5;
+    let e = p * r * r + r + 1.0;
+    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
 }
 
 /// What the backward needs of one step: the four gates' sigmoids (the cell gate's of twice its
@@ -137,31 +159,36 @@ fn forward(gates: &[f32], state: &[f32], batch: usize, hd: usize) -> (Vec<f32>, 
     let mut act = vec![0.0f32; batch * 4 * hd];
     let mut c_prev = vec![0.0f32; batch * hd];
     let mut cell = vec![0.0f32; batch * hd];
-    for b in 0..batch {
-        let pre = &gates[b * 4 * hd..(b + 1) * 4 * hd];
-        let a = &mut act[b * 4 * hd..(b + 1) * 4 * hd];
-        for (k, (a, &p)) in a.iter_mut().zip(pre).enumerate() {
-            let doubled = if (2 * hd..3 * hd).contains(&k) {
-                2.0
-            } else {
-                1.0
-            };
-            *a = sigmoid_f32(p * doubled);
+    let rows = gates
+        .chunks_exact(4 * hd)
+        .zip(state.chunks_exact(2 * hd))
+        .zip(act.chunks_exact_mut(4 * hd))
+        .zip(out.chunks_exact_mut(2 * hd))
+        .zip(c_prev.chunks_exact_mut(hd).zip(cell.chunks_exact_mut(hd)));
+    for ((((pre, state), a), out), (c_prev, s_c)) in rows {
+        // The cell gate's pre-activation doubled: tanh(g) = 2 sigmoid(2 g) - 1.
+        let (input_forget, cell_output) = a.split_at_mut(2 * hd);
+        let (cell_gate, output_gate) = cell_output.split_at_mut(hd);
+        let (pre_input_forget, pre_cell_output) = pre.split_at(2 * hd);
+        let (pre_cell, pre_output) = pre_cell_output.split_at(hd);
+        let plain = input_forget.iter_mut().zip(pre_input_forget);
+        for (a, &p) in plain.chain(output_gate.iter_mut().zip(pre_output)) {
+            *a = sigmoid_f32(p);
+        }
+        for (a, &p) in cell_gate.iter_mut().zip(pre_cell) {
+            *a = sigmoid_f32(p * 2.0);
         }
         let (i, rest) = a.split_at(hd);
         let (f, rest) = rest.split_at(hd);
         let (g, o) = rest.split_at(hd);
-        let old = &state[b * 2 * hd + hd..(b + 1) * 2 * hd];
-        c_prev[b * hd..(b + 1) * hd].copy_from_slice(old);
-        let (h_out, c_out) = out[b * 2 * hd..(b + 1) * 2 * hd].split_at_mut(hd);
-        let s_c = &mut cell[b * hd..(b + 1) * hd];
-        for j in 0..hd {
-            let g = g[j] * 2.0 - 1.0;
-            let c = f[j] * old[j] + i[j] * g;
-            let s = sigmoid_f32(c * 2.0);
-            c_out[j] = c;
-            s_c[j] = s;
-            h_out[j] = o[j] * (s * 2.0 - 1.0);
+        c_prev.copy_from_slice(&state[hd..]);
+        let (h_out, c_out) = out.split_at_mut(hd);
+        let values = i.iter().zip(f).zip(g).zip(o).zip(c_prev.iter());
+        let outputs = h_out.iter_mut().zip(c_out.iter_mut()).zip(s_c.iter_mut());
+        for (((((&i, &f), &g), &o), &old), ((h, c), s)) in values.zip(outputs) {
+            *c = f * old + i * (g * 2.0 - 1.0);
+            *s = sigmoid_f32(*c * 2.0);
+            *h = o * (*s * 2.0 - 1.0);
         }
     }
     let saved = Saved {
@@ -290,14 +317,36 @@ mod tests {
     }
 
     #[test]
-    fn the_fused_step_gives_the_tensor_ops_values_bit_for_bit() {
+    fn the_fused_step_gives_the_tensor_ops_values() {
         let device = Device::flex();
         device.seed(3);
         let (gates, state) = inputs(&device, 5, 7);
         let Some(fused) = fused(gates.clone(), state.clone()) else {
             panic!("flex takes the fused step");
         };
-        assert_eq!(vec(fused), vec(composite(gates, state)));
+        let (ours, theirs) = (vec(fused), vec(composite(gates, state)));
+        assert_eq!(ours.len(), 5 * 14);
+        for (a, b) in ours.iter().zip(&theirs) {
+            assert!((a - b).abs() <= 1e-6 * (1.0 + b.abs()), "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn exp_is_within_a_few_ulp_and_the_sigmoid_saturates() {
+        for i in -8700..=8800 {
+            let x = i as f32 * 0.01;
+            let truth = (x as f64).exp();
+            let rel = ((exp(x) as f64 - truth) / truth).abs();
+            assert!(
+                rel < 4.0 * f32::EPSILON as f64,
+                "exp({x}): {} vs {truth}",
+                exp(x)
+            );
+        }
+        assert_eq!(sigmoid_f32(0.0), 0.5);
+        assert_eq!(sigmoid_f32(200.0), 1.0);
+        assert!(sigmoid_f32(-200.0) >= 0.0 && sigmoid_f32(-200.0) < 1e-37);
+        assert!(sigmoid_f32(f32::INFINITY) == 1.0 && sigmoid_f32(f32::NEG_INFINITY) >= 0.0);
     }
 
     #[test]
