@@ -110,6 +110,13 @@ fn sigmoid_f32(x: f32) -> f32 {
     1.0 / (1.0 + exp(-x))
 }
 
+/// `out = sigmoid(scale x)`, one plain loop so that it vectorises.
+fn sigmoids(out: &mut [f32], x: &[f32], scale: f32) {
+    for (o, &x) in out.iter_mut().zip(x) {
+        *o = sigmoid_f32(x * scale);
+    }
+}
+
 /// `e^x` for f32 as Cephes' `expf` computes it (range reduction by ln 2 in two parts, a
 /// degree-5 polynomial, the power of two set in the exponent bits), within a few ulp;
 /// clamped to `[-87, 88]`, where the result stays a normal float, which leaves the sigmoid
@@ -133,7 +140,10 @@ fn exp(x: f32) -> f32 {
     p = p * r + 1.666_666_6e-1;
     p = p * r + 0.5;
     let e = p * r * r + r + 1.0;
-    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    // 2^n: n + 127 as the low mantissa bits of a float in [2^23, 2^24), whose ulp is 1,
+    // moved into the exponent (a bit cast, where `as i32` saturates and does not vectorise).
+    let biased = (n + (127.0 + 8_388_608.0)).to_bits() & 0x007f_ffff;
+    e * f32::from_bits(biased << 23)
 }
 
 /// What the backward needs of one step: the four gates' sigmoids (the cell gate's of twice its
@@ -171,13 +181,9 @@ fn forward(gates: &[f32], state: &[f32], batch: usize, hd: usize) -> (Vec<f32>, 
         let (cell_gate, output_gate) = cell_output.split_at_mut(hd);
         let (pre_input_forget, pre_cell_output) = pre.split_at(2 * hd);
         let (pre_cell, pre_output) = pre_cell_output.split_at(hd);
-        let plain = input_forget.iter_mut().zip(pre_input_forget);
-        for (a, &p) in plain.chain(output_gate.iter_mut().zip(pre_output)) {
-            *a = sigmoid_f32(p);
-        }
-        for (a, &p) in cell_gate.iter_mut().zip(pre_cell) {
-            *a = sigmoid_f32(p * 2.0);
-        }
+        sigmoids(input_forget, pre_input_forget, 1.0);
+        sigmoids(cell_gate, pre_cell, 2.0);
+        sigmoids(output_gate, pre_output, 1.0);
         let (i, rest) = a.split_at(hd);
         let (f, rest) = rest.split_at(hd);
         let (g, o) = rest.split_at(hd);
