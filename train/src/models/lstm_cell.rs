@@ -17,6 +17,7 @@
 //! step reads the cell from it directly; the hidden state is sliced out for the recurrent
 //! matmul and the layer's output.
 
+use super::flex::{Tracked, tensor, values};
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
@@ -75,7 +76,7 @@ pub fn fused(gates: Tensor<2>, state: Tensor<2>) -> Option<Tensor<2>> {
     let s = state.try_into_primitive::<Flex>().ok()?;
     let (batch, hidden) = shape(&g, &s)?;
     let (out, _) = forward(&values(&g)?, &values(&s)?, batch, hidden);
-    Some(Tensor::from_primitive::<Flex>(flex(
+    Some(Tensor::from_primitive::<Flex>(tensor(
         out,
         [batch, 2 * hidden],
     )))
@@ -89,18 +90,6 @@ fn shape(gates: &FlexTensor, state: &FlexTensor) -> Option<(usize, usize)> {
         return None;
     };
     (four % 4 == 0 && sb == batch && two == four / 2).then_some((batch, four / 4))
-}
-
-/// A tensor's f32 values in row-major order (copied only when its layout is not).
-fn values(t: &FlexTensor) -> Option<Arc<[f32]>> {
-    match t.as_slice::<f32>() {
-        Some(v) => Some(v.into()),
-        None => t.to_contiguous().as_slice::<f32>().map(Into::into),
-    }
-}
-
-fn flex(values: Vec<f32>, shape: [usize; 2]) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, shape))
 }
 
 /// The logistic function without branches or library calls, so that a loop of them
@@ -253,15 +242,13 @@ impl Backward<Flex, 2> for FusedStep {
         let [gates, state] = ops.parents;
         let (batch, hd) = (saved.batch, saved.hidden);
         if let Some(node) = gates {
-            grads.register::<Flex>(node.id, flex(d_gates, [batch, 4 * hd]));
+            grads.register::<Flex>(node.id, tensor(d_gates, [batch, 4 * hd]));
         }
         if let Some(node) = state {
-            grads.register::<Flex>(node.id, flex(d_state, [batch, 2 * hd]));
+            grads.register::<Flex>(node.id, tensor(d_state, [batch, 2 * hd]));
         }
     }
 }
-
-type Tracked = burn::backend::tensor::FloatTensor<Autodiff<Flex>>;
 
 /// The step on flex with autodiff: computed on the inner tensors, registered as one node.
 fn tracked(gates: Tracked, state: Tracked) -> Option<Tracked> {
@@ -273,7 +260,7 @@ fn tracked(gates: Tracked, state: Tracked) -> Option<Tracked> {
         batch,
         hd,
     );
-    let out = flex(out, [batch, 2 * hd]);
+    let out = tensor(out, [batch, 2 * hd]);
     Some(
         match FusedStep
             .prepare::<burn::backend::autodiff::checkpoint::strategy::NoCheckpointing>(nodes)

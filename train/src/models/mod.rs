@@ -14,6 +14,7 @@ pub mod direction;
 pub mod distance;
 pub mod dropout;
 pub mod drosophila;
+pub mod flex;
 pub mod lstm;
 pub mod lstm_cell;
 pub mod mlp;

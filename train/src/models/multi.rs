@@ -99,20 +99,21 @@ impl ArrayBlock {
         }
     }
 
-    /// `[n, channels, arrays]` -> `[n, output, arrays]`.
+    /// `[arrays, n, channels]` -> `[arrays, n, output]`: array-major, each convolution one
+    /// matmul over all n sequences (`conv::conv1d`), as [`Branch`] runs.
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let [_, _, len] = x.dims();
-        let y = self.conv1.forward(x.clone());
+        let [len, _, _] = x.dims();
+        let y = conv1d(&self.conv1, x.clone());
         let y = self
             .dropout
-            .forward(self.relu.forward(self.norm1.forward(y)));
-        let y = self.conv2.forward(y);
+            .forward(self.relu.forward(batch_norm(&self.norm1, y)));
+        let y = conv1d(&self.conv2, y);
         let y = self
             .dropout
-            .forward(self.relu.forward(self.norm2.forward(y)));
-        let y = y.slice(s![.., .., 0..len]);
+            .forward(self.relu.forward(batch_norm(&self.norm2, y)));
+        let y = y.slice(s![0..len, .., ..]);
         let residual = match &self.downsample {
-            Some(d) => d.forward(x),
+            Some(d) => conv1d(d, x),
             None => x,
         };
         self.relu.forward(y + residual)
@@ -199,8 +200,8 @@ impl MultiSpeciesModel {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
         let [batch, steps, arrays, channels] = x.dims();
         // Every (window, time step) is one sequence over the arrays.
-        let x = x.reshape([batch * steps, arrays, channels]).swap_dims(1, 2);
-        let x = self.block2.forward(self.block1.forward(x)).swap_dims(1, 2);
+        let x = x.reshape([batch * steps, arrays, channels]).swap_dims(0, 1);
+        let x = self.block2.forward(self.block1.forward(x)).swap_dims(0, 1);
         let x = self.attention2.forward(self.attention1.forward(x));
         let [_, _, width] = x.dims();
         let x: Tensor<3> = x
