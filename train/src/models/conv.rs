@@ -4,10 +4,9 @@
 //! Why: on the `flex` backend a `Conv1d` runs one small matmul per batch element (an output
 //! of ~34 steps per call, too narrow for the matmul kernels to run at speed) and its input
 //! gradient goes through a transposed convolution. Here the taps are gathered into
-//! `[steps * batch, kernel * channels]`, so the forward and both gradients are single large
-//! matmuls; with the steps outermost every tap is a contiguous block of its input, which flex
-//! copies (and its backward writes) in one run. The parameters stay burn's modules, so weights
-//! saved either way load into the other.
+//! `[steps * batch, kernel * channels]` ([`taps`]), so the forward and both gradients are
+//! single large matmuls; with the steps outermost every tap is a contiguous block of its input.
+//! The parameters stay burn's modules, so weights saved either way load into the other.
 
 use super::flex::{tensor, values};
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
