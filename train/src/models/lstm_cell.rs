@@ -6,12 +6,12 @@
 //! pass over memory, an allocation and an autodiff node, and their backward as many again: on
 //! one thread this was most of the direction model's time beside the two matmuls. Here one
 //! loop computes the step and keeps what its backward needs (the gates' activations, the old
-//! cell, the new cell's tanh), and one loop computes the backward.
+//! cell, the sigmoid of twice the new cell), and one loop computes the backward.
 //!
 //! The forward is the tensor ops' arithmetic in their order (tanh as `2 sigmoid(2x) - 1`)
 //! with a sigmoid that vectorises (see [`exp`]), equal to theirs within float rounding; the
-//! backward is the same derivative.
-//! Other backends (CUDA), and flex with gradient checkpointing, run [`composite`].
+//! backward is the same derivative. Other backends (CUDA), and flex with gradient
+//! checkpointing, run [`composite`].
 //!
 //! The state is one tensor, `[batch, 2 hidden]`: the hidden state then the cell. The next
 //! step reads the cell from it directly; the hidden state is sliced out for the recurrent
