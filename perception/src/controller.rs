@@ -30,6 +30,7 @@
 
 use crate::evidence::{Confirmation, EvidenceConfig, EvidenceMap, Observation, Pose2};
 use crate::nav::{Cell, Occupancy, astar};
+use crate::range::{fraction, non_negative, positive, positive_limit};
 use crate::{PerceptionError, Result};
 use scensory_labeling::wrap_angle;
 use scensory_rig::Robot;
@@ -238,10 +239,6 @@ impl ControllerConfig {
     /// a fraction above one would otherwise run, and never take a candidate or confirm.
     pub fn validate(&self) -> Result<()> {
         self.evidence.validate()?;
-        let bad = |field: &str, reason: String| PerceptionError::Config {
-            field: field.into(),
-            reason,
-        };
         let (c, v, a, f, r) = (
             &self.candidate,
             &self.verify,
@@ -249,42 +246,23 @@ impl ControllerConfig {
             &self.confirm,
             &self.recovery,
         );
-        for (field, x) in [
-            ("candidate.rho_m", c.rho_m),
-            ("candidate.max_distance_m", c.max_distance_m),
-            ("verify.max_shift_m", v.max_shift_m),
-            ("approach.standoff_m", a.standoff_m),
-            ("approach.replan_shift_m", a.replan_shift_m),
-            ("approach.timeout_s", a.timeout_s),
-            ("approach.max_travel_factor", a.max_travel_factor),
-            ("confirm.range_m", f.range_m),
-            ("recovery.suppress_radius_m", r.suppress_radius_m),
-            ("recovery.stale_s", r.stale_s),
-        ] {
-            if x.is_nan() || x <= 0.0 {
-                return Err(bad(field, format!("must be positive, got {x}")));
-            }
-        }
-        for (field, x) in [
-            ("verify.stationary_s", v.stationary_s),
-            ("verify.dwell_s", v.dwell_s),
-            ("confirm.settle_s", f.settle_s),
-            ("confirm.refine_shift_m", f.refine_shift_m),
-            ("recovery.cooldown_s", r.cooldown_s),
-        ] {
-            if !(x.is_finite() && x >= 0.0) {
-                return Err(bad(field, format!("must be zero or more, got {x}")));
-            }
-        }
-        for (field, x) in [
-            ("candidate.min_concentration", c.min_concentration),
-            ("confirm.min_share", f.min_share),
-        ] {
-            if !(0.0..=1.0).contains(&x) {
-                return Err(bad(field, format!("must be within 0..=1, got {x}")));
-            }
-        }
-        Ok(())
+        positive("candidate.rho_m", c.rho_m)?;
+        positive_limit("candidate.max_distance_m", c.max_distance_m)?;
+        positive("verify.max_shift_m", v.max_shift_m)?;
+        positive("approach.standoff_m", a.standoff_m)?;
+        positive("approach.replan_shift_m", a.replan_shift_m)?;
+        positive_limit("approach.timeout_s", a.timeout_s)?;
+        positive_limit("approach.max_travel_factor", a.max_travel_factor)?;
+        positive("confirm.range_m", f.range_m)?;
+        positive("recovery.suppress_radius_m", r.suppress_radius_m)?;
+        positive_limit("recovery.stale_s", r.stale_s)?;
+        non_negative("verify.stationary_s", v.stationary_s)?;
+        non_negative("verify.dwell_s", v.dwell_s)?;
+        non_negative("confirm.settle_s", f.settle_s)?;
+        non_negative("confirm.refine_shift_m", f.refine_shift_m)?;
+        non_negative("recovery.cooldown_s", r.cooldown_s)?;
+        fraction("candidate.min_concentration", c.min_concentration)?;
+        fraction("confirm.min_share", f.min_share)
     }
 }
 

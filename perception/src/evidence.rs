@@ -15,6 +15,7 @@
 //! paper's: sigma_r 0.10 m, sigma_phi 25 deg, bins at 135/45/-135/-45 deg, tau_s 0.485, tau_d
 //! 0.425, lambda 0.985, a 12 x 12 m grid at 0.05 m.
 
+use crate::range::{fraction, positive};
 use crate::{PerceptionError, Result};
 use scensory_labeling::wrap_angle;
 use serde::Deserialize;
@@ -77,26 +78,13 @@ impl EvidenceConfig {
             field: format!("evidence.{field}"),
             reason,
         };
-        let positive = |field: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(bad(field, format!("must be a positive number, got {v}")))
-            }
-        };
-        positive("sigma_r_m", self.sigma_r_m)?;
-        positive("sigma_phi_deg", self.sigma_phi_deg)?;
-        positive("size_m", self.size_m)?;
-        positive("resolution_m", self.resolution_m)?;
-        for (field, v) in [
-            ("tau_species", self.tau_species),
-            ("tau_direction", self.tau_direction),
-            ("decay", self.decay),
-        ] {
-            if !(0.0..=1.0).contains(&v) {
-                return Err(bad(field, format!("must be within 0..=1, got {v}")));
-            }
-        }
+        positive("evidence.sigma_r_m", self.sigma_r_m)?;
+        positive("evidence.sigma_phi_deg", self.sigma_phi_deg)?;
+        positive("evidence.size_m", self.size_m)?;
+        positive("evidence.resolution_m", self.resolution_m)?;
+        fraction("evidence.tau_species", self.tau_species)?;
+        fraction("evidence.tau_direction", self.tau_direction)?;
+        fraction("evidence.decay", self.decay)?;
         if self
             .bin_centres_deg
             .iter()

@@ -21,6 +21,7 @@ pub mod models;
 pub mod nav;
 pub mod perceiver;
 pub mod plot;
+mod range;
 pub mod stream;
 
 pub use compare::{Comparison, against_offline};

@@ -21,6 +21,7 @@
 //!   `drift_up_s` (an hour: MOx baseline drift is percent per hour, while a culture present
 //!   for ten minutes must not be absorbed; at an hour it loses 15 % of a 10-minute plume).
 
+use crate::range::positive;
 use crate::{PerceptionError, Result};
 use scensory_dataset::PreprocessConfig;
 use scensory_dataset::pipeline::preprocess::{GRID_NS, savgol_newest_weights, trailing_mean};
@@ -103,18 +104,8 @@ impl LiveConfig {
                 ),
             ));
         }
-        for (field, v) in [
-            ("drift_down_s", self.drift_down_s),
-            ("drift_up_s", self.drift_up_s),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(bad(
-                    field,
-                    format!("must be a positive number of seconds, got {v}"),
-                ));
-            }
-        }
-        Ok(())
+        positive("drift_down_s", self.drift_down_s)?;
+        positive("drift_up_s", self.drift_up_s)
     }
 }
 
