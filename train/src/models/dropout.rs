@@ -57,6 +57,28 @@ impl Dropout {
     }
 }
 
+impl Dropout {
+    /// Applies the layer to `parts` equal slices of the input's first axis, each masked as if
+    /// it were a tensor of its own, in order (a seed each): a sequence held step-major as one
+    /// tensor draws the masks its steps drew as separate tensors.
+    pub fn forward_parts<const D: usize>(&self, input: Tensor<D>, parts: usize) -> Tensor<D> {
+        let device = input.device();
+        if !self.training.is_enabled() || !device.is_autodiff() || self.prob == 0.0 {
+            return input;
+        }
+        let shape = input.shape();
+        let n = shape.num_elements();
+        let parts = parts.clamp(1, n.max(1));
+        if !n.is_multiple_of(parts) {
+            return self.forward(input);
+        }
+        let mask: Vec<f32> = (0..parts)
+            .flat_map(|_| mask(n / parts, self.prob, stream_seed(&device)))
+            .collect();
+        input * Tensor::<D>::from_data(TensorData::new(mask, shape), &device)
+    }
+}
+
 /// Runs `f` with this thread's mask seeds drawn from a ChaCha8 stream seeded with `seed`
 /// rather than from the process-wide backend RNG. The previous stream is restored afterwards:
 /// rayon may run another shard on this thread while `f` waits on a parallel kernel.
@@ -202,6 +224,30 @@ mod tests {
         let b = values(layer.forward(x()));
         device.seed(4);
         assert_eq!(values(layer.forward(x())), b);
+    }
+
+    #[test]
+    fn parts_are_masked_as_separate_tensors_in_order() {
+        let _rng = crate::fit::backend_rng();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build();
+        let Ok(pool) = pool else {
+            panic!("no thread pool");
+        };
+        pool.install(|| {
+            let device = Device::flex().autodiff();
+            let layer = Dropout::new(0.5);
+            let whole = with_stream(9, || {
+                values(layer.forward_parts(Tensor::<3>::ones([3, 4, 5], &device), 3))
+            });
+            let separate: Vec<f32> = with_stream(9, || {
+                (0..3)
+                    .flat_map(|_| values(layer.forward(Tensor::<2>::ones([4, 5], &device))))
+                    .collect()
+            });
+            assert_eq!(whole.len(), 60);
+            assert_eq!(whole, separate);
+            assert!(whole.contains(&0.0) && whole.contains(&2.0));
+        });
     }
 
     #[test]

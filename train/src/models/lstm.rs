@@ -4,14 +4,16 @@
 //!
 //! Why not burn's `BiLstm`: it runs eight small matmuls per time step (one per gate for the
 //! input and for the hidden state) and writes each step's output into the full sequence tensor
-//! with `slice_assign`, whose backward copies the whole tensor again per step. Here each step
-//! runs one input and one hidden matmul for all four gates, the steps pass from layer to layer
-//! as separate tensors, and the last layer's are stacked once at the end.
+//! with `slice_assign`, whose backward copies the whole tensor again per step. Here each
+//! direction projects the inputs of all steps in one matmul, and on flex the recurrence over
+//! the whole sequence is one operation (`lstm_sequence`); elsewhere it runs step by step with
+//! one hidden matmul for all four gates.
 //! Initialisation follows the reference direction model: He-normal weights, zero biases.
 
 use super::dropout::Dropout;
 use super::kaiming_relu;
 use super::lstm_cell;
+use super::lstm_sequence;
 use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::prelude::*;
 
@@ -54,31 +56,38 @@ impl LstmDirection {
         }
     }
 
-    /// The hidden states of every step (in time order) for the inputs of every step, run
-    /// backwards in time when `reverse`.
-    fn forward(&self, inputs: &[Tensor<2>], reverse: bool) -> Vec<Tensor<2>> {
-        let Some(first) = inputs.first() else {
-            return Vec::new();
-        };
-        let [batch, _] = first.dims();
-        let device = first.device();
+    /// The hidden states of every step `[steps, batch, hidden]` (in time order) for the
+    /// inputs of every step `[steps, batch, input]`, run backwards in time when `reverse`.
+    fn forward(&self, x: Tensor<3>, reverse: bool) -> Tensor<3> {
+        let projected = self.input.forward(x);
+        let recurrent = self.recurrent.weight.val();
+        lstm_sequence::run(projected.clone(), recurrent, reverse)
+            .unwrap_or_else(|| self.step_by_step(projected, reverse))
+    }
+
+    /// The same as tensor ops, one step at a time, for other backends than flex.
+    fn step_by_step(&self, projected: Tensor<3>, reverse: bool) -> Tensor<3> {
+        let [steps, batch, _] = projected.dims();
+        let device = projected.device();
         let hd = self.hidden;
-        // h then c, one tensor: the fused step reads the cell from it (see `lstm_cell`).
+        // h then c, one tensor (see `lstm_cell`).
         let mut state = Tensor::<2>::zeros([batch, 2 * hd], &device);
-        let mut outputs = Vec::with_capacity(inputs.len());
-        let mut step = |x: &Tensor<2>| {
-            let h = state.clone().slice(s![.., 0..hd]);
-            let gates = self.input.forward(x.clone()) + self.recurrent.forward(h);
-            state = lstm_cell::step(gates, state.clone());
-            outputs.push(state.clone().slice(s![.., 0..hd]));
-        };
-        if reverse {
-            inputs.iter().rev().for_each(&mut step);
-            outputs.reverse();
+        let mut outputs = Vec::with_capacity(steps);
+        let order: Vec<usize> = if reverse {
+            (0..steps).rev().collect()
         } else {
-            inputs.iter().for_each(&mut step);
+            (0..steps).collect()
+        };
+        for t in order {
+            let h = state.clone().slice(s![.., 0..hd]);
+            let x = projected.clone().slice(s![t..t + 1, .., ..]).squeeze_dim(0);
+            state = lstm_cell::step(x + self.recurrent.forward(h), state);
+            outputs.push(state.clone().slice(s![.., 0..hd]));
         }
-        outputs
+        if reverse {
+            outputs.reverse();
+        }
+        Tensor::stack(outputs, 0)
     }
 }
 
@@ -118,27 +127,21 @@ impl BiLstmStackConfig {
 impl BiLstmStack {
     /// `[batch, steps, input]` -> `[batch, steps, 2 hidden]` (forward then reverse features).
     ///
-    /// Between layers the steps stay separate tensors: the backward of every slice of one
-    /// sequence tensor writes a zeroed copy of the whole tensor, which per step per layer cost
-    /// more than the recurrence itself.
+    /// Between layers the sequence runs step-major, `[steps, batch, features]`, so that each
+    /// direction's input projection is one matmul over every step (see `lstm_sequence`).
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let [_, steps, _] = x.dims();
-        let mut xs: Vec<Tensor<2>> = (0..steps)
-            .map(|t| x.clone().slice(s![.., t..t + 1, ..]).squeeze_dim(1))
-            .collect();
+        let mut x = x.swap_dims(0, 1);
         for (i, layer) in self.layers.iter().enumerate() {
             if i > 0 {
-                xs = xs.into_iter().map(|x| self.dropout.forward(x)).collect();
+                // A mask per step, as when the steps were separate tensors.
+                x = self.dropout.forward_parts(x, steps);
             }
-            let f = layer.forward.forward(&xs, false);
-            let r = layer.reverse.forward(&xs, true);
-            xs = f
-                .into_iter()
-                .zip(r)
-                .map(|(f, r)| Tensor::cat(vec![f, r], 1))
-                .collect();
+            let f = layer.forward.forward(x.clone(), false);
+            let r = layer.reverse.forward(x, true);
+            x = Tensor::cat(vec![f, r], 2);
         }
-        Tensor::stack(xs, 1)
+        x.swap_dims(0, 1)
     }
 }
 
@@ -163,11 +166,8 @@ mod tests {
     use super::*;
     use burn::tensor::Distribution;
 
-    fn values(steps: Vec<Tensor<2>>) -> Vec<f32> {
-        steps
-            .into_iter()
-            .flat_map(|t| t.into_data().try_to_vec::<f32>().unwrap_or_default())
-            .collect()
+    fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap_or_default()
     }
 
     #[test]
@@ -182,8 +182,10 @@ mod tests {
             TensorData::new(vec![0.5f32, -0.5, 1.0, 2.0], [1, 4]),
             &device,
         ));
-        let x = Tensor::<2>::from_data(TensorData::new(vec![1.0f32], [1, 1]), &device);
-        let h = values(d.forward(&[x], false));
+        let x = Tensor::<3>::from_data(TensorData::new(vec![1.0f32], [1, 1, 1]), &device);
+        let h = values(d.forward(x.clone(), false));
+        assert!((h[0] - 0.388_847).abs() < 1e-5, "{h:?}");
+        let h = values(d.step_by_step(d.input.forward(x), false));
         assert!((h[0] - 0.388_847).abs() < 1e-5, "{h:?}");
     }
 
@@ -193,18 +195,72 @@ mod tests {
         // with its outputs put back in time order.
         let device = Device::flex();
         let d = LstmDirection::new(3, 4, &device);
-        let x: Vec<Tensor<2>> = (0..5)
-            .map(|_| Tensor::<2>::random([2, 3], Distribution::Normal(0.0, 1.0), &device))
-            .collect();
-        let flipped: Vec<Tensor<2>> = x.iter().rev().cloned().collect();
-        let a = values(d.forward(&x, true));
-        let mut b = d.forward(&flipped, false);
-        b.reverse();
-        let b = values(b);
+        let x = Tensor::<3>::random([5, 2, 3], Distribution::Normal(0.0, 1.0), &device);
+        let a = values(d.forward(x.clone(), true));
+        let b = values(d.forward(x.flip([0]), false).flip([0]));
         assert_eq!(a.len(), 5 * 2 * 4);
         for (p, q) in a.iter().zip(&b) {
             assert!((p - q).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn the_sequence_operation_gives_the_step_by_step_values_and_gradients() {
+        // Both directions, several steps, a batch and units enough for the matmuls to block:
+        // the hidden states, and the gradients of the input and of both weights, against the
+        // tensor ops one step at a time. The loss weighs every step and unit differently.
+        let device = Device::flex().autodiff();
+        device.seed(7);
+        let d = LstmDirection::new(5, 6, &device);
+        let x = Tensor::<3>::random([7, 3, 5], Distribution::Normal(0.0, 1.0), &device);
+        let weights = Tensor::<3>::random([7, 3, 6], Distribution::Normal(0.0, 1.0), &device);
+        for reverse in [false, true] {
+            let grads = |fused: bool| {
+                let x = x.clone().require_grad();
+                let projected = d.input.forward(x.clone());
+                let h = if fused {
+                    let Some(h) = lstm_sequence::run(projected, d.recurrent.weight.val(), reverse)
+                    else {
+                        panic!("autodiff flex takes the sequence operation");
+                    };
+                    h
+                } else {
+                    d.step_by_step(projected, reverse)
+                };
+                let g = (h.clone() * weights.clone()).sum().backward();
+                let (Some(dx), Some(dwi), Some(dwh)) = (
+                    x.grad(&g),
+                    d.input.weight.grad(&g),
+                    d.recurrent.weight.grad(&g),
+                ) else {
+                    panic!("the input and both weights have a gradient");
+                };
+                [values(h), values(dx), values(dwi), values(dwh)]
+            };
+            let (ours, theirs) = (grads(true), grads(false));
+            for (what, (a, b)) in ["h", "dx", "dW_ih", "dW_hh"]
+                .iter()
+                .zip(ours.iter().zip(&theirs))
+            {
+                assert!(!a.is_empty() && a.len() == b.len(), "{what}");
+                for (p, q) in a.iter().zip(b) {
+                    assert!(
+                        (p - q).abs() <= 1e-5 * (1.0 + q.abs()),
+                        "{what}: {p} vs {q}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn shapes_that_do_not_pair_take_the_tensor_ops() {
+        let device = Device::flex();
+        let x = Tensor::<3>::zeros([2, 3, 8], &device);
+        assert!(
+            lstm_sequence::run(x.clone(), Tensor::<2>::zeros([2, 6], &device), false).is_none()
+        );
+        assert!(lstm_sequence::run(x, Tensor::<2>::zeros([3, 8], &device), false).is_none());
     }
 
     #[test]

@@ -1,40 +1,32 @@
 //! The LSTM cell's elementwise step, from the four gates' pre-activations and the previous
-//! state to the new state, as one operation with its own backward on burn's CPU backend (flex).
+//! state to the new state: as tensor ops ([`step`], for any backend), and as one loop over
+//! slices with its own backward ([`forward`], [`backward`]), which `lstm_sequence` runs at
+//! every step of a sequence on burn's CPU backend (flex).
 //!
-//! Why: written with tensor ops the step is sixteen of them (a sigmoid over the gates, four
-//! slices, the cell update, tanh as a sigmoid and two scalings, the output product), each a
-//! pass over memory, an allocation and an autodiff node, and their backward as many again: on
-//! one thread this was most of the direction model's time beside the two matmuls. Here one
-//! loop computes the step and keeps what its backward needs (the gates' activations, the old
-//! cell, the sigmoid of twice the new cell), and one loop computes the backward.
+//! Why the loops: written with tensor ops the step is sixteen of them (a sigmoid over the
+//! gates, four slices, the cell update, tanh as a sigmoid and two scalings, the output
+//! product), each a pass over memory, an allocation and an autodiff node, and their backward
+//! as many again: on one thread this was most of the direction model's time beside the two
+//! matmuls. Here one loop computes the step and keeps what its backward needs (the gates'
+//! activations, the old cell, the sigmoid of twice the new cell), and one loop computes the
+//! backward.
 //!
-//! The forward is the tensor ops' arithmetic in their order (tanh as `2 sigmoid(2x) - 1`)
-//! with a sigmoid that vectorises (see [`exp`]), equal to theirs within float rounding; the
-//! backward is the same derivative. Other backends (CUDA), and flex with gradient
-//! checkpointing, run [`composite`].
+//! The loops are the tensor ops' arithmetic in their order (tanh as `2 sigmoid(2x) - 1`) with
+//! a sigmoid that vectorises (see [`exp`]), equal to theirs within float rounding; the backward
+//! is the same derivative.
 //!
 //! The state is one tensor, `[batch, 2 hidden]`: the hidden state then the cell. The next
 //! step reads the cell from it directly; the hidden state is sliced out for the recurrent
 //! matmul and the layer's output.
 
-use super::flex::{Tracked, tensor, values};
-use burn::backend::autodiff::checkpoint::base::Checkpointer;
-use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::flex::FlexTensor;
-use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
 use std::sync::Arc;
 
-/// One LSTM step: `gates` `[batch, 4 hidden]` (pre-activations in PyTorch's order input,
-/// forget, cell, output) and `state` `[batch, 2 hidden]` (h then c) -> the new state.
+/// One LSTM step as tensor ops: `gates` `[batch, 4 hidden]` (pre-activations in PyTorch's
+/// order input, forget, cell, output) and `state` `[batch, 2 hidden]` (h then c) -> the new
+/// state.
 pub fn step(gates: Tensor<2>, state: Tensor<2>) -> Tensor<2> {
-    fused(gates.clone(), state.clone()).unwrap_or_else(|| composite(gates, state))
-}
-
-/// The step as tensor ops, for any backend.
-pub fn composite(gates: Tensor<2>, state: Tensor<2>) -> Tensor<2> {
     let [_, four] = gates.dims();
     let hd = four / 4;
     let device = gates.device();
@@ -61,35 +53,6 @@ pub fn composite(gates: Tensor<2>, state: Tensor<2>) -> Tensor<2> {
 /// and its backward computes it again, where sigmoid's backward reuses the output.
 pub fn tanh(x: Tensor<2>) -> Tensor<2> {
     sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
-}
-
-/// The fused step, where both tensors are f32 on flex (with autodiff or without); `None`
-/// elsewhere.
-pub fn fused(gates: Tensor<2>, state: Tensor<2>) -> Option<Tensor<2>> {
-    if let (Ok(g), Ok(s)) = (
-        gates.clone().try_into_primitive::<Autodiff<Flex>>(),
-        state.clone().try_into_primitive::<Autodiff<Flex>>(),
-    ) {
-        return tracked(g, s).map(Tensor::from_primitive::<Autodiff<Flex>>);
-    }
-    let g = gates.try_into_primitive::<Flex>().ok()?;
-    let s = state.try_into_primitive::<Flex>().ok()?;
-    let (batch, hidden) = shape(&g, &s)?;
-    let (out, _) = forward(&values(&g)?, &values(&s)?, batch, hidden);
-    Some(Tensor::from_primitive::<Flex>(tensor(
-        out,
-        [batch, 2 * hidden],
-    )))
-}
-
-/// `[batch, 4 h]` and `[batch, 2 h]` -> (batch, h), or `None` for shapes that do not pair.
-fn shape(gates: &FlexTensor, state: &FlexTensor) -> Option<(usize, usize)> {
-    let g = gates.layout().shape();
-    let s = state.layout().shape();
-    let (&[batch, four], &[sb, two]) = (&g[..], &s[..]) else {
-        return None;
-    };
-    (four % 4 == 0 && sb == batch && two == four / 2).then_some((batch, four / 4))
 }
 
 /// The logistic function without branches or library calls, so that a loop of them
@@ -138,7 +101,7 @@ fn exp(x: f32) -> f32 {
 /// What the backward needs of one step: the four gates' sigmoids (the cell gate's of twice its
 /// pre-activation), the old cell, and the sigmoid of twice the new cell.
 #[derive(Clone)]
-struct Saved {
+pub(super) struct Saved {
     batch: usize,
     hidden: usize,
     gates: Arc<[f32]>,
@@ -152,8 +115,9 @@ impl std::fmt::Debug for Saved {
     }
 }
 
-/// The step's values, `[batch, 2 hidden]`, and what its backward keeps.
-fn forward(gates: &[f32], state: &[f32], batch: usize, hd: usize) -> (Vec<f32>, Saved) {
+/// The step's values, `[batch, 2 hidden]`, and what its backward keeps (`gates`
+/// `[batch, 4 hidden]`, `state` `[batch, 2 hidden]`).
+pub(super) fn forward(gates: &[f32], state: &[f32], batch: usize, hd: usize) -> (Vec<f32>, Saved) {
     let mut out = vec![0.0f32; batch * 2 * hd];
     let mut act = vec![0.0f32; batch * 4 * hd];
     let mut c_prev = vec![0.0f32; batch * hd];
@@ -199,7 +163,7 @@ fn forward(gates: &[f32], state: &[f32], batch: usize, hd: usize) -> (Vec<f32>, 
 /// The gradients of the gates' pre-activations `[batch, 4 hidden]` and of the old state
 /// `[batch, 2 hidden]` (none reaches its h half, which the step does not read) from the new
 /// state's.
-fn backward(saved: &Saved, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
+pub(super) fn backward(saved: &Saved, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let (batch, hd) = (saved.batch, saved.hidden);
     let mut d_gates = vec![0.0f32; batch * 4 * hd];
     let mut d_state = vec![0.0f32; batch * 2 * hd];
@@ -226,53 +190,6 @@ fn backward(saved: &Saved, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
     (d_gates, d_state)
 }
 
-#[derive(Debug)]
-struct FusedStep;
-
-impl Backward<Flex, 2> for FusedStep {
-    type State = Saved;
-
-    fn backward(self, ops: Ops<Saved, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
-        let saved = ops.state;
-        let grad = grads.consume::<Flex>(&ops.node);
-        let Some(grad) = values(&grad) else {
-            return;
-        };
-        let (d_gates, d_state) = backward(&saved, &grad);
-        let [gates, state] = ops.parents;
-        let (batch, hd) = (saved.batch, saved.hidden);
-        if let Some(node) = gates {
-            grads.register::<Flex>(node.id, tensor(d_gates, [batch, 4 * hd]));
-        }
-        if let Some(node) = state {
-            grads.register::<Flex>(node.id, tensor(d_state, [batch, 2 * hd]));
-        }
-    }
-}
-
-/// The step on flex with autodiff: computed on the inner tensors, registered as one node.
-fn tracked(gates: Tracked, state: Tracked) -> Option<Tracked> {
-    let nodes = [gates.node(), state.node()];
-    let (batch, hd) = shape(gates.primitive(), state.primitive())?;
-    let (out, saved) = forward(
-        &values(gates.primitive())?,
-        &values(state.primitive())?,
-        batch,
-        hd,
-    );
-    let out = tensor(out, [batch, 2 * hd]);
-    Some(
-        match FusedStep
-            .prepare::<burn::backend::autodiff::checkpoint::strategy::NoCheckpointing>(nodes)
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish(saved, out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        },
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -295,32 +212,49 @@ mod tests {
         // i = s(0.5) = 0.622459, f = s(-0.5) = 0.377541, g = tanh(1) = 0.761594,
         // o = s(2) = 0.880797; c = 0.377541 x 0.2 + 0.622459 x 0.761594 = 0.549570;
         // h = 0.880797 tanh(0.549570) = 0.880797 x 0.500198 = 0.440573.
+        let (gates, state) = ([0.5f32, -0.5, 1.0, 2.0], [0.3f32, 0.2]);
+        let (loops, _) = forward(&gates, &state, 1, 1);
         let device = Device::flex();
-        let gates = Tensor::<2>::from_data(
-            TensorData::new(vec![0.5f32, -0.5, 1.0, 2.0], [1, 4]),
-            &device,
-        );
-        let state = Tensor::<2>::from_data(TensorData::new(vec![0.3f32, 0.2], [1, 2]), &device);
-        let Some(out) = fused(gates, state) else {
-            panic!("flex takes the fused step");
-        };
-        let out = vec(out);
-        assert!((out[0] - 0.440_573).abs() < 1e-5, "{out:?}");
-        assert!((out[1] - 0.549_570).abs() < 1e-5, "{out:?}");
+        let ops = vec(step(
+            Tensor::<2>::from_data(TensorData::new(gates.to_vec(), [1, 4]), &device),
+            Tensor::<2>::from_data(TensorData::new(state.to_vec(), [1, 2]), &device),
+        ));
+        for out in [loops, ops] {
+            assert!((out[0] - 0.440_573).abs() < 1e-5, "{out:?}");
+            assert!((out[1] - 0.549_570).abs() < 1e-5, "{out:?}");
+        }
     }
 
     #[test]
-    fn the_fused_step_gives_the_tensor_ops_values() {
-        let device = Device::flex();
-        device.seed(3);
-        let (gates, state) = inputs(&device, 5, 7);
-        let Some(fused) = fused(gates.clone(), state.clone()) else {
-            panic!("flex takes the fused step");
+    fn the_loops_give_the_tensor_ops_values_and_gradients() {
+        // The loss weighs h and c differently so both halves of the new state's gradient
+        // matter; the old state's h half gets none.
+        let device = Device::flex().autodiff();
+        device.seed(5);
+        let (batch, hd) = (4, 6);
+        let (gates, state) = inputs(&device, batch, hd);
+        let weights = Tensor::<2>::random([batch, 2 * hd], Distribution::Normal(0.0, 1.0), &device);
+        let (g, s) = (gates.require_grad(), state.require_grad());
+        let out = step(g.clone(), s.clone());
+        let grads = (out.clone() * weights.clone()).sum().backward();
+        let (Some(dg_ops), Some(ds_ops)) = (g.grad(&grads), s.grad(&grads)) else {
+            panic!("both inputs have a gradient");
         };
-        let (ours, theirs) = (vec(fused), vec(composite(gates, state)));
-        assert_eq!(ours.len(), 5 * 14);
-        for (a, b) in ours.iter().zip(&theirs) {
-            assert!((a - b).abs() <= 1e-6 * (1.0 + b.abs()), "{a} vs {b}");
+        let (values, saved) = forward(&vec(g.clone()), &vec(s.clone()), batch, hd);
+        let (dg, ds) = backward(&saved, &vec(weights));
+        let close = |a: &[f32], b: &[f32], tol: f32| {
+            assert_eq!(a.len(), b.len());
+            for (p, q) in a.iter().zip(b) {
+                assert!((p - q).abs() <= tol * (1.0 + q.abs()), "{p} vs {q}");
+            }
+        };
+        close(&values, &vec(out), 1e-6);
+        close(&dg, &vec(dg_ops), 1e-5);
+        close(&ds, &vec(ds_ops), 1e-5);
+        assert_eq!(dg.len(), batch * 4 * hd);
+        for row in ds.chunks(2 * hd) {
+            assert!(row[..hd].iter().all(|&d| d == 0.0), "{row:?}");
+            assert!(row[hd..].iter().any(|&d| d != 0.0), "{row:?}");
         }
     }
 
@@ -340,52 +274,5 @@ mod tests {
         assert_eq!(sigmoid_f32(200.0), 1.0);
         assert!(sigmoid_f32(-200.0) >= 0.0 && sigmoid_f32(-200.0) < 1e-37);
         assert!(sigmoid_f32(f32::INFINITY) == 1.0 && sigmoid_f32(f32::NEG_INFINITY) >= 0.0);
-    }
-
-    #[test]
-    fn its_gradients_are_the_tensor_ops_gradients() {
-        // The loss weighs h and c differently so both halves of the new state's gradient
-        // matter; the old state's h half gets none.
-        let device = Device::flex().autodiff();
-        device.seed(5);
-        let (gates, state) = inputs(&device, 4, 6);
-        let weights = Tensor::<2>::random([4, 12], Distribution::Normal(0.0, 1.0), &device);
-        let grads = |out: Tensor<2>, gates: &Tensor<2>, state: &Tensor<2>| {
-            let g = (out * weights.clone()).sum().backward();
-            let (Some(dg), Some(ds)) = (gates.grad(&g), state.grad(&g)) else {
-                panic!("both inputs have a gradient");
-            };
-            (
-                dg.into_data().try_to_vec::<f32>().unwrap_or_default(),
-                ds.into_data().try_to_vec::<f32>().unwrap_or_default(),
-            )
-        };
-        let (g1, s1) = (gates.clone().require_grad(), state.clone().require_grad());
-        let Some(out) = fused(g1.clone(), s1.clone()) else {
-            panic!("autodiff flex takes the fused step");
-        };
-        let (dg_fused, ds_fused) = grads(out, &g1, &s1);
-        let (g2, s2) = (gates.require_grad(), state.require_grad());
-        let (dg_ops, ds_ops) = grads(composite(g2.clone(), s2.clone()), &g2, &s2);
-        assert_eq!((dg_fused.len(), ds_fused.len()), (4 * 24, 4 * 12));
-        for (a, b) in dg_fused
-            .iter()
-            .zip(&dg_ops)
-            .chain(ds_fused.iter().zip(&ds_ops))
-        {
-            assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{a} vs {b}");
-        }
-        for row in ds_fused.chunks(12) {
-            assert!(row[..6].iter().all(|&d| d == 0.0), "{row:?}");
-            assert!(row[6..].iter().any(|&d| d != 0.0), "{row:?}");
-        }
-    }
-
-    #[test]
-    fn shapes_that_do_not_pair_take_the_tensor_ops() {
-        let device = Device::flex();
-        let gates = Tensor::<2>::zeros([2, 8], &device);
-        assert!(fused(gates.clone(), Tensor::<2>::zeros([2, 6], &device)).is_none());
-        assert!(fused(gates, Tensor::<2>::zeros([3, 4], &device)).is_none());
     }
 }

@@ -17,6 +17,7 @@ pub mod drosophila;
 pub mod flex;
 pub mod lstm;
 pub mod lstm_cell;
+pub mod lstm_sequence;
 pub mod mlp;
 pub mod multi;
 pub mod species;
