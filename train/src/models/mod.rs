@@ -9,6 +9,7 @@
 //! row ([`Regressor`]), so one training loop serves them all. Not here: training (`fit`).
 
 pub mod attention;
+pub mod batch_norm;
 pub mod conv;
 pub mod direction;
 pub mod distance;

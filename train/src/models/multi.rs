@@ -305,7 +305,7 @@ impl Branch {
 /// `norm` over `x` `[steps, batch, channels]`.
 fn batch_norm(norm: &BatchNorm, x: Tensor<3>) -> Tensor<3> {
     let [steps, batch, channels] = x.dims();
-    norm.forward(x.reshape([steps * batch, channels]))
+    super::batch_norm::rows(norm, x.reshape([steps * batch, channels]))
         .reshape([steps, batch, channels])
 }
 
