@@ -1,6 +1,6 @@
-//! What the fused operations (`lstm_sequence`, `conv`'s taps, `batch_norm`) share on burn's CPU backend,
-//! flex: a tensor's values as a slice and back, and the autodiff tensor's type. Each fused
-//! operation takes the tensors' primitives through burn's backend-extension API
+//! What the fused operations (`lstm_sequence`, `conv`'s taps, `batch_norm`) share on burn's
+//! CPU backend, flex: a tensor's values as a slice and back, and the autodiff tensor's type.
+//! Each fused operation takes the tensors' primitives through burn's backend-extension API
 //! (`Tensor::try_into_primitive`), computes on the slices, and registers its own backward;
 //! on any other backend it runs as tensor ops.
 
