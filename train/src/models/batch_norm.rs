@@ -10,11 +10,10 @@
 //! burn's: the biased variance normalises the batch and enters the running variance.
 //! Evaluation, other backends and other shapes run burn's module.
 
-use super::flex::{Tracked, tensor, values};
+use super::flex::{Tracked, record, tensor, values};
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
-use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::{Autodiff, Flex};
 use burn::nn::BatchNorm;
 use burn::prelude::*;
@@ -183,15 +182,7 @@ fn tracked(
         inv_std: inv_std.into(),
         gamma: g.into_owned().into(),
     };
-    let out = tensor(out, [rows, channels]);
-    let out = match RowsBackward
-        .prepare::<NoCheckpointing>(nodes)
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => prep.finish(saved, out),
-        OpsKind::UnTracked(prep) => prep.finish(out),
-    };
+    let out = record(RowsBackward, nodes, saved, tensor(out, [rows, channels]));
     Some((out, mean, var))
 }
 

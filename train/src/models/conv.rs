@@ -8,11 +8,10 @@
 //! single large matmuls; with the steps outermost every tap is a contiguous block of its input.
 //! The parameters stay burn's modules, so weights saved either way load into the other.
 
-use super::flex::{tensor, values};
+use super::flex::{record, tensor, values};
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
-use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::{Autodiff, Flex};
 use burn::nn::conv::Conv1d;
 use burn::nn::{GroupNorm, PaddingConfig1d};
@@ -160,14 +159,7 @@ fn fused_taps(x: Tensor<3>, g: Taps) -> Option<Tensor<2>> {
     if let Ok(x) = x.clone().try_into_primitive::<Autodiff<Flex>>() {
         let node = [x.node()];
         let cols = tensor(g.forward(&values(x.primitive())?), g.shape());
-        let out = match TapsBackward
-            .prepare::<NoCheckpointing>(node)
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish(g, cols),
-            OpsKind::UnTracked(prep) => prep.finish(cols),
-        };
+        let out = record(TapsBackward, node, g, cols);
         return Some(Tensor::from_primitive::<Autodiff<Flex>>(out));
     }
     let x = x.try_into_primitive::<Flex>().ok()?;

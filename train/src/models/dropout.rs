@@ -45,25 +45,28 @@ impl Dropout {
         }
     }
 
+    /// Whether the layer drops anything on `device`: while training, on an autodiff device.
+    fn active(&self, device: &Device) -> bool {
+        self.training.is_enabled() && device.is_autodiff() && self.prob != 0.0
+    }
+
     /// Applies the layer; any shape.
     pub fn forward<const D: usize>(&self, input: Tensor<D>) -> Tensor<D> {
         let device = input.device();
-        if !self.training.is_enabled() || !device.is_autodiff() || self.prob == 0.0 {
+        if !self.active(&device) {
             return input;
         }
         let shape = input.shape();
         let mask = mask(shape.num_elements(), self.prob, stream_seed(&device));
         input * Tensor::<D>::from_data(TensorData::new(mask, shape), &device)
     }
-}
 
-impl Dropout {
     /// Applies the layer to `parts` equal slices of the input's first axis, each masked as if
     /// it were a tensor of its own, in order (a seed each): a sequence held step-major as one
     /// tensor draws the masks its steps drew as separate tensors.
     pub fn forward_parts<const D: usize>(&self, input: Tensor<D>, parts: usize) -> Tensor<D> {
         let device = input.device();
-        if !self.training.is_enabled() || !device.is_autodiff() || self.prob == 0.0 {
+        if !self.active(&device) {
             return input;
         }
         let shape = input.shape();

@@ -4,6 +4,8 @@
 //! (`Tensor::try_into_primitive`), computes on the slices, and registers its own backward;
 //! on any other backend it runs as tensor ops.
 
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::ops::{Backward, NodeGuard, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
@@ -26,4 +28,22 @@ pub fn values(t: &FlexTensor) -> Option<Cow<'_, [f32]>> {
 /// A flex tensor of `values` in row-major order.
 pub fn tensor<const D: usize>(values: Vec<f32>, shape: [usize; D]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape))
+}
+
+/// `out` as one autodiff node of `op` over the inputs' `nodes`, keeping `state` for its
+/// backward when any input is tracked.
+pub fn record<const N: usize, O: Backward<Flex, N>>(
+    op: O,
+    nodes: [NodeGuard; N],
+    state: O::State,
+    out: FlexTensor,
+) -> Tracked {
+    match op
+        .prepare::<NoCheckpointing>(nodes)
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(prep) => prep.finish(state, out),
+        OpsKind::UnTracked(prep) => prep.finish(out),
+    }
 }

@@ -17,12 +17,11 @@
 //! projection plus the recurrent product), so values agree with it within float rounding.
 //! Other backends, and shapes that do not pair, run the step-by-step path (`None` here).
 
-use super::flex::{Tracked, tensor, values};
+use super::flex::{Tracked, record, tensor, values};
 use super::lstm_cell;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
-use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
 use burn::backend::flex::ops::matmul::matmul;
 use burn::backend::{Autodiff, Flex};
@@ -233,15 +232,10 @@ fn tracked(projected: Tracked, recurrent: Tracked, reverse: bool) -> Option<Trac
         recurrent.primitive().clone(),
         pass,
     )?;
-    let out = tensor(hs, pass.shape());
-    Some(
-        match SequenceBackward
-            .prepare::<NoCheckpointing>(nodes)
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish(saved, out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        },
-    )
+    Some(record(
+        SequenceBackward,
+        nodes,
+        saved,
+        tensor(hs, pass.shape()),
+    ))
 }
