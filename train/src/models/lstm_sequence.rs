@@ -161,7 +161,9 @@ fn backward(saved: &Saved, grad: &[f32]) -> Option<(FlexTensor, FlexTensor)> {
     // What reaches step k's hidden state and cell from the step run after it.
     let mut dh_next = vec![0.0f32; rows];
     let mut dc_next = vec![0.0f32; rows];
-    let recurrent_t = saved.recurrent.transpose(0, 1);
+    // Copied out once: gemm would repack a transposed view on each of the steps' products (with
+    // its AVX-512 kernels that repacking was a fifth of the distance model's time).
+    let recurrent_t = saved.recurrent.transpose(0, 1).to_contiguous();
     for k in (0..steps).rev() {
         let t = saved.pass.time(k);
         let mut d_state = vec![0.0f32; batch * 2 * hd];
