@@ -41,7 +41,8 @@ use std::time::Instant;
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 /// Holds the process-wide backend RNG: seeding or drawing from it outside a [`fit`] (as tests
-/// do) takes this first, so it never shifts the draws of a fit on another thread.
+/// do, a module's random initial values included) takes this first, so it never shifts the
+/// draws of a fit, or of a test that reseeds it, on another thread.
 pub(crate) fn backend_rng() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME
         .lock()
@@ -829,6 +830,7 @@ mod tests {
 
     #[test]
     fn gradients_are_clipped_by_their_global_norm_as_clip_grad_norm_does() {
+        let _rng = backend_rng();
         let device = Device::flex();
         let linear = nn::LinearConfig::new(2, 1).init(&device);
         let grads_of = |w: [f32; 2], b: f32| {

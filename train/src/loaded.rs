@@ -484,6 +484,7 @@ mod tests {
 
     #[test]
     fn probabilities_come_back_in_row_order_across_parallel_batches() {
+        let _rng = fit::backend_rng();
         // 600 rows make three batches (256, 256, 88), scored on whichever threads; each row's
         // probabilities equal those of the row scored alone.
         let device = Device::flex();

@@ -86,6 +86,7 @@ mod tests {
 
     #[test]
     fn matches_burns_attention_with_the_same_weights() {
+        let _rng = crate::fit::backend_rng();
         let device = Device::flex();
         let theirs = MultiHeadAttentionConfig::new(16, 4)
             .with_dropout(0.0)
@@ -118,6 +119,7 @@ mod tests {
 
     #[test]
     fn one_head_over_two_steps_by_hand() {
+        let _rng = crate::fit::backend_rng();
         // Width 1, identity projections without bias: q = k = v = x = [0, 1], so the scores of
         // step t are [0, x_t]. Step 0: softmax([0, 0]) = [1/2, 1/2] -> 0.5. Step 1:
         // softmax([0, 1]) = [1, e] / (1 + e) -> e / (1 + e) = 0.731059.

@@ -205,6 +205,7 @@ mod tests {
 
     #[test]
     fn one_channel_by_hand() {
+        let _rng = crate::fit::backend_rng();
         // Rows 1, 2, 3, 6: mean 3, biased variance (4 + 1 + 0 + 9) / 4 = 3.5, so the outputs
         // are (x - 3) / sqrt(3.5 + 1e-5) with gamma 1 and beta 0; the running mean moves a
         // tenth of the way to 3 (0.3) and the running variance from 1 to 0.9 + 0.35 = 1.25.
@@ -223,6 +224,7 @@ mod tests {
 
     #[test]
     fn it_gives_burns_values_gradients_and_running_statistics() {
+        let _rng = crate::fit::backend_rng();
         let device = Device::flex().autodiff();
         device.seed(4);
         let (n, c) = (37, 6);

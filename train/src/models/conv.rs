@@ -222,6 +222,7 @@ mod tests {
 
     #[test]
     fn matches_burns_conv1d_for_dilations_paddings_and_the_1x1() {
+        let _rng = crate::fit::backend_rng();
         let device = Device::flex();
         for (input, output, kernel, dilation, pad) in [
             (9, 8, 5, 1, 4),
@@ -243,6 +244,7 @@ mod tests {
 
     #[test]
     fn the_fused_taps_are_the_tensor_ops_taps_values_and_gradient() {
+        let _rng = crate::fit::backend_rng();
         // Padding on both sides, one side and none, dilations 1 and 2, a 1x1; the loss weighs
         // every column differently so each tap's gradient counts.
         let device = Device::flex().autodiff();
@@ -298,6 +300,7 @@ mod tests {
 
     #[test]
     fn a_two_tap_kernel_by_hand() {
+        let _rng = crate::fit::backend_rng();
         // One channel, weights [1, 10], bias 0.5, dilation 2, no padding: y_t = x_t + 10 x_{t+2}
         // + 0.5, so x = [1, 2, 3, 4] gives [1 + 30 + 0.5, 2 + 40 + 0.5].
         let device = Device::flex();
@@ -323,6 +326,7 @@ mod tests {
 
     #[test]
     fn matches_burns_group_norm_with_one_group_and_several() {
+        let _rng = crate::fit::backend_rng();
         let device = Device::flex();
         for groups in [1, 2] {
             let norm = GroupNormConfig::new(groups, 4).init(&device);

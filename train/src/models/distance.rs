@@ -177,6 +177,7 @@ mod tests {
 
     #[test]
     fn the_regressor_maps_a_batch_of_windows_to_one_value_each() {
+        let _rng = crate::fit::backend_rng();
         let device = Device::flex();
         let m = DistanceConfig::new()
             .with_hidden(8)

@@ -120,6 +120,7 @@ mod tests {
 
     #[test]
     fn the_filter_starts_as_a_moving_average_and_the_model_gives_logits() {
+        let _rng = crate::fit::backend_rng();
         let device = Device::flex();
         let m = DrosophilaConfig::new(3)
             .with_steps(10)

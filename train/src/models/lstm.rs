@@ -191,6 +191,7 @@ mod tests {
 
     #[test]
     fn the_reverse_direction_reads_the_sequence_backwards() {
+        let _rng = crate::fit::backend_rng();
         // The reverse pass over a sequence equals the forward pass over the reversed sequence,
         // with its outputs put back in time order.
         let device = Device::flex();
@@ -206,6 +207,7 @@ mod tests {
 
     #[test]
     fn the_sequence_operation_gives_the_step_by_step_values_and_gradients() {
+        let _rng = crate::fit::backend_rng();
         // Both directions, several steps, a batch and units enough for the matmuls to block:
         // the hidden states, and the gradients of the input and of both weights, against the
         // tensor ops one step at a time. The loss weighs every step and unit differently.
@@ -265,6 +267,7 @@ mod tests {
 
     #[test]
     fn a_step_sees_the_past_forwards_and_the_future_backwards() {
+        let _rng = crate::fit::backend_rng();
         // In one layer, changing the last step leaves the forward features of earlier steps
         // alone and moves the reverse ones. (Past one layer both see everything.)
         let device = Device::flex();
@@ -307,6 +310,7 @@ mod tests {
 
     #[test]
     fn the_stack_gives_both_directions_for_every_step() {
+        let _rng = crate::fit::backend_rng();
         let device = Device::flex();
         let lstm = BiLstmStackConfig::new(9, 8).with_layers(3).init(&device);
         let x = Tensor::<3>::random([2, 30, 9], Distribution::Normal(0.0, 1.0), &device);

@@ -227,6 +227,7 @@ mod tests {
 
     #[test]
     fn the_loops_give_the_tensor_ops_values_and_gradients() {
+        let _rng = crate::fit::backend_rng();
         // The loss weighs h and c differently so both halves of the new state's gradient
         // matter; the old state's h half gets none.
         let device = Device::flex().autodiff();

@@ -388,6 +388,7 @@ mod tests {
 
     #[test]
     fn both_models_map_a_batch_of_six_array_windows_to_logits() {
+        let _rng = crate::fit::backend_rng();
         let device = Device::flex();
         let x = Tensor::<2>::random([3, 30 * 6 * 9], Distribution::Normal(0.0, 1.0), &device);
         let species = MultiSpeciesConfig::new(5)
@@ -402,6 +403,7 @@ mod tests {
 
     #[test]
     fn the_direction_branches_flatten_224_values_and_share_no_weights() {
+        let _rng = crate::fit::backend_rng();
         // 30 steps -> max-pool 2 -> 15 -> max-pool 2 -> 7; 32 channels x 7 = 224, the paper's
         // flatten width.
         let device = Device::flex();
@@ -421,6 +423,7 @@ mod tests {
 
     #[test]
     fn a_branch_step_major_is_burns_layers_channel_major() {
+        let _rng = crate::fit::backend_rng();
         // Burn's Conv1d, BatchNorm (batch statistics, as in training), ReLU and MaxPool1d on
         // `[batch, channels, steps]`, flattened channel-major: the reference the step-major
         // branch must equal, values and the gradient of its input.
