@@ -933,6 +933,10 @@ pub enum ModelArg {
     Mlp,
     /// Static features into a random forest.
     Rf,
+    /// Static features and the window's texture (the spread of its first and second
+    /// differences, per channel) into a random forest: ours, not the paper's; it sees the
+    /// twin's direction cues, which live in how rough a signal is.
+    RfTextured,
     /// The Drosophila-inspired denoise (per-channel filter), aggregate (glomeruli with divisive
     /// normalisation), MLP (Kenyon-cell expansion) baseline; classification tasks only.
     Drosophila,

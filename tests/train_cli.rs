@@ -36,16 +36,24 @@ fn synthetic_store() -> (tempfile::TempDir, std::path::PathBuf) {
 fn train_rf_writes_a_run_and_prints_json() {
     let (tmp, store) = synthetic_store();
     let dataset = format!("{}/synth@v1", store.display());
-    let out = tmp.path().join("run");
+    // The static-feature forest and the textured one: predict computes the features each was
+    // trained on.
+    for model in ["rf", "rf-textured"] {
+        forest_run(&tmp, &store, &dataset, model);
+    }
+}
+
+fn forest_run(tmp: &tempfile::TempDir, store: &std::path::Path, dataset: &str, model: &str) {
+    let out = tmp.path().join(format!("run-{model}"));
     let out_s = out.to_str().unwrap();
     let args = [
         "train",
         "--dataset",
-        &dataset,
+        dataset,
         "--task",
         "species",
         "--model",
-        "rf",
+        model,
         "--seeds",
         "860,6265",
         "--out",
@@ -56,6 +64,7 @@ fn train_rf_writes_a_run_and_prints_json() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let v: Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["run"]["manifest_id"], "synth@v1");
+    assert_eq!(v["run"]["config"]["model"], model.replace('-', "_"));
     assert_eq!(v["run"]["config"]["seeds"], serde_json::json!([860, 6265]));
     assert_eq!(v["metrics"]["seeds"].as_array().unwrap().len(), 2);
     assert!(

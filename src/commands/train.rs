@@ -154,6 +154,7 @@ fn plan(args: &RunArgs) -> Result<Planned> {
         ModelArg::Scensory => ModelKind::Scensory,
         ModelArg::Mlp => ModelKind::Mlp,
         ModelArg::Rf => ModelKind::Rf,
+        ModelArg::RfTextured => ModelKind::RfTextured,
         ModelArg::Drosophila => ModelKind::Drosophila,
     };
     let mut config = RunConfig::paper(task, model);

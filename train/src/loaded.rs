@@ -384,7 +384,7 @@ impl LoadedDistance {
         for species in &record.classes {
             let dir = species_dir(run_dir, seed, species);
             let regress: RegressRows = match c.model {
-                ModelKind::Rf => {
+                ModelKind::Rf | ModelKind::RfTextured => {
                     let file = dir.join("model.rf.json");
                     check_weights(run_dir, &record, &file)?;
                     let rf = RandomForestRegression::load(&file)?;

@@ -9,7 +9,9 @@
 
 use scensory_dataset::Split;
 use scensory_dataset::store::DatasetRef;
+use scensory_train::baselines::rf::{RandomForest, RfConfig};
 use scensory_train::data::{Dataset, Scaling, Table};
+use scensory_train::features;
 use scensory_train::recipe::Recipe;
 use scensory_train::run::{self, ModelKind, RunConfig, Silent, Sizes, Task};
 use scensory_train::synthetic::Synthetic;
@@ -123,11 +125,59 @@ fn a_missing_version_or_table_is_a_clear_error() {
 }
 
 #[test]
+fn the_textured_forest_tells_apart_windows_the_static_features_cannot() {
+    // Class 0: a window's 30 values in rising order (smooth); class 1: the same values
+    // shuffled (rough). A pair shares its values, so its mean, std and max are the same and
+    // only the texture tells the two apart: on static features a forest calls both windows
+    // of a test pair alike, one of them wrongly.
+    let steps = 30;
+    let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (mut windows, mut labels) = (Vec::new(), Vec::new());
+    for _ in 0..200 {
+        let mut smooth: Vec<f32> = (0..steps).map(|_| next() as f32).collect();
+        smooth.sort_by(f32::total_cmp);
+        let mut rough = smooth.clone();
+        for i in (1..steps).rev() {
+            let j = ((next() * (i + 1) as f64) as usize).min(i);
+            rough.swap(i, j);
+        }
+        windows.extend(smooth);
+        windows.extend(rough);
+        labels.extend([0u8, 1]);
+    }
+    let trained = 300;
+    let accuracy = |of: fn(&[f32], usize) -> Vec<f32>| {
+        let x = features::each_window(&windows, steps, 1, of);
+        let dim = x.len() / labels.len();
+        let (train, test) = x.split_at(dim * trained);
+        let forest =
+            RandomForest::fit(train, dim, &labels[..trained], &RfConfig::default(), 1).unwrap();
+        let called = forest.predict(test).unwrap();
+        let right = called
+            .iter()
+            .zip(&labels[trained..])
+            .filter(|(c, y)| **c == usize::from(**y))
+            .count();
+        right as f64 / called.len() as f64
+    };
+    assert_eq!(accuracy(features::static_features), 0.5);
+    let textured = accuracy(features::textured_features);
+    assert!(textured > 0.95, "textured forest: {textured}");
+}
+
+#[test]
 fn the_baselines_beat_chance_and_write_their_reports() {
     let tmp = tempfile::tempdir().unwrap();
     synthetic_store(tmp.path());
     for (model, epochs) in [
         (ModelKind::Rf, 0),
+        (ModelKind::RfTextured, 0),
         (ModelKind::Mlp, 8),
         (ModelKind::Drosophila, 8),
     ] {
@@ -167,7 +217,11 @@ fn the_baselines_beat_chance_and_write_their_reports() {
         }
         // A forest has no epochs: its seed rows say so instead of "best epoch 1 of 0".
         let epochless = report.contains("| – | – | – |");
-        assert_eq!(epochless, model == ModelKind::Rf, "{report}");
+        assert_eq!(
+            epochless,
+            matches!(model, ModelKind::Rf | ModelKind::RfTextured),
+            "{report}"
+        );
         if model == ModelKind::Mlp {
             let history = std::fs::read_to_string(out.join("seed-860/history.csv")).unwrap();
             assert!(history.starts_with("epoch,train_loss,val_loss,val_accuracy,lr"));

@@ -69,30 +69,27 @@ pub fn composition(window: &[f32], channels: usize) -> Vec<f32> {
 /// writes the twin's direction cues into the signal's dynamics, not its level: a source behind
 /// the board reaches it through a wake filter with half the fluctuation, "front/back is encoded
 /// as amplitude, smoothness and delay"; and section 2.5's fluctuation intensity falls with the
-/// distance to the source. A CNN on the raw window (section 7's second reference) sees both
-/// through its first-layer differences; a forest on means, deviations and maxima does not, and
-/// one on the raw steps splits one sample at a time, so it is given the differences' spread.
+/// distance to the source. A CNN on the raw window (section 7's second reference) could learn
+/// both through its first layer's differences (a small one, three convolutions in PyTorch on a
+/// default calibration version, reached 38-39 % on direction where this forest reaches 50 %);
+/// a forest on means, deviations and maxima does not see them, and one on the raw steps splits
+/// one sample at a time, so it is given the differences' spread. The trainable textured forest
+/// (`features::textured_features`) reads the same spreads, without the ratios to the level:
+/// the training pipeline scales its windows, and a ratio to a scaled level means nothing.
 pub fn texture(window: &[f32], channels: usize) -> Vec<f32> {
     let gas = scensory_labeling::GAS_CHANNELS.min(channels);
     let steps = window.len() / channels.max(1);
     let at = |t: usize, c: usize| window.get(t * channels + c).map_or(0.0, |&v| f64::from(v));
-    let spread = |values: &[f64]| {
-        let n = values.len().max(1) as f64;
-        let mean = values.iter().sum::<f64>() / n;
-        (values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n).sqrt()
-    };
+    let spreads = crate::features::difference_spreads(window, channels);
     let mut rough = Vec::with_capacity(gas);
     let mut relative = Vec::with_capacity(gas);
     let mut second = Vec::with_capacity(gas);
-    for c in 0..gas {
-        let first: Vec<f64> = (1..steps).map(|t| at(t, c) - at(t - 1, c)).collect();
-        let curvature: Vec<f64> = first.windows(2).map(|d| d[1] - d[0]).collect();
+    for (c, &[r, curvature]) in spreads.iter().enumerate().take(gas) {
         let level = ((0..steps).map(|t| at(t, c)).sum::<f64>() / steps.max(1) as f64)
             .max(f64::from(COMPOSITION_FLOOR));
-        let r = spread(&first);
         rough.push(r as f32);
         relative.push((r / level) as f32);
-        second.push((spread(&curvature) / level) as f32);
+        second.push((curvature / level) as f32);
     }
     rough.into_iter().chain(relative).chain(second).collect()
 }

@@ -51,6 +51,9 @@ pub enum ModelKind {
     Mlp,
     /// The static-feature random forest baseline.
     Rf,
+    /// The random forest on the static features and the window's texture
+    /// (`features::textured_features`): ours, not the paper's.
+    RfTextured,
     /// The Drosophila-inspired denoise-aggregate-MLP baseline (`models::drosophila`).
     Drosophila,
 }
@@ -127,6 +130,7 @@ impl ModelKind {
             ModelKind::Scensory => "scensory",
             ModelKind::Mlp => "mlp",
             ModelKind::Rf => "rf",
+            ModelKind::RfTextured => "rf-textured",
             ModelKind::Drosophila => "drosophila",
         }
     }
@@ -137,6 +141,7 @@ impl ModelKind {
             ModelKind::Scensory => "Scensory",
             ModelKind::Mlp => "Static MLP",
             ModelKind::Rf => "Random Forest",
+            ModelKind::RfTextured => "Textured Forest",
             ModelKind::Drosophila => "Drosophila",
         }
     }

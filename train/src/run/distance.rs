@@ -116,7 +116,7 @@ fn train_one(
             burn_model!(|d: &Device| c.init(d))
         }
         ModelKind::Drosophila => return Err(not_a_regressor()),
-        ModelKind::Rf => {
+        ModelKind::Rf | ModelKind::RfTextured => {
             let rf = RandomForestRegression::fit(train.x, train.dim, train.y, &config.rf, seed)?;
             rf.save(&dir.join("model.rf.json"))?;
             let score: Scorer = Box::new(move |s: &Targets| rf.predict(s.x));

@@ -5,7 +5,7 @@
 
 use super::config::{ModelKind, RunConfig, Sizes, Task};
 use crate::data::Shape;
-use crate::features::static_features_all;
+use crate::features::{self, each_window, static_features, textured_features};
 use crate::models::Classifier;
 use crate::models::direction::DirectionConfig;
 use crate::models::distance::DistanceConfig;
@@ -17,13 +17,19 @@ use crate::{Result, TrainError};
 use burn::prelude::*;
 
 /// The model inputs of windows of `shape`: the scaled windows, or their static features (for
-/// a multi-array window, those of every array's channels).
-pub(crate) fn inputs(features: &[f32], shape: Shape, model: ModelKind) -> (Vec<f32>, usize) {
+/// a multi-array window, those of every array's channels), with their texture for the textured
+/// forest.
+pub(crate) fn inputs(windows: &[f32], shape: Shape, model: ModelKind) -> (Vec<f32>, usize) {
+    let (len, channels) = (shape.values(), shape.per_step());
     match model {
-        ModelKind::Scensory | ModelKind::Drosophila => (features.to_vec(), shape.values()),
+        ModelKind::Scensory | ModelKind::Drosophila => (windows.to_vec(), len),
         ModelKind::Mlp | ModelKind::Rf => (
-            static_features_all(features, shape.values(), shape.per_step()),
-            crate::features::PER_CHANNEL * shape.per_step(),
+            each_window(windows, len, channels, static_features),
+            features::PER_CHANNEL * channels,
+        ),
+        ModelKind::RfTextured => (
+            each_window(windows, len, channels, textured_features),
+            (features::PER_CHANNEL + features::TEXTURE_PER_CHANNEL) * channels,
         ),
     }
 }
@@ -62,7 +68,7 @@ pub fn with_classifier<F: WithClassifier>(
                         .into(),
             });
         }
-        (ModelKind::Rf, _) => return Ok(None),
+        (ModelKind::Rf | ModelKind::RfTextured, _) => return Ok(None),
         (ModelKind::Mlp, _) => {
             let c = MlpConfig::new(dim, k).with_hidden(sz.hidden);
             f.with(|d| c.init(d), dim)
