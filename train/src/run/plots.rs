@@ -197,6 +197,16 @@ pub fn span(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     (lo - pad)..(hi + pad)
 }
 
+/// An epoch axis label: epochs are whole, so a whole tick is named without decimals ("10", not
+/// "10.0") and a tick between two epochs is left unnamed.
+fn epoch_label(v: &f64) -> String {
+    if (v - v.round()).abs() < 1e-6 {
+        format!("{v:.0}")
+    } else {
+        String::new()
+    }
+}
+
 /// Draws `curves.png` of one seed's `history` into `file`; `best_epoch` (0-based) is marked.
 pub fn curves(file: &Path, seed: u64, history: &[Epoch], best_epoch: usize) -> Result<()> {
     let e = drawing(file);
@@ -227,6 +237,7 @@ pub fn curves(file: &Path, seed: u64, history: &[Epoch], best_epoch: usize) -> R
         chart
             .configure_mesh()
             .x_desc("epoch")
+            .x_label_formatter(&epoch_label)
             .y_desc("loss")
             .draw()
             .map_err(&e)?;
@@ -281,6 +292,7 @@ pub fn curves(file: &Path, seed: u64, history: &[Epoch], best_epoch: usize) -> R
         chart
             .configure_mesh()
             .x_desc("epoch")
+            .x_label_formatter(&epoch_label)
             .y_desc("accuracy (%)")
             .draw()
             .map_err(&e)?;
@@ -305,6 +317,14 @@ pub fn curves(file: &Path, seed: u64, history: &[Epoch], best_epoch: usize) -> R
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_epoch_is_labelled_whole_and_a_tick_between_epochs_not_at_all() {
+        assert_eq!(epoch_label(&10.0), "10");
+        assert_eq!(epoch_label(&30.000000000000004), "30");
+        assert_eq!(epoch_label(&1.0), "1");
+        assert_eq!(epoch_label(&2.5), "");
+    }
 
     #[test]
     fn a_plot_is_written_whole_or_not_at_all() {
