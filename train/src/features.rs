@@ -22,13 +22,7 @@ pub fn static_features(window: &[f32], channels: usize) -> Vec<f32> {
         return out;
     }
     for c in 0..channels {
-        let values = || {
-            window
-                .iter()
-                .skip(c)
-                .step_by(channels)
-                .map(|&v| f64::from(v))
-        };
+        let values = || channel(window, channels, c);
         let mean = values().sum::<f64>() / steps as f64;
         let var = values().map(|v| (v - mean) * (v - mean)).sum::<f64>() / steps as f64;
         let max = values().fold(f64::NEG_INFINITY, f64::max);
@@ -73,17 +67,21 @@ pub fn difference_spreads(window: &[f32], channels: usize) -> Vec<[f64; 2]> {
     }
     (0..channels)
         .map(|c| {
-            let values: Vec<f64> = window
-                .iter()
-                .skip(c)
-                .step_by(channels)
-                .map(|&v| f64::from(v))
-                .collect();
+            let values: Vec<f64> = channel(window, channels, c).collect();
             let first: Vec<f64> = values.windows(2).map(|d| d[1] - d[0]).collect();
             let second: Vec<f64> = first.windows(2).map(|d| d[1] - d[0]).collect();
             [spread(&first), spread(&second)]
         })
         .collect()
+}
+
+/// Channel `c` of a time-major window of `channels` channels (at least one), step by step.
+fn channel(window: &[f32], channels: usize, c: usize) -> impl Iterator<Item = f64> + '_ {
+    window
+        .iter()
+        .skip(c)
+        .step_by(channels)
+        .map(|&v| f64::from(v))
 }
 
 /// The population standard deviation of `values` (0 for none).
