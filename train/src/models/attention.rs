@@ -6,10 +6,11 @@
 //! names (`query`, `key`, `value`, `output`, each a `Linear`) are burn's, so weights saved with
 //! either load into the other.
 
+use super::attention_core::attend;
 use super::dropout::Dropout;
+use super::linear_rows;
 use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::activation::softmax;
 
 /// [`SelfAttention`] settings.
 #[derive(Config, Debug)]
@@ -59,22 +60,17 @@ impl SelfAttentionConfig {
 impl SelfAttention {
     /// `[batch, steps, width]` -> `[batch, steps, width]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let [batch, steps, width] = x.dims();
-        let d_k = width / self.heads;
-        let split = |linear: &Linear| {
-            linear
-                .forward(x.clone())
-                .reshape([batch, steps, self.heads, d_k])
-                .swap_dims(1, 2)
-        };
-        let (q, k, v) = (split(&self.query), split(&self.key), split(&self.value));
-        let scores = q.matmul(k.transpose()).div_scalar((d_k as f32).sqrt());
-        let weights = self.dropout.forward(softmax(scores, 3));
-        let context = weights
-            .matmul(v)
-            .swap_dims(1, 2)
-            .reshape([batch, steps, width]);
-        self.output.forward(context)
+        let [batch, steps, _] = x.dims();
+        let project = |linear: &Linear| linear_rows(linear, x.clone());
+        let (q, k, v) = (
+            project(&self.query),
+            project(&self.key),
+            project(&self.value),
+        );
+        let mask = self
+            .dropout
+            .draw(batch * self.heads * steps * steps, &x.device());
+        linear_rows(&self.output, attend(q, k, v, self.heads, mask))
     }
 }
 

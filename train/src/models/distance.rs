@@ -17,7 +17,7 @@
 use super::attention::{SelfAttention, SelfAttentionConfig};
 use super::dropout::Dropout;
 use super::lstm::{BiLstmStack, BiLstmStackConfig};
-use super::{Regressor, kaiming_relu};
+use super::{Regressor, kaiming_relu, linear_rows};
 use burn::nn::{
     GroupNorm, GroupNormConfig, Linear, LinearConfig, PositionalEncoding, PositionalEncodingConfig,
     Relu,
@@ -132,18 +132,20 @@ impl DistanceModel {
     /// `[batch, steps, channels]` -> distances `[batch]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<1> {
         let [batch, _, _] = x.dims();
-        let x = self.relu.forward(self.project_in.forward(x));
-        let x = self
-            .lstm
-            .forward(self.project_out.forward(self.input_dropout.forward(x)));
+        let x = self.relu.forward(linear_rows(&self.project_in, x));
+        let x = self.lstm.forward(linear_rows(
+            &self.project_out,
+            self.input_dropout.forward(x),
+        ));
         let x = self.dropout.forward(self.encoding.forward(x));
         let a1 = self.attention1.forward(x);
         let a2 = self.attention2.forward(a1.clone());
         let x = a2 + a1;
         // Attention pooling: one score per step, softmax over time, weighted sum.
-        let scores = self
-            .pool2
-            .forward(self.relu.forward(self.pool1.forward(x.clone())));
+        let scores = linear_rows(
+            &self.pool2,
+            self.relu.forward(linear_rows(&self.pool1, x.clone())),
+        );
         let weights = burn::tensor::activation::softmax(scores, 1);
         let pooled: Tensor<2> = (x * weights).sum_dim(1).squeeze_dim(1);
         let y = self

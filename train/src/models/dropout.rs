@@ -61,6 +61,13 @@ impl Dropout {
         input * Tensor::<D>::from_data(TensorData::new(mask, shape), &device)
     }
 
+    /// The mask [`Dropout::forward`] would multiply `n` values by (scaled, from the same
+    /// seeds), for an operation that applies it itself; `None` when the layer drops nothing.
+    pub fn draw(&self, n: usize, device: &Device) -> Option<Vec<f32>> {
+        self.active(device)
+            .then(|| mask(n, self.prob, stream_seed(device)))
+    }
+
     /// Applies the layer to `parts` equal slices of the input's first axis, each masked as if
     /// it were a tensor of its own, in order (a seed each): a sequence held step-major as one
     /// tensor draws the masks its steps drew as separate tensors.

@@ -16,7 +16,7 @@
 //! is taken as one series of `arrays x channels` channels.
 
 use super::dropout::Dropout;
-use super::{Classifier, kaiming_relu};
+use super::{Classifier, kaiming_relu, linear_rows};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{Initializer, Linear, LinearConfig, PaddingConfig1d, Relu};
 use burn::prelude::*;
@@ -93,7 +93,7 @@ impl Drosophila {
     /// `[batch, steps, channels]` -> logits `[batch, classes]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<2> {
         let smooth = self.denoise.forward(x.swap_dims(1, 2)).swap_dims(1, 2);
-        let pn = self.relu.forward(self.glomeruli.forward(smooth));
+        let pn = self.relu.forward(linear_rows(&self.glomeruli, smooth));
         let inhibition = pn.clone().mean_dim(2).add_scalar(1.0);
         let pooled: Tensor<2> = (pn / inhibition).mean_dim(1).squeeze_dim(1);
         let kc = self

@@ -9,6 +9,7 @@
 //! row ([`Regressor`]), so one training loop serves them all. Not here: training (`fit`).
 
 pub mod attention;
+pub mod attention_core;
 pub mod batch_norm;
 pub mod conv;
 pub mod direction;
@@ -23,7 +24,7 @@ pub mod mlp;
 pub mod multi;
 pub mod species;
 
-use burn::nn::Initializer;
+use burn::nn::{Initializer, Linear};
 use burn::prelude::*;
 
 /// A model that maps flattened inputs `[batch, dim]` to class logits `[batch, classes]` (`Sync`:
@@ -39,6 +40,17 @@ pub trait Classifier: Module + Sync {
 pub trait Regressor: Module + Sync {
     /// Predictions for a batch.
     fn predict(&self, x: Tensor<2>) -> Tensor<1>;
+}
+
+/// `linear` over the last axis of `[batch, steps, features]`, every (window, step) one row of a
+/// single matmul. burn's `Linear` folds the leading axes into rows only where that makes the
+/// product squarer, so a 6- or 30-step window stays a batched matmul of one small product per
+/// window (960 a batch), and so does the input's gradient. The same products, row for row.
+pub(crate) fn linear_rows(linear: &Linear, x: Tensor<3>) -> Tensor<3> {
+    let [batch, steps, features] = x.dims();
+    let y = linear.forward(x.reshape([batch * steps, features]));
+    let [_, out] = y.dims();
+    y.reshape([batch, steps, out])
 }
 
 /// He-normal (`kaiming_normal_` with ReLU gain) initialisation, as the reference code uses for
