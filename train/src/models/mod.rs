@@ -22,6 +22,7 @@ pub mod lstm_cell;
 pub mod lstm_sequence;
 pub mod mlp;
 pub mod multi;
+pub mod pool;
 pub mod species;
 
 use burn::nn::{Initializer, Linear};

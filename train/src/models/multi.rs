@@ -19,6 +19,7 @@
 use super::attention::{SelfAttention, SelfAttentionConfig};
 use super::conv::conv1d;
 use super::dropout::Dropout;
+use super::pool::pairs;
 use super::{Classifier, kaiming_relu};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::pool::{MaxPool1d, MaxPool1dConfig};
@@ -288,11 +289,11 @@ impl Branch {
     /// through a transposed convolution. The flattened features keep burn's channel-major
     /// order, so the projection's weights mean what they meant.
     fn forward(&self, x: Tensor<3>) -> Tensor<2> {
-        let x = pool_steps(
+        let x = pairs(
             self.relu
                 .forward(batch_norm(&self.norm1, conv1d(&self.conv1, x))),
         );
-        let x = pool_steps(
+        let x = pairs(
             self.relu
                 .forward(batch_norm(&self.norm2, conv1d(&self.conv2, x))),
         );
@@ -307,17 +308,6 @@ fn batch_norm(norm: &BatchNorm, x: Tensor<3>) -> Tensor<3> {
     let [steps, batch, channels] = x.dims();
     super::batch_norm::rows(norm, x.reshape([steps * batch, channels]))
         .reshape([steps, batch, channels])
-}
-
-/// Max-pooling by two over the steps of `[steps, batch, channels]` (an odd last step dropped,
-/// as `MaxPool1d(2)` does).
-fn pool_steps(x: Tensor<3>) -> Tensor<3> {
-    let [steps, batch, channels] = x.dims();
-    let half = steps / 2;
-    x.slice(s![0..2 * half, .., ..])
-        .reshape([half, 2, batch, channels])
-        .max_dim(1)
-        .reshape([half, batch, channels])
 }
 
 /// The multi-array direction classifier.
