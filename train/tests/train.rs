@@ -282,8 +282,11 @@ fn the_species_model_trains_deterministically_and_its_weights_load_back() {
             .map(|l| l.rsplit_once(',').unwrap().0.to_string())
             .collect::<Vec<_>>()
     };
-    // Everything but the samples/s column is identical.
+    // Everything but the samples/s column is identical, and so is the weights file.
     assert_eq!(strip(&ha), strip(&hb));
+    let weights =
+        |dir: &str| std::fs::read(run::files::weights_file(&tmp.path().join(dir), 860)).unwrap();
+    assert_eq!(weights("a"), weights("b"));
     // The plots: PNGs of the documented size with something drawn on them.
     for (file, size) in [
         ("a/confusion.png", run::plots::CONFUSION_SIZE),
@@ -583,6 +586,11 @@ fn the_multi_array_species_model_trains_deterministically() {
     };
     let (a, b) = (train("a"), train("b"));
     assert_eq!(a.seeds[0].test, b.seeds[0].test);
+    // The weights file byte for byte: burn draws parameter ids at random, which the run
+    // numbers, the batch norms' running statistics included.
+    let weights =
+        |dir: &str| std::fs::read(run::files::weights_file(&tmp.path().join(dir), 860)).unwrap();
+    assert_eq!(weights("a"), weights("b"));
 }
 
 #[test]

@@ -15,9 +15,39 @@ use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::{Autodiff, Flex};
-use burn::nn::BatchNorm;
+use burn::module::{ParamId, RunningState};
+use burn::nn::{BatchNorm, BatchNormConfig};
 use burn::prelude::*;
 use std::sync::Arc;
+
+/// burn's `BatchNorm` over `channels` (burn's defaults), its running statistics under ids that
+/// `ids` hands out rather than ids burn draws at random per process, so that a run's weights
+/// file is the same bytes for the same seed (the other parameters are numbered when the run
+/// saves them, which a module mapper cannot do for running statistics).
+pub fn init(channels: usize, ids: &mut RunningIds, device: &Device) -> BatchNorm {
+    let mut norm = BatchNormConfig::new(channels).init(device);
+    norm.running_mean = RunningState::with_id(ids.next(), Tensor::zeros([channels], device));
+    norm.running_var = RunningState::with_id(ids.next(), Tensor::ones([channels], device));
+    norm
+}
+
+/// The ids of one model's running statistics, above any the saved parameters are numbered
+/// with (a model has fewer than 2^32 parameters).
+#[derive(Debug)]
+pub struct RunningIds(u64);
+
+impl Default for RunningIds {
+    fn default() -> Self {
+        Self(1 << 32)
+    }
+}
+
+impl RunningIds {
+    fn next(&mut self) -> ParamId {
+        self.0 += 1;
+        ParamId::from(self.0)
+    }
+}
 
 /// `norm` over `x` `[rows, channels]`, each channel's statistics over the rows.
 pub fn rows(norm: &BatchNorm, x: Tensor<2>) -> Tensor<2> {
@@ -189,7 +219,6 @@ fn tracked(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::nn::BatchNormConfig;
     use burn::tensor::Distribution;
 
     fn vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {

@@ -17,6 +17,7 @@
 //!   (192 -> 64 -> 4). No dropout.
 
 use super::attention::{SelfAttention, SelfAttentionConfig};
+use super::batch_norm::{self, RunningIds};
 use super::conv::conv1d;
 use super::dropout::Dropout;
 use super::pool::pairs;
@@ -24,8 +25,8 @@ use super::{Classifier, kaiming_relu};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::pool::{MaxPool1d, MaxPool1dConfig};
 use burn::nn::{
-    BatchNorm, BatchNormConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig,
-    PaddingConfig1d, PositionalEncoding, PositionalEncodingConfig, Relu,
+    BatchNorm, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig, PaddingConfig1d,
+    PositionalEncoding, PositionalEncodingConfig, Relu,
 };
 use burn::prelude::*;
 
@@ -80,6 +81,7 @@ impl ArrayBlock {
         kernel: usize,
         dilation: usize,
         dropout: f64,
+        ids: &mut RunningIds,
         device: &Device,
     ) -> Self {
         let pad = (kernel - 1) * dilation;
@@ -91,9 +93,9 @@ impl ArrayBlock {
         };
         Self {
             conv1: conv(input, output),
-            norm1: BatchNormConfig::new(output).init(device),
+            norm1: batch_norm::init(output, ids, device),
             conv2: conv(output, output),
-            norm2: BatchNormConfig::new(output).init(device),
+            norm2: batch_norm::init(output, ids, device),
             downsample: (input != output).then(|| Conv1dConfig::new(input, output, 1).init(device)),
             relu: Relu::new(),
             dropout: Dropout::new(dropout),
@@ -107,11 +109,11 @@ impl ArrayBlock {
         let y = conv1d(&self.conv1, x.clone());
         let y = self
             .dropout
-            .forward(self.relu.forward(batch_norm(&self.norm1, y)));
+            .forward(self.relu.forward(norm_over_steps(&self.norm1, y)));
         let y = conv1d(&self.conv2, y);
         let y = self
             .dropout
-            .forward(self.relu.forward(batch_norm(&self.norm2, y)));
+            .forward(self.relu.forward(norm_over_steps(&self.norm2, y)));
         let y = y.slice(s![0..len, .., ..]);
         let residual = match &self.downsample {
             Some(d) => conv1d(d, x),
@@ -173,9 +175,10 @@ impl MultiSpeciesConfig {
     /// The model on `device`, freshly initialised.
     pub fn init(&self, device: &Device) -> MultiSpeciesModel {
         let h = self.hidden;
+        let ids = &mut RunningIds::default();
         MultiSpeciesModel {
-            block1: ArrayBlock::new(self.channels, h, self.kernel, 1, self.dropout, device),
-            block2: ArrayBlock::new(h, h, self.kernel, 2, self.dropout, device),
+            block1: ArrayBlock::new(self.channels, h, self.kernel, 1, self.dropout, ids, device),
+            block2: ArrayBlock::new(h, h, self.kernel, 2, self.dropout, ids, device),
             attention1: ArrayAttention::new(h, self.heads, self.attention_dropout, device),
             attention2: ArrayAttention::new(h, self.heads, self.attention_dropout, device),
             encoding: PositionalEncodingConfig::new(h)
@@ -263,7 +266,7 @@ pub struct Branch {
 }
 
 impl Branch {
-    fn new(c: &MultiDirectionConfig, device: &Device) -> Self {
+    fn new(c: &MultiDirectionConfig, ids: &mut RunningIds, device: &Device) -> Self {
         let first = (c.branch / 2).max(1);
         let conv = |i, o| {
             Conv1dConfig::new(i, o, 3)
@@ -272,9 +275,9 @@ impl Branch {
         };
         Self {
             conv1: conv(c.channels, first),
-            norm1: BatchNormConfig::new(first).init(device),
+            norm1: batch_norm::init(first, ids, device),
             conv2: conv(first, c.branch),
-            norm2: BatchNormConfig::new(c.branch).init(device),
+            norm2: batch_norm::init(c.branch, ids, device),
             pool: MaxPool1dConfig::new(2).init(),
             projection: LinearConfig::new(c.branch * (c.steps / 2 / 2), c.branch).init(device),
             relu: Relu::new(),
@@ -291,11 +294,11 @@ impl Branch {
     fn forward(&self, x: Tensor<3>) -> Tensor<2> {
         let x = pairs(
             self.relu
-                .forward(batch_norm(&self.norm1, conv1d(&self.conv1, x))),
+                .forward(norm_over_steps(&self.norm1, conv1d(&self.conv1, x))),
         );
         let x = pairs(
             self.relu
-                .forward(batch_norm(&self.norm2, conv1d(&self.conv2, x))),
+                .forward(norm_over_steps(&self.norm2, conv1d(&self.conv2, x))),
         );
         let [len, batch, channels] = x.dims();
         let x = x.permute([1, 2, 0]).reshape([batch, channels * len]);
@@ -304,10 +307,9 @@ impl Branch {
 }
 
 /// `norm` over `x` `[steps, batch, channels]`.
-fn batch_norm(norm: &BatchNorm, x: Tensor<3>) -> Tensor<3> {
+fn norm_over_steps(norm: &BatchNorm, x: Tensor<3>) -> Tensor<3> {
     let [steps, batch, channels] = x.dims();
-    super::batch_norm::rows(norm, x.reshape([steps * batch, channels]))
-        .reshape([steps, batch, channels])
+    batch_norm::rows(norm, x.reshape([steps * batch, channels])).reshape([steps, batch, channels])
 }
 
 /// The multi-array direction classifier.
@@ -325,9 +327,10 @@ pub struct MultiDirectionModel {
 impl MultiDirectionConfig {
     /// The model on `device`, freshly initialised.
     pub fn init(&self, device: &Device) -> MultiDirectionModel {
+        let ids = &mut RunningIds::default();
         MultiDirectionModel {
             branches: (0..self.arrays)
-                .map(|_| Branch::new(self, device))
+                .map(|_| Branch::new(self, ids, device))
                 .collect(),
             fc1: LinearConfig::new(self.arrays * self.branch, self.fusion).init(device),
             fc2: LinearConfig::new(self.fusion, self.classes).init(device),
@@ -419,7 +422,11 @@ mod tests {
         // branch must equal, values and the gradient of its input.
         let device = Device::flex().autodiff();
         device.seed(9);
-        let branch = Branch::new(&MultiDirectionConfig::new(), &device);
+        let branch = Branch::new(
+            &MultiDirectionConfig::new(),
+            &mut RunningIds::default(),
+            &device,
+        );
         let x = Tensor::<3>::random([5, 30, 9], Distribution::Normal(0.0, 1.0), &device);
         let theirs = |x: Tensor<3>| {
             let b = &branch;

@@ -11,6 +11,7 @@
 use super::record::{FromRecording, Inputs, RunRecord};
 use crate::data::Dataset;
 use crate::{Result, TrainError};
+use burn::module::{ModuleMapper, Param, ParamId};
 use burn::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -54,12 +55,27 @@ pub(crate) fn json<T: Serialize>(file: &Path, value: &T) -> Result<()> {
     write(file, &(text + "\n"))
 }
 
-/// Saves burn weights to `file`.
+/// Saves burn weights to `file`, the parameters under ids numbered in the module's order: burn
+/// draws every parameter's id at random per process, so two runs of one seed would write the
+/// same weights into different files. (A mapper cannot renumber running statistics; the models
+/// give theirs fixed ids, `models::batch_norm::init`.)
 pub(crate) fn save<M: Module>(model: M, file: &Path) -> Result<()> {
+    let model = model.map(&mut NumberedIds(0));
     model.save_file(file).map_err(|e| TrainError::Format {
         file: file.to_path_buf(),
         message: format!("writing weights: {e}"),
     })
+}
+
+/// Gives the float parameters the ids 0, 1, 2, ... in the order the module maps them.
+struct NumberedIds(u64);
+
+impl ModuleMapper for NumberedIds {
+    fn map_float<const D: usize>(&mut self, mut param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        param.id = ParamId::from(self.0);
+        self.0 += 1;
+        param
+    }
 }
 
 /// Loads weights saved by a run into `model` (built with the run's config); a damaged or
