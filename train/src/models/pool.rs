@@ -57,15 +57,21 @@ fn wins(a: f32, b: f32) -> bool {
 /// The pooled values and which step of each pair they came from; `x` holds `steps` blocks of
 /// `block` values.
 fn forward(x: &[f32], block: usize) -> (Vec<f32>, Vec<bool>) {
-    let n = x.len() / block.max(1) / 2 * block;
-    let mut out = Vec::with_capacity(n);
-    let mut second = Vec::with_capacity(n);
-    for pair in x.chunks_exact(2 * block.max(1)) {
+    let block = block.max(1);
+    let n = x.len() / block / 2 * block;
+    let mut out = vec![0.0f32; n];
+    let mut second = vec![false; n];
+    // Written in place, not pushed, so that the comparison and the select vectorise.
+    for ((pair, out), second) in x
+        .chunks_exact(2 * block)
+        .zip(out.chunks_exact_mut(block))
+        .zip(second.chunks_exact_mut(block))
+    {
         let (a, b) = pair.split_at(block);
-        for (&a, &b) in a.iter().zip(b) {
+        for (((o, s), &a), &b) in out.iter_mut().zip(second.iter_mut()).zip(a).zip(b) {
             let w = wins(a, b);
-            out.push(if w { b } else { a });
-            second.push(w);
+            *o = if w { b } else { a };
+            *s = w;
         }
     }
     (out, second)
