@@ -4,9 +4,11 @@
 //! multi-array models ([`multi`]), the static-feature MLP baseline ([`mlp`]) and the
 //! Drosophila-inspired denoise-aggregate-MLP baseline ([`drosophila`]); [`lstm`] is the
 //! stacked BiLSTM the recurrent ones share, [`attention`], [`conv`] and [`dropout`] the layers
-//! that stand in for burn's where those were slow. Every model takes its input flattened, `[batch,
-//! values per window]`, and returns logits `[batch, classes]` ([`Classifier`]) or one value per
-//! row ([`Regressor`]), so one training loop serves them all. Not here: training (`fit`).
+//! that stand in for burn's where those were slow, and [`lstm_cell`], [`lstm_sequence`],
+//! [`attention_core`], [`batch_norm`] and [`pool`] operations fused on burn's CPU backend.
+//! Every model takes its input flattened, `[batch, values per window]`, and returns logits
+//! `[batch, classes]` ([`Classifier`]) or one value per row ([`Regressor`]), so one training
+//! loop serves them all. Not here: training (`fit`).
 
 pub mod attention;
 pub mod attention_core;
