@@ -1,7 +1,7 @@
 //! The core of multi-head self-attention, between its projections: for each window and head,
-//! `softmax(q kᵀ / sqrt(d)) · v` with the dropout mask on the weights. As tensor ops
-//! ([`as_ops`], any backend) and, on burn's CPU backend (flex), as one operation of plain
-//! loops with its own backward.
+//! `softmax(q kᵀ / sqrt(d)) · v` with the dropout mask on the weights. As tensor ops (any
+//! backend) and, on burn's CPU backend (flex), as one operation of plain loops with its own
+//! backward.
 //!
 //! Why the loops: as tensor ops each window's head is a matmul of its own, and over the
 //! multi-array species model's six arrays with heads of 8 that is 7,680 products of 6 x 8 by
@@ -59,7 +59,7 @@ pub fn attend(
 }
 
 /// [`attend`] as tensor ops.
-pub fn as_ops(
+fn as_ops(
     q: Tensor<3>,
     k: Tensor<3>,
     v: Tensor<3>,
@@ -130,7 +130,7 @@ impl std::fmt::Debug for Saved {
     }
 }
 
-/// One window: its softmax weights (`probs`, every head) and its context (`out`).
+/// One window's inputs, every head: its rows of `q`, `k` and `v` and its part of the mask.
 struct Window<'a> {
     q: &'a [f32],
     k: &'a [f32],

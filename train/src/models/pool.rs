@@ -1,6 +1,6 @@
 //! Max-pooling by two over the steps of `[steps, batch, channels]` (an odd last step dropped,
-//! as `MaxPool1d(2)` does): as tensor ops ([`pairs_as_ops`], any backend) and, on burn's CPU
-//! backend (flex), as one operation with its own backward.
+//! as `MaxPool1d(2)` does): as tensor ops (any backend) and, on burn's CPU backend (flex), as
+//! one operation with its own backward.
 //!
 //! Why: as tensor ops the pool is a `max_dim` over a new axis of two, which flex computes
 //! through its generic reduction with indices, and whose backward is a generic scatter of the
@@ -26,7 +26,7 @@ pub fn pairs(x: Tensor<3>) -> Tensor<3> {
 }
 
 /// [`pairs`] as tensor ops.
-pub fn pairs_as_ops(x: Tensor<3>) -> Tensor<3> {
+fn pairs_as_ops(x: Tensor<3>) -> Tensor<3> {
     let [steps, batch, channels] = x.dims();
     let half = steps / 2;
     x.slice(s![0..2 * half, .., ..])
